@@ -1,0 +1,51 @@
+//! Contact geometry of sphere-sphere and sphere-plane pairs (spec "Geometry").
+use crate::vec3::Vec3;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ContactGeometry {
+    /// Unit normal from j to i (wall: the wall normal, towards i).
+    pub n: Vec3,
+    /// Overlap, m (> 0 in contact).
+    pub delta: f64,
+    /// d* = 2 a_i a_j / (a_i + a_j) (wall: 2 a_i).
+    pub d_star: f64,
+    /// Branch lengths a - delta/2 (wall: l_j = 0).
+    pub l_i: f64,
+    pub l_j: f64,
+}
+
+/// Two spheres; `r_ij` = r_i - r_j (minimum image already applied). None if they do not overlap.
+#[inline(always)]
+pub fn sphere_sphere(r_ij: Vec3, a_i: f64, a_j: f64) -> Option<ContactGeometry> {
+    let sum = a_i + a_j;
+    let d2 = r_ij.norm2();
+    if d2 >= sum * sum {
+        return None;
+    }
+    let d = d2.sqrt();
+    let delta = sum - d;
+    Some(ContactGeometry {
+        n: r_ij / d,
+        delta,
+        d_star: 2.0 * a_i * a_j / sum,
+        l_i: a_i - 0.5 * delta,
+        l_j: a_j - 0.5 * delta,
+    })
+}
+
+/// A sphere against a plane through `point` with unit normal `normal` pointing into the domain.
+#[inline(always)]
+pub fn sphere_wall(r_i: Vec3, a_i: f64, point: Vec3, normal: Vec3) -> Option<ContactGeometry> {
+    let dist = (r_i - point).dot(normal);
+    let delta = a_i - dist;
+    if delta <= 0.0 {
+        return None;
+    }
+    Some(ContactGeometry {
+        n: normal,
+        delta,
+        d_star: 2.0 * a_i,
+        l_i: a_i - 0.5 * delta,
+        l_j: 0.0,
+    })
+}

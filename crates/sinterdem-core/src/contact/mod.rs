@@ -1,0 +1,170 @@
+//! Contact laws as pure functions: `luding(geometry, motion, params, history, dt)` returns the
+//! forces and updates nothing but the history it is handed, so it is tested without a simulation.
+//!
+//! Sign conventions (spec "Geometry"): n points from j to i, the force returned acts on i, the
+//! pair's forces are equal and opposite, torques are returned for both partners.
+pub mod geometry;
+pub mod normal;
+pub mod spring;
+
+pub use geometry::{sphere_sphere, sphere_wall, ContactGeometry};
+pub use normal::{normal_force, peek_force, tensile_extremum, NormalOut, NormalState};
+
+use crate::material::{ContactParams, CoulombLimit};
+use crate::vec3::Vec3;
+use spring::{rotate_into_plane, spring_force, spring_force_scalar, SpringLimit};
+
+/// Everything a contact remembers between steps. Stored next to the neighbour list entry.
+/// `normal.delta_max > 0` marks an active contact; all zero is "no contact yet".
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ContactHistory {
+    pub normal: NormalState,
+    /// Tangential spring (displacement of i relative to j at the contact point), m.
+    pub xi_t: Vec3,
+    /// Rolling spring, m.
+    pub xi_r: Vec3,
+    /// Torsion spring along n (the spec's 3-vector along n, kept as its signed length), m.
+    pub xi_o: f64,
+}
+
+impl ContactHistory {
+    #[inline(always)]
+    pub fn is_active(&self) -> bool {
+        self.normal.delta_max > 0.0
+    }
+    /// A fresh contact with the pair's adhesion stiffness.
+    #[inline(always)]
+    pub fn fresh(kc: f64) -> Self {
+        ContactHistory {
+            normal: NormalState { delta_max: 0.0, kc },
+            ..Default::default()
+        }
+    }
+}
+
+/// Velocities of the two partners (a wall: its translation velocity and zero spin).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RelativeMotion {
+    pub v_i: Vec3,
+    pub v_j: Vec3,
+    pub w_i: Vec3,
+    pub w_j: Vec3,
+}
+
+/// Result of one contact evaluation.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ContactForces {
+    /// Total force on i (on j: its negative), N.
+    pub force: Vec3,
+    /// Torques on i and on j, N m.
+    pub torque_i: Vec3,
+    pub torque_j: Vec3,
+    /// Normal force along n including the viscous term, N (positive = repulsion).
+    pub f_n: f64,
+    /// The hysteretic part alone, and the un-/reloading stiffness and plastic overlap.
+    pub normal: NormalOut,
+    /// Tangential force, rolling and torsion "forces" (torque / d*), N.
+    pub f_t: Vec3,
+    pub f_r: Vec3,
+    pub f_o: f64,
+}
+
+/// Luding's contact: elasto-plastic adhesive normal force, tangential sliding, rolling and
+/// torsion resistance. `g.delta` must be > 0 (the caller ends contacts at delta <= 0).
+#[inline(always)]
+pub fn luding(
+    g: &ContactGeometry,
+    m: &RelativeMotion,
+    p: &ContactParams,
+    h: &mut ContactHistory,
+    dt: f64,
+) -> ContactForces {
+    let n = g.n;
+    if !h.is_active() {
+        *h = ContactHistory::fresh(p.kc);
+    }
+    // relative velocity at the contact point, of i with respect to j
+    let v_ij = (m.v_i - m.v_j) - (m.w_i * g.l_i + m.w_j * g.l_j).cross(n);
+    let v_n = v_ij.dot(n);
+    let v_t = v_ij - n * v_n;
+
+    let nf = normal_force(p, g.delta, g.d_star, &mut h.normal);
+    // d(delta)/dt = -v_n
+    let f_n = nf.f_hys - p.gamma_n * v_n;
+    let f_c = match p.coulomb {
+        CoulombLimit::FromAdhesiveLimit => (f_n + h.normal.kc * g.delta).max(0.0),
+        CoulombLimit::AbsNormalForce => f_n.abs(),
+    };
+
+    let mut out = ContactForces {
+        f_n,
+        normal: nf,
+        ..Default::default()
+    };
+    let mut torque_i = Vec3::ZERO;
+    let mut torque_j = Vec3::ZERO;
+
+    if p.sliding {
+        h.xi_t = rotate_into_plane(h.xi_t, n);
+        let s = SpringLimit {
+            k: p.k_s,
+            gamma: p.gamma_t,
+            static_limit: p.mu_s * f_c,
+            sliding_force: p.mu_d * f_c,
+        };
+        let f_t = spring_force(&mut h.xi_t, v_t, s, dt);
+        let nxf = n.cross(f_t);
+        torque_i -= nxf * g.l_i;
+        torque_j -= nxf * g.l_j;
+        out.f_t = f_t;
+    }
+    if p.rolling {
+        h.xi_r = rotate_into_plane(h.xi_r, n);
+        let v_r = -g.d_star * n.cross(m.w_i - m.w_j);
+        let lim = p.mu_r * f_c;
+        let s = SpringLimit {
+            k: p.k_r,
+            gamma: p.gamma_r,
+            static_limit: lim,
+            sliding_force: lim,
+        };
+        let f_r = spring_force(&mut h.xi_r, v_r, s, dt);
+        let t = n.cross(f_r) * g.d_star;
+        torque_i += t;
+        torque_j -= t;
+        out.f_r = f_r;
+    }
+    if p.torsion {
+        // the spring along n turns with n: its signed length is the rotated spring
+        let v_o = g.d_star * (m.w_i - m.w_j).dot(n);
+        let lim = p.mu_o * f_c;
+        let s = SpringLimit {
+            k: p.k_o,
+            gamma: p.gamma_o,
+            static_limit: lim,
+            sliding_force: lim,
+        };
+        let f_o = spring_force_scalar(&mut h.xi_o, v_o, s, dt);
+        let t = n * (g.d_star * f_o);
+        torque_i += t;
+        torque_j -= t;
+        out.f_o = f_o;
+    }
+    out.force = n * f_n + out.f_t;
+    out.torque_i = torque_i;
+    out.torque_j = torque_j;
+    out
+}
+
+/// Elastic energy stored in a contact: the un-/reloading line (f_hys^2 / 2k*, relative to the
+/// plastic overlap) plus the three springs.
+pub fn elastic_energy(p: &ContactParams, h: &ContactHistory, nf: &NormalOut) -> f64 {
+    let mut e = 0.5 * nf.f_hys * nf.f_hys / nf.k;
+    e += 0.5 * p.k_s * h.xi_t.norm2();
+    e += 0.5 * p.k_r * h.xi_r.norm2();
+    e += 0.5 * p.k_o * h.xi_o * h.xi_o;
+    e
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,85 @@
+//! Luding's hysteretic, elasto-plastic, adhesive normal force (spec "Normal force").
+use crate::material::ContactParams;
+
+/// The normal part of a contact's history: the largest overlap reached (after the tensile
+/// adjustment). `delta_max > 0` also marks the contact as active.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NormalState {
+    pub delta_max: f64,
+    /// Adhesion stiffness of this contact: the material's kc when it formed, or a healed value.
+    pub kc: f64,
+}
+
+/// What the normal law reports besides the force.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NormalOut {
+    /// Elastic-plastic-adhesive force (no viscous part), positive = repulsion.
+    pub f_hys: f64,
+    /// Un-/reloading stiffness k* of the current history.
+    pub k: f64,
+    /// Plastic overlap delta_0 of the current history.
+    pub delta_0: f64,
+}
+
+/// k* for a given delta_max, capped at k2 (the limit branch).
+#[inline(always)]
+fn unloading_stiffness(p: &ContactParams, delta_max: f64, delta_lim: f64) -> f64 {
+    let frac = delta_max / delta_lim; // 0 for a linear spring (delta_lim infinite)
+    p.k1 + (p.k2 - p.k1) * if frac < 1.0 { frac } else { 1.0 }
+}
+
+/// Hysteretic force at overlap `delta > 0` for a contact of reduced diameter `d_star`;
+/// updates the history in place. Pure apart from the history it is handed.
+#[inline(always)]
+pub fn normal_force(p: &ContactParams, delta: f64, d_star: f64, h: &mut NormalState) -> NormalOut {
+    let delta_lim = p.lim_per_dstar * d_star;
+    // 1. loading, capped at the plastic limit
+    if delta > h.delta_max {
+        h.delta_max = if delta < delta_lim { delta } else { delta_lim };
+    }
+    // 2.-4. the un-/reloading line through (delta_0, 0) with slope k*
+    let mut k = unloading_stiffness(p, h.delta_max, delta_lim);
+    let mut delta_0 = (1.0 - p.k1 / k) * h.delta_max;
+    let mut f_hys = k * (delta - delta_0);
+    // 5. tensile limit -kc delta, with the exact history that puts the current point on the line
+    let kc = h.kc;
+    if f_hys < -kc * delta {
+        f_hys = -kc * delta;
+        let dm = tensile_history(p, delta, delta_lim, kc);
+        h.delta_max = dm;
+        k = unloading_stiffness(p, dm, delta_lim);
+        delta_0 = (1.0 - p.k1 / k) * dm;
+    }
+    NormalOut { f_hys, k, delta_0 }
+}
+
+/// The delta_max whose un-/reloading line passes through (delta, -kc delta), solved exactly
+/// (not by a fixed-point step per time step, so reloading from tension does not depend on dt).
+#[inline]
+pub fn tensile_history(p: &ContactParams, delta: f64, delta_lim: f64, kc: f64) -> f64 {
+    // k(dm) (delta - delta_0(dm)) = -kc delta with k linear in dm:
+    // dm^2 - delta dm - (k1 + kc) delta delta_lim / (k2 - k1) = 0
+    let c = (p.k1 + kc) * delta * delta_lim / (p.k2 - p.k1);
+    let dm = 0.5 * (delta + (delta * delta + 4.0 * c).sqrt());
+    if dm < delta_lim {
+        dm
+    } else {
+        // on the limit branch k = k2: delta_0 = (1 + kc/k2) delta = (1 - k1/k2) dm
+        (1.0 + kc / p.k2) * delta / (1.0 - p.k1 / p.k2)
+    }
+}
+
+/// Hysteretic force of a history at overlap delta without changing it (for measurement and
+/// healing criteria): the force the next evaluation would give at the same overlap.
+pub fn peek_force(p: &ContactParams, delta: f64, d_star: f64, h: &NormalState) -> NormalOut {
+    let mut tmp = *h;
+    normal_force(p, delta, d_star, &mut tmp)
+}
+
+/// Largest attraction on the current unloading line: (delta_min, f_min).
+pub fn tensile_extremum(p: &ContactParams, d_star: f64, h: &NormalState) -> (f64, f64) {
+    let delta_lim = p.lim_per_dstar * d_star;
+    let k = unloading_stiffness(p, h.delta_max, delta_lim);
+    let delta_min = (k - p.k1) / (k + h.kc) * h.delta_max;
+    (delta_min, -h.kc * delta_min)
+}

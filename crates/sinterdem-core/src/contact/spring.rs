@@ -1,0 +1,72 @@
+//! Linear springs with a Coulomb limit (Cundall-Strack): sliding, rolling, torsion.
+use crate::vec3::Vec3;
+
+/// Spring stiffness, viscosity and the static/dynamic limits (already times f_C).
+#[derive(Clone, Copy, Debug)]
+pub struct SpringLimit {
+    pub k: f64,
+    pub gamma: f64,
+    pub static_limit: f64,
+    pub sliding_force: f64,
+}
+
+/// Force of a spring `xi` driven at relative velocity `v`; updates the spring.
+///
+/// The spring first advances by v dt, the velocity that moved the particles to the positions
+/// the force is evaluated at, so it stays in step with the normal overlap (as in LAMMPS,
+/// LIGGGHTS and YADE). Advancing it after the force instead lags it by one step, which acts as a
+/// negative damping -k dt and makes an undamped spring gain energy.
+/// Stick: the trial force -k xi - gamma v. Slip (|trial| > static limit): the force is capped at
+/// the sliding force and the spring reset to the length that gives it.
+#[inline(always)]
+pub fn spring_force(xi: &mut Vec3, v: Vec3, s: SpringLimit, dt: f64) -> Vec3 {
+    *xi += v * dt;
+    let trial = -s.k * *xi - s.gamma * v;
+    let t2 = trial.norm2();
+    if t2 <= s.static_limit * s.static_limit {
+        trial
+    } else {
+        let f = trial * (s.sliding_force / t2.sqrt());
+        *xi = if s.k > 0.0 {
+            -(f + s.gamma * v) / s.k
+        } else {
+            Vec3::ZERO
+        };
+        f
+    }
+}
+
+/// The same routine for a spring along a fixed axis (torsion), as a signed scalar.
+#[inline(always)]
+pub fn spring_force_scalar(xi: &mut f64, v: f64, s: SpringLimit, dt: f64) -> f64 {
+    *xi += v * dt;
+    let trial = -s.k * *xi - s.gamma * v;
+    if trial.abs() <= s.static_limit {
+        trial
+    } else {
+        let f = s.sliding_force * trial.signum();
+        *xi = if s.k > 0.0 {
+            -(f + s.gamma * v) / s.k
+        } else {
+            0.0
+        };
+        f
+    }
+}
+
+/// Rotates a tangential spring with the contact: projects it onto the plane normal to `n` and
+/// restores its length, so a rigid co-rotation of the pair produces no force (objectivity).
+#[inline(always)]
+pub fn rotate_into_plane(xi: Vec3, n: Vec3) -> Vec3 {
+    let len2 = xi.norm2();
+    if len2 == 0.0 {
+        return xi;
+    }
+    let proj = xi - n * xi.dot(n);
+    let p2 = proj.norm2();
+    if p2 == 0.0 {
+        Vec3::ZERO
+    } else {
+        proj * (len2 / p2).sqrt()
+    }
+}

@@ -1,0 +1,72 @@
+//! Errors of the core. Each names the parameter or object at fault and, where one exists, the
+//! allowed range, so the Python layer can pass the message on unchanged.
+use std::fmt;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Error {
+    /// A parameter outside its allowed range: (name, value, allowed range in words).
+    Parameter {
+        name: String,
+        value: String,
+        allowed: String,
+    },
+    /// dt above the stability limit.
+    TimeStep { dt: f64, t_c: f64, limit: String },
+    /// The state went bad during a run (NaN, a particle leaving the domain).
+    Unstable {
+        step: u64,
+        particle: Option<u64>,
+        what: String,
+    },
+    /// A restart file that is not one of ours, truncated or corrupt.
+    Restart(String),
+    /// A request that does not fit the current state (index out of range, ...).
+    State(String),
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Parameter {
+                name,
+                value,
+                allowed,
+            } => {
+                write!(
+                    f,
+                    "parameter '{name}' = {value} is invalid: allowed {allowed}"
+                )
+            }
+            Error::TimeStep { dt, t_c, limit } => write!(
+                f,
+                "time step dt = {dt:e} s is above the stability limit: the shortest contact \
+                 duration is t_c = {t_c:e} s, dt/t_c = {:.4}; allowed dt <= {limit} \
+                 (recommended dt <= t_c/50; pass allow_large_dt=True to override)",
+                dt / t_c
+            ),
+            Error::Unstable {
+                step,
+                particle,
+                what,
+            } => match particle {
+                Some(p) => write!(f, "run stopped at step {step}: particle id {p}: {what}"),
+                None => write!(f, "run stopped at step {step}: {what}"),
+            },
+            Error::Restart(m) => write!(f, "restart file: {m}"),
+            Error::State(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Shorthand for a parameter error.
+pub fn param(name: &str, value: f64, allowed: &str) -> Error {
+    Error::Parameter {
+        name: name.to_string(),
+        value: format!("{value}"),
+        allowed: allowed.to_string(),
+    }
+}

@@ -1,0 +1,528 @@
+//! Exact restarts. Layout: magic "SINTDEM\0", format version (u32), payload length (u64),
+//! CRC-32 of the payload (u32), payload. Everything little-endian; floats as their bits, so a
+//! restarted run continues bit for bit. A file that is not ours, truncated or corrupt is refused
+//! before any state is built.
+use crate::boundary::{Displacement, Domain, Servo, Wall, WallMotion};
+use crate::contact::{ContactHistory, NormalState};
+use crate::error::{Error, Result};
+use crate::material::{CoulombLimit, Material};
+use crate::neighbor::pairs::PairEntry;
+use crate::neighbor::{PairList, WallList};
+use crate::rng::Rng;
+use crate::sim::Simulation;
+use crate::state::Particles;
+use crate::vec3::Vec3;
+
+pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
+pub const VERSION: u32 = 1;
+
+#[derive(Default)]
+struct W(Vec<u8>);
+impl W {
+    fn u8(&mut self, v: u8) {
+        self.0.push(v);
+    }
+    fn u32(&mut self, v: u32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f64(&mut self, v: f64) {
+        self.u64(v.to_bits());
+    }
+    fn v3(&mut self, v: Vec3) {
+        self.f64(v.x);
+        self.f64(v.y);
+        self.f64(v.z);
+    }
+    fn len(&mut self, n: usize) {
+        self.u64(n as u64);
+    }
+    fn f64s(&mut self, v: &[f64]) {
+        self.len(v.len());
+        v.iter().for_each(|&x| self.f64(x));
+    }
+    fn v3s(&mut self, v: &[Vec3]) {
+        self.len(v.len());
+        v.iter().for_each(|&x| self.v3(x));
+    }
+    fn u32s(&mut self, v: &[u32]) {
+        self.len(v.len());
+        v.iter().for_each(|&x| self.u32(x));
+    }
+    fn bytes(&mut self, b: &[u8]) {
+        self.len(b.len());
+        self.0.extend_from_slice(b);
+    }
+    fn material(&mut self, m: &Material) {
+        for x in [
+            m.k1, m.k2, m.kc, m.phi_f, m.k_s, m.k_r, m.k_o, m.mu_s, m.mu_d, m.mu_r, m.mu_o,
+            m.gamma_n, m.gamma_t, m.gamma_r, m.gamma_o, m.gamma_b, m.gamma_br, m.density,
+        ] {
+            self.f64(x);
+        }
+        self.u8(match m.coulomb {
+            CoulombLimit::FromAdhesiveLimit => 0,
+            CoulombLimit::AbsNormalForce => 1,
+        });
+    }
+    fn hist(&mut self, h: &ContactHistory) {
+        self.f64(h.normal.delta_max);
+        self.f64(h.normal.kc);
+        self.v3(h.xi_t);
+        self.v3(h.xi_r);
+        self.f64(h.xi_o);
+    }
+    fn hists(&mut self, v: &[ContactHistory]) {
+        self.len(v.len());
+        v.iter().for_each(|h| self.hist(h));
+    }
+}
+
+struct R<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+impl<'a> R<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8]> {
+        if self.at + n > self.b.len() {
+            return Err(Error::Restart(format!(
+                "truncated payload at byte {}",
+                self.at
+            )));
+        }
+        let s = &self.b[self.at..self.at + n];
+        self.at += n;
+        Ok(s)
+    }
+    fn u8(&mut self) -> Result<u8> {
+        Ok(self.take(1)?[0])
+    }
+    fn u32(&mut self) -> Result<u32> {
+        Ok(u32::from_le_bytes(self.take(4)?.try_into().unwrap()))
+    }
+    fn u64(&mut self) -> Result<u64> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().unwrap()))
+    }
+    fn f64(&mut self) -> Result<f64> {
+        Ok(f64::from_bits(self.u64()?))
+    }
+    fn v3(&mut self) -> Result<Vec3> {
+        Ok(Vec3::new(self.f64()?, self.f64()?, self.f64()?))
+    }
+    fn len(&mut self, elem: usize) -> Result<usize> {
+        let n = self.u64()? as usize;
+        if n.saturating_mul(elem) > self.b.len() - self.at {
+            return Err(Error::Restart(format!(
+                "corrupt length {n} at byte {}",
+                self.at
+            )));
+        }
+        Ok(n)
+    }
+    fn f64s(&mut self) -> Result<Vec<f64>> {
+        let n = self.len(8)?;
+        (0..n).map(|_| self.f64()).collect()
+    }
+    fn v3s(&mut self) -> Result<Vec<Vec3>> {
+        let n = self.len(24)?;
+        (0..n).map(|_| self.v3()).collect()
+    }
+    fn u32s(&mut self) -> Result<Vec<u32>> {
+        let n = self.len(4)?;
+        (0..n).map(|_| self.u32()).collect()
+    }
+    fn bytes(&mut self) -> Result<Vec<u8>> {
+        let n = self.len(1)?;
+        Ok(self.take(n)?.to_vec())
+    }
+    fn material(&mut self) -> Result<Material> {
+        let mut v = [0.0; 18];
+        for x in v.iter_mut() {
+            *x = self.f64()?;
+        }
+        let coulomb = match self.u8()? {
+            0 => CoulombLimit::FromAdhesiveLimit,
+            1 => CoulombLimit::AbsNormalForce,
+            c => return Err(Error::Restart(format!("unknown Coulomb-limit code {c}"))),
+        };
+        let m = Material {
+            k1: v[0],
+            k2: v[1],
+            kc: v[2],
+            phi_f: v[3],
+            k_s: v[4],
+            k_r: v[5],
+            k_o: v[6],
+            mu_s: v[7],
+            mu_d: v[8],
+            mu_r: v[9],
+            mu_o: v[10],
+            gamma_n: v[11],
+            gamma_t: v[12],
+            gamma_r: v[13],
+            gamma_o: v[14],
+            gamma_b: v[15],
+            gamma_br: v[16],
+            density: v[17],
+            coulomb,
+        };
+        m.validate()
+            .map_err(|e| Error::Restart(format!("invalid material: {e}")))?;
+        Ok(m)
+    }
+    fn hist(&mut self) -> Result<ContactHistory> {
+        Ok(ContactHistory {
+            normal: NormalState {
+                delta_max: self.f64()?,
+                kc: self.f64()?,
+            },
+            xi_t: self.v3()?,
+            xi_r: self.v3()?,
+            xi_o: self.f64()?,
+        })
+    }
+    fn hists(&mut self) -> Result<Vec<ContactHistory>> {
+        let n = self.len(72)?;
+        (0..n).map(|_| self.hist()).collect()
+    }
+}
+
+fn write_motion(w: &mut W, m: &WallMotion) {
+    match *m {
+        WallMotion::Fixed => w.u8(0),
+        WallMotion::Prescribed(Displacement::Linear { velocity }) => {
+            w.u8(1);
+            w.f64(velocity);
+        }
+        WallMotion::Prescribed(Displacement::CosineRamp { amplitude, period }) => {
+            w.u8(2);
+            w.f64(amplitude);
+            w.f64(period);
+        }
+        WallMotion::Servo(s) => {
+            w.u8(3);
+            for x in [s.target, s.start, s.ramp_time, s.gain, s.max_speed] {
+                w.f64(x);
+            }
+        }
+    }
+}
+
+fn read_motion(r: &mut R) -> Result<WallMotion> {
+    Ok(match r.u8()? {
+        0 => WallMotion::Fixed,
+        1 => WallMotion::Prescribed(Displacement::Linear { velocity: r.f64()? }),
+        2 => WallMotion::Prescribed(Displacement::CosineRamp {
+            amplitude: r.f64()?,
+            period: r.f64()?,
+        }),
+        3 => WallMotion::Servo(Servo {
+            target: r.f64()?,
+            start: r.f64()?,
+            ramp_time: r.f64()?,
+            gain: r.f64()?,
+            max_speed: r.f64()?,
+        }),
+        c => return Err(Error::Restart(format!("unknown wall-motion code {c}"))),
+    })
+}
+
+/// Serialises the whole state; `meta` is stored verbatim (the Python layer keeps the protocol
+/// stage and its own RNG state there).
+pub fn to_bytes(sim: &Simulation, meta: &[u8]) -> Vec<u8> {
+    let mut w = W::default();
+    let d = &sim.domain;
+    w.v3(d.lo);
+    w.v3(d.hi);
+    for k in 0..3 {
+        w.u8(d.periodic[k] as u8);
+    }
+    for x in [
+        sim.dt,
+        sim.time,
+        sim.skin,
+        sim.growth_rate,
+        sim.gravity_work,
+    ] {
+        w.f64(x);
+    }
+    w.u64(sim.step);
+    w.v3(sim.gravity);
+    w.u8(sim.allow_large_dt as u8);
+    w.u64(sim.rng.state);
+    w.u64(sim.rebuilds);
+    w.u64(sim.next_id);
+    w.len(sim.species.len());
+    sim.species.iter().for_each(|m| w.material(m));
+    w.len(sim.pair_material.len());
+    sim.pair_material.iter().for_each(|m| w.material(m));
+    w.len(sim.walls.len());
+    for (k, wall) in sim.walls.iter().enumerate() {
+        w.v3(wall.normal);
+        w.v3(wall.origin);
+        for x in [
+            wall.offset,
+            wall.speed,
+            wall.motion_t0,
+            wall.motion_u0,
+            wall.work,
+        ] {
+            w.f64(x);
+        }
+        w.v3(wall.force);
+        write_motion(&mut w, &wall.motion);
+        w.u8(wall.area.is_some() as u8);
+        w.f64(wall.area.unwrap_or(0.0));
+        let mats = &sim.wall_material[wall.material_row];
+        w.len(mats.len());
+        mats.iter().for_each(|m| w.material(m));
+        let l = &sim.wall_lists[k];
+        w.u32s(&l.particle);
+        w.hists(&l.hist);
+        w.v3s(&l.force);
+        w.v3s(&l.branch);
+    }
+    let p = &sim.particles;
+    w.len(p.len());
+    p.id.iter().for_each(|&x| w.u64(x));
+    w.u32s(&p.species);
+    for v in [&p.pos, &p.vel, &p.omega, &p.force, &p.torque] {
+        w.v3s(v);
+    }
+    for v in [&p.radius, &p.mass, &p.inertia] {
+        w.f64s(v);
+    }
+    let pl = &sim.pairs;
+    w.u32s(&pl.row_start);
+    w.len(pl.entry.len());
+    for e in &pl.entry {
+        w.u32(e.j);
+        w.u8(e.image);
+        w.u32(e.param as u32);
+    }
+    w.hists(&pl.hist);
+    w.v3s(&pl.force);
+    w.v3s(&pl.torque_j);
+    w.v3s(&sim.pos_ref);
+    w.f64s(&sim.radius_ref);
+    w.f64s(&sim.wall_ref);
+    w.u8(sim.list_valid as u8);
+    w.u8(sim.forces_valid as u8);
+    w.bytes(meta);
+
+    let payload = w.0;
+    let mut out = Vec::with_capacity(payload.len() + 24);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&VERSION.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    out.extend_from_slice(&payload);
+    out
+}
+
+/// Rebuilds a simulation from restart bytes; returns it with the stored metadata.
+pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
+    if bytes.len() < 24 || &bytes[..8] != MAGIC {
+        return Err(Error::Restart(
+            "not a sinterdem restart file (bad magic header)".into(),
+        ));
+    }
+    let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
+    if version != VERSION {
+        return Err(Error::Restart(format!(
+            "format version {version}; this build reads version {VERSION}"
+        )));
+    }
+    let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize;
+    let crc = u32::from_le_bytes(bytes[20..24].try_into().unwrap());
+    let payload = &bytes[24..];
+    if payload.len() != len {
+        return Err(Error::Restart(format!(
+            "truncated or padded: header says {len} payload bytes, file has {}",
+            payload.len()
+        )));
+    }
+    if crc32fast::hash(payload) != crc {
+        return Err(Error::Restart(
+            "checksum mismatch: the file is corrupt".into(),
+        ));
+    }
+    let mut r = R { b: payload, at: 0 };
+    let lo = r.v3()?;
+    let hi = r.v3()?;
+    let periodic = [r.u8()? != 0, r.u8()? != 0, r.u8()? != 0];
+    let (dt, time, skin, growth_rate, gravity_work) =
+        (r.f64()?, r.f64()?, r.f64()?, r.f64()?, r.f64()?);
+    let step = r.u64()?;
+    let gravity = r.v3()?;
+    let allow_large_dt = r.u8()? != 0;
+    let rng = Rng { state: r.u64()? };
+    let rebuilds = r.u64()?;
+    let next_id = r.u64()?;
+    let mut sim = Simulation::new(lo, hi, periodic, dt, 0)?;
+    sim.domain = Domain { lo, hi, periodic };
+    let ns = r.len(145)?;
+    for _ in 0..ns {
+        let m = r.material()?;
+        sim.species.push(m);
+    }
+    let npm = r.len(145)?;
+    if npm != ns * ns {
+        return Err(Error::Restart(format!(
+            "{npm} pair materials for {ns} species"
+        )));
+    }
+    sim.pair_material = (0..npm).map(|_| r.material()).collect::<Result<_>>()?;
+    let nw = r.len(1)?;
+    for k in 0..nw {
+        let normal = r.v3()?;
+        let origin = r.v3()?;
+        let (offset, speed, motion_t0, motion_u0, work) =
+            (r.f64()?, r.f64()?, r.f64()?, r.f64()?, r.f64()?);
+        let force = r.v3()?;
+        let motion = read_motion(&mut r)?;
+        let has_area = r.u8()? != 0;
+        let area = r.f64()?;
+        let nm = r.len(145)?;
+        if nm != ns {
+            return Err(Error::Restart(format!(
+                "wall {k}: {nm} materials for {ns} species"
+            )));
+        }
+        let mats = (0..nm).map(|_| r.material()).collect::<Result<Vec<_>>>()?;
+        let particle = r.u32s()?;
+        let hist = r.hists()?;
+        let lforce = r.v3s()?;
+        let branch = r.v3s()?;
+        if hist.len() != particle.len()
+            || lforce.len() != particle.len()
+            || branch.len() != particle.len()
+        {
+            return Err(Error::Restart(format!(
+                "wall {k}: inconsistent contact list"
+            )));
+        }
+        sim.walls.push(Wall {
+            normal,
+            origin,
+            offset,
+            speed,
+            motion,
+            motion_t0,
+            motion_u0,
+            material_row: k,
+            force,
+            work,
+            area: if has_area { Some(area) } else { None },
+        });
+        sim.wall_material.push(mats);
+        sim.wall_lists.push(WallList {
+            particle,
+            hist,
+            force: lforce,
+            branch,
+        });
+    }
+    let n = r.len(8)?;
+    let mut p = Particles {
+        id: (0..n).map(|_| r.u64()).collect::<Result<_>>()?,
+        ..Default::default()
+    };
+    p.species = r.u32s()?;
+    p.pos = r.v3s()?;
+    p.vel = r.v3s()?;
+    p.omega = r.v3s()?;
+    p.force = r.v3s()?;
+    p.torque = r.v3s()?;
+    p.radius = r.f64s()?;
+    p.mass = r.f64s()?;
+    p.inertia = r.f64s()?;
+    let lens = [
+        p.species.len(),
+        p.pos.len(),
+        p.vel.len(),
+        p.omega.len(),
+        p.force.len(),
+        p.torque.len(),
+    ];
+    if lens.iter().any(|&l| l != n)
+        || p.radius.len() != n
+        || p.mass.len() != n
+        || p.inertia.len() != n
+    {
+        return Err(Error::Restart(
+            "particle arrays of different lengths".into(),
+        ));
+    }
+    if p.species.iter().any(|&s| s as usize >= ns) {
+        return Err(Error::Restart("particle species out of range".into()));
+    }
+    let row_start = r.u32s()?;
+    let ne = r.len(9)?;
+    let mut entry = Vec::with_capacity(ne);
+    for _ in 0..ne {
+        let j = r.u32()?;
+        let image = r.u8()?;
+        let param = r.u32()?;
+        if j as usize >= n || image >= 27 || param as usize >= ns * ns {
+            return Err(Error::Restart("pair list entry out of range".into()));
+        }
+        entry.push(PairEntry {
+            j,
+            image,
+            param: param as u16,
+        });
+    }
+    let hist = r.hists()?;
+    let pforce = r.v3s()?;
+    let ptj = r.v3s()?;
+    if !row_start.is_empty() {
+        let ok = row_start.len() == n + 1
+            && row_start[0] == 0
+            && row_start.windows(2).all(|w| w[0] <= w[1])
+            && *row_start.last().unwrap() as usize == ne;
+        if !ok || hist.len() != ne || pforce.len() != ne || ptj.len() != ne {
+            return Err(Error::Restart("inconsistent pair list".into()));
+        }
+        let mut pl = PairList::from_parts(row_start, entry, hist);
+        pl.force = pforce;
+        pl.torque_j = ptj;
+        sim.pairs = pl;
+    }
+    for l in &sim.wall_lists {
+        if l.particle.iter().any(|&i| i as usize >= n) {
+            return Err(Error::Restart(
+                "wall contact with a particle out of range".into(),
+            ));
+        }
+    }
+    sim.pos_ref = r.v3s()?;
+    sim.radius_ref = r.f64s()?;
+    sim.wall_ref = r.f64s()?;
+    sim.list_valid = r.u8()? != 0;
+    sim.forces_valid = r.u8()? != 0;
+    let meta = r.bytes()?;
+    if r.at != payload.len() {
+        return Err(Error::Restart("trailing bytes after the payload".into()));
+    }
+    if sim.list_valid
+        && (sim.pos_ref.len() != n || sim.radius_ref.len() != n || sim.wall_ref.len() != nw)
+    {
+        return Err(Error::Restart("inconsistent rebuild reference".into()));
+    }
+    sim.particles = p;
+    sim.time = time;
+    sim.step = step;
+    sim.skin = skin;
+    sim.growth_rate = growth_rate;
+    sim.gravity_work = gravity_work;
+    sim.gravity = gravity;
+    sim.allow_large_dt = allow_large_dt;
+    sim.rng = rng;
+    sim.rebuilds = rebuilds;
+    sim.next_id = next_id;
+    sim.refresh_params_pub();
+    Ok((sim, meta))
+}

@@ -1,0 +1,208 @@
+//! Material parameters (SI units) and their validation.
+//!
+//! A `Material` describes one contact pair kind (two species, or a species and a wall) plus the
+//! per-particle properties of a species (density, background damping). The engine keeps one
+//! material per species pair and one per (wall, species).
+use crate::error::{param, Result};
+
+/// How the Coulomb limits of sliding, rolling and torsion are measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum CoulombLimit {
+    /// f_C = max(0, f_n + kc delta): from the adhesive limit (Luding 2008; the spec's default).
+    #[default]
+    FromAdhesiveLimit,
+    /// f_C = |f_n| (YADE and MercuryDPM).
+    AbsNormalForce,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Material {
+    /// Plastic (virgin) loading stiffness, N/m.
+    pub k1: f64,
+    /// Maximal unloading stiffness, N/m (k2 >= k1).
+    pub k2: f64,
+    /// Adhesion ("tensile") stiffness, N/m ("k_t" in the review).
+    pub kc: f64,
+    /// Plasticity depth, dimensionless, in (0, 1].
+    pub phi_f: f64,
+    /// Tangential, rolling and torsion spring stiffnesses, N/m.
+    pub k_s: f64,
+    pub k_r: f64,
+    pub k_o: f64,
+    /// Static and dynamic sliding friction, rolling and torsion friction coefficients.
+    pub mu_s: f64,
+    pub mu_d: f64,
+    pub mu_r: f64,
+    pub mu_o: f64,
+    /// Viscous damping of normal, tangential, rolling and torsion motion, kg/s.
+    pub gamma_n: f64,
+    pub gamma_t: f64,
+    pub gamma_r: f64,
+    pub gamma_o: f64,
+    /// Background damping of translation (kg/s) and rotation (kg/s, times a^2 gives kg m^2/s).
+    pub gamma_b: f64,
+    pub gamma_br: f64,
+    /// Particle density, kg/m^3.
+    pub density: f64,
+    pub coulomb: CoulombLimit,
+}
+
+impl Default for Material {
+    fn default() -> Self {
+        Material {
+            k1: 1.0,
+            k2: 1.0,
+            kc: 0.0,
+            phi_f: 0.05,
+            k_s: 0.0,
+            k_r: 0.0,
+            k_o: 0.0,
+            mu_s: 0.0,
+            mu_d: 0.0,
+            mu_r: 0.0,
+            mu_o: 0.0,
+            gamma_n: 0.0,
+            gamma_t: 0.0,
+            gamma_r: 0.0,
+            gamma_o: 0.0,
+            gamma_b: 0.0,
+            gamma_br: 0.0,
+            density: 2000.0,
+            coulomb: CoulombLimit::FromAdhesiveLimit,
+        }
+    }
+}
+
+impl Material {
+    /// Checks every parameter; the error names the first one out of range.
+    pub fn validate(&self) -> Result<()> {
+        let nonneg = [
+            ("kc", self.kc),
+            ("k_s", self.k_s),
+            ("k_r", self.k_r),
+            ("k_o", self.k_o),
+            ("mu_s", self.mu_s),
+            ("mu_d", self.mu_d),
+            ("mu_r", self.mu_r),
+            ("mu_o", self.mu_o),
+            ("gamma_n", self.gamma_n),
+            ("gamma_t", self.gamma_t),
+            ("gamma_r", self.gamma_r),
+            ("gamma_o", self.gamma_o),
+            ("gamma_b", self.gamma_b),
+            ("gamma_br", self.gamma_br),
+        ];
+        for (name, v) in [("k1", self.k1), ("k2", self.k2), ("density", self.density)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(param(name, v, "a finite number > 0"));
+            }
+        }
+        if self.k2 < self.k1 {
+            return Err(param("k2", self.k2, &format!("k2 >= k1 = {}", self.k1)));
+        }
+        if !(self.phi_f.is_finite() && self.phi_f > 0.0 && self.phi_f <= 1.0) {
+            return Err(param("phi_f", self.phi_f, "0 < phi_f <= 1"));
+        }
+        for (name, v) in nonneg {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(param(name, v, "a finite number >= 0"));
+            }
+        }
+        if self.mu_d > self.mu_s {
+            return Err(param(
+                "mu_d",
+                self.mu_d,
+                &format!("mu_d <= mu_s = {}", self.mu_s),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The pair parameters the contact law reads in the time step, with the derived constants
+/// precomputed once (the law is evaluated ~10^8 times per run).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactParams {
+    pub k1: f64,
+    pub k2: f64,
+    pub kc: f64,
+    /// delta_lim / d* = k2/(k2-k1) phi_f; infinite for k1 = k2 (a linear spring).
+    pub lim_per_dstar: f64,
+    pub k_s: f64,
+    pub k_r: f64,
+    pub k_o: f64,
+    pub mu_s: f64,
+    pub mu_d: f64,
+    pub mu_r: f64,
+    pub mu_o: f64,
+    pub gamma_n: f64,
+    pub gamma_t: f64,
+    pub gamma_r: f64,
+    pub gamma_o: f64,
+    pub coulomb: CoulombLimit,
+    /// Whether rolling / torsion resistance does anything (skips their work when off).
+    pub rolling: bool,
+    pub torsion: bool,
+    pub sliding: bool,
+}
+
+impl From<&Material> for ContactParams {
+    fn from(m: &Material) -> Self {
+        let lim = if m.k2 > m.k1 {
+            m.k2 / (m.k2 - m.k1) * m.phi_f
+        } else {
+            f64::INFINITY
+        };
+        ContactParams {
+            k1: m.k1,
+            k2: m.k2,
+            kc: m.kc,
+            lim_per_dstar: lim,
+            k_s: m.k_s,
+            k_r: m.k_r,
+            k_o: m.k_o,
+            mu_s: m.mu_s,
+            mu_d: m.mu_d,
+            mu_r: m.mu_r,
+            mu_o: m.mu_o,
+            gamma_n: m.gamma_n,
+            gamma_t: m.gamma_t,
+            gamma_r: m.gamma_r,
+            gamma_o: m.gamma_o,
+            coulomb: m.coulomb,
+            rolling: m.k_r > 0.0 || m.gamma_r > 0.0,
+            torsion: m.k_o > 0.0 || m.gamma_o > 0.0,
+            sliding: m.k_s > 0.0 || m.gamma_t > 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn invalid_values_name_the_parameter() {
+        let m = Material {
+            k1: 2.0,
+            k2: 1.0,
+            ..Default::default()
+        };
+        assert!(m.validate().unwrap_err().to_string().contains("'k2'"));
+        let m = Material {
+            phi_f: 1.5,
+            ..Default::default()
+        };
+        assert!(m.validate().unwrap_err().to_string().contains("'phi_f'"));
+        let m = Material {
+            k_s: -1.0,
+            ..Default::default()
+        };
+        assert!(m.validate().unwrap_err().to_string().contains("'k_s'"));
+        let m = Material {
+            gamma_n: f64::NAN,
+            ..Default::default()
+        };
+        assert!(m.validate().unwrap_err().to_string().contains("'gamma_n'"));
+        assert!(Material::default().validate().is_ok());
+    }
+}

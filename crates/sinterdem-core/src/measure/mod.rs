@@ -1,0 +1,347 @@
+//! Computes: functions of the state that never change it (they take `&Simulation`).
+//! They read the forces of the last step; call `Simulation::prepare` after editing the state.
+use crate::contact::{elastic_energy, peek_force, sphere_sphere, sphere_wall, tensile_extremum};
+use crate::neighbor::pairs::shift_table;
+use crate::par;
+use crate::sim::Simulation;
+use crate::vec3::Vec3;
+
+pub type Tensor = [[f64; 3]; 3];
+
+fn add(a: Tensor, b: Tensor) -> Tensor {
+    let mut c = a;
+    for r in 0..3 {
+        for s in 0..3 {
+            c[r][s] += b[r][s];
+        }
+    }
+    c
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct T9(Tensor);
+impl std::ops::Add for T9 {
+    type Output = T9;
+    fn add(self, o: T9) -> T9 {
+        T9(add(self.0, o.0))
+    }
+}
+
+/// Volume of the sample: per axis the distance between the two walls normal to it, else the
+/// box length.
+pub fn volume(sim: &Simulation) -> f64 {
+    (0..3).map(|k| sim.extent(k)).product()
+}
+
+/// Translational and rotational kinetic energy, J.
+pub fn kinetic_energy(sim: &Simulation) -> (f64, f64) {
+    let p = &sim.particles;
+    let t = par::sum(p.len(), sim.threads() > 1, 0.0, |i| {
+        0.5 * p.mass[i] * p.vel[i].norm2()
+    });
+    let r = par::sum(p.len(), sim.threads() > 1, 0.0, |i| {
+        0.5 * p.inertia[i] * p.omega[i].norm2()
+    });
+    (t, r)
+}
+
+/// Elastic energy stored in all contacts (normal un-/reloading line and springs), J.
+pub fn elastic_energy_total(sim: &Simulation) -> f64 {
+    let p = &sim.particles;
+    let pl = &sim.pairs;
+    let shifts = shift_table(&sim.domain);
+    let n = p.len();
+    let mut e = par::sum(n, sim.threads() > 1, 0.0, |i| {
+        let mut s = 0.0;
+        for k in pl.row(i) {
+            let h = &pl.hist[k];
+            if !h.is_active() {
+                continue;
+            }
+            let en = pl.entry[k];
+            let j = en.j as usize;
+            let r = p.pos[i] - p.pos[j] + shifts[en.image as usize];
+            if let Some(g) = sphere_sphere(r, p.radius[i], p.radius[j]) {
+                let prm = &sim.pair_params[en.param as usize];
+                s += elastic_energy(prm, h, &peek_force(prm, g.delta, g.d_star, &h.normal));
+            }
+        }
+        s
+    });
+    for (w, wall) in sim.walls.iter().enumerate() {
+        let list = &sim.wall_lists[w];
+        for c in 0..list.particle.len() {
+            let i = list.particle[c] as usize;
+            let h = &list.hist[c];
+            if !h.is_active() {
+                continue;
+            }
+            if let Some(g) = sphere_wall(p.pos[i], p.radius[i], wall.point(), wall.normal) {
+                let prm = &sim.wall_params[wall.material_row][p.species[i] as usize];
+                e += elastic_energy(prm, h, &peek_force(prm, g.delta, g.d_star, &h.normal));
+            }
+        }
+    }
+    e
+}
+
+/// Potential energy in the gravity field, J (relative to the origin).
+pub fn gravity_energy(sim: &Simulation) -> f64 {
+    let p = &sim.particles;
+    let g = sim.gravity;
+    par::sum(p.len(), sim.threads() > 1, 0.0, |i| {
+        -p.mass[i] * g.dot(p.pos[i])
+    })
+}
+
+/// Work done on the particles by the walls since the start, J.
+pub fn wall_work(sim: &Simulation) -> f64 {
+    sim.walls.iter().map(|w| w.work).sum()
+}
+
+/// Stress tensor parts (contact, kinetic), Pa, positive in compression:
+/// sigma = (1/V) [sum_p m v' (x) v' + sum_c l_c (x) f_c], l = r_i - r_j for pairs and the
+/// centre-to-wall branch for wall contacts.
+pub fn stress(sim: &Simulation) -> (Tensor, Tensor) {
+    let p = &sim.particles;
+    let pl = &sim.pairs;
+    let shifts = shift_table(&sim.domain);
+    let n = p.len();
+    let par_ = sim.threads() > 1;
+    let v = volume(sim);
+    let mut contact = par::sum(n, par_, T9::default(), |i| {
+        let mut s = T9::default();
+        for k in pl.row(i) {
+            if !pl.hist[k].is_active() {
+                continue;
+            }
+            let en = pl.entry[k];
+            let l = p.pos[i] - p.pos[en.j as usize] + shifts[en.image as usize];
+            s = s + T9(l.outer(pl.force[k]));
+        }
+        s
+    })
+    .0;
+    for list in &sim.wall_lists {
+        for c in 0..list.particle.len() {
+            if list.hist[c].is_active() {
+                contact = add(contact, (-list.branch[c]).outer(list.force[c]));
+            }
+        }
+    }
+    let mtot = par::sum(n, par_, 0.0, |i| p.mass[i]);
+    let mom = par::sum(n, par_, Vec3::ZERO, |i| p.vel[i] * p.mass[i]);
+    let vmean = if mtot > 0.0 { mom / mtot } else { Vec3::ZERO };
+    let kinetic = par::sum(n, par_, T9::default(), |i| {
+        let dv = p.vel[i] - vmean;
+        T9(dv.outer(dv * p.mass[i]))
+    })
+    .0;
+    let scale = |t: Tensor| {
+        let mut o = t;
+        for row in o.iter_mut() {
+            for x in row.iter_mut() {
+                *x /= v;
+            }
+        }
+        o
+    };
+    (scale(contact), scale(kinetic))
+}
+
+/// Number of active contacts per particle (pairs and walls).
+pub fn contacts_per_particle(sim: &Simulation, include_walls: bool) -> Vec<u32> {
+    let p = &sim.particles;
+    let pl = &sim.pairs;
+    let mut c = vec![0u32; p.len()];
+    for i in 0..p.len() {
+        for k in pl.row(i) {
+            if pl.hist[k].is_active() {
+                c[i] += 1;
+                c[pl.entry[k].j as usize] += 1;
+            }
+        }
+    }
+    if include_walls {
+        for list in &sim.wall_lists {
+            for (q, &i) in list.particle.iter().enumerate() {
+                if list.hist[q].is_active() {
+                    c[i as usize] += 1;
+                }
+            }
+        }
+    }
+    c
+}
+
+/// Coordination numbers: C = 2 N_c / N over particle-particle contacts, and C* without
+/// rattlers (particles with fewer than `min_contacts` contacts, removed iteratively; wall
+/// contacts count towards keeping a particle). Returns (C, C*, number of rattlers).
+pub fn coordination(sim: &Simulation, min_contacts: u32) -> (f64, f64, usize) {
+    let p = &sim.particles;
+    let n = p.len();
+    if n == 0 {
+        return (0.0, 0.0, 0);
+    }
+    let pl = &sim.pairs;
+    let mut pairs: Vec<(u32, u32)> = Vec::new();
+    for i in 0..n {
+        for k in pl.row(i) {
+            if pl.hist[k].is_active() {
+                pairs.push((i as u32, pl.entry[k].j));
+            }
+        }
+    }
+    let c_all = 2.0 * pairs.len() as f64 / n as f64;
+    let mut count = contacts_per_particle(sim, true);
+    let mut alive = vec![true; n];
+    loop {
+        let mut changed = false;
+        for i in 0..n {
+            if alive[i] && count[i] < min_contacts {
+                alive[i] = false;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+        // recount among the remaining particles
+        for (i, c) in count.iter_mut().enumerate() {
+            *c = 0;
+            let _ = i;
+        }
+        for &(a, b) in &pairs {
+            if alive[a as usize] && alive[b as usize] {
+                count[a as usize] += 1;
+                count[b as usize] += 1;
+            }
+        }
+        for list in &sim.wall_lists {
+            for (q, &i) in list.particle.iter().enumerate() {
+                if list.hist[q].is_active() && alive[i as usize] {
+                    count[i as usize] += 1;
+                }
+            }
+        }
+    }
+    let n_alive = alive.iter().filter(|&&a| a).count();
+    let nc_alive = pairs
+        .iter()
+        .filter(|&&(a, b)| alive[a as usize] && alive[b as usize])
+        .count();
+    let c_star = if n_alive > 0 {
+        2.0 * nc_alive as f64 / n_alive as f64
+    } else {
+        0.0
+    };
+    (c_all, c_star, n - n_alive)
+}
+
+/// Solid volume fraction: sum of sphere volumes over the sample volume.
+pub fn volume_fraction(sim: &Simulation) -> f64 {
+    let p = &sim.particles;
+    let vs: f64 = p
+        .radius
+        .iter()
+        .map(|a| 4.0 / 3.0 * std::f64::consts::PI * a * a * a)
+        .sum();
+    vs / volume(sim)
+}
+
+/// One row per active contact, for output and analysis.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ContactRow {
+    /// Particle indices (j = u32::MAX - w for wall w).
+    pub i: u32,
+    pub j: u32,
+    pub is_wall: bool,
+    pub overlap: f64,
+    pub f_n: f64,
+    pub f_t: f64,
+    pub delta_max: f64,
+    pub delta_0: f64,
+    pub kc: f64,
+    pub healed: bool,
+    /// Force on i, N, and the branch r_i - r_j (wall: towards the contact point, reversed).
+    pub force: Vec3,
+    pub normal: Vec3,
+    /// Largest attraction of the current unloading line (negative), N, and f_hys, N.
+    pub f_min: f64,
+    pub f_hys: f64,
+}
+
+pub fn contacts(sim: &Simulation) -> Vec<ContactRow> {
+    let p = &sim.particles;
+    let pl = &sim.pairs;
+    let shifts = shift_table(&sim.domain);
+    let mut out = Vec::new();
+    for i in 0..p.len() {
+        for k in pl.row(i) {
+            let h = &pl.hist[k];
+            if !h.is_active() {
+                continue;
+            }
+            let en = pl.entry[k];
+            let j = en.j as usize;
+            let r = p.pos[i] - p.pos[j] + shifts[en.image as usize];
+            let Some(g) = sphere_sphere(r, p.radius[i], p.radius[j]) else {
+                continue;
+            };
+            let prm = &sim.pair_params[en.param as usize];
+            let nf = peek_force(prm, g.delta, g.d_star, &h.normal);
+            let f = pl.force[k];
+            let fnn = f.dot(g.n);
+            out.push(ContactRow {
+                i: i as u32,
+                j: j as u32,
+                is_wall: false,
+                overlap: g.delta,
+                f_n: fnn,
+                f_t: (f - g.n * fnn).norm(),
+                delta_max: h.normal.delta_max,
+                delta_0: nf.delta_0,
+                kc: h.normal.kc,
+                healed: h.normal.kc != prm.kc,
+                force: f,
+                normal: g.n,
+                f_min: tensile_extremum(prm, g.d_star, &h.normal).1,
+                f_hys: nf.f_hys,
+            });
+        }
+    }
+    for (w, wall) in sim.walls.iter().enumerate() {
+        let list = &sim.wall_lists[w];
+        for c in 0..list.particle.len() {
+            let h = &list.hist[c];
+            if !h.is_active() {
+                continue;
+            }
+            let i = list.particle[c] as usize;
+            let Some(g) = sphere_wall(p.pos[i], p.radius[i], wall.point(), wall.normal) else {
+                continue;
+            };
+            let prm = &sim.wall_params[wall.material_row][p.species[i] as usize];
+            let nf = peek_force(prm, g.delta, g.d_star, &h.normal);
+            let f = list.force[c];
+            let fnn = f.dot(g.n);
+            out.push(ContactRow {
+                i: i as u32,
+                j: u32::MAX - w as u32,
+                is_wall: true,
+                overlap: g.delta,
+                f_n: fnn,
+                f_t: (f - g.n * fnn).norm(),
+                delta_max: h.normal.delta_max,
+                delta_0: nf.delta_0,
+                kc: h.normal.kc,
+                healed: h.normal.kc != prm.kc,
+                force: f,
+                normal: g.n,
+                f_min: tensile_extremum(prm, g.d_star, &h.normal).1,
+                f_hys: nf.f_hys,
+            });
+        }
+    }
+    out
+}

@@ -1,0 +1,196 @@
+//! Initial packings and size distributions (seeded, reproducible).
+use crate::error::{param, Error, Result};
+use crate::rng::Rng;
+use crate::vec3::Vec3;
+
+/// A radius distribution, by number.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SizeDistribution {
+    Monodisperse {
+        radius: f64,
+    },
+    /// Gaussian around `mean` with standard deviation `std`, redrawn outside mean +- cut std.
+    Gaussian {
+        mean: f64,
+        std: f64,
+        cut: f64,
+    },
+    Uniform {
+        min: f64,
+        max: f64,
+    },
+}
+
+impl SizeDistribution {
+    pub fn validate(&self) -> Result<()> {
+        match *self {
+            SizeDistribution::Monodisperse { radius } => pos("radius", radius),
+            SizeDistribution::Gaussian { mean, std, cut } => {
+                pos("mean", mean)?;
+                if !(std.is_finite() && std >= 0.0) {
+                    return Err(param("std", std, ">= 0 (m)"));
+                }
+                if !(cut.is_finite() && cut > 0.0) {
+                    return Err(param("cut", cut, "> 0 (standard deviations)"));
+                }
+                if mean - cut * std <= 0.0 {
+                    return Err(param(
+                        "cut",
+                        cut,
+                        &format!("mean - cut*std > 0, i.e. cut < {}", mean / std),
+                    ));
+                }
+                Ok(())
+            }
+            SizeDistribution::Uniform { min, max } => {
+                pos("min", min)?;
+                if !(max.is_finite() && max >= min) {
+                    return Err(param("max", max, &format!(">= min = {min}")));
+                }
+                Ok(())
+            }
+        }
+    }
+
+    pub fn sample(&self, rng: &mut Rng, n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|_| match *self {
+                SizeDistribution::Monodisperse { radius } => radius,
+                SizeDistribution::Gaussian { mean, std, cut } => loop {
+                    let z = rng.normal();
+                    if z.abs() <= cut {
+                        break mean + std * z;
+                    }
+                },
+                SizeDistribution::Uniform { min, max } => min + (max - min) * rng.uniform(),
+            })
+            .collect()
+    }
+}
+
+fn pos(name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(param(name, v, "a finite number > 0 (m)"))
+    }
+}
+
+/// Non-overlapping random placement in [lo, hi] (random sequential addition, largest first),
+/// keeping `margin` from the faces of bounded axes. Fails with a clear error when the box is
+/// too full for loose placement.
+pub fn random_loose(
+    lo: Vec3,
+    hi: Vec3,
+    periodic: [bool; 3],
+    radii: &[f64],
+    rng: &mut Rng,
+    max_tries: usize,
+) -> Result<Vec<Vec3>> {
+    let n = radii.len();
+    let a_max = radii.iter().cloned().fold(0.0, f64::max);
+    let l = hi - lo;
+    let cell = 2.0 * a_max;
+    let dims: Vec<usize> = (0..3)
+        .map(|k| ((l.get(k) / cell).floor() as usize).max(1))
+        .collect();
+    let csize: Vec<f64> = (0..3).map(|k| l.get(k) / dims[k] as f64).collect();
+    let mut cells: Vec<Vec<usize>> = vec![Vec::new(); dims[0] * dims[1] * dims[2]];
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| radii[b].partial_cmp(&radii[a]).unwrap());
+    let mut out = vec![Vec3::ZERO; n];
+    let coord = |x: Vec3, k: usize| {
+        (((x.get(k) - lo.get(k)) / csize[k]).floor() as isize).clamp(0, dims[k] as isize - 1)
+    };
+    let vol_s: f64 = radii
+        .iter()
+        .map(|a| 4.0 / 3.0 * std::f64::consts::PI * a * a * a)
+        .sum();
+    for (placed, &i) in order.iter().enumerate() {
+        let a = radii[i];
+        let mut ok = false;
+        for _ in 0..max_tries {
+            let mut x = Vec3::ZERO;
+            for k in 0..3 {
+                let m = if periodic[k] { 0.0 } else { a };
+                if l.get(k) <= 2.0 * m {
+                    return Err(param(
+                        "box length",
+                        l.get(k),
+                        &format!("> the particle diameter {}", 2.0 * a),
+                    ));
+                }
+                x.set(k, lo.get(k) + m + (l.get(k) - 2.0 * m) * rng.uniform());
+            }
+            let c = [coord(x, 0), coord(x, 1), coord(x, 2)];
+            let mut clash = false;
+            'search: for dz in -1..=1isize {
+                for dy in -1..=1isize {
+                    for dx in -1..=1isize {
+                        let mut cc = [c[0] + dx, c[1] + dy, c[2] + dz];
+                        let mut skip = false;
+                        for k in 0..3 {
+                            let d = dims[k] as isize;
+                            if cc[k] < 0 || cc[k] >= d {
+                                if periodic[k] {
+                                    cc[k] = cc[k].rem_euclid(d);
+                                } else {
+                                    skip = true;
+                                }
+                            }
+                        }
+                        if skip {
+                            continue;
+                        }
+                        let ci =
+                            (cc[2] as usize * dims[1] + cc[1] as usize) * dims[0] + cc[0] as usize;
+                        for &q in &cells[ci] {
+                            let mut d = x - out[q];
+                            for k in 0..3 {
+                                if periodic[k] {
+                                    let lk = l.get(k);
+                                    d.set(k, d.get(k) - lk * (d.get(k) / lk).round());
+                                }
+                            }
+                            let s = a + radii[q];
+                            if d.norm2() < s * s {
+                                clash = true;
+                                break 'search;
+                            }
+                        }
+                    }
+                }
+            }
+            if !clash {
+                out[i] = x;
+                let ci = (c[2] as usize * dims[1] + c[1] as usize) * dims[0] + c[0] as usize;
+                cells[ci].push(i);
+                ok = true;
+                break;
+            }
+        }
+        if !ok {
+            return Err(Error::State(format!(
+                "random loose packing: could not place particle {placed} of {n} after {max_tries} tries; \
+                 the requested solid fraction {:.3} is too high for random placement (use a lower \
+                 fraction or a lattice)",
+                vol_s / (l.x * l.y * l.z)
+            )));
+        }
+    }
+    Ok(out)
+}
+
+/// Simple-cubic lattice of nx x ny x nz sites with spacing `spacing`, starting half a spacing
+/// from `lo`.
+pub fn cubic_lattice(lo: Vec3, n: [usize; 3], spacing: f64) -> Vec<Vec3> {
+    let mut out = Vec::with_capacity(n[0] * n[1] * n[2]);
+    for z in 0..n[2] {
+        for y in 0..n[1] {
+            for x in 0..n[0] {
+                out.push(lo + Vec3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * spacing);
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,898 @@
+//! The simulation: state, materials, boundaries, the neighbour list and one integrator
+//! (velocity Verlet for translation and rotation). `step` touches only what it is handed here;
+//! there is no global state.
+use crate::boundary::{Domain, Wall, WallMotion};
+use crate::contact::{luding, sphere_sphere, sphere_wall, ContactHistory, RelativeMotion};
+use crate::error::{param, Error, Result};
+use crate::material::{ContactParams, Material};
+use crate::neighbor::pairs::{shift_table, RebuildInput};
+use crate::neighbor::{CellGrid, PairList, WallList};
+use crate::par::{self, SyncPtr};
+use crate::rng::Rng;
+use crate::state::Particles;
+use crate::vec3::Vec3;
+
+/// Rows per parallel work item in the force loop (fixed, so the split never depends on threads).
+const ROW_BLOCK: usize = 256;
+
+#[derive(Debug)]
+pub struct Simulation {
+    pub domain: Domain,
+    pub particles: Particles,
+    /// Per-species material (density and background damping are read from here).
+    pub species: Vec<Material>,
+    /// Contact material of each species pair, row-major S x S, symmetric.
+    pub pair_material: Vec<Material>,
+    pub(crate) pair_params: Vec<ContactParams>,
+    pub walls: Vec<Wall>,
+    /// Per wall, the contact material against each species.
+    pub wall_material: Vec<Vec<Material>>,
+    pub(crate) wall_params: Vec<Vec<ContactParams>>,
+    pub wall_lists: Vec<WallList>,
+    pub pairs: PairList,
+    pub(crate) grid: CellGrid,
+    pub dt: f64,
+    pub time: f64,
+    pub step: u64,
+    /// Verlet skin, m: the list holds pairs within a_i + a_j + skin.
+    pub skin: f64,
+    pub gravity: Vec3,
+    /// Radius growth rate g_r of da/dt = g_r a, 1/s (swelling test); 0 = off.
+    pub growth_rate: f64,
+    pub allow_large_dt: bool,
+    pub rng: Rng,
+    pub rebuilds: u64,
+    pub(crate) next_id: u64,
+    // rebuild bookkeeping: positions, radii and wall offsets when the list was built
+    pub(crate) pos_ref: Vec<Vec3>,
+    pub(crate) radius_ref: Vec<f64>,
+    pub(crate) wall_ref: Vec<f64>,
+    pub(crate) list_valid: bool,
+    pub(crate) forces_valid: bool,
+    /// Energy put in by walls and gravity, for the ledger, J.
+    pub gravity_work: f64,
+    threads: usize,
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl Simulation {
+    /// A simulation box [lo, hi] with the given periodic axes and time step dt (s).
+    pub fn new(lo: Vec3, hi: Vec3, periodic: [bool; 3], dt: f64, seed: u64) -> Result<Self> {
+        for k in 0..3 {
+            let l = hi.get(k) - lo.get(k);
+            if !(l.is_finite() && l > 0.0) {
+                return Err(param(
+                    &format!("box length along axis {k}"),
+                    l,
+                    "a finite number > 0",
+                ));
+            }
+        }
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(param("dt", dt, "a finite number > 0"));
+        }
+        Ok(Simulation {
+            domain: Domain { lo, hi, periodic },
+            particles: Particles::default(),
+            species: Vec::new(),
+            pair_material: Vec::new(),
+            pair_params: Vec::new(),
+            walls: Vec::new(),
+            wall_material: Vec::new(),
+            wall_params: Vec::new(),
+            wall_lists: Vec::new(),
+            pairs: PairList::default(),
+            grid: CellGrid::default(),
+            dt,
+            time: 0.0,
+            step: 0,
+            skin: 0.0,
+            gravity: Vec3::ZERO,
+            growth_rate: 0.0,
+            allow_large_dt: false,
+            rng: Rng::new(seed),
+            rebuilds: 0,
+            next_id: 0,
+            pos_ref: Vec::new(),
+            radius_ref: Vec::new(),
+            wall_ref: Vec::new(),
+            list_valid: false,
+            forces_valid: false,
+            gravity_work: 0.0,
+            threads: 1,
+            pool: None,
+        })
+    }
+
+    // ------------------------------------------------------------------ set-up
+
+    /// Adds a species; its material is also its contact material with itself and, until set
+    /// otherwise, with the species added before it. Returns the species index.
+    pub fn add_species(&mut self, m: Material) -> Result<usize> {
+        m.validate()?;
+        let s_old = self.species.len();
+        let s = s_old + 1;
+        let mut pm = Vec::with_capacity(s * s);
+        for a in 0..s {
+            for b in 0..s {
+                pm.push(if a < s_old && b < s_old {
+                    self.pair_material[a * s_old + b]
+                } else {
+                    m
+                });
+            }
+        }
+        self.species.push(m);
+        self.pair_material = pm;
+        for w in &mut self.wall_material {
+            let first = w[0];
+            w.push(first);
+        }
+        self.refresh_params();
+        Ok(s_old)
+    }
+
+    /// Sets the contact material of the species pair (a, b) (and (b, a)).
+    pub fn set_pair_material(&mut self, a: usize, b: usize, m: Material) -> Result<()> {
+        m.validate()?;
+        let s = self.species.len();
+        if a >= s || b >= s {
+            return Err(Error::State(format!(
+                "species pair ({a}, {b}) out of range: {s} species"
+            )));
+        }
+        self.pair_material[a * s + b] = m;
+        self.pair_material[b * s + a] = m;
+        self.refresh_params();
+        Ok(())
+    }
+
+    /// Recomputes the derived pair constants (after materials were replaced from outside).
+    pub fn refresh_params_pub(&mut self) {
+        let (lv, fv) = (self.list_valid, self.forces_valid);
+        self.refresh_params();
+        self.list_valid = lv;
+        self.forces_valid = fv;
+    }
+
+    fn refresh_params(&mut self) {
+        self.pair_params = self.pair_material.iter().map(ContactParams::from).collect();
+        self.wall_params = self
+            .wall_material
+            .iter()
+            .map(|row| row.iter().map(ContactParams::from).collect())
+            .collect();
+        self.forces_valid = false;
+    }
+
+    /// Adds a planar wall (normal into the domain) with one contact material for every species.
+    pub fn add_wall(
+        &mut self,
+        normal: Vec3,
+        point: Vec3,
+        motion: WallMotion,
+        m: Material,
+    ) -> Result<usize> {
+        m.validate()?;
+        let nn = normal.norm();
+        if !(nn.is_finite() && nn > 0.0) || !point.is_finite() {
+            return Err(Error::Parameter {
+                name: "wall normal/point".into(),
+                value: format!("{normal:?} / {point:?}"),
+                allowed: "a finite non-zero normal and a finite point".into(),
+            });
+        }
+        validate_motion(&motion)?;
+        if self.species.is_empty() {
+            return Err(Error::State("add a species before adding walls".into()));
+        }
+        self.walls.push(Wall {
+            normal: normal / nn,
+            origin: point,
+            offset: 0.0,
+            speed: 0.0,
+            motion,
+            motion_t0: self.time,
+            motion_u0: 0.0,
+            material_row: self.wall_material.len(),
+            force: Vec3::ZERO,
+            work: 0.0,
+            area: None,
+        });
+        self.wall_material.push(vec![m; self.species.len()]);
+        self.wall_lists.push(WallList::default());
+        self.refresh_params();
+        self.list_valid = false;
+        Ok(self.walls.len() - 1)
+    }
+
+    pub fn set_wall_material(&mut self, wall: usize, species: usize, m: Material) -> Result<()> {
+        m.validate()?;
+        let row = self.wall_checked(wall)?.material_row;
+        if species >= self.species.len() {
+            return Err(Error::State(format!("species {species} out of range")));
+        }
+        self.wall_material[row][species] = m;
+        self.refresh_params();
+        Ok(())
+    }
+
+    /// Changes a wall's motion from now on (a prescribed displacement starts at the current time
+    /// and position).
+    pub fn set_wall_motion(&mut self, wall: usize, motion: WallMotion) -> Result<()> {
+        validate_motion(&motion)?;
+        self.wall_checked(wall)?;
+        let (t, w) = (self.time, &mut self.walls[wall]);
+        w.motion = motion;
+        w.motion_t0 = t;
+        w.motion_u0 = w.offset;
+        if matches!(motion, WallMotion::Fixed) {
+            w.speed = 0.0;
+        }
+        Ok(())
+    }
+
+    fn wall_checked(&self, wall: usize) -> Result<&Wall> {
+        self.walls.get(wall).ok_or_else(|| {
+            Error::State(format!(
+                "wall {wall} out of range: {} walls",
+                self.walls.len()
+            ))
+        })
+    }
+
+    /// Adds particles; returns their ids. Velocities and spins default to zero.
+    pub fn add_particles(
+        &mut self,
+        pos: &[Vec3],
+        radius: &[f64],
+        species: &[u32],
+        vel: Option<&[Vec3]>,
+    ) -> Result<Vec<u64>> {
+        let n = pos.len();
+        if radius.len() != n || species.len() != n || vel.is_some_and(|v| v.len() != n) {
+            return Err(Error::State(format!(
+                "add_particles: {n} positions but {} radii, {} species{}",
+                radius.len(),
+                species.len(),
+                vel.map_or(String::new(), |v| format!(", {} velocities", v.len()))
+            )));
+        }
+        for i in 0..n {
+            let a = radius[i];
+            if !(a.is_finite() && a > 0.0) {
+                return Err(param(&format!("radius[{i}]"), a, "a finite number > 0 (m)"));
+            }
+            if !pos[i].is_finite() {
+                return Err(Error::Parameter {
+                    name: format!("position[{i}]"),
+                    value: format!("{:?}", pos[i].to_array()),
+                    allowed: "finite coordinates (m)".into(),
+                });
+            }
+            for k in 0..3 {
+                let x = pos[i].get(k);
+                if !self.domain.periodic[k]
+                    && (x < self.domain.lo.get(k) || x > self.domain.hi.get(k))
+                {
+                    return Err(Error::Parameter {
+                        name: format!("position[{i}]"),
+                        value: format!("{:?}", pos[i].to_array()),
+                        allowed: format!(
+                            "inside the box along bounded axis {k}: [{}, {}]",
+                            self.domain.lo.get(k),
+                            self.domain.hi.get(k)
+                        ),
+                    });
+                }
+            }
+            if species[i] as usize >= self.species.len() {
+                return Err(Error::Parameter {
+                    name: format!("species[{i}]"),
+                    value: species[i].to_string(),
+                    allowed: format!("0..{} (the species added so far)", self.species.len()),
+                });
+            }
+            if let Some(v) = vel {
+                if !v[i].is_finite() {
+                    return Err(Error::Parameter {
+                        name: format!("velocity[{i}]"),
+                        value: format!("{:?}", v[i].to_array()),
+                        allowed: "finite (m/s)".into(),
+                    });
+                }
+            }
+        }
+        let p = &mut self.particles;
+        let mut ids = Vec::with_capacity(n);
+        for i in 0..n {
+            let rho = self.species[species[i] as usize].density;
+            let (m, inertia) = Particles::sphere_mass(radius[i], rho);
+            p.id.push(self.next_id);
+            ids.push(self.next_id);
+            self.next_id += 1;
+            p.species.push(species[i]);
+            p.pos.push(self.domain.wrap(pos[i]));
+            p.vel.push(vel.map_or(Vec3::ZERO, |v| v[i]));
+            p.omega.push(Vec3::ZERO);
+            p.force.push(Vec3::ZERO);
+            p.torque.push(Vec3::ZERO);
+            p.radius.push(radius[i]);
+            p.mass.push(m);
+            p.inertia.push(inertia);
+        }
+        self.list_valid = false;
+        self.forces_valid = false;
+        Ok(ids)
+    }
+
+    /// Sets all radii (m); masses and inertia follow the species density.
+    pub fn set_radii(&mut self, radius: &[f64]) -> Result<()> {
+        let p = &mut self.particles;
+        if radius.len() != p.len() {
+            return Err(Error::State(format!(
+                "set_radii: {} radii for {} particles",
+                radius.len(),
+                p.len()
+            )));
+        }
+        for (i, &a) in radius.iter().enumerate() {
+            if !(a.is_finite() && a > 0.0) {
+                return Err(param(&format!("radius[{i}]"), a, "a finite number > 0 (m)"));
+            }
+        }
+        for (i, &a) in radius.iter().enumerate() {
+            let (m, inertia) =
+                Particles::sphere_mass(a, self.species[p.species[i] as usize].density);
+            p.radius[i] = a;
+            p.mass[i] = m;
+            p.inertia[i] = inertia;
+        }
+        self.list_valid = false;
+        self.forces_valid = false;
+        Ok(())
+    }
+
+    pub fn set_threads(&mut self, threads: usize) -> Result<()> {
+        if threads == 0 {
+            return Err(param("threads", 0.0, "an integer >= 1"));
+        }
+        self.threads = threads;
+        self.pool = if threads > 1 {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .map_err(|e| Error::State(format!("could not start {threads} threads: {e}")))?,
+            )
+        } else {
+            None
+        };
+        Ok(())
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Marks the list and forces as stale (after the state was edited from outside).
+    pub fn invalidate(&mut self) {
+        self.list_valid = false;
+        self.forces_valid = false;
+    }
+
+    // ------------------------------------------------------------------ time step
+
+    /// The shortest contact duration of any pair that can form, s (spec "Time step").
+    pub fn contact_duration(&self) -> f64 {
+        let s = self.species.len();
+        let mut m_min = vec![f64::INFINITY; s];
+        for (i, &m) in self.particles.mass.iter().enumerate() {
+            let sp = self.particles.species[i] as usize;
+            m_min[sp] = m_min[sp].min(m);
+        }
+        let t_c = |k2: f64, gamma: f64, m_red: f64| {
+            let w2 = k2 / m_red - (gamma / (2.0 * m_red)).powi(2);
+            // an overdamped pair is bounded by its undamped oscillation
+            std::f64::consts::PI
+                / if w2 > 0.0 {
+                    w2.sqrt()
+                } else {
+                    (k2 / m_red).sqrt()
+                }
+        };
+        let mut best = f64::INFINITY;
+        for a in 0..s {
+            for b in 0..s {
+                let (ma, mb) = (m_min[a], m_min[b]);
+                if !ma.is_finite() || !mb.is_finite() {
+                    continue;
+                }
+                let mat = &self.pair_material[a * s + b];
+                best = best.min(t_c(mat.k2, mat.gamma_n, ma * mb / (ma + mb)));
+            }
+            for row in &self.wall_material {
+                if m_min[a].is_finite() {
+                    best = best.min(t_c(row[a].k2, row[a].gamma_n, m_min[a]));
+                }
+            }
+        }
+        best
+    }
+
+    /// Refuses dt > t_c/10 unless `allow_large_dt`.
+    pub fn check_time_step(&self) -> Result<()> {
+        let t_c = self.contact_duration();
+        if t_c.is_finite() && self.dt > t_c / 10.0 && !self.allow_large_dt {
+            return Err(Error::TimeStep {
+                dt: self.dt,
+                t_c,
+                limit: format!("t_c/10 = {:e} s", t_c / 10.0),
+            });
+        }
+        Ok(())
+    }
+
+    /// Runs `steps` time steps.
+    pub fn run(&mut self, steps: u64) -> Result<()> {
+        self.run_while(steps, |_| true)
+    }
+
+    /// Runs at most `steps` steps, stopping early (after a step) when `keep_going` is false.
+    pub fn run_while(
+        &mut self,
+        steps: u64,
+        mut keep_going: impl FnMut(&Simulation) -> bool + Send,
+    ) -> Result<()> {
+        self.check_time_step()?;
+        if self.particles.is_empty() {
+            self.time += self.dt * steps as f64;
+            self.step += steps;
+            return Ok(());
+        }
+        let pool = self.pool.take();
+        let res = match &pool {
+            Some(p) => p.install(|| self.run_inner(steps, &mut keep_going)),
+            None => self.run_inner(steps, &mut keep_going),
+        };
+        self.pool = pool;
+        res
+    }
+
+    fn run_inner(
+        &mut self,
+        steps: u64,
+        keep_going: &mut (impl FnMut(&Simulation) -> bool + Send),
+    ) -> Result<()> {
+        for _ in 0..steps {
+            self.step_once()?;
+            if !keep_going(self) {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    fn parallel(&self) -> bool {
+        self.threads > 1
+    }
+
+    /// Brings list and forces up to date without advancing time (before a first step, after
+    /// edits, for measurements).
+    pub fn prepare(&mut self) -> Result<()> {
+        if !self.list_valid {
+            self.rebuild()?;
+        }
+        if !self.forces_valid {
+            self.compute_forces();
+            self.forces_valid = true;
+        }
+        Ok(())
+    }
+
+    /// One velocity-Verlet step: half kick, drift, boundaries, (rebuild), forces, half kick.
+    pub fn step_once(&mut self) -> Result<()> {
+        self.prepare()?;
+        let dt = self.dt;
+        let parallel = self.parallel();
+        let n = self.particles.len();
+        self.kick(0.5 * dt);
+        // drift, and the largest displacement since the list was built
+        let dmax2 = {
+            let p = &mut self.particles;
+            let (pos, vel) = (SyncPtr(p.pos.as_mut_ptr()), p.vel.as_ptr() as usize);
+            let pos_ref = &self.pos_ref;
+            par::for_each_index(n, parallel, 4096, |i| unsafe {
+                // SAFETY: one index per call
+                let x = &mut *pos.get().add(i);
+                *x += *(vel as *const Vec3).add(i) * dt;
+            });
+            let pos = &p.pos;
+            par::max(n, parallel, |i| {
+                let d2 = (pos[i] - pos_ref[i]).norm2();
+                if d2.is_nan() {
+                    f64::INFINITY
+                } else {
+                    d2
+                }
+            })
+        };
+        if !dmax2.is_finite() {
+            let i = (0..n).find(|&i| {
+                !self.particles.pos[i].is_finite() || !self.particles.vel[i].is_finite()
+            });
+            return Err(Error::Unstable {
+                step: self.step + 1,
+                particle: i.map(|i| self.particles.id[i]),
+                what: "position or velocity became NaN or infinite (is dt too large, or an input \
+                       NaN?)"
+                    .into(),
+            });
+        }
+        self.time += dt;
+        self.move_walls();
+        if self.growth_rate != 0.0 {
+            self.grow(dt);
+        }
+        let dr_max = if self.growth_rate != 0.0 {
+            par::max(n, parallel, |i| {
+                self.particles.radius[i] - self.radius_ref[i]
+            })
+        } else {
+            0.0
+        };
+        let dw_max = self
+            .walls
+            .iter()
+            .zip(&self.wall_ref)
+            .map(|(w, r)| (w.offset - r).abs())
+            .fold(0.0, f64::max);
+        if 2.0 * (dmax2.sqrt() + dr_max) + dw_max >= self.skin {
+            self.rebuild()?;
+        }
+        self.compute_forces();
+        self.kick(0.5 * dt);
+        self.step += 1;
+        Ok(())
+    }
+
+    fn kick(&mut self, h: f64) {
+        let parallel = self.parallel();
+        let p = &mut self.particles;
+        let n = p.len();
+        let (vel, omega) = (SyncPtr(p.vel.as_mut_ptr()), SyncPtr(p.omega.as_mut_ptr()));
+        let (f, t, m, inertia) = (&p.force, &p.torque, &p.mass, &p.inertia);
+        par::for_each_index(n, parallel, 4096, |i| unsafe {
+            // SAFETY: one index per call
+            *vel.get().add(i) += f[i] * (h / m[i]);
+            *omega.get().add(i) += t[i] * (h / inertia[i]);
+        });
+        if self.gravity != Vec3::ZERO {
+            // work of gravity over the half step, for the energy ledger
+            let g = self.gravity;
+            self.gravity_work += h * par::sum(n, parallel, 0.0, |i| p.mass[i] * g.dot(p.vel[i]));
+        }
+    }
+
+    fn grow(&mut self, dt: f64) {
+        let factor = (self.growth_rate * dt).exp();
+        let p = &mut self.particles;
+        for i in 0..p.len() {
+            let a = p.radius[i] * factor;
+            let (m, inertia) =
+                Particles::sphere_mass(a, self.species[p.species[i] as usize].density);
+            p.radius[i] = a;
+            p.mass[i] = m;
+            p.inertia[i] = inertia;
+        }
+    }
+
+    /// Wall areas for servo control: a given area, or the box spanned by the other walls (or the
+    /// periodic lengths) for an axis-aligned wall.
+    pub fn wall_area(&self, w: usize) -> f64 {
+        let wall = &self.walls[w];
+        if let Some(a) = wall.area {
+            return a;
+        }
+        let Some(axis) = wall.axis() else {
+            return f64::NAN;
+        };
+        let mut area = 1.0;
+        for k in (0..3).filter(|&k| k != axis) {
+            area *= self.extent(k);
+        }
+        area
+    }
+
+    /// Extent of the sample along an axis: between the two walls normal to it, else the box.
+    pub fn extent(&self, axis: usize) -> f64 {
+        let mut lo = f64::NEG_INFINITY;
+        let mut hi = f64::INFINITY;
+        for w in &self.walls {
+            if w.axis() == Some(axis) {
+                let x = w.point().get(axis);
+                if w.normal.get(axis) > 0.0 {
+                    lo = lo.max(x);
+                } else {
+                    hi = hi.min(x);
+                }
+            }
+        }
+        if lo.is_finite() && hi.is_finite() {
+            hi - lo
+        } else {
+            self.domain.length(axis)
+        }
+    }
+
+    fn move_walls(&mut self) {
+        let dt = self.dt;
+        for w in 0..self.walls.len() {
+            let area = self.wall_area(w);
+            let t = self.time;
+            let wall = &mut self.walls[w];
+            let old = wall.offset;
+            match wall.motion {
+                WallMotion::Fixed => wall.speed = 0.0,
+                WallMotion::Prescribed(d) => {
+                    let (u, v) = d.at(t - wall.motion_t0);
+                    wall.offset = wall.motion_u0 + u;
+                    wall.speed = v;
+                }
+                WallMotion::Servo(s) => {
+                    let sigma = wall.normal_stress(area);
+                    let target = s.target_at(t - wall.motion_t0);
+                    let v = (s.gain * (target - sigma)).clamp(-s.max_speed, s.max_speed);
+                    wall.speed = v;
+                    wall.offset += v * dt;
+                }
+            }
+            // work done on the particles: their force from the wall times the wall's motion
+            wall.work += -wall.force.dot(wall.normal) * (wall.offset - old);
+        }
+    }
+
+    // ------------------------------------------------------------------ neighbour list
+
+    fn rebuild(&mut self) -> Result<()> {
+        let n = self.particles.len();
+        // particles must stay inside the box along bounded axes; periodic ones wrap
+        for i in 0..n {
+            let x = self.particles.pos[i];
+            for k in 0..3 {
+                if !self.domain.periodic[k]
+                    && !(x.get(k) >= self.domain.lo.get(k) && x.get(k) <= self.domain.hi.get(k))
+                {
+                    return Err(Error::Unstable {
+                        step: self.step,
+                        particle: Some(self.particles.id[i]),
+                        what: format!(
+                            "left the domain along axis {k}: x = {:?}, box [{:?}, {:?}]",
+                            x.to_array(),
+                            self.domain.lo.to_array(),
+                            self.domain.hi.to_array()
+                        ),
+                    });
+                }
+            }
+            self.particles.pos[i] = self.domain.wrap(x);
+        }
+        let a_max = self.particles.radius.iter().cloned().fold(0.0, f64::max);
+        if self.skin <= 0.0 {
+            // default skin: 10 % of the largest diameter
+            self.skin = 0.2 * a_max;
+        }
+        let cutoff = 2.0 * a_max + self.skin;
+        for k in 0..3 {
+            if self.domain.periodic[k] && self.domain.length(k) < 2.0 * cutoff {
+                return Err(Error::Parameter {
+                    name: format!("box length along periodic axis {k}"),
+                    value: format!("{}", self.domain.length(k)),
+                    allowed: format!(">= 2 (2 a_max + skin) = {} m", 2.0 * cutoff),
+                });
+            }
+        }
+        self.grid.build(&self.domain, &self.particles.pos, cutoff);
+        // reorder by cell for memory locality; `perm` maps new -> old index
+        let perm: Vec<u32> = self.grid.order.clone();
+        let had_list = self.pairs.row_start.len() == n + 1;
+        self.particles.permute(&perm);
+        self.grid.build(&self.domain, &self.particles.pos, cutoff);
+        {
+            let p = &self.particles;
+            let inp = RebuildInput {
+                grid: &self.grid,
+                domain: &self.domain,
+                pos: &p.pos,
+                radius: &p.radius,
+                id: &p.id,
+                species: &p.species,
+                n_species: self.species.len(),
+                skin: self.skin,
+                perm: if had_list { Some(&perm) } else { None },
+                parallel: self.parallel(),
+            };
+            self.pairs.rebuild(&inp);
+            for (w, list) in self.walls.iter().zip(self.wall_lists.iter_mut()) {
+                list.rebuild(
+                    &p.pos,
+                    &p.radius,
+                    w.point(),
+                    w.normal,
+                    self.skin,
+                    Some(&perm),
+                );
+            }
+        }
+        self.pos_ref.clear();
+        self.pos_ref.extend_from_slice(&self.particles.pos);
+        self.radius_ref.clear();
+        self.radius_ref.extend_from_slice(&self.particles.radius);
+        self.wall_ref = self.walls.iter().map(|w| w.offset).collect();
+        self.rebuilds += 1;
+        self.list_valid = true;
+        Ok(())
+    }
+
+    // ------------------------------------------------------------------ forces
+
+    fn compute_forces(&mut self) {
+        let parallel = self.parallel();
+        let dt = self.dt;
+        let n = self.particles.len();
+        let shifts = shift_table(&self.domain);
+        let p = &mut self.particles;
+        let params = &self.pair_params;
+        let pl = &mut self.pairs;
+        let (pos, vel, omega, radius) = (&p.pos, &p.vel, &p.omega, &p.radius);
+        let force = SyncPtr(p.force.as_mut_ptr());
+        let torque = SyncPtr(p.torque.as_mut_ptr());
+        let hist = SyncPtr(pl.hist.as_mut_ptr());
+        let pf = SyncPtr(pl.force.as_mut_ptr());
+        let ptj = SyncPtr(pl.torque_j.as_mut_ptr());
+        let (row_start, entry) = (&pl.row_start, &pl.entry);
+        // phase 1: each row computes its pairs, sums i's share, stores j's share
+        let nblock = n.div_ceil(ROW_BLOCK);
+        par::for_each_index(nblock, parallel, 1, |b| {
+            for i in b * ROW_BLOCK..((b + 1) * ROW_BLOCK).min(n) {
+                let (pi, ai) = (pos[i], radius[i]);
+                let mut fi = Vec3::ZERO;
+                let mut ti = Vec3::ZERO;
+                for k in row_start[i] as usize..row_start[i + 1] as usize {
+                    let e = entry[k];
+                    let j = e.j as usize;
+                    // SAFETY: pair k belongs to row i alone
+                    let h = unsafe { &mut *hist.get().add(k) };
+                    let r_ij = pi - pos[j] + shifts[e.image as usize];
+                    match sphere_sphere(r_ij, ai, radius[j]) {
+                        None => {
+                            if h.is_active() {
+                                *h = ContactHistory::default();
+                            }
+                            unsafe {
+                                *pf.get().add(k) = Vec3::ZERO;
+                                *ptj.get().add(k) = Vec3::ZERO;
+                            }
+                        }
+                        Some(g) => {
+                            let m = RelativeMotion {
+                                v_i: vel[i],
+                                v_j: vel[j],
+                                w_i: omega[i],
+                                w_j: omega[j],
+                            };
+                            let c = luding(&g, &m, &params[e.param as usize], h, dt);
+                            fi += c.force;
+                            ti += c.torque_i;
+                            unsafe {
+                                *pf.get().add(k) = c.force;
+                                *ptj.get().add(k) = c.torque_j;
+                            }
+                        }
+                    }
+                }
+                // SAFETY: row i writes only particle i here
+                unsafe {
+                    *force.get().add(i) = fi;
+                    *torque.get().add(i) = ti;
+                }
+            }
+        });
+        // phase 2: each particle adds the pairs where it is the partner, in pair order, then
+        // background damping and gravity
+        let (in_start, in_pair) = (&pl.in_start, &pl.in_pair);
+        let (pair_f, pair_tj) = (&pl.force, &pl.torque_j);
+        let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);
+        par::for_each_index(n, parallel, 1024, |j| {
+            // SAFETY: one particle per call
+            let (f, t) = unsafe { (&mut *force.get().add(j), &mut *torque.get().add(j)) };
+            for &k in &in_pair[in_start[j] as usize..in_start[j + 1] as usize] {
+                *f -= pair_f[k as usize];
+                *t += pair_tj[k as usize];
+            }
+            let m = &mats[species[j] as usize];
+            if m.gamma_b > 0.0 {
+                *f -= vel[j] * m.gamma_b;
+            }
+            if m.gamma_br > 0.0 {
+                *t -= omega[j] * (m.gamma_br * radius[j] * radius[j]);
+            }
+            *f += g * mass[j];
+        });
+        // walls: few contacts, summed serially in a fixed order
+        for (w, wall) in self.walls.iter_mut().enumerate() {
+            let list = &mut self.wall_lists[w];
+            let point = wall.point();
+            let prm = &self.wall_params[wall.material_row];
+            let v_wall = wall.normal * wall.speed;
+            let mut f_wall = Vec3::ZERO;
+            for c in 0..list.particle.len() {
+                let i = list.particle[c] as usize;
+                let h = &mut list.hist[c];
+                match sphere_wall(p.pos[i], p.radius[i], point, wall.normal) {
+                    None => {
+                        if h.is_active() {
+                            *h = ContactHistory::default();
+                        }
+                        list.force[c] = Vec3::ZERO;
+                    }
+                    Some(gm) => {
+                        let m = RelativeMotion {
+                            v_i: p.vel[i],
+                            v_j: v_wall,
+                            w_i: p.omega[i],
+                            w_j: Vec3::ZERO,
+                        };
+                        let cf = luding(&gm, &m, &prm[p.species[i] as usize], h, dt);
+                        p.force[i] += cf.force;
+                        p.torque[i] += cf.torque_i;
+                        f_wall -= cf.force;
+                        list.force[c] = cf.force;
+                        list.branch[c] = -gm.n * gm.l_i;
+                    }
+                }
+            }
+            wall.force = f_wall;
+        }
+    }
+}
+
+fn validate_motion(m: &WallMotion) -> Result<()> {
+    use crate::boundary::Displacement;
+    match *m {
+        WallMotion::Fixed => Ok(()),
+        WallMotion::Prescribed(Displacement::Linear { velocity }) => {
+            if velocity.is_finite() {
+                Ok(())
+            } else {
+                Err(param("velocity", velocity, "finite (m/s)"))
+            }
+        }
+        WallMotion::Prescribed(Displacement::CosineRamp { amplitude, period }) => {
+            if !amplitude.is_finite() {
+                return Err(param("amplitude", amplitude, "finite (m)"));
+            }
+            if !(period.is_finite() && period > 0.0) {
+                return Err(param("period", period, "a finite number > 0 (s)"));
+            }
+            Ok(())
+        }
+        WallMotion::Servo(s) => {
+            for (name, v) in [("target", s.target), ("start", s.start)] {
+                if !v.is_finite() {
+                    return Err(param(name, v, "finite (Pa)"));
+                }
+            }
+            if !(s.ramp_time.is_finite() && s.ramp_time >= 0.0) {
+                return Err(param("ramp_time", s.ramp_time, ">= 0 (s)"));
+            }
+            if !(s.gain.is_finite() && s.gain > 0.0) {
+                return Err(param("gain", s.gain, "> 0 (m/(s Pa))"));
+            }
+            if !(s.max_speed.is_finite() && s.max_speed > 0.0) {
+                return Err(param("max_speed", s.max_speed, "> 0 (m/s)"));
+            }
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,51 @@
+//! Particle state in structure-of-arrays form: one array per quantity, indexed by the current
+//! (cell-ordered) particle index. `id` is the particle's stable name across reordering.
+use crate::vec3::Vec3;
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Particles {
+    pub id: Vec<u64>,
+    pub species: Vec<u32>,
+    pub pos: Vec<Vec3>,
+    pub vel: Vec<Vec3>,
+    pub omega: Vec<Vec3>,
+    pub force: Vec<Vec3>,
+    pub torque: Vec<Vec3>,
+    pub radius: Vec<f64>,
+    /// Mass and moment of inertia (solid sphere, 2/5 m a^2), kept consistent with the radius.
+    pub mass: Vec<f64>,
+    pub inertia: Vec<f64>,
+}
+
+impl Particles {
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+
+    /// Mass and inertia of a sphere of radius `a` and density `rho`.
+    pub fn sphere_mass(a: f64, rho: f64) -> (f64, f64) {
+        let m = rho * 4.0 / 3.0 * std::f64::consts::PI * a * a * a;
+        (m, 0.4 * m * a * a)
+    }
+
+    /// Reorders every array by `perm` (new index -> old index), reusing `scratch` buffers.
+    pub fn permute(&mut self, perm: &[u32]) {
+        fn apply<T: Copy>(v: &mut Vec<T>, perm: &[u32]) {
+            let old = std::mem::take(v);
+            v.extend(perm.iter().map(|&o| old[o as usize]));
+        }
+        apply(&mut self.id, perm);
+        apply(&mut self.species, perm);
+        apply(&mut self.pos, perm);
+        apply(&mut self.vel, perm);
+        apply(&mut self.omega, perm);
+        apply(&mut self.force, perm);
+        apply(&mut self.torque, perm);
+        apply(&mut self.radius, perm);
+        apply(&mut self.mass, perm);
+        apply(&mut self.inertia, perm);
+    }
+}

@@ -1,0 +1,122 @@
+"""Materials: Luding's contact parameters, validated before they reach the core. SI units."""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Dict
+
+from . import _core
+from .errors import ParameterError
+
+_UNITS = {
+    "k1": "N/m", "k2": "N/m", "kc": "N/m", "phi_f": "-", "k_s": "N/m", "k_r": "N/m", "k_o": "N/m",
+    "mu_s": "-", "mu_d": "-", "mu_r": "-", "mu_o": "-", "gamma_n": "kg/s", "gamma_t": "kg/s",
+    "gamma_r": "kg/s", "gamma_o": "kg/s", "gamma_b": "kg/s", "gamma_br": "kg/s", "density": "kg/m^3",
+}
+
+
+@dataclass(frozen=True)
+class Material:
+    """Contact and particle parameters (SI units).
+
+    k1: plastic (virgin) loading stiffness [N/m]; k2: maximal unloading stiffness [N/m],
+    k2 >= k1 > 0; kc: adhesion stiffness [N/m] ("k_t" in the review); phi_f: plasticity depth
+    (0 < phi_f <= 1); k_s, k_r, k_o: sliding, rolling, torsion spring stiffness [N/m];
+    mu_s, mu_d, mu_r, mu_o: static/dynamic sliding, rolling and torsion friction [-];
+    gamma_n, gamma_t, gamma_r, gamma_o: viscous damping [kg/s]; gamma_b, gamma_br: background
+    damping of translation and rotation [kg/s]; density [kg/m^3].
+    coulomb: "adhesive_limit" (f_C = max(0, f_n + kc delta), Luding 2008, default) or
+    "abs_normal_force" (f_C = |f_n|, as YADE and MercuryDPM).
+    Friction and damping default to zero.
+    """
+
+    k1: float
+    k2: float
+    kc: float = 0.0
+    phi_f: float = 0.05
+    k_s: float = 0.0
+    k_r: float = 0.0
+    k_o: float = 0.0
+    mu_s: float = 0.0
+    mu_d: float = None  # type: ignore[assignment]  # defaults to mu_s
+    mu_r: float = 0.0
+    mu_o: float = 0.0
+    gamma_n: float = 0.0
+    gamma_t: float = 0.0
+    gamma_r: float = 0.0
+    gamma_o: float = 0.0
+    gamma_b: float = 0.0
+    gamma_br: float = 0.0
+    density: float = 2000.0
+    coulomb: str = "adhesive_limit"
+
+    def __post_init__(self) -> None:
+        if self.mu_d is None:
+            object.__setattr__(self, "mu_d", self.mu_s)
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "coulomb":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ParameterError(
+                    f"parameter '{f.name}' = {v!r} is invalid: allowed a number ({_UNITS[f.name]})"
+                )
+            object.__setattr__(self, f.name, float(v))
+        _core.validate_material(self.as_dict())
+
+    def as_dict(self) -> Dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def replace(self, **changes: Any) -> "Material":
+        """A copy with some parameters changed (validated again)."""
+        d = self.as_dict()
+        unknown = set(changes) - set(d)
+        if unknown:
+            raise ParameterError(f"unknown material parameter(s) {sorted(unknown)}; known: {sorted(d)}")
+        if "mu_s" in changes and "mu_d" not in changes and d["mu_d"] == d["mu_s"]:
+            changes["mu_d"] = changes["mu_s"]
+        d.update(changes)
+        return Material(**d)
+
+    @classmethod
+    def from_ratios(
+        cls,
+        k2: float,
+        k1_k2: float,
+        kc_k2: float = 0.0,
+        ks_k2: float = 0.0,
+        kr_k2: float = 0.0,
+        ko_k2: float = 0.0,
+        gamma_n: float = 0.0,
+        gt_gn: float = 0.0,
+        gr_gn: float = 0.0,
+        go_gn: float = 0.0,
+        gb_gn: float = 0.0,
+        gbr_gn: float = 0.0,
+        phi_f: float = 0.05,
+        mu: float = 0.0,
+        mu_r: float = 0.0,
+        mu_o: float = 0.0,
+        density: float = 2000.0,
+        coulomb: str = "adhesive_limit",
+    ) -> "Material":
+        """The review's way of writing parameters: stiffnesses relative to k2 (k1_k2 = k1/k2,
+        kc_k2 = kc/k2, ks_k2 = k_s/k2, ...), viscosities relative to gamma_n (gt_gn =
+        gamma_t/gamma_n, gb_gn = gamma_b/gamma_n, ...), and one sliding friction mu = mu_s = mu_d.
+        """
+        for name, v in (("k2", k2), ("k1_k2", k1_k2)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ParameterError(f"parameter '{name}' = {v!r} is invalid: allowed a finite number > 0")
+        return cls(
+            k1=k1_k2 * k2, k2=k2, kc=kc_k2 * k2, phi_f=phi_f, k_s=ks_k2 * k2, k_r=kr_k2 * k2,
+            k_o=ko_k2 * k2, mu_s=mu, mu_d=mu, mu_r=mu_r, mu_o=mu_o, gamma_n=gamma_n,
+            gamma_t=gt_gn * gamma_n, gamma_r=gr_gn * gamma_n, gamma_o=go_gn * gamma_n,
+            gamma_b=gb_gn * gamma_n, gamma_br=gbr_gn * gamma_n, density=density, coulomb=coulomb,
+        )
+
+    def plastic_limit(self, d_star: float) -> float:
+        """delta_lim = k2/(k2-k1) phi_f d* [m] (infinite for k1 = k2)."""
+        if self.k2 == self.k1:
+            return math.inf
+        return self.k2 / (self.k2 - self.k1) * self.phi_f * d_star

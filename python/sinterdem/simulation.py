@@ -1,0 +1,630 @@
+"""The simulation object: a state, one integrator (velocity Verlet in the core), boundaries,
+computes, and writers/updaters scheduled by triggers. SI units throughout.
+
+    sim = Simulation(box=((0, 0, 0), (L, L, L)), periodic=True, dt=1e-9, seed=1)
+    sim.add_species("grain", material)
+    sim.add_particles(positions, radii)
+    sim.add_writer(CSVLogger("ts.csv"), Periodic(1000))
+    sim.run(100_000)
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from . import _core
+from .errors import ParameterError, RestartError, StateError
+from .material import Material
+
+# ----------------------------------------------------------------------------- triggers
+
+
+class Trigger:
+    """Decides at which steps an operation runs."""
+
+    def next_step(self, step: int) -> Optional[int]:
+        """The first step > `step` at which this trigger may fire (None: only by condition)."""
+        raise NotImplementedError
+
+    def __call__(self, sim: "Simulation") -> bool:
+        raise NotImplementedError
+
+
+class Periodic(Trigger):
+    """Every `period` steps (at steps that are multiples of the period, plus `phase`)."""
+
+    def __init__(self, period: int, phase: int = 0):
+        if int(period) < 1:
+            raise ParameterError(f"parameter 'period' = {period} is invalid: allowed an integer >= 1")
+        self.period, self.phase = int(period), int(phase)
+
+    def next_step(self, step: int) -> int:
+        k = (step - self.phase) // self.period + 1
+        return self.phase + k * self.period
+
+    def __call__(self, sim: "Simulation") -> bool:
+        return (sim.step - self.phase) % self.period == 0
+
+
+class After(Trigger):
+    """Every step after step `n`."""
+
+    def __init__(self, n: int):
+        self.n = int(n)
+
+    def next_step(self, step: int) -> int:
+        return max(step + 1, self.n + 1)
+
+    def __call__(self, sim: "Simulation") -> bool:
+        return sim.step > self.n
+
+
+class When(Trigger):
+    """When `condition(sim)` is true, checked every `every` steps."""
+
+    def __init__(self, condition: Callable[["Simulation"], bool], every: int = 100):
+        self.condition, self.every = condition, max(1, int(every))
+
+    def next_step(self, step: int) -> int:
+        return (step // self.every + 1) * self.every
+
+    def __call__(self, sim: "Simulation") -> bool:
+        return sim.step % self.every == 0 and bool(self.condition(sim))
+
+
+# ----------------------------------------------------------------------------- walls
+
+
+@dataclass(frozen=True)
+class Fixed:
+    """A wall that does not move."""
+
+
+@dataclass(frozen=True)
+class Linear:
+    """Constant speed along the wall normal (positive = into the domain), m/s."""
+
+    velocity: float
+
+
+@dataclass(frozen=True)
+class CosineRamp:
+    """u(t) = amplitude (1 - cos(pi t/period))/2 along the normal (positive = into the domain),
+    from the moment it is set; starts and ends at rest (the uniaxial test's ramp)."""
+
+    amplitude: float
+    period: float
+
+
+@dataclass(frozen=True)
+class Servo:
+    """Stress control: v = gain (target(t) - sigma_wall), |v| <= max_speed; the target rises
+    linearly from `start` over `ramp_time`. Stress in Pa (compressive positive), gain in
+    m/(s Pa), speed in m/s."""
+
+    target: float
+    gain: float
+    max_speed: float
+    ramp_time: float = 0.0
+    start: float = 0.0
+
+
+Motion = Union[Fixed, Linear, CosineRamp, Servo]
+
+
+class Wall:
+    """A handle to one planar wall of a simulation."""
+
+    def __init__(self, sim: "Simulation", index: int, name: str):
+        self._sim, self.index, self.name = sim, index, name
+
+    def _state(self):
+        return self._sim._core.wall_state(self.index)
+
+    @property
+    def normal(self) -> np.ndarray:
+        return np.array(self._state()[0])
+
+    @property
+    def point(self) -> np.ndarray:
+        """A point of the plane now, m."""
+        return np.array(self._state()[1])
+
+    @property
+    def offset(self) -> float:
+        """Displacement along the normal since the wall was made, m."""
+        return self._state()[2]
+
+    @property
+    def speed(self) -> float:
+        return self._state()[3]
+
+    @property
+    def force(self) -> np.ndarray:
+        """Force exerted by the particles on the wall in the last step, N."""
+        return np.array(self._state()[4])
+
+    @property
+    def work(self) -> float:
+        """Work done by this wall on the particles since the start, J."""
+        return self._state()[5]
+
+    @property
+    def area(self) -> float:
+        """Area used for its stress: given, or the box spanned by the other walls, m^2."""
+        return self._state()[6]
+
+    @area.setter
+    def area(self, value: Optional[float]) -> None:
+        self._sim._core.set_wall_area(self.index, value)
+
+    @property
+    def stress(self) -> float:
+        """Normal stress the particles exert on the wall, Pa (compressive positive)."""
+        st = self._state()
+        return -float(np.dot(st[4], st[0])) / st[6]
+
+    def set_motion(self, motion: Motion) -> None:
+        c = self._sim._core
+        if isinstance(motion, Fixed):
+            c.set_wall_motion(self.index, "fixed")
+        elif isinstance(motion, Linear):
+            c.set_wall_motion(self.index, "linear", motion.velocity)
+        elif isinstance(motion, CosineRamp):
+            c.set_wall_motion(self.index, "cosine", motion.amplitude, motion.period)
+        elif isinstance(motion, Servo):
+            c.set_wall_motion(
+                self.index, "servo", motion.target, motion.start, motion.ramp_time, motion.gain, motion.max_speed
+            )
+        else:
+            raise ParameterError(f"wall motion {motion!r} is invalid: allowed Fixed, Linear, CosineRamp or Servo")
+
+    @property
+    def motion(self) -> Motion:
+        kind, p = self._sim._core.wall_motion(self.index)
+        if kind == "fixed":
+            return Fixed()
+        if kind == "linear":
+            return Linear(*p)
+        if kind == "cosine":
+            return CosineRamp(*p)
+        return Servo(target=p[0], start=p[1], ramp_time=p[2], gain=p[3], max_speed=p[4])
+
+    def set_material(self, material: Material, species: Union[int, str, None] = None) -> None:
+        """The contact material of this wall with one species (None: all)."""
+        sims = self._sim
+        targets = range(sims._core.n_species()) if species is None else [sims._species_index(species)]
+        for s in targets:
+            sims._core.set_wall_material(self.index, s, material.as_dict())
+
+    def material(self, species: Union[int, str] = 0) -> Material:
+        return Material(**self._sim._core.wall_material(self.index, self._sim._species_index(species)))
+
+    def __repr__(self) -> str:
+        return f"Wall({self.name!r}, normal={self.normal.tolist()}, point={self.point.tolist()})"
+
+
+# ----------------------------------------------------------------------------- simulation
+
+
+def _f64(a, shape_last: Optional[int], name: str) -> np.ndarray:
+    arr = np.ascontiguousarray(a, dtype=np.float64)
+    if shape_last is not None and (arr.ndim != 2 or arr.shape[1] != shape_last):
+        raise ParameterError(f"'{name}' must be an (N, {shape_last}) array, got shape {arr.shape}")
+    if shape_last is None and arr.ndim != 1:
+        raise ParameterError(f"'{name}' must be a 1-d array, got shape {arr.shape}")
+    return arr
+
+
+def _view(b: bytes, dtype, cols: Optional[int] = None) -> np.ndarray:
+    a = np.frombuffer(b, dtype=dtype).copy()
+    return a.reshape(-1, cols) if cols else a
+
+
+class Simulation:
+    """A DEM simulation of spheres with Luding's contact law.
+
+    box: ((xlo, ylo, zlo), (xhi, yhi, zhi)) in m; periodic: one bool or three; dt: time step in
+    s (checked against the shortest contact duration when a run starts: dt > t_c/10 is refused
+    unless allow_large_dt); seed: for everything random; threads: worker threads (results are
+    bit-identical for any count); skin: Verlet skin in m (None: 10 % of the largest diameter).
+    """
+
+    def __init__(
+        self,
+        box: Sequence[Sequence[float]],
+        dt: float,
+        periodic: Union[bool, Sequence[bool]] = True,
+        seed: int = 0,
+        threads: int = 1,
+        skin: Optional[float] = None,
+        allow_large_dt: bool = False,
+        gravity: Sequence[float] = (0.0, 0.0, 0.0),
+        _core_sim: Any = None,
+    ):
+        if isinstance(periodic, bool):
+            periodic = (periodic,) * 3
+        if _core_sim is None:
+            lo, hi = (tuple(float(x) for x in v) for v in box)
+            if len(lo) != 3 or len(hi) != 3:
+                raise ParameterError("parameter 'box' must be ((xlo, ylo, zlo), (xhi, yhi, zhi)) in m")
+            _core_sim = _core.CoreSimulation(lo, hi, tuple(bool(p) for p in periodic), float(dt), int(seed))
+            _core_sim.threads = int(threads)
+            _core_sim.allow_large_dt = bool(allow_large_dt)
+            _core_sim.gravity = tuple(float(g) for g in gravity)
+            if skin is not None:
+                _core_sim.skin = float(skin)
+        self._core = _core_sim
+        self.seed = int(seed)
+        self.species_names: List[str] = []
+        self.walls: List[Wall] = []
+        self._ops: List[Tuple[str, Trigger, Any]] = []
+        self.meta: Dict[str, Any] = {}
+
+    # ---------------------------------------------------------------- set-up
+    def add_species(self, name: str, material: Material) -> int:
+        """A species with its material (also its contact material with itself, and with the
+        species before it until set_pair_material says otherwise)."""
+        if name in self.species_names:
+            raise ParameterError(f"species '{name}' exists already")
+        idx = self._core.add_species(material.as_dict())
+        self.species_names.append(name)
+        return idx
+
+    def _species_index(self, s: Union[int, str]) -> int:
+        if isinstance(s, str):
+            if s not in self.species_names:
+                raise ParameterError(f"unknown species '{s}': known {self.species_names}")
+            return self.species_names.index(s)
+        if not 0 <= int(s) < len(self.species_names):
+            raise ParameterError(f"species index {s} is invalid: allowed 0..{len(self.species_names) - 1}")
+        return int(s)
+
+    def set_pair_material(self, a: Union[int, str], b: Union[int, str], material: Material) -> None:
+        """The contact material of species pair (a, b); contacts made from now on use it."""
+        self._core.set_pair_material(self._species_index(a), self._species_index(b), material.as_dict())
+
+    def pair_material(self, a: Union[int, str] = 0, b: Union[int, str] = 0) -> Material:
+        return Material(**self._core.pair_material(self._species_index(a), self._species_index(b)))
+
+    def add_particles(self, positions, radii, species: Union[int, str, Sequence[int]] = 0, velocities=None) -> np.ndarray:
+        """Adds spheres (positions (N,3) m, radii (N,) m); returns their ids."""
+        pos = _f64(positions, 3, "positions")
+        rad = np.broadcast_to(np.asarray(radii, dtype=np.float64), (len(pos),)).copy()
+        if isinstance(species, (int, str)):
+            sp = np.full(len(pos), self._species_index(species), dtype=np.uint32)
+        else:
+            sp = np.ascontiguousarray(species, dtype=np.uint32)
+        vel = None if velocities is None else _f64(velocities, 3, "velocities").tobytes()
+        ids = self._core.add_particles(pos.tobytes(), rad.tobytes(), sp.tobytes(), vel)
+        return np.asarray(ids, dtype=np.uint64)
+
+    def add_wall(
+        self, normal, point, material: Material, motion: Motion = Fixed(), name: Optional[str] = None,
+        area: Optional[float] = None,
+    ) -> Wall:
+        """A planar wall through `point` with `normal` pointing into the domain."""
+        idx = self._core.add_wall(tuple(map(float, normal)), tuple(map(float, point)), material.as_dict())
+        w = Wall(self, idx, name or f"wall{idx}")
+        w.set_motion(motion)
+        if area is not None:
+            w.area = area
+        self.walls.append(w)
+        return w
+
+    def wall(self, name: str) -> Wall:
+        for w in self.walls:
+            if w.name == name:
+                return w
+        raise ParameterError(f"unknown wall '{name}': known {[w.name for w in self.walls]}")
+
+    # ---------------------------------------------------------------- operations
+    def add_writer(self, writer: Any, trigger: Trigger) -> None:
+        """A writer (an object with write(sim), optional flush()/close()) run when triggered.
+        Writers only read the state."""
+        self._ops.append(("writer", trigger, writer))
+
+    def add_updater(self, updater: Callable[["Simulation"], None], trigger: Trigger) -> None:
+        """An updater (a callable that may change the state) run when triggered."""
+        self._ops.append(("updater", trigger, updater))
+
+    def remove(self, op: Any) -> None:
+        self._ops = [o for o in self._ops if o[2] is not op]
+
+    def _run_ops(self) -> None:
+        for kind, trig, op in self._ops:
+            if trig(self):
+                if kind == "writer":
+                    op.write(self)
+                else:
+                    op(self)
+
+    def _flush(self) -> None:
+        for kind, _, op in self._ops:
+            f = getattr(op, "flush", None)
+            if kind == "writer" and callable(f):
+                f()
+
+    def run(self, steps: int, signal_check: int = 1000) -> None:
+        """Advances `steps` steps (GIL released in the core), running triggered operations.
+        On an error the writers are flushed first, so nothing already computed is lost."""
+        steps = int(steps)
+        if steps < 0:
+            raise ParameterError(f"parameter 'steps' = {steps} is invalid: allowed >= 0")
+        end = self.step + steps
+        try:
+            while self.step < end:
+                nxt = end
+                for _, trig, _ in self._ops:
+                    s = trig.next_step(self.step)
+                    if s is not None:
+                        nxt = min(nxt, s)
+                self._core.run(nxt - self.step, signal_check)
+                self._run_ops()
+        except BaseException:
+            self._flush()
+            raise
+
+    def run_until(self, condition: Callable[["Simulation"], bool], max_steps: int, check_every: int = 100) -> bool:
+        """Runs until `condition(sim)` is true (checked every `check_every` steps) or
+        `max_steps` have passed; returns whether the condition was met."""
+        end = self.step + int(max_steps)
+        while self.step < end:
+            self.run(min(int(check_every), end - self.step))
+            if condition(self):
+                return True
+        return False
+
+    # ---------------------------------------------------------------- state
+    @property
+    def n(self) -> int:
+        return self._core.n()
+
+    @property
+    def time(self) -> float:
+        return self._core.time
+
+    @property
+    def step(self) -> int:
+        return self._core.step
+
+    @property
+    def dt(self) -> float:
+        return self._core.dt
+
+    @dt.setter
+    def dt(self, v: float) -> None:
+        self._core.dt = float(v)
+
+    @property
+    def threads(self) -> int:
+        return self._core.threads
+
+    @threads.setter
+    def threads(self, t: int) -> None:
+        self._core.threads = int(t)
+
+    @property
+    def growth_rate(self) -> float:
+        """g_r in da/dt = g_r a (all radii grow, masses follow), 1/s."""
+        return self._core.growth_rate
+
+    @growth_rate.setter
+    def growth_rate(self, g: float) -> None:
+        self._core.growth_rate = float(g)
+
+    @property
+    def gravity(self) -> np.ndarray:
+        return np.array(self._core.gravity)
+
+    @gravity.setter
+    def gravity(self, g) -> None:
+        self._core.gravity = tuple(map(float, g))
+
+    @property
+    def box(self) -> Tuple[np.ndarray, np.ndarray, Tuple[bool, bool, bool]]:
+        lo, hi, per = self._core.box_bounds
+        return np.array(lo), np.array(hi), tuple(per)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 3) m, wrapped into the box along periodic axes (a copy)."""
+        return _view(self._core.positions(), np.float64, 3)
+
+    @positions.setter
+    def positions(self, v) -> None:
+        self._core.set_positions(_f64(v, 3, "positions").tobytes())
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return _view(self._core.velocities(), np.float64, 3)
+
+    @velocities.setter
+    def velocities(self, v) -> None:
+        self._core.set_velocities(_f64(v, 3, "velocities").tobytes())
+
+    @property
+    def angular_velocities(self) -> np.ndarray:
+        return _view(self._core.angular_velocities(), np.float64, 3)
+
+    @angular_velocities.setter
+    def angular_velocities(self, v) -> None:
+        self._core.set_angular_velocities(_f64(v, 3, "angular_velocities").tobytes())
+
+    @property
+    def forces(self) -> np.ndarray:
+        return _view(self._core.forces(), np.float64, 3)
+
+    @property
+    def torques(self) -> np.ndarray:
+        return _view(self._core.torques(), np.float64, 3)
+
+    @property
+    def radii(self) -> np.ndarray:
+        return _view(self._core.radii(), np.float64)
+
+    @radii.setter
+    def radii(self, v) -> None:
+        self._core.set_radii(_f64(v, None, "radii").tobytes())
+
+    @property
+    def masses(self) -> np.ndarray:
+        return _view(self._core.masses(), np.float64)
+
+    @property
+    def ids(self) -> np.ndarray:
+        """Stable particle ids (the arrays are in cell order, which changes at rebuilds)."""
+        return _view(self._core.ids(), np.uint64)
+
+    @property
+    def species(self) -> np.ndarray:
+        return _view(self._core.species(), np.uint32)
+
+    def by_id(self, array: np.ndarray) -> np.ndarray:
+        """Reorders a per-particle array into id order."""
+        return np.asarray(array)[np.argsort(self.ids, kind="stable")]
+
+    # ---------------------------------------------------------------- computes
+    def prepare(self) -> None:
+        """Builds the neighbour list and forces of the current state (before measuring a state
+        that was edited or just built)."""
+        self._core.prepare()
+
+    def contact_duration(self) -> float:
+        """Shortest contact duration t_c of any pair that can form, s."""
+        return self._core.contact_duration()
+
+    def kinetic_energy(self) -> float:
+        t, r = self._core.kinetic_energy()
+        return t + r
+
+    def energies(self) -> Dict[str, float]:
+        """The energy ledger, J: kinetic (translation, rotation), elastic (contacts), gravity,
+        work done by walls and gravity, and dissipated = work - change of the others, so the
+        books balance; dissipation counts plastic, frictional and viscous losses together.
+        Radius growth is not mechanical work and is outside the ledger."""
+        t, r = self._core.kinetic_energy()
+        el = self._core.elastic_energy()
+        grav = self._core.gravity_energy()
+        work = self._core.external_work()
+        e0 = self.meta.setdefault("energy_zero", None)
+        total = t + r + el + grav
+        if e0 is None:
+            self.meta["energy_zero"] = e0 = total - work
+        return {
+            "kinetic_translation": t,
+            "kinetic_rotation": r,
+            "kinetic": t + r,
+            "elastic": el,
+            "gravity": grav,
+            "external_work": work,
+            "dissipated": e0 + work - total,
+        }
+
+    def stress(self, part: str = "total") -> np.ndarray:
+        """Stress tensor (3, 3), Pa, positive in compression: 'contact', 'kinetic' or 'total'."""
+        c, k = self._core.stress()
+        c, k = np.array(c).reshape(3, 3), np.array(k).reshape(3, 3)
+        return {"contact": c, "kinetic": k, "total": c + k}[part]
+
+    def pressure(self) -> float:
+        return float(np.trace(self.stress())) / 3.0
+
+    def volume(self) -> float:
+        """Sample volume: between opposite walls, else the box length, per axis, m^3."""
+        return self._core.volume()
+
+    def volume_fraction(self) -> float:
+        return self._core.volume_fraction()
+
+    def coordination(self, min_contacts: int = 4) -> Dict[str, float]:
+        """C = 2 N_c / N (particle contacts), and C* without rattlers (fewer than
+        `min_contacts` contacts, walls counted, removed iteratively)."""
+        c, cs, nr = self._core.coordination(int(min_contacts))
+        return {"C": c, "C_no_rattlers": cs, "rattlers": nr}
+
+    def extent(self, axis: int) -> float:
+        return self._core.extent(int(axis))
+
+    def contacts(self) -> Dict[str, np.ndarray]:
+        """Active contacts: i, j (particle indices; walls have is_wall = 1 and j = 2^32-1-w),
+        overlap [m], f_n [N] (normal force on i, positive = repulsion), f_t [N], f_hys, f_min
+        (tensile limit of the current line), delta_max, delta_0 [m], kc [N/m], healed, and
+        force/normal vectors (M, 3)."""
+        d = self._core.contacts()
+        out: Dict[str, np.ndarray] = {}
+        for k, v in d.items():
+            if k in ("i", "j", "is_wall", "healed"):
+                a = _view(v, np.uint32)
+                out[k] = a.astype(bool) if k in ("is_wall", "healed") else a
+            elif k in ("force", "normal"):
+                out[k] = _view(v, np.float64, 3)
+            else:
+                out[k] = _view(v, np.float64)
+        return out
+
+    def contacts_per_particle(self) -> np.ndarray:
+        return _view(self._core.contacts_per_particle(), np.uint32)
+
+    # ---------------------------------------------------------------- healing
+    def heal(self, kc: float, where: str = "all", fraction: float = 0.0, walls: bool = False,
+             new_contacts: bool = False) -> int:
+        """Self-healing: sets the adhesion stiffness kc [N/m] at existing contacts (history
+        kept). where='all' (global healing) or 'near_tensile_limit' (contacts in tension with
+        f_hys <= fraction * f_min). new_contacts=True makes kc the material value too, so
+        contacts formed later are healed as well. Returns how many contacts healed."""
+        n = self._core.heal(float(kc), where, float(fraction), bool(walls))
+        if new_contacts:
+            for a in range(len(self.species_names)):
+                for b in range(a, len(self.species_names)):
+                    self.set_pair_material(a, b, self.pair_material(a, b).replace(kc=float(kc)))
+        return n
+
+    # ---------------------------------------------------------------- restarts
+    def _meta_bytes(self) -> bytes:
+        meta = dict(self.meta)
+        meta["species_names"] = self.species_names
+        meta["walls"] = [w.name for w in self.walls]
+        meta["seed"] = self.seed
+        return json.dumps(meta).encode()
+
+    def save(self, path: Union[str, os.PathLike]) -> None:
+        """Writes an exact restart (atomically: a temporary file, then a rename)."""
+        data = self._core.to_restart(self._meta_bytes())
+        tmp = f"{os.fspath(path)}.tmp"
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Union[str, os.PathLike], threads: int = 1) -> "Simulation":
+        """Reads a restart; continuing from it is bit-identical to running straight through."""
+        try:
+            with open(path, "rb") as f:
+                data = f.read()
+        except OSError as e:
+            raise RestartError(f"restart file '{path}': {e.strerror}") from e
+        try:
+            core, meta_b = _core.CoreSimulation.from_restart(data, int(threads))
+        except RestartError as e:
+            raise RestartError(f"'{path}': {e}") from None
+        try:
+            meta = json.loads(bytes(meta_b).decode() or "{}")
+        except ValueError:
+            raise RestartError(f"'{path}': metadata is not valid JSON") from None
+        sim = cls(box=None, dt=core.dt, _core_sim=core, seed=meta.get("seed", 0))
+        sim.species_names = list(meta.pop("species_names", []))
+        sim.walls = [Wall(sim, i, nm) for i, nm in enumerate(meta.pop("walls", []))]
+        meta.pop("seed", None)
+        sim.meta = meta
+        return sim
+
+    def __repr__(self) -> str:
+        return f"Simulation(n={self.n}, step={self.step}, time={self.time:.6g} s, dt={self.dt:.3g} s)"

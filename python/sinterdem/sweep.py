@@ -1,0 +1,1133 @@
+"""Parameter sweeps that scale from a laptop to a cluster.
+
+A sweep is a base run configuration plus a list of axes (dotted keys into the
+configuration and the values they take).  :func:`expand` turns a sweep spec
+into a list of :class:`Point` objects; :func:`run_sweep` runs every point on a
+Dask distributed cluster (a local one by default, or any scheduler address, so
+Slurm/PBS via ``dask-jobqueue`` or Kubernetes work unchanged), one directory
+per point, resumably, and gathers a ``results.csv`` table.
+
+Spec (TOML file or dict)::
+
+    [base]                  # the run config, opaque except for the swept keys
+    phi = 0.6
+    [base.material]
+    k1_k2 = 0.5
+    kc_k2 = 0.1
+
+    [sweep]
+    runner = "sinterdem.config:run_case"   # "module:function" or "file.py:function"
+    seed = 0
+    mode = "cross"                          # or "zip"
+
+    [[sweep.axis]]
+    key = "material.kc_k2"
+    values = [0.05, 0.1, 0.2]
+
+    [[sweep.axis]]
+    key = "phi"
+    range = { start = 0.5, stop = 0.9, num = 5, spacing = "linear" }
+
+Runner contract: ``runner(config: dict, outdir: str) -> dict`` of JSON
+serialisable summary numbers; it may write further files into ``outdir``.
+
+This module imports nothing from :mod:`sinterdem` at import time (the runner is
+imported lazily on the worker), and imports Dask only inside :func:`run_sweep`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import csv
+import hashlib
+import importlib
+import importlib.util
+import itertools
+import json
+import math
+import os
+import re
+import sys
+import tempfile
+import time
+import traceback
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+__all__ = [
+    "Axis",
+    "Point",
+    "SweepSpec",
+    "SweepResult",
+    "SweepSpecError",
+    "DEFAULT_RUNNER",
+    "load_spec",
+    "expand",
+    "run_sweep",
+    "load_result",
+    "plot_sweep",
+    "dumps_toml",
+    "config_hash",
+    "main",
+]
+
+DEFAULT_RUNNER = "sinterdem.config:run_case"
+THREAD_ENV_VARS = ("OMP_NUM_THREADS", "RAYON_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+RESULT_FILE = "result.json"
+ERROR_FILE = "error.json"
+CONFIG_FILE = "config.toml"
+TABLE_FILE = "results.csv"
+MANIFEST_FILE = "sweep.json"
+
+_SWEEP_KEYS = {"runner", "seed", "mode", "axis", "sys_path", "seed_key", "base_file"}
+_AXIS_KEYS = {"key", "values", "range", "group", "name"}
+_RANGE_KEYS = {"start", "stop", "num", "spacing"}
+
+
+class SweepSpecError(ValueError):
+    """The sweep spec is invalid (bad axis, unknown key, mismatched zip lengths...)."""
+
+
+# --------------------------------------------------------------------------- spec
+
+
+@dataclass
+class Axis:
+    key: str
+    values: List[Any]
+    group: Optional[str] = None
+    label: str = ""
+
+
+@dataclass
+class SweepSpec:
+    base: Dict[str, Any]
+    axes: List[Axis]
+    runner: str = DEFAULT_RUNNER
+    seed: int = 0
+    mode: str = "cross"
+    seed_key: str = "seed"
+    sys_path: List[str] = field(default_factory=list)
+    source: Optional[str] = None  # path of the TOML file, if any
+
+
+@dataclass
+class Point:
+    index: int
+    name: str
+    params: Dict[str, Any]
+    config: Dict[str, Any]
+    seed: Optional[int]
+    stored_hash: Optional[str] = field(default=None, repr=False, compare=False)
+
+    @property
+    def config_hash(self) -> str:
+        """Hash of ``config`` (top-level 'threads' ignored) that result.json must match."""
+        return self.stored_hash if self.stored_hash is not None else config_hash(self.config)
+
+
+def _load_toml(path: Union[str, Path]) -> Dict[str, Any]:
+    try:
+        import tomllib  # type: ignore[import-not-found]
+    except ModuleNotFoundError:  # Python < 3.11
+        try:
+            import tomli as tomllib  # type: ignore[no-redef]
+        except ModuleNotFoundError as exc:  # pragma: no cover - depends on env
+            raise ModuleNotFoundError(
+                "reading TOML needs Python >= 3.11 or the 'tomli' package"
+            ) from exc
+    with open(path, "rb") as fh:
+        return tomllib.load(fh)
+
+
+def _check_keys(table: Mapping[str, Any], allowed: set, where: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise SweepSpecError(
+            f"unknown key(s) {unknown} in {where}; allowed: {sorted(allowed)}"
+        )
+
+
+def _range_values(rng: Any, where: str) -> List[float]:
+    if not isinstance(rng, Mapping):
+        raise SweepSpecError(f"{where}: 'range' must be a table {{start, stop, num, spacing}}")
+    _check_keys(rng, _RANGE_KEYS, f"{where}.range")
+    missing = [k for k in ("start", "stop", "num") if k not in rng]
+    if missing:
+        raise SweepSpecError(f"{where}.range is missing {missing}")
+    start, stop, num = rng["start"], rng["stop"], rng["num"]
+    spacing = rng.get("spacing", "linear")
+    for k, v in (("start", start), ("stop", stop)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise SweepSpecError(f"{where}.range.{k} must be a finite number, got {v!r}")
+    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+        raise SweepSpecError(f"{where}.range.num must be an integer >= 1, got {num!r}")
+    import numpy as np
+
+    if spacing == "linear":
+        vals = np.linspace(start, stop, num)
+    elif spacing == "log":
+        if start <= 0 or stop <= 0:
+            raise SweepSpecError(
+                f"{where}.range: log spacing needs start > 0 and stop > 0, got {start}, {stop}"
+            )
+        vals = np.geomspace(start, stop, num)
+    else:
+        raise SweepSpecError(f"{where}.range.spacing must be 'linear' or 'log', got {spacing!r}")
+    out = [float(v) for v in vals]
+    out[0] = float(start)  # exact end points (geomspace/linspace may round)
+    if num > 1:
+        out[-1] = float(stop)
+    return out
+
+
+def _resolve_path(p: str, root: Path) -> str:
+    q = Path(p).expanduser()
+    return str(q if q.is_absolute() else (root / q).resolve())
+
+
+def _resolve_runner(runner: str, root: Path) -> str:
+    if not isinstance(runner, str) or ":" not in runner:
+        raise SweepSpecError(f"runner must be 'module:function' or 'file.py:function', got {runner!r}")
+    mod, _, func = runner.rpartition(":")
+    if not mod or not func:
+        raise SweepSpecError(f"runner must be 'module:function' or 'file.py:function', got {runner!r}")
+    if mod.endswith(".py") or "/" in mod or os.sep in mod:
+        mod = _resolve_path(mod, root)
+    return f"{mod}:{func}"
+
+
+def _deep_merge(dst: Dict[str, Any], src: Mapping[str, Any]) -> Dict[str, Any]:
+    for k, v in src.items():
+        if isinstance(v, Mapping) and isinstance(dst.get(k), dict):
+            _deep_merge(dst[k], v)
+        else:
+            dst[k] = copy.deepcopy(v)
+    return dst
+
+
+def load_spec(spec: Union["SweepSpec", Mapping[str, Any], str, os.PathLike]) -> SweepSpec:
+    """Parse and validate a sweep spec given as a TOML path, a dict or a SweepSpec."""
+    if isinstance(spec, SweepSpec):
+        return spec
+    source = None
+    if isinstance(spec, (str, os.PathLike)):
+        source = str(Path(spec).resolve())
+        raw = _load_toml(spec)
+        root = Path(source).parent
+    elif isinstance(spec, Mapping):
+        raw = spec
+        root = Path.cwd()
+    else:
+        raise TypeError(f"spec must be a path, a dict or a SweepSpec, not {type(spec).__name__}")
+    where = source or "spec"
+    _check_keys(raw, {"base", "sweep"}, where)
+    sw = raw.get("sweep", {})
+    if not isinstance(sw, Mapping):
+        raise SweepSpecError("[sweep] must be a table")
+    _check_keys(sw, _SWEEP_KEYS, "[sweep]")
+
+    base: Dict[str, Any] = {}
+    if "base_file" in sw:
+        base = _load_toml(_resolve_path(sw["base_file"], root))
+    inline = raw.get("base", {})
+    if not isinstance(inline, Mapping):
+        raise SweepSpecError("[base] must be a table")
+    base = _deep_merge(base, inline)
+
+    mode = sw.get("mode", "cross")
+    if mode not in ("cross", "zip"):
+        raise SweepSpecError(f"[sweep].mode must be 'cross' or 'zip', got {mode!r}")
+    seed = sw.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SweepSpecError(f"[sweep].seed must be a non-negative integer, got {seed!r}")
+    seed_key = sw.get("seed_key", "seed")
+    if not isinstance(seed_key, str):
+        raise SweepSpecError("[sweep].seed_key must be a string ('' disables per-point seeds)")
+    sys_path = sw.get("sys_path", [])
+    if isinstance(sys_path, str):
+        sys_path = [sys_path]
+    sys_path = [_resolve_path(p, root) for p in sys_path]
+    runner = _resolve_runner(sw.get("runner", DEFAULT_RUNNER), root)
+
+    raw_axes = sw.get("axis", [])
+    if isinstance(raw_axes, Mapping):
+        raw_axes = [raw_axes]
+    axes: List[Axis] = []
+    seen = set()
+    for i, ax in enumerate(raw_axes):
+        w = f"[[sweep.axis]] #{i + 1}"
+        if not isinstance(ax, Mapping):
+            raise SweepSpecError(f"{w} must be a table")
+        _check_keys(ax, _AXIS_KEYS, w)
+        key = ax.get("key")
+        if not isinstance(key, str) or not key or any(not part for part in key.split(".")):
+            raise SweepSpecError(f"{w}: 'key' must be a dotted path like 'material.kc_k2', got {key!r}")
+        w = f"axis {key!r}"
+        if key in seen:
+            raise SweepSpecError(f"{w} appears twice")
+        seen.add(key)
+        if ("values" in ax) == ("range" in ax):
+            raise SweepSpecError(f"{w}: give exactly one of 'values' or 'range'")
+        if "values" in ax:
+            values = ax["values"]
+            if not isinstance(values, (list, tuple)) or len(values) == 0:
+                raise SweepSpecError(f"{w}: 'values' must be a non-empty list")
+            values = list(values)
+        else:
+            values = _range_values(ax["range"], w)
+        group = ax.get("group")
+        if group is not None and not isinstance(group, str):
+            raise SweepSpecError(f"{w}: 'group' must be a string")
+        if group is not None and mode == "zip":
+            raise SweepSpecError(
+                f"{w}: 'group' only applies with mode = 'cross' (in zip mode all axes are zipped)"
+            )
+        label = ax.get("name") or key.rsplit(".", 1)[-1]
+        axes.append(Axis(key=key, values=values, group=group, label=str(label)))
+    # disambiguate equal labels (e.g. 'a.x' and 'b.x') by using the full key
+    labels = [a.label for a in axes]
+    for a in axes:
+        if labels.count(a.label) > 1:
+            a.label = a.key
+
+    spec_obj = SweepSpec(
+        base=base, axes=axes, runner=runner, seed=seed, mode=mode,
+        seed_key=seed_key, sys_path=sys_path, source=source,
+    )
+    _validate_keys(spec_obj)
+    return spec_obj
+
+
+# --------------------------------------------------------------------------- expand
+
+
+def _set_dotted(config: Dict[str, Any], key: str, value: Any) -> None:
+    parts = key.split(".")
+    node: Any = config
+    for depth, part in enumerate(parts[:-1]):
+        path = ".".join(parts[: depth + 1])
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise SweepSpecError(f"axis key {key!r}: no element {part!r} in array '{path}'")
+            node = node[int(part)]
+        elif isinstance(node, dict):
+            if part not in node:
+                raise SweepSpecError(
+                    f"axis key {key!r}: table '{path}' does not exist in [base] "
+                    "(only the last component of a key may be new)"
+                )
+            node = node[part]
+        else:
+            break
+        if not isinstance(node, (dict, list)):
+            raise SweepSpecError(f"axis key {key!r}: '{path}' is a value, not a table")
+    last = parts[-1]
+    if isinstance(node, list):
+        if not last.isdigit() or int(last) >= len(node):
+            raise SweepSpecError(f"axis key {key!r}: no element {last!r} in array")
+        node[int(last)] = copy.deepcopy(value)
+    else:
+        node[last] = copy.deepcopy(value)
+
+
+def _validate_keys(spec: SweepSpec) -> None:
+    probe = copy.deepcopy(spec.base)
+    for a in spec.axes:
+        _set_dotted(probe, a.key, a.values[0])
+    if spec.seed_key and spec.seed_key not in {a.key for a in spec.axes}:
+        _set_dotted(probe, spec.seed_key, 0)
+
+
+def _combinations(spec: SweepSpec) -> List[Dict[str, Any]]:
+    if not spec.axes:
+        return [{}]
+    if spec.mode == "zip":
+        groups = [("zip", spec.axes)]
+    else:
+        order: List[str] = []
+        members: Dict[str, List[Axis]] = {}
+        for a in spec.axes:
+            g = a.group if a.group is not None else f"\0{a.key}"
+            if g not in members:
+                order.append(g)
+                members[g] = []
+            members[g].append(a)
+        groups = [(g, members[g]) for g in order]
+    blocks: List[List[Dict[str, Any]]] = []
+    for g, axes in groups:
+        lengths = {a.key: len(a.values) for a in axes}
+        if len(set(lengths.values())) > 1:
+            what = "zipped axes" if g == "zip" else f"axes of group {g!r}"
+            detail = ", ".join(f"{k} has {n}" for k, n in lengths.items())
+            raise SweepSpecError(f"{what} must have the same number of values: {detail}")
+        n = len(axes[0].values)
+        blocks.append([{a.key: a.values[i] for a in axes} for i in range(n)])
+    combos = []
+    for parts in itertools.product(*blocks):
+        d: Dict[str, Any] = {}
+        for p in parts:
+            d.update(p)
+        # keep the axis declaration order for the parameters
+        combos.append({a.key: d[a.key] for a in spec.axes})
+    return combos
+
+
+def _fmt_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, str):
+        return v
+    return json.dumps(v, separators=(",", ":"), default=str)
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
+
+
+def _point_name(index: int, width: int, params: Mapping[str, Any], labels: Mapping[str, str]) -> str:
+    head = f"p{index:0{width}d}"
+    body = "_".join(f"{labels[k]}={_fmt_value(v)}" for k, v in params.items())
+    body = _UNSAFE.sub("_", body).strip("._")[:100]
+    return f"{head}-{body}" if body else head
+
+
+def point_seed(sweep_seed: int, index: int) -> int:
+    """Deterministic, independent per-point seed (numpy SeedSequence spawn key)."""
+    import numpy as np
+
+    return int(np.random.SeedSequence(entropy=sweep_seed, spawn_key=(index,)).generate_state(1)[0])
+
+
+def expand(spec: Union[SweepSpec, Mapping[str, Any], str, os.PathLike]) -> List[Point]:
+    """Expand a sweep spec into its points (index, name, params, config, seed)."""
+    spec = load_spec(spec)
+    combos = _combinations(spec)
+    width = max(4, len(str(len(combos) - 1)))
+    labels = {a.key: a.label for a in spec.axes}
+    points = []
+    for i, params in enumerate(combos):
+        cfg = copy.deepcopy(spec.base)
+        for k, v in params.items():
+            _set_dotted(cfg, k, v)
+        seed = None
+        if spec.seed_key:
+            if spec.seed_key in params:
+                seed = params[spec.seed_key]
+            else:
+                seed = point_seed(spec.seed, i)
+                _set_dotted(cfg, spec.seed_key, seed)
+        points.append(Point(index=i, name=_point_name(i, width, params, labels),
+                            params=dict(params), config=cfg, seed=seed))
+    return points
+
+
+# --------------------------------------------------------------------------- files
+
+
+def _json_default(o: Any) -> Any:
+    if hasattr(o, "tolist"):  # numpy scalars and arrays
+        return o.tolist()
+    if isinstance(o, (set, tuple)):
+        return list(o)
+    if isinstance(o, os.PathLike):
+        return os.fspath(o)
+    raise TypeError(f"object of type {type(o).__name__} is not JSON serialisable")
+
+
+def config_hash(config: Mapping[str, Any]) -> str:
+    """SHA-256 of the canonical JSON of a config, ignoring the top-level 'threads'."""
+    cfg = {k: v for k, v in config.items() if k != "threads"}
+    blob = json.dumps(cfg, sort_keys=True, separators=(",", ":"), default=_json_default)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _atomic_write(path: Union[str, Path], text: str) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _write_json(path: Union[str, Path], obj: Any) -> None:
+    _atomic_write(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_key(k: Any) -> str:
+    k = str(k)
+    return k if _BARE_KEY.match(k) else _toml_str(k)
+
+
+def _toml_str(s: str) -> str:
+    out = ['"']
+    for ch in s:
+        if ch == '"':
+            out.append('\\"')
+        elif ch == "\\":
+            out.append("\\\\")
+        elif ch == "\n":
+            out.append("\\n")
+        elif ch == "\t":
+            out.append("\\t")
+        elif ch == "\r":
+            out.append("\\r")
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    out.append('"')
+    return "".join(out)
+
+
+def _toml_value(v: Any) -> str:
+    if hasattr(v, "item") and not isinstance(v, (list, dict)) and getattr(v, "ndim", 0) == 0:
+        v = v.item()  # numpy scalar
+    elif hasattr(v, "tolist") and not isinstance(v, (list, dict)):
+        v = v.tolist()
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return _toml_str(v)
+    if isinstance(v, os.PathLike):
+        return _toml_str(os.fspath(v))
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    if v is None:
+        raise TypeError("TOML has no null value; remove None entries from the config")
+    raise TypeError(f"cannot write a {type(v).__name__} to TOML")
+
+
+def _is_table_array(v: Any) -> bool:
+    return isinstance(v, (list, tuple)) and len(v) > 0 and all(isinstance(x, Mapping) for x in v)
+
+
+def dumps_toml(data: Mapping[str, Any]) -> str:
+    """Serialise a nested dict of str/int/float/bool/lists/tables to TOML."""
+    lines: List[str] = []
+
+    def emit(table: Mapping[str, Any], prefix: List[str], header: Optional[str]) -> None:
+        scalars = [(k, v) for k, v in table.items()
+                   if not isinstance(v, Mapping) and not _is_table_array(v)]
+        subs = [(k, v) for k, v in table.items() if isinstance(v, Mapping)]
+        arrays = [(k, v) for k, v in table.items() if _is_table_array(v)]
+        if header is not None and (scalars or not (subs or arrays)):
+            if lines:
+                lines.append("")
+            lines.append(header)
+        for k, v in scalars:
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        for k, v in subs:
+            path = prefix + [_toml_key(k)]
+            emit(v, path, "[" + ".".join(path) + "]")
+        for k, arr in arrays:
+            path = prefix + [_toml_key(k)]
+            for item in arr:
+                if lines:
+                    lines.append("")
+                lines.append("[[" + ".".join(path) + "]]")
+                emit_inline_body(item, path)
+
+    def emit_inline_body(item: Mapping[str, Any], path: List[str]) -> None:
+        # body of an array-of-tables element: scalars, then sub-tables
+        scalars = [(k, v) for k, v in item.items()
+                   if not isinstance(v, Mapping) and not _is_table_array(v)]
+        for k, v in scalars:
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        for k, v in item.items():
+            if isinstance(v, Mapping):
+                sub = path + [_toml_key(k)]
+                emit(v, sub, "[" + ".".join(sub) + "]")
+            elif _is_table_array(v):
+                sub = path + [_toml_key(k)]
+                for it in v:
+                    lines.append("")
+                    lines.append("[[" + ".".join(sub) + "]]")
+                    emit_inline_body(it, sub)
+
+    emit(data, [], None)
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------- worker side
+
+
+_RUNNER_CACHE: Dict[str, Callable] = {}
+
+
+def _import_runner(runner: str, sys_path: Sequence[str] = ()) -> Callable:
+    if runner in _RUNNER_CACHE:
+        return _RUNNER_CACHE[runner]
+    for p in reversed(list(sys_path)):
+        if p not in sys.path:
+            sys.path.insert(0, p)
+    mod_name, _, func_name = runner.rpartition(":")
+    if mod_name.endswith(".py") or os.sep in mod_name or "/" in mod_name:
+        unique = "_sinterdem_sweep_runner_" + hashlib.sha1(mod_name.encode()).hexdigest()[:12]
+        module = sys.modules.get(unique)
+        if module is None:
+            spec = importlib.util.spec_from_file_location(unique, mod_name)
+            if spec is None or spec.loader is None:
+                raise ImportError(f"cannot load runner file {mod_name!r}")
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[unique] = module
+            try:
+                spec.loader.exec_module(module)
+            except BaseException:
+                del sys.modules[unique]
+                raise
+    else:
+        module = importlib.import_module(mod_name)
+    fn = module
+    for part in func_name.split("."):
+        fn = getattr(fn, part)
+    if not callable(fn):
+        raise TypeError(f"runner {runner!r} is not callable")
+    _RUNNER_CACHE[runner] = fn
+    return fn
+
+
+@contextlib.contextmanager
+def _thread_env(threads: int):
+    old = {k: os.environ.get(k) for k in THREAD_ENV_VARS}
+    try:
+        for k in THREAD_ENV_VARS:
+            os.environ[k] = str(threads)
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _error_record(task: Mapping[str, Any], exc: BaseException, tb: str, elapsed: float) -> Dict[str, Any]:
+    return {
+        "name": task["name"], "index": task["index"], "params": task["params"],
+        "config_hash": task["config_hash"], "runner": task["runner_name"],
+        "error_type": type(exc).__name__, "message": str(exc), "traceback": tb,
+        "elapsed_s": elapsed, "host": _hostname(), "pid": os.getpid(),
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+def _hostname() -> str:
+    import socket
+
+    return socket.gethostname()
+
+
+def _run_point(payload: str, runner: Optional[Callable] = None) -> Dict[str, Any]:
+    """Run one point (executed on a Dask worker). Never raises for runner errors."""
+    task = json.loads(payload)
+    pdir = Path(task["dir"])
+    t0 = time.perf_counter()
+    try:
+        pdir.mkdir(parents=True, exist_ok=True)
+        for stale in (RESULT_FILE, ERROR_FILE):
+            with contextlib.suppress(FileNotFoundError):
+                (pdir / stale).unlink()
+        config = task["config"]
+        config["threads"] = task["threads"]
+        _atomic_write(pdir / CONFIG_FILE, dumps_toml(config))
+        fn = runner if runner is not None else _import_runner(task["runner"], task["sys_path"])
+        with _thread_env(task["threads"]):
+            summary = fn(copy.deepcopy(config), str(pdir))
+        if not isinstance(summary, Mapping):
+            raise TypeError(f"runner must return a dict of summary numbers, got {type(summary).__name__}")
+        summary = json.loads(json.dumps(dict(summary), default=_json_default))
+        record = {
+            "name": task["name"], "index": task["index"], "params": task["params"],
+            "seed": task["seed"], "config_hash": task["config_hash"],
+            "runner": task["runner_name"], "summary": summary,
+            "elapsed_s": time.perf_counter() - t0, "host": _hostname(), "pid": os.getpid(),
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
+        _write_json(pdir / RESULT_FILE, record)
+        return {"status": "ok", "record": record}
+    except Exception as exc:  # noqa: BLE001 - a failed point must not stop the sweep
+        record = _error_record(task, exc, traceback.format_exc(), time.perf_counter() - t0)
+        with contextlib.suppress(Exception):
+            pdir.mkdir(parents=True, exist_ok=True)
+            _write_json(pdir / ERROR_FILE, record)
+        return {"status": "failed", "record": record}
+
+
+class _ByValue:
+    """Callable wrapper that pickles its function *by value* (cloudpickle).
+
+    The task function is shipped to workers this way so that they never need
+    to import this module by name: it works when ``sinterdem`` is installed,
+    when this file was loaded by path (tests), and for runner callables defined
+    in a notebook or a script.
+    """
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+        self.__name__ = getattr(fn, "__name__", "runner")
+
+    def __call__(self, *args, **kwargs):
+        return self.fn(*args, **kwargs)
+
+    def __reduce__(self):
+        import cloudpickle
+
+        mod = sys.modules.get(getattr(self.fn, "__module__", None) or "")
+        registered = mod is None or mod.__name__ == "__main__" or (
+            mod.__name__ in cloudpickle.list_registry_pickle_by_value())
+        if not registered:
+            cloudpickle.register_pickle_by_value(mod)
+        try:
+            payload = cloudpickle.dumps(self.fn)
+        finally:
+            if not registered:
+                cloudpickle.unregister_pickle_by_value(mod)
+        return (cloudpickle.loads, (payload,))
+
+
+# --------------------------------------------------------------------------- client side
+
+
+@dataclass
+class SweepResult:
+    outdir: Path
+    points: List[Point]
+    table: List[Dict[str, Any]]
+    failed: List[Tuple[str, str]]
+    computed: int = 0
+    skipped: int = 0
+
+    @property
+    def ok(self) -> int:
+        return len(self.points) - len(self.failed)
+
+    @property
+    def csv_path(self) -> Path:
+        return self.outdir / TABLE_FILE
+
+    def __repr__(self) -> str:
+        return (f"SweepResult({len(self.points)} points: {self.computed} computed, "
+                f"{self.skipped} skipped, {len(self.failed)} failed; outdir={str(self.outdir)!r})")
+
+
+def _read_valid_result(pdir: Path, chash: str) -> Optional[Dict[str, Any]]:
+    try:
+        with open(pdir / RESULT_FILE, encoding="utf-8") as fh:
+            rec = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(rec, dict) or rec.get("config_hash") != chash or not isinstance(rec.get("summary"), dict):
+        return None
+    return rec
+
+
+def _read_error(pdir: Path) -> Optional[Dict[str, Any]]:
+    try:
+        with open(pdir / ERROR_FILE, encoding="utf-8") as fh:
+            rec = json.load(fh)
+        return rec if isinstance(rec, dict) else None
+    except (OSError, ValueError):
+        return None
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> Dict[str, Any]:
+    out: Dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, key + "."))
+        elif v is None or isinstance(v, (bool, int, float, str)):
+            out[key] = v
+        # lists / arrays are not summary scalars: left out of the table
+    return out
+
+
+def _gather(points: Sequence[Point], outdir: Path) -> Tuple[List[Dict[str, Any]], List[Tuple[str, str]]]:
+    table, failed = [], []
+    for p in points:
+        pdir = outdir / p.name
+        row: Dict[str, Any] = {"index": p.index, "name": p.name}
+        row.update(p.params)
+        if p.seed is not None:
+            row.setdefault("seed", p.seed)
+        rec = _read_valid_result(pdir, p.config_hash)
+        if rec is not None:
+            row["status"] = "ok"
+            row["elapsed_s"] = rec.get("elapsed_s")
+            for k, v in _flatten(rec["summary"]).items():
+                row[f"result.{k}" if k in row else k] = v
+        else:
+            err = _read_error(pdir)
+            if err is not None and err.get("config_hash") == p.config_hash:
+                msg = f"{err.get('error_type', 'Error')}: {err.get('message', '')}"
+            else:
+                msg = "not run"
+            row["status"] = "failed"
+            row["error"] = msg
+            failed.append((p.name, msg))
+        table.append(row)
+    return table, failed
+
+
+def _write_csv(path: Path, table: Sequence[Mapping[str, Any]]) -> None:
+    cols: List[str] = []
+    for row in table:
+        for k in row:
+            if k not in cols:
+                cols.append(k)
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+    w.writeheader()
+    for row in table:
+        w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in cols})
+    _atomic_write(path, buf.getvalue())
+
+
+def _write_manifest(outdir: Path, spec: SweepSpec, points: Sequence[Point]) -> None:
+    _write_json(outdir / MANIFEST_FILE, {
+        "source": spec.source, "runner": spec.runner, "seed": spec.seed, "mode": spec.mode,
+        "axes": [{"key": a.key, "label": a.label, "group": a.group, "values": a.values} for a in spec.axes],
+        "points": [{"index": p.index, "name": p.name, "params": p.params, "seed": p.seed,
+                    "config_hash": p.config_hash} for p in points],
+    })
+
+
+def _log(progress: bool, msg: str) -> None:
+    if progress:
+        print(msg, file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _dask_client(scheduler: Any, workers: Optional[int], threads_per_run: int, dashboard: bool):
+    try:
+        from distributed import Client, LocalCluster
+    except ModuleNotFoundError as exc:  # pragma: no cover - depends on env
+        raise ModuleNotFoundError(
+            "run_sweep needs Dask distributed: pip install 'sinterdem[sweep]' "
+            "(or use scheduler='sync' to run in this process)"
+        ) from exc
+    if scheduler is None:
+        n = workers or max(1, (os.cpu_count() or 1) // max(1, threads_per_run))
+        if dashboard:
+            extra: Dict[str, Any] = {"dashboard_address": ":8787"}
+        else:  # still an HTTP server (health routes): bind a free port, no "port in use" warning
+            extra = {"dashboard_address": "127.0.0.1:0", "scheduler_kwargs": {"dashboard": False}}
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, **extra)
+        try:
+            client = Client(cluster)
+            try:
+                yield client
+            finally:
+                client.close()
+        finally:
+            cluster.close()
+    elif isinstance(scheduler, Client):
+        yield scheduler  # caller owns it
+    else:
+        # an address string ("tcp://host:8786") or a cluster object (SLURMCluster, ...)
+        client = Client(scheduler)
+        try:
+            yield client
+        finally:
+            client.close()
+
+
+def run_sweep(
+    spec_or_path: Union[SweepSpec, Mapping[str, Any], str, os.PathLike],
+    outdir: Union[str, os.PathLike],
+    scheduler: Any = None,
+    workers: Optional[int] = None,
+    threads_per_run: int = 1,
+    resume: bool = True,
+    progress: bool = True,
+    *,
+    runner: Union[str, Callable, None] = None,
+    dashboard: bool = False,
+) -> SweepResult:
+    """Run every point of a sweep, one directory per point, and gather the results.
+
+    ``scheduler``: ``None`` starts a ``LocalCluster`` of ``workers`` single-threaded
+    worker processes (default ``os.cpu_count() // threads_per_run``); a string
+    ``"tcp://host:port"`` or a cluster object (e.g. ``dask_jobqueue.SLURMCluster``)
+    connects a ``Client`` to it; an existing ``distributed.Client`` is used as is;
+    ``"sync"`` runs the points one after the other in this process (debugging).
+    ``runner`` overrides the spec's runner (a ``"module:function"`` string or a
+    callable, shipped to the workers by value).
+    """
+    spec = load_spec(spec_or_path)
+    if threads_per_run < 1:
+        raise ValueError("threads_per_run must be >= 1")
+    runner_fn: Optional[Callable] = None
+    runner_name = spec.runner
+    if callable(runner):
+        runner_fn = runner
+        runner_name = f"{getattr(runner, '__module__', '?')}:{getattr(runner, '__qualname__', repr(runner))}"
+    elif runner is not None:
+        runner_name = _resolve_runner(runner, Path.cwd())
+    points = expand(spec)
+    out = Path(outdir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    _write_manifest(out, spec, points)
+
+    todo, skipped = [], 0
+    for p in points:
+        if resume and _read_valid_result(out / p.name, p.config_hash) is not None:
+            skipped += 1
+        else:
+            todo.append(p)
+    _log(progress, f"sweep: {len(points)} points, {skipped} already done, {len(todo)} to run -> {out}")
+
+    def payload(p: Point) -> str:
+        return json.dumps({
+            "name": p.name, "index": p.index, "params": p.params, "seed": p.seed,
+            "config": p.config, "config_hash": p.config_hash, "dir": str(out / p.name),
+            "runner": runner_name, "runner_name": runner_name, "sys_path": spec.sys_path,
+            "threads": threads_per_run,
+        }, default=_json_default)
+
+    done = 0
+
+    def report(p: Point, res: Mapping[str, Any]) -> None:
+        nonlocal done
+        done += 1
+        rec = res.get("record", {})
+        if res.get("status") == "ok":
+            _log(progress, f"[{done}/{len(todo)}] {p.name} ok ({rec.get('elapsed_s', 0):.2f} s)")
+        else:
+            _log(progress, f"[{done}/{len(todo)}] {p.name} FAILED: "
+                           f"{rec.get('error_type')}: {rec.get('message')}")
+
+    def store(p: Point, res: Mapping[str, Any]) -> None:
+        # the client's copy is authoritative (works without a shared file system;
+        # identical content when the worker already wrote it there)
+        pdir = out / p.name
+        pdir.mkdir(parents=True, exist_ok=True)
+        if res.get("status") == "ok":
+            _write_json(pdir / RESULT_FILE, res["record"])
+            with contextlib.suppress(FileNotFoundError):
+                (pdir / ERROR_FILE).unlink()
+        else:
+            _write_json(pdir / ERROR_FILE, res["record"])
+
+    if todo and scheduler == "sync":
+        for p in todo:
+            res = _run_point(payload(p), runner_fn)
+            store(p, res)
+            report(p, res)
+    elif todo:
+        task_fn = _ByValue(_run_point)
+        shipped_runner = _ByValue(runner_fn) if runner_fn is not None else None
+        run_id = uuid.uuid4().hex[:8]
+        with _dask_client(scheduler, workers, threads_per_run, dashboard) as client:
+            from distributed import as_completed
+
+            futures = {}
+            for p in todo:
+                fut = client.submit(task_fn, payload(p), shipped_runner,
+                                    key=f"sweep-{run_id}-{p.name}", pure=False)
+                futures[fut] = p
+            try:
+                for fut in as_completed(list(futures)):
+                    p = futures[fut]
+                    try:
+                        res = fut.result()
+                    except Exception as exc:  # worker died, (de)serialisation error...
+                        try:
+                            tb = "".join(traceback.format_tb(fut.traceback()))
+                        except Exception:  # noqa: BLE001
+                            tb = ""
+                        task = json.loads(payload(p))
+                        res = {"status": "failed", "record": _error_record(task, exc, tb, 0.0)}
+                    store(p, res)
+                    report(p, res)
+            finally:
+                for fut in futures:
+                    fut.release()
+
+    table, failed = _gather(points, out)
+    _write_csv(out / TABLE_FILE, table)
+    result = SweepResult(outdir=out, points=points, table=table, failed=failed,
+                         computed=len(todo), skipped=skipped)
+    _log(progress, f"sweep: {result.ok}/{len(points)} ok, {len(failed)} failed; table: {out / TABLE_FILE}")
+    return result
+
+
+def load_result(outdir: Union[str, os.PathLike]) -> SweepResult:
+    """Re-read a finished (or partial) sweep directory into a SweepResult."""
+    out = Path(outdir).resolve()
+    with open(out / MANIFEST_FILE, encoding="utf-8") as fh:
+        man = json.load(fh)
+    points = [Point(index=m["index"], name=m["name"], params=m["params"], config={},
+                    seed=m.get("seed"), stored_hash=m["config_hash"]) for m in man["points"]]
+    table, failed = _gather(points, out)
+    return SweepResult(outdir=out, points=points, table=table, failed=failed)
+
+
+# --------------------------------------------------------------------------- plotting
+
+
+def _num(v: Any) -> Optional[float]:
+    if isinstance(v, bool):
+        return float(v)
+    if isinstance(v, (int, float)):
+        return float(v)
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return None
+
+
+def plot_sweep(
+    result: Union[SweepResult, str, os.PathLike],
+    x: str,
+    y: str,
+    path: Union[str, os.PathLike, None] = None,
+    *,
+    hue: Optional[str] = None,
+    logx: Optional[bool] = None,
+    logy: bool = False,
+    title: Optional[str] = None,
+) -> Path:
+    """Plot metric ``y`` against axis ``x``; one line per value of the other axes.
+
+    ``x``/``hue`` may be a dotted axis key or its short label. ``result`` may be a
+    SweepResult or a sweep output directory. Writes a PNG (default
+    ``<outdir>/<y>_vs_<x>.png``) and returns its path.
+    """
+    if not isinstance(result, SweepResult):
+        result = load_result(result)
+    keys = list(result.points[0].params) if result.points else []
+
+    def resolve(name: str) -> str:
+        if name in keys or any(name in row for row in result.table):
+            return name
+        for k in keys:
+            if k.rsplit(".", 1)[-1] == name:
+                return k
+        raise KeyError(f"{name!r} is neither an axis nor a column of the sweep table")
+
+    xk, yk = resolve(x), resolve(y)
+    if hue is not None:
+        group_keys = [resolve(hue)]
+    else:
+        group_keys = [k for k in keys if k != xk
+                      and len({json.dumps(r.get(k), default=str) for r in result.table}) > 1]
+    lines: Dict[Tuple, List[Tuple[float, float]]] = {}
+    for row in result.table:
+        if row.get("status") != "ok":
+            continue
+        xv, yv = _num(row.get(xk)), _num(row.get(yk))
+        if xv is None or yv is None:
+            continue
+        gk = tuple(row.get(k) for k in group_keys)
+        lines.setdefault(gk, []).append((xv, yv))
+    if not lines:
+        raise ValueError(f"no successful points with numeric {xk!r} and {yk!r} to plot")
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.0, 4.2), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for gk, pts in lines.items():
+        pts.sort()
+        label = ", ".join(f"{k.rsplit('.', 1)[-1]}={_fmt_value(v)}" for k, v in zip(group_keys, gk))
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=label or None)
+    xs = [p[0] for pts in lines.values() for p in pts]
+    if logx is None:
+        logx = min(xs) > 0 and max(xs) / min(xs) >= 100
+    if logx:
+        ax.set_xscale("log")
+    if logy:
+        ax.set_yscale("log")
+    ax.set_xlabel(xk)
+    ax.set_ylabel(yk)
+    if title:
+        ax.set_title(title)
+    if len(lines) > 1 or group_keys:
+        ax.legend(fontsize="small")
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    if path is None:
+        safe = lambda s: _UNSAFE.sub("_", s)  # noqa: E731
+        path = result.outdir / f"{safe(yk)}_vs_{safe(xk)}.png"
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="png")
+    return path
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def build_parser(prog: str = "sinterdem sweep") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description="Run a parameter sweep (see docs/sweeps.md).")
+    ap.add_argument("spec", help="sweep TOML file ([base] + [sweep] with [[sweep.axis]])")
+    ap.add_argument("--out", "-o", required=True, help="output directory (one sub-directory per point)")
+    ap.add_argument("--scheduler", default=None,
+                    help="Dask scheduler address, e.g. tcp://host:8786 (default: a local cluster); "
+                         "'sync' runs serially in this process")
+    ap.add_argument("--workers", "-n", type=int, default=None,
+                    help="local worker processes (default: CPU count / threads-per-run)")
+    ap.add_argument("--threads-per-run", type=int, default=1, help="threads each run may use (default 1)")
+    ap.add_argument("--no-resume", action="store_true", help="recompute points that already have a result")
+    ap.add_argument("--quiet", "-q", action="store_true", help="no progress output")
+    ap.add_argument("--dry-run", action="store_true", help="list the points and exit")
+    return ap
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``sinterdem sweep`` entry point; returns the exit status (1 if a point failed)."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.dry_run:
+            for p in expand(args.spec):
+                print(f"{p.name}\t{json.dumps(p.params, default=_json_default)}")
+            return 0
+        res = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                        threads_per_run=args.threads_per_run, resume=not args.no_resume,
+                        progress=not args.quiet)
+    except (SweepSpecError, FileNotFoundError) as exc:
+        print(f"sinterdem sweep: error: {exc}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(f"{len(res.points)} points: {res.computed} computed, {res.skipped} skipped, "
+              f"{len(res.failed)} failed; table: {res.csv_path}")
+        for name, msg in res.failed:
+            print(f"  failed: {name}: {msg}")
+    return 1 if res.failed else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
