@@ -505,7 +505,7 @@ class Simulation:
 
     def energies(self) -> Dict[str, float]:
         """The energy ledger, J: kinetic (translation, rotation), elastic (contacts), gravity,
-        work done by walls and gravity, and dissipated = work - change of the others, so the
+        work done by the walls, and dissipated = work - change of the others, so the
         books balance; dissipation counts plastic, frictional and viscous losses together.
         Radius growth is not mechanical work and is outside the ledger."""
         t, r = self._core.kinetic_energy()

@@ -990,8 +990,9 @@ impl PySim {
     fn gravity_energy(&self) -> f64 {
         measure::gravity_energy(&self.sim)
     }
+    /// Work done on the particles by the walls, J (gravity enters as potential energy).
     fn external_work(&self) -> f64 {
-        measure::wall_work(&self.sim) + self.sim.gravity_work
+        measure::wall_work(&self.sim)
     }
     /// (contact part, kinetic part) of the stress tensor, row-major, Pa.
     fn stress(&self) -> (Vec<f64>, Vec<f64>) {

@@ -1,0 +1,142 @@
+"""Writers: objects with `write(sim)` that serialise what computes measure. They only read.
+
+- `Thermo`: the engine's computes as one CSV row per call (units in the header);
+- `VTKSeries`: ParaView files (particles, contacts as lines, walls as quads) plus a `.pvd`.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .io.timeseries import CSVWriter
+from .io.vtk import PVDWriter, wall_quad, write_contacts, write_particles, write_walls
+
+# name, unit, function of the simulation
+ThermoColumn = Tuple[str, str, Callable]
+
+
+def _stress(sim, a: int, b: int) -> float:
+    return float(sim.stress()[a, b])
+
+
+def standard_columns(sim) -> List[ThermoColumn]:
+    """time, step, the full stress tensor, pressure, volume fraction, coordination (with and
+    without rattlers), energies, and each wall's position, force and stress."""
+    cols: List[ThermoColumn] = [
+        ("time", "s", lambda s: s.time),
+        ("step", "-", lambda s: s.step),
+    ]
+    names = "xyz"
+    for a in range(3):
+        for b in range(a, 3):
+            cols.append((f"sigma_{names[a]}{names[b]}", "Pa", lambda s, a=a, b=b: _stress(s, a, b)))
+    cols += [
+        ("pressure", "Pa", lambda s: s.pressure()),
+        ("volume", "m^3", lambda s: s.volume()),
+        ("volume_fraction", "-", lambda s: s.volume_fraction()),
+        ("C", "-", lambda s: s.coordination()["C"]),
+        ("C_no_rattlers", "-", lambda s: s.coordination()["C_no_rattlers"]),
+        ("E_kin", "J", lambda s: s.energies()["kinetic"]),
+        ("E_el", "J", lambda s: s.energies()["elastic"]),
+        ("E_diss", "J", lambda s: s.energies()["dissipated"]),
+        ("W_ext", "J", lambda s: s.energies()["external_work"]),
+    ]
+    for w in sim.walls:
+        cols += [
+            (f"{w.name}_offset", "m", lambda s, w=w: w.offset),
+            (f"{w.name}_force_n", "N", lambda s, w=w: -float(np.dot(w.force, w.normal))),
+            (f"{w.name}_stress", "Pa", lambda s, w=w: w.stress),
+        ]
+    return cols
+
+
+class Thermo:
+    """A CSV time series of computes. `extra` adds (name, unit, function) columns."""
+
+    def __init__(self, path, sim, extra: Sequence[ThermoColumn] = (), append: bool = False,
+                 columns: Optional[Sequence[ThermoColumn]] = None):
+        self.columns = list(columns if columns is not None else standard_columns(sim)) + list(extra)
+        self._csv = CSVWriter(path, [(n, u) for n, u, _ in self.columns], append=append,
+                              drop_after=sim.time if append else None)
+
+    def row(self, sim) -> Dict[str, float]:
+        return {n: f(sim) for n, _, f in self.columns}
+
+    def write(self, sim) -> None:
+        self._csv.write(self.row(sim))
+
+    def flush(self) -> None:
+        self._csv.flush()
+
+    def close(self) -> None:
+        self._csv.close()
+
+
+class VTKSeries:
+    """ParaView output in `directory`: particles_NNNNNN.vtu (position, radius, velocity,
+    angular velocity, force, species, coordination, id), contacts_NNNNNN.vtu (lines with normal
+    and tangential force, overlap, delta_max, plastic overlap delta_0, healed flag) and
+    walls_NNNNNN.vtu (quads with force), each listed in a .pvd time series."""
+
+    def __init__(self, directory, prefix: str = "", encoding: str = "binary", contacts: bool = True,
+                 append: bool = False, time: float = 0.0):
+        self.dir = Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.prefix, self.encoding, self.contacts = prefix, encoding, contacts
+        kw = dict(append=append, drop_after=time if append else None)
+        self.pvd = {k: PVDWriter(self.dir / f"{prefix}{k}.pvd", **kw) for k in ("particles", "contacts", "walls")}
+        self.count = 0
+
+    def write(self, sim) -> None:
+        tag = f"{sim.step:09d}"
+        pos = sim.positions
+        coord = sim.contacts_per_particle()
+        pdata = {
+            "id": sim.ids.astype(np.int64),
+            "velocity": sim.velocities,
+            "angular_velocity": sim.angular_velocities,
+            "force": sim.forces,
+            "species": sim.species.astype(np.int32),
+            "coordination": coord.astype(np.int32),
+        }
+        f = f"{self.prefix}particles_{tag}.vtu"
+        write_particles(self.dir / f, pos, sim.radii, pdata, encoding=self.encoding)
+        self.pvd["particles"].add(sim.time, self.dir / f)
+        if self.contacts:
+            c = sim.contacts()
+            pp = ~c["is_wall"]
+            i, j = c["i"][pp].astype(np.int64), c["j"][pp].astype(np.int64)
+            # a line from each centre to its partner as seen in the contact (periodic images
+            # become extra points so no line spans the box)
+            pi = pos[i]
+            pj = pi - c["normal"][pp] * (sim.radii[i] + sim.radii[j] - c["overlap"][pp])[:, None]
+            pts = np.concatenate([pi, pj]) if len(i) else np.zeros((0, 3))
+            m = len(i)
+            pairs = np.stack([np.arange(m), np.arange(m, 2 * m)], axis=1) if m else np.zeros((0, 2), dtype=np.int64)
+            cdata = {
+                "f_n": c["f_n"][pp],
+                "f_t": c["f_t"][pp],
+                "overlap": c["overlap"][pp],
+                "delta_max": c["delta_max"][pp],
+                "delta_0": c["delta_0"][pp],
+                "kc": c["kc"][pp],
+                "healed": c["healed"][pp].astype(np.uint8),
+            }
+            f = f"{self.prefix}contacts_{tag}.vtu"
+            write_contacts(self.dir / f, pts, pairs, cdata, encoding=self.encoding)
+            self.pvd["contacts"].add(sim.time, self.dir / f)
+        if sim.walls:
+            lo, hi, _ = sim.box
+            quads = np.array([wall_quad(w.normal, w.point, lo, hi) for w in sim.walls])
+            wf = np.array([w.force for w in sim.walls])
+            f = f"{self.prefix}walls_{tag}.vtu"
+            write_walls(self.dir / f, quads, {"force": wf, "stress": np.array([w.stress for w in sim.walls])},
+                        encoding=self.encoding)
+            self.pvd["walls"].add(sim.time, self.dir / f)
+        self.count += 1
+
+    def flush(self) -> None:
+        pass
