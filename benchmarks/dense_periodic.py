@@ -10,6 +10,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+
+# numpy's BLAS threads would spin on the cores the engine uses; the benchmark needs no BLAS
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import resource
 import sys
 import time

@@ -1094,7 +1094,7 @@ def plot_sweep(
 def build_parser(prog: str = "sinterdem sweep") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=prog, description="Run a parameter sweep (see docs/sweeps.md).")
     ap.add_argument("spec", help="sweep TOML file ([base] + [sweep] with [[sweep.axis]])")
-    ap.add_argument("--out", "-o", required=True, help="output directory (one sub-directory per point)")
+    ap.add_argument("--out", "-o", help="output directory (one sub-directory per point); required unless --dry-run")
     ap.add_argument("--scheduler", default=None,
                     help="Dask scheduler address, e.g. tcp://host:8786 (default: a local cluster); "
                          "'sync' runs serially in this process")
@@ -1109,7 +1109,10 @@ def build_parser(prog: str = "sinterdem sweep") -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """``sinterdem sweep`` entry point; returns the exit status (1 if a point failed)."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.dry_run and not args.out:
+        parser.error("the following arguments are required: --out/-o")
     try:
         if args.dry_run:
             for p in expand(args.spec):

@@ -10,6 +10,9 @@
 //! - [`sim`]: the simulation (integration, force computation);
 //! - [`measure`]: computes that never change the state;
 //! - [`io`]: restart files and packings.
+// Index loops over several parallel arrays read better than zipped iterators in this code.
+#![allow(clippy::needless_range_loop)]
+
 pub mod boundary;
 pub mod contact;
 pub mod error;

@@ -126,8 +126,10 @@ pub struct ContactParams {
     pub k1: f64,
     pub k2: f64,
     pub kc: f64,
-    /// delta_lim / d* = k2/(k2-k1) phi_f; infinite for k1 = k2 (a linear spring).
+    /// delta_lim / d* = k2/(k2-k1) phi_f (infinite for k1 = k2: a linear spring), and its
+    /// inverse (0 for a linear spring).
     pub lim_per_dstar: f64,
+    pub inv_lim_per_dstar: f64,
     pub k_s: f64,
     pub k_r: f64,
     pub k_o: f64,
@@ -158,6 +160,7 @@ impl From<&Material> for ContactParams {
             k2: m.k2,
             kc: m.kc,
             lim_per_dstar: lim,
+            inv_lim_per_dstar: 1.0 / lim,
             k_s: m.k_s,
             k_r: m.k_r,
             k_o: m.k_o,

@@ -175,7 +175,7 @@ impl Simulation {
     ) -> Result<usize> {
         m.validate()?;
         let nn = normal.norm();
-        if !(nn.is_finite() && nn > 0.0) || !point.is_finite() {
+        if !(nn.is_finite() && nn > 0.0 && point.is_finite()) {
             return Err(Error::Parameter {
                 name: "wall normal/point".into(),
                 value: format!("{normal:?} / {point:?}"),
@@ -660,9 +660,9 @@ impl Simulation {
         for i in 0..n {
             let x = self.particles.pos[i];
             for k in 0..3 {
-                if !self.domain.periodic[k]
-                    && !(x.get(k) >= self.domain.lo.get(k) && x.get(k) <= self.domain.hi.get(k))
-                {
+                // written so that NaN counts as outside
+                let inside = x.get(k) >= self.domain.lo.get(k) && x.get(k) <= self.domain.hi.get(k);
+                if !self.domain.periodic[k] && !inside {
                     return Err(Error::Unstable {
                         step: self.step,
                         particle: Some(self.particles.id[i]),
@@ -805,19 +805,25 @@ impl Simulation {
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);
         par::for_each_index(n, parallel, 1024, |j| {
             // SAFETY: one particle per call
-            let (f, t) = unsafe { (&mut *force.get().add(j), &mut *torque.get().add(j)) };
+            let (fp, tp) = unsafe { (&mut *force.get().add(j), &mut *torque.get().add(j)) };
+            // accumulate in registers, in pair order, then add to the row's own sum
+            let mut f = Vec3::ZERO;
+            let mut t = Vec3::ZERO;
             for &k in &in_pair[in_start[j] as usize..in_start[j + 1] as usize] {
-                *f -= pair_f[k as usize];
-                *t += pair_tj[k as usize];
+                f -= pair_f[k as usize];
+                t += pair_tj[k as usize];
             }
+            let mut f = *fp + f;
+            let mut t = *tp + t;
             let m = &mats[species[j] as usize];
             if m.gamma_b > 0.0 {
-                *f -= vel[j] * m.gamma_b;
+                f -= vel[j] * m.gamma_b;
             }
             if m.gamma_br > 0.0 {
-                *t -= omega[j] * (m.gamma_br * radius[j] * radius[j]);
+                t -= omega[j] * (m.gamma_br * radius[j] * radius[j]);
             }
-            *f += g * mass[j];
+            *fp = f + g * mass[j];
+            *tp = t;
         });
         // walls: few contacts, summed serially in a fixed order
         for (w, wall) in self.walls.iter_mut().enumerate() {

@@ -66,7 +66,7 @@ fn state_err(msg: String) -> Error {
 // ---------------------------------------------------------------- arrays as bytes
 
 fn f64s(b: &[u8], what: &str) -> Result<Vec<f64>, Error> {
-    if b.len() % 8 != 0 {
+    if !b.len().is_multiple_of(8) {
         return Err(state_err(format!(
             "{what}: byte length {} is not a multiple of 8",
             b.len()
@@ -79,7 +79,7 @@ fn f64s(b: &[u8], what: &str) -> Result<Vec<f64>, Error> {
 
 fn vec3s(b: &[u8], what: &str) -> Result<Vec<Vec3>, Error> {
     let v = f64s(b, what)?;
-    if v.len() % 3 != 0 {
+    if !v.len().is_multiple_of(3) {
         return Err(state_err(format!("{what}: expected an (N, 3) array")));
     }
     Ok(v.chunks_exact(3)
@@ -88,7 +88,7 @@ fn vec3s(b: &[u8], what: &str) -> Result<Vec<Vec3>, Error> {
 }
 
 fn u32s(b: &[u8], what: &str) -> Result<Vec<u32>, Error> {
-    if b.len() % 4 != 0 {
+    if !b.len().is_multiple_of(4) {
         return Err(state_err(format!(
             "{what}: byte length is not a multiple of 4"
         )));
@@ -252,6 +252,13 @@ fn d_star(r1: f64, r2: Option<f64>) -> Result<f64, Error> {
     }
 }
 
+type Bytes4<'py> = (
+    Bound<'py, PyBytes>,
+    Bound<'py, PyBytes>,
+    Bound<'py, PyBytes>,
+    Bound<'py, PyBytes>,
+);
+
 /// Quasi-static normal force along prescribed overlaps: returns bytes of (force, delta_max,
 /// delta_0, k*), each of length len(overlaps). Overlap <= 0 ends the contact and its history.
 #[pyfunction]
@@ -262,12 +269,7 @@ fn normal_path<'py>(
     overlaps: &[u8],
     r1: f64,
     r2: Option<f64>,
-) -> PyResult<(
-    Bound<'py, PyBytes>,
-    Bound<'py, PyBytes>,
-    Bound<'py, PyBytes>,
-    Bound<'py, PyBytes>,
-)> {
+) -> PyResult<Bytes4<'py>> {
     let m = material(material_dict)?;
     let (f, dm, d0, k) = guard(py, || {
         let m = m?;
@@ -298,7 +300,7 @@ fn normal_path<'py>(
                 out.3.push(f64::NAN);
                 continue;
             }
-            let o = normal_force(&p, d, ds_, &mut h);
+            let o = normal_force(&p, d, 1.0 / ds_, &mut h);
             out.0.push(o.f_hys);
             out.1.push(h.delta_max);
             out.2.push(o.delta_0);
@@ -349,13 +351,7 @@ fn tangential_path<'py>(
             None => (r1 - overlap / 2.0, 0.0),
             Some(r2) => (r1 - overlap / 2.0, r2 - overlap / 2.0),
         };
-        let g = ContactGeometry {
-            n,
-            delta: overlap,
-            d_star: ds_,
-            l_i,
-            l_j,
-        };
+        let g = ContactGeometry::new(n, overlap, ds_, l_i, l_j);
         let mut h = ContactHistory::fresh(p.kc);
         let mut prev = Vec3::ZERO;
         let mut out = Vec::with_capacity(xs.len());

@@ -7,8 +7,10 @@ pub struct ContactGeometry {
     pub n: Vec3,
     /// Overlap, m (> 0 in contact).
     pub delta: f64,
-    /// d* = 2 a_i a_j / (a_i + a_j) (wall: 2 a_i).
+    /// d* = 2 a_i a_j / (a_i + a_j) (wall: 2 a_i), and its inverse (the normal law needs only
+    /// 1/d*, which saves a division per contact).
     pub d_star: f64,
+    pub inv_d_star: f64,
     /// Branch lengths a - delta/2 (wall: l_j = 0).
     pub l_i: f64,
     pub l_j: f64,
@@ -24,10 +26,14 @@ pub fn sphere_sphere(r_ij: Vec3, a_i: f64, a_j: f64) -> Option<ContactGeometry> 
     }
     let d = d2.sqrt();
     let delta = sum - d;
+    // one division for both 1/d and 1/(a_i a_j)
+    let prod = a_i * a_j;
+    let q = 1.0 / (d * prod);
     Some(ContactGeometry {
-        n: r_ij / d,
+        n: r_ij * (q * prod),
         delta,
-        d_star: 2.0 * a_i * a_j / sum,
+        d_star: 2.0 * prod / sum,
+        inv_d_star: 0.5 * sum * q * d,
         l_i: a_i - 0.5 * delta,
         l_j: a_j - 0.5 * delta,
     })
@@ -45,7 +51,22 @@ pub fn sphere_wall(r_i: Vec3, a_i: f64, point: Vec3, normal: Vec3) -> Option<Con
         n: normal,
         delta,
         d_star: 2.0 * a_i,
+        inv_d_star: 0.5 / a_i,
         l_i: a_i - 0.5 * delta,
         l_j: 0.0,
     })
+}
+
+impl ContactGeometry {
+    /// Geometry from its parts (probes and tests).
+    pub fn new(n: Vec3, delta: f64, d_star: f64, l_i: f64, l_j: f64) -> Self {
+        ContactGeometry {
+            n,
+            delta,
+            d_star,
+            inv_d_star: 1.0 / d_star,
+            l_i,
+            l_j,
+        }
+    }
 }

@@ -88,7 +88,7 @@ pub fn luding(
     let v_n = v_ij.dot(n);
     let v_t = v_ij - n * v_n;
 
-    let nf = normal_force(p, g.delta, g.d_star, &mut h.normal);
+    let nf = normal_force(p, g.delta, g.inv_d_star, &mut h.normal);
     // d(delta)/dt = -v_n
     let f_n = nf.f_hys - p.gamma_n * v_n;
     let f_c = match p.coulomb {

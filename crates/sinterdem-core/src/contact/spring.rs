@@ -62,11 +62,16 @@ pub fn rotate_into_plane(xi: Vec3, n: Vec3) -> Vec3 {
     if len2 == 0.0 {
         return xi;
     }
-    let proj = xi - n * xi.dot(n);
-    let p2 = proj.norm2();
-    if p2 == 0.0 {
-        Vec3::ZERO
+    let xn = xi.dot(n);
+    let proj = xi - n * xn;
+    // rescale by (1 - e)^(-1/2), e = (xi.n)^2/|xi|^2: the normal turns little in one step, so
+    // e is tiny and the series 1 + e/2 + 3e^2/8 is exact to round-off there (no square root)
+    let e = xn * xn / len2;
+    if e < 1e-4 {
+        proj * (1.0 + e * (0.5 + 0.375 * e))
+    } else if e < 1.0 {
+        proj * (1.0 / (1.0 - e).sqrt())
     } else {
-        proj * (len2 / p2).sqrt()
+        Vec3::ZERO
     }
 }

@@ -20,7 +20,7 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 fn path(p: &ContactParams, d_star: f64, h: &mut NormalState, deltas: &[f64]) -> Vec<f64> {
     deltas
         .iter()
-        .map(|&d| normal_force(p, d, d_star, h).f_hys)
+        .map(|&d| normal_force(p, d, 1.0 / d_star, h).f_hys)
         .collect()
 }
 
@@ -52,15 +52,15 @@ fn partial_unload_gives_interpolated_stiffness_and_plastic_overlap() {
     let k_star = p.k1 + (p.k2 - p.k1) * dmax / delta_lim;
     let delta_0 = (1.0 - p.k1 / k_star) * dmax;
     for d in [0.9 * dmax, 0.7 * dmax, delta_0 + 1e-9] {
-        let o = normal_force(&p, d, A, &mut h);
+        let o = normal_force(&p, d, 1.0 / A, &mut h);
         assert!(close(o.k, k_star, 1e-14));
         assert!(close(o.delta_0, delta_0, 1e-14));
         assert!(close(o.f_hys, k_star * (d - delta_0), 1e-12));
     }
     // reloading retraces the same line up to delta_max, then follows k1 again
-    let o = normal_force(&p, 0.95 * dmax, A, &mut h);
+    let o = normal_force(&p, 0.95 * dmax, 1.0 / A, &mut h);
     assert!(close(o.f_hys, k_star * (0.95 * dmax - delta_0), 1e-12));
-    let o = normal_force(&p, 1.1 * dmax, A, &mut h);
+    let o = normal_force(&p, 1.1 * dmax, 1.0 / A, &mut h);
     assert!(close(o.f_hys, p.k1 * 1.1 * dmax, 1e-12));
 }
 
@@ -80,11 +80,11 @@ fn tensile_extremum_and_adhesive_branch() {
     let (dm, fm) = tensile_extremum(&p, A, &h);
     assert!(close(dm, delta_min, 1e-14) && close(fm, f_min, 1e-14));
     // the unloading line reaches f_min exactly at delta_min
-    let o = normal_force(&p, delta_min, A, &mut h);
+    let o = normal_force(&p, delta_min, 1.0 / A, &mut h);
     assert!(close(o.f_hys, f_min, 1e-12));
     // below delta_min the force follows -kc delta
     for d in [0.8 * delta_min, 0.5 * delta_min, 0.1 * delta_min] {
-        let o = normal_force(&p, d, A, &mut h);
+        let o = normal_force(&p, d, 1.0 / A, &mut h);
         assert!(
             close(o.f_hys, -p.kc * d, 1e-12),
             "{} vs {}",
@@ -109,7 +109,7 @@ fn limit_branch_is_k2_times_delta_minus_phi_f_dstar_and_reversible() {
         1.1 * delta_lim,
         1.4 * delta_lim,
     ] {
-        let o = normal_force(&p, d, A, &mut h);
+        let o = normal_force(&p, d, 1.0 / A, &mut h);
         assert!(close(o.f_hys, p.k2 * (d - 0.05 * A), 1e-12));
         assert_eq!(h.delta_max, delta_lim);
     }
@@ -132,14 +132,19 @@ fn reload_from_tension_does_not_depend_on_the_step() {
             normal_force(
                 &p,
                 dmax + (d_a - dmax) * s as f64 / nsteps as f64,
-                A,
+                1.0 / A,
                 &mut h,
             );
         }
         for s in 1..=nsteps {
-            normal_force(&p, d_a + (d_b - d_a) * s as f64 / nsteps as f64, A, &mut h);
+            normal_force(
+                &p,
+                d_a + (d_b - d_a) * s as f64 / nsteps as f64,
+                1.0 / A,
+                &mut h,
+            );
         }
-        (normal_force(&p, d_b, A, &mut h).f_hys, h.delta_max)
+        (normal_force(&p, d_b, 1.0 / A, &mut h).f_hys, h.delta_max)
     };
     let (f1, m1) = run(1);
     let (f2, m2) = run(1000);
@@ -191,9 +196,9 @@ fn wall_contact_uses_dstar_two_a() {
         delta_max: 0.0,
         kc: p.kc,
     };
-    normal_force(&p, 2.0 * delta_lim, g.d_star, &mut h);
+    normal_force(&p, 2.0 * delta_lim, g.inv_d_star, &mut h);
     assert!(close(h.delta_max, delta_lim, 1e-14));
-    let o = normal_force(&p, 1.5 * delta_lim, g.d_star, &mut h);
+    let o = normal_force(&p, 1.5 * delta_lim, g.inv_d_star, &mut h);
     assert!(close(
         o.f_hys,
         p.k2 * (1.5 * delta_lim - 0.05 * 2.0 * A),
@@ -252,13 +257,13 @@ fn contact_at_rest(
     v_t: Vec3,
     dt: f64,
 ) -> ContactForces {
-    let g = ContactGeometry {
-        n: Vec3::new(0.0, 0.0, 1.0),
+    let g = ContactGeometry::new(
+        Vec3::new(0.0, 0.0, 1.0),
         delta,
-        d_star: A,
-        l_i: A - delta / 2.0,
-        l_j: A - delta / 2.0,
-    };
+        A,
+        A - delta / 2.0,
+        A - delta / 2.0,
+    );
     let m = RelativeMotion {
         v_i: v_t,
         ..Default::default()
@@ -346,13 +351,7 @@ fn rolling_and_torsion_torques_oppose_relative_rotation() {
     };
     let p = ContactParams::from(&m);
     let n = Vec3::new(0.0, 0.0, 1.0);
-    let g = ContactGeometry {
-        n,
-        delta: 1e-6,
-        d_star: A,
-        l_i: A,
-        l_j: A,
-    };
+    let g = ContactGeometry::new(n, 1e-6, A, A, A);
     for w in [
         Vec3::new(1.0, 0.0, 0.0),
         Vec3::new(0.0, -2.0, 0.0),
