@@ -17,7 +17,7 @@ from .errors import (
 )
 from .material import Material
 from .simulation import After, CosineRamp, Fixed, Linear, Periodic, Servo, Simulation, Wall, When
-from . import contact  # noqa: E402
+from . import contact, packing, writers  # noqa: E402
 
 __version__ = _core.__version__
 
@@ -33,6 +33,8 @@ __all__ = [
     "After",
     "When",
     "contact",
+    "writers",
+    "packing",
     "SinterdemError",
     "ParameterError",
     "TimeStepError",

@@ -579,12 +579,10 @@ def dumps_toml(data: Mapping[str, Any]) -> str:
 # --------------------------------------------------------------------------- worker side
 
 
-_RUNNER_CACHE: Dict[str, Callable] = {}
-
-
 def _import_runner(runner: str, sys_path: Sequence[str] = ()) -> Callable:
-    if runner in _RUNNER_CACHE:
-        return _RUNNER_CACHE[runner]
+    # NB: no module-level cache here. This code is shipped to the workers by
+    # value, and a mutable global would be pickled along with whatever it holds
+    # on the client. Modules are cached in sys.modules anyway.
     for p in reversed(list(sys_path)):
         if p not in sys.path:
             sys.path.insert(0, p)
@@ -610,7 +608,6 @@ def _import_runner(runner: str, sys_path: Sequence[str] = ()) -> Callable:
         fn = getattr(fn, part)
     if not callable(fn):
         raise TypeError(f"runner {runner!r} is not callable")
-    _RUNNER_CACHE[runner] = fn
     return fn
 
 

@@ -1,0 +1,79 @@
+"""Initial packings and size distributions (seeded; the generators run in the core)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence, Tuple, Union
+
+import numpy as np
+
+from . import _core
+from .errors import ParameterError
+
+
+def radii(n: int, distribution: str = "monodisperse", *, radius: float = None, mean: float = None,
+          std: float = 0.0, cut: float = 3.0, min: float = None, max: float = None, seed: int = 0) -> np.ndarray:
+    """n radii [m] by number: 'monodisperse' (radius), 'gaussian' (mean, std, redrawn beyond
+    cut standard deviations) or 'uniform' (min, max)."""
+    if distribution == "monodisperse":
+        a, b, c = radius, 0.0, 3.0
+    elif distribution == "gaussian":
+        a, b, c = mean, std, cut
+    elif distribution == "uniform":
+        a, b, c = min, max, 0.0
+    else:
+        raise ParameterError(f"parameter 'distribution' = {distribution!r} is invalid: allowed "
+                             "'monodisperse', 'gaussian' or 'uniform'")
+    if a is None or b is None:
+        raise ParameterError(f"distribution {distribution!r} needs its parameters (see the docstring)")
+    return np.frombuffer(_core.sample_radii(distribution, int(n), float(a), float(b), float(c), int(seed)),
+                         dtype=np.float64).copy()
+
+
+def random_loose(box: Sequence[Sequence[float]], radii: np.ndarray, periodic=(True, True, True), seed: int = 0,
+                 max_tries: int = 10000) -> np.ndarray:
+    """Non-overlapping random positions (N, 3) [m] for `radii` in box ((lo), (hi)), keeping
+    particles inside along bounded axes."""
+    lo, hi = (tuple(map(float, v)) for v in box)
+    if isinstance(periodic, bool):
+        periodic = (periodic,) * 3
+    r = np.ascontiguousarray(radii, dtype=np.float64)
+    b = _core.random_loose(lo, hi, tuple(map(bool, periodic)), r.tobytes(), int(seed), int(max_tries))
+    return np.frombuffer(b, dtype=np.float64).reshape(-1, 3).copy()
+
+
+def cubic_lattice(lo: Sequence[float], n: Tuple[int, int, int], spacing: float) -> np.ndarray:
+    """Simple-cubic lattice sites (N, 3) [m], half a spacing in from `lo`."""
+    b = _core.cubic_lattice(tuple(map(float, lo)), tuple(int(x) for x in n), float(spacing))
+    return np.frombuffer(b, dtype=np.float64).reshape(-1, 3).copy()
+
+
+def read_xyzr(path: Union[str, Path]) -> Tuple[np.ndarray, np.ndarray, float]:
+    """Reads an `x y z r` file (line 1 comment, line 2 `N L`, then N rows): positions,
+    radii and the box edge L."""
+    with open(path) as f:
+        f.readline()
+        head = f.readline().split()
+    try:
+        n, box = int(head[0]), float(head[1])
+    except (IndexError, ValueError):
+        raise ParameterError(f"'{path}': line 2 must be 'N L' (particle count, box edge)") from None
+    data = np.loadtxt(path, skiprows=2, ndmin=2)
+    if data.shape != (n, 4):
+        raise ParameterError(f"'{path}': expected {n} rows of 'x y z r', found shape {data.shape}")
+    return data[:, :3].copy(), data[:, 3].copy(), box
+
+
+def write_xyzr(path: Union[str, Path], positions: np.ndarray, radii: np.ndarray, box: float, comment: str = "sinterdem packing") -> None:
+    """Writes an `x y z r` file readable by read_xyzr (full double precision)."""
+    pos = np.asarray(positions, dtype=float)
+    with open(path, "w") as f:
+        f.write(f"# {comment}; columns: x y z radius\n{len(pos)} {box!r}\n")
+        for (x, y, z), r in zip(pos, np.asarray(radii, dtype=float)):
+            f.write(f"{x!r} {y!r} {z!r} {r!r}\n")
+
+
+def tile(positions: np.ndarray, radii: np.ndarray, box: float, k: int):
+    """Tiles a periodic cubic packing k x k x k (the result is again periodic)."""
+    shifts = np.array([(i, j, l) for i in range(k) for j in range(k) for l in range(k)], dtype=float) * box
+    pos = (np.asarray(positions)[None] + shifts[:, None]).reshape(-1, 3)
+    return pos, np.tile(radii, k**3), box * k
