@@ -72,7 +72,7 @@ def main(argv=None) -> dict:
     rng = np.random.default_rng(a.seed)
     sim.add_particles(pos, rad, velocities=rng.normal(0.0, 0.01, size=pos.shape))
     sim.prepare()
-    contacts_start = len(sim.contacts()["i"])
+    contacts_start = sim._core.n_contacts()
     setup = time.perf_counter() - t0
 
     cpu0 = time.process_time()
@@ -81,7 +81,6 @@ def main(argv=None) -> dict:
     wall = time.perf_counter() - t1
     cpu = time.process_time() - cpu0
     n = sim.n
-    c = sim.contacts()
     out = {
         "code": "sinterdem",
         "contact": a.contact,
@@ -93,7 +92,7 @@ def main(argv=None) -> dict:
         "wall_s": wall,
         "setup_s": setup,
         "contacts_start": contacts_start,
-        "contacts_end": int((~c["is_wall"]).sum()),
+        "contacts_end": sim._core.n_contacts(),
         "rebuilds": sim._core.rebuilds,
         "kinetic_energy_end": sim.kinetic_energy(),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,

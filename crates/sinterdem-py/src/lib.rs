@@ -975,6 +975,10 @@ impl PySim {
     fn n_pairs_listed(&self) -> usize {
         self.sim.pairs.len()
     }
+    /// Active particle-particle contacts.
+    fn n_contacts(&self) -> usize {
+        self.sim.pairs.hist.iter().filter(|h| h.is_active()).count()
+    }
 
     // ----- computes (never change the state)
     fn kinetic_energy(&self) -> (f64, f64) {

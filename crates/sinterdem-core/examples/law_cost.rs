@@ -1,0 +1,73 @@
+//! Cost of one evaluation of the contact law (no simulation): `cargo run --release --example law_cost`.
+use sinterdem_core::contact::{luding, sphere_sphere, ContactHistory, RelativeMotion};
+use sinterdem_core::material::{ContactParams, CoulombLimit, Material};
+use sinterdem_core::Vec3;
+use std::time::Instant;
+
+fn main() {
+    let lin = Material {
+        k1: 1e4,
+        k2: 1e4,
+        k_s: 2e3,
+        mu_s: 0.5,
+        mu_d: 0.5,
+        gamma_n: 5.0,
+        gamma_t: 1.0,
+        density: 1.0,
+        coulomb: CoulombLimit::AbsNormalForce,
+        ..Default::default()
+    };
+    let lud = Material {
+        k1: 5e3,
+        k2: 1e4,
+        kc: 2e3,
+        k_s: 2e3,
+        k_r: 2e3,
+        k_o: 2e3,
+        mu_s: 0.5,
+        mu_d: 0.5,
+        mu_r: 0.1,
+        mu_o: 0.1,
+        gamma_n: 5.0,
+        gamma_t: 1.0,
+        gamma_r: 1.0,
+        gamma_o: 1.0,
+        density: 1.0,
+        ..Default::default()
+    };
+    for (name, m) in [("linear", lin), ("luding", lud)] {
+        let p = ContactParams::from(&m);
+        let n = 4096;
+        let mut hist = vec![ContactHistory::default(); n];
+        let rs: Vec<Vec3> = (0..n)
+            .map(|k| {
+                let t = k as f64 * 0.37;
+                Vec3::new(t.cos(), t.sin(), 0.1 * (t * 1.3).cos())
+                    * (0.996 / (1.0 + 0.01f64).sqrt())
+            })
+            .collect();
+        let mut acc = Vec3::ZERO;
+        let t0 = Instant::now();
+        let reps = 2000;
+        for rep in 0..reps {
+            for k in 0..n {
+                let r = rs[k] * (1.0 + 1e-6 * (rep % 7) as f64);
+                if let Some(g) = sphere_sphere(r, 0.5, 0.5) {
+                    let mo = RelativeMotion {
+                        v_i: Vec3::new(1e-3, 2e-3, 0.0),
+                        v_j: Vec3::ZERO,
+                        w_i: Vec3::new(0.0, 1e-3, 0.0),
+                        w_j: Vec3::ZERO,
+                    };
+                    let c = luding(&g, &mo, &p, &mut hist[k], 2e-4);
+                    acc += c.force + c.torque_i + c.torque_j;
+                }
+            }
+        }
+        let dt = t0.elapsed().as_secs_f64();
+        println!(
+            "{name}: {:.2} ns per pair evaluation ({acc:?})",
+            dt / (reps * n) as f64 * 1e9
+        );
+    }
+}
