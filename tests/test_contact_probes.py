@@ -5,7 +5,6 @@ spec /work/shared/spec/contact-model.md ("Normal force", "Tangential, rolling an
 resistance", "Healing potential"), which follows Luding, Granular Matter 10 (2008) 235, and the
 review's eq. (1) and its B table. The engine's own helpers are never used to make a reference.
 """
-import math
 
 import numpy as np
 import pytest
@@ -121,17 +120,54 @@ def test_limit_branch_is_k2_delta_minus_phi_dstar_and_reversible():
     np.testing.assert_allclose(h["force"][len(load):], K2 * (tail - PHI * ds), rtol=1e-12)
 
 
-def _dm_on_tension_line(delta, kc=KC, dl=None):
-    """The history whose un-/reloading line passes through (delta, -kc delta), found by bisection
-    of k*(dm) (delta - delta_0(dm)) + kc delta = 0 over dm in (delta, delta_lim) (spec step 5)."""
+def _dm_on_tension_line(delta, kc=KC, dl=None, k1=K1, k2=K2):
+    """The history whose un-/reloading line passes through (delta, -kc delta) (spec step 5),
+    found by bisection of g(dm) = k*(dm) (delta - delta_0(dm)) + kc delta = 0 (g decreases for
+    dm > delta; k* is capped at k2 beyond delta_lim, which covers the spec's second case)."""
     dl = lim() if dl is None else dl
-    g = lambda dm: k_star(dm, dl=dl) * (delta - delta0(dm, dl=dl)) + kc * delta  # noqa: E731
-    lo, hi = delta, dl
+
+    def g(dm):
+        k = k1 + (k2 - k1) * min(dm / dl, 1.0)
+        return k * (delta - (1.0 - k1 / k) * dm) + kc * delta
+
+    lo, hi = delta, (k2 + kc) * delta / (k2 - k1) + dl
     assert g(lo) > 0 > g(hi)
     for _ in range(200):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if g(mid) > 0 else (lo, mid)
     return 0.5 * (lo + hi)
+
+
+def ref_normal(path, k1=K1, k2=K2, kc=KC, ds=None):
+    """An independent transcription of the spec's steps 1-5 (quasi-static, no viscosity)."""
+    ds = d_star(A1, A2) if ds is None else ds
+    dl = k2 / (k2 - k1) * PHI * ds
+    dm, out = 0.0, []
+    for d in path:
+        if d <= 0:
+            dm = 0.0
+            out.append(0.0)
+            continue
+        if d > dm:
+            dm = min(d, dl)
+        k = k1 + (k2 - k1) * min(dm / dl, 1.0)
+        f = k * (d - (1.0 - k1 / k) * dm)
+        if f < -kc * d:
+            f = -kc * d
+            dm = _dm_on_tension_line(d, kc, dl, k1, k2)
+        out.append(f)
+    return np.array(out)
+
+
+def test_random_paths_follow_the_spec_transcription():
+    rng = np.random.default_rng(11)
+    dl = lim()
+    for trial in range(20):
+        # a random walk through loading, unloading, tension, the limit branch and separation
+        path = np.cumsum(rng.normal(0, 0.15, 300)) * dl
+        path = np.abs(path) * np.where(rng.random(300) < 0.01, -1, 1)
+        f = probe(mat(), path)["force"]
+        np.testing.assert_allclose(f, ref_normal(path), rtol=1e-9, atol=1e-12 * K1 * dl)
 
 
 @pytest.mark.parametrize("n_fine", [1, 7, 4000])
@@ -172,7 +208,11 @@ def test_reload_from_tension_at_limit_history():
     assert d_r < dmin
     assert h["force"][1] == pytest.approx(-KC * d_r, rel=1e-12)
     dm_new = _dm_on_tension_line(d_r)
-    assert h["force"][2] == pytest.approx(k_star(dm_new) * (0.9 * dl - delta0(dm_new)), rel=1e-10)
+    assert h["delta_max"][1] == pytest.approx(dm_new, rel=1e-10)
+    d_up = 0.5 * (delta0(dm_new) + dm_new)
+    h = probe(mat(), [1.5 * dl, d_r, d_up, 1.2 * dm_new])
+    assert h["force"][2] == pytest.approx(k_star(dm_new) * (d_up - delta0(dm_new)), rel=1e-10)
+    assert h["force"][3] == pytest.approx(K1 * 1.2 * dm_new, rel=1e-13)
 
 
 def test_wall_uses_dstar_two_a():
@@ -246,14 +286,30 @@ def tpath(m, xs, a2=A2):
     return contact.tangential_path(m, DELTA, xs, A1, a2)
 
 
+def ref_spring(xs, ks, static, sliding):
+    """Spec "Tangential": xi += dx; trial = -k_s xi; stick if |trial| <= mu_s f_C, otherwise
+    f = mu_d f_C trial/|trial| and xi = -f/k_s (quasi-static: no viscosity)."""
+    xi, prev, out = np.zeros(3), np.zeros(3), []
+    for x in xs:
+        dx = np.array([x[0] - prev[0], x[1] - prev[1], 0.0])
+        prev = x
+        xi = xi + dx
+        t = -ks * xi
+        if np.linalg.norm(t) > static:
+            t = sliding * t / np.linalg.norm(t)
+            xi = -t / ks
+        out.append(t)
+    return np.array(out)
+
+
 @pytest.mark.parametrize("coulomb", ["adhesive_limit", "abs_normal_force"])
 def test_sliding_onset_at_mu_f_c(coulomb):
-    mu_s, mu_d = 0.5, 0.3
-    m = mat(k_s=KS, mu_s=mu_s, mu_d=mu_d, coulomb=coulomb)
+    mu = 0.5
+    m = mat(k_s=KS, mu_s=mu, coulomb=coulomb)
     f_n = K1 * DELTA  # virgin branch at this overlap
     # spec: f_C = max(0, f_n + kc delta) (Luding 2008); the option: f_C = |f_n| (YADE, MercuryDPM)
     f_c = f_n + KC * DELTA if coulomb == "adhesive_limit" else abs(f_n)
-    x_onset = mu_s * f_c / KS
+    x_onset = mu * f_c / KS
     # a displacement in the (x, y) plane, direction (3, 4)/5; the z component is ignored
     u = np.array([0.6, 0.8, 0.0])
     s = np.linspace(0, 2.0, 201)[1:] * x_onset
@@ -263,16 +319,42 @@ def test_sliding_onset_at_mu_f_c(coulomb):
     stick = s <= x_onset * (1 - 1e-9)
     np.testing.assert_allclose(f[stick], -KS * s[stick, None] * u, rtol=1e-12, atol=1e-15 * KS * x_onset)
     slide = s > x_onset * (1 + 1e-9)
-    np.testing.assert_allclose(mag[slide], mu_d * f_c, rtol=1e-12)
+    np.testing.assert_allclose(mag[slide], mu * f_c, rtol=1e-12)
     np.testing.assert_allclose(f[slide] / mag[slide, None], -u[None, :] * np.ones((slide.sum(), 1)), atol=1e-12)
     assert np.all(f[:, 2] == 0.0)
     # reversal after sliding: the spring was reset to the sliding force, so the force
-    # decreases by k_s per unit back-displacement from mu_d f_C
+    # decreases by k_s per unit back-displacement from mu f_C
     back = s[-1] - np.linspace(0, 0.5, 11)[1:] * x_onset
     xs2 = np.concatenate([xs, back[:, None] * u[None, :]])
     f2 = tpath(m, xs2)[len(xs):]
-    expect = mu_d * f_c - KS * (s[-1] - back)
+    expect = mu * f_c - KS * (s[-1] - back)
     np.testing.assert_allclose(f2 @ -u, expect, rtol=1e-10)
+
+
+def test_static_and_dynamic_friction_stick_slip():
+    """mu_d < mu_s: onset at mu_s f_C, then the force drops to mu_d f_C and the contact sticks
+    again: a quasi-static sawtooth between mu_d f_C and mu_s f_C."""
+    mu_s, mu_d = 0.5, 0.3
+    m = mat(k_s=KS, mu_s=mu_s, mu_d=mu_d)
+    f_c = (K1 + KC) * DELTA
+    s = np.linspace(0, 6.07, 600)[1:] * mu_s * f_c / KS  # no point exactly at an onset
+    xs = s[:, None] * np.array([[1.0, 0.0, 0.0]])
+    f = tpath(m, xs)
+    np.testing.assert_allclose(f, ref_spring(xs, KS, mu_s * f_c, mu_d * f_c), rtol=1e-12, atol=1e-15 * f_c)
+    mag = np.linalg.norm(f, axis=1)
+    assert mag.max() <= mu_s * f_c * (1 + 1e-12)
+    assert np.isclose(mag, mu_d * f_c, rtol=1e-12).sum() >= 3  # several slips
+    assert mag[s > mu_s * f_c / KS * 1.001].min() >= mu_d * f_c * (1 - 1e-12)
+
+
+def test_tangential_path_2d_circle_follows_spec_transcription():
+    m = mat(k_s=KS, mu_s=0.4, mu_d=0.35)
+    f_c = (K1 + KC) * DELTA
+    R = 1.5 * 0.4 * f_c / KS
+    t = np.linspace(0, 4 * np.pi, 400)
+    xs = np.stack([R * np.cos(t) - R, R * np.sin(t), np.zeros_like(t)], 1)
+    f = tpath(m, xs)
+    np.testing.assert_allclose(f, ref_spring(xs, KS, 0.4 * f_c, 0.35 * f_c), rtol=1e-9, atol=1e-12 * f_c)
 
 
 def test_no_adhesion_variants_agree():

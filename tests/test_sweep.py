@@ -337,3 +337,15 @@ def test_callable_runner_shipped_by_value(tmp_path, cluster):
     assert (res.computed, res.failed) == (4, [])
     assert res.table[3]["healing_potential"] == pytest.approx(H(0.5, 0.5, 0.9))
     assert client.status == "running"  # a Client passed in is left open
+
+
+def test_unshippable_runner_is_a_point_error_not_a_hang(tmp_path, cluster):
+    # a partial is pickled by reference: its target lives in a module the
+    # workers cannot import -> every point fails cleanly with the import error
+    import functools
+
+    _, client = cluster
+    res = sw.run_sweep(spec([{"key": "phi", "values": [0.5, 0.9]}]), tmp_path / "o",
+                       scheduler=client, runner=functools.partial(st.analytic), progress=False)
+    assert res.computed == 2 and len(res.failed) == 2
+    assert all("ModuleNotFoundError" in msg for _, msg in res.failed)

@@ -34,7 +34,7 @@ except ImportError:  # Python < 3.11
 import numpy as np
 
 from . import _core
-from .errors import ConfigError, ParameterError, SinterdemError, TimeStepError
+from .errors import ConfigError, ParameterError, StateError, TimeStepError
 from .material import Material
 
 __all__ = [
@@ -134,7 +134,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
         "periodic": Key("bool|bool[3]", False, True, description="periodic along all axes, or per axis"),
     },
     "material": {
-        "base": Key("str", description="start from this named material ([materials]) or species' material, "
+        "base": Key("str", description="start from this [materials] entry (or, if none has the name, this species' "
+                                       "material), "
                                        "then apply the keys given here as changes"),
         "ratios": Key("table:ratios", description="parameters in the review's ratio form, "
                                                   "as Material.from_ratios"),
@@ -262,8 +263,7 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
         "walls": Key("map:stage_wall", description="changes of walls by name ('*': every wall, before named ones)"),
         "species_material": Key("map:material", description="change a species' material by species name "
                                                             "(background damping, and its contacts with itself)"),
-        "pair_material": Key("table[]:pair_material", description="change pair materials (contacts made from now on, "
-                                                                  "and existing ones)"),
+        "pair_material": Key("table[]:pair_material", description="change pair materials (as Simulation.set_pair_material)"),
         "heal": Key("table:heal", description="self-healing at the stage start (and every N steps)"),
     },
     "stop": {
@@ -271,8 +271,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                         description="energy_ratio E_kin/E_el; kinetic_energy [J]; volume_fraction; pressure [Pa]; "
                                     "coordination C; strain (L0 - L)/L0 along axis; stress component [Pa]; "
                                     "wall_stress of wall [Pa]; time [s]"),
-        "below": Key("float", description="stop when the quantity is <= this (give below or above)"),
-        "above": Key("float", description="stop when the quantity is >= this"),
+        "below": Key("float", unit="unit of the quantity", description="stop when the quantity is <= this (give below or above)"),
+        "above": Key("float", unit="unit of the quantity", description="stop when the quantity is >= this"),
         "axis": Key("str", range=("x", "y", "z"), description="axis of strain", when=("quantity", ("strain",))),
         "component": Key("str", range=("xx", "yy", "zz", "xy", "xz", "yz"), description="stress component",
                          when=("quantity", ("stress",))),
@@ -495,10 +495,11 @@ class _Checker:
             present = name in value
             if key.when is not None:
                 sib, allowed = key.when
-                applies = out.get(sib) in allowed
+                if sib not in out:  # the discriminator is missing or invalid: reported already
+                    continue
+                applies = out[sib] in allowed
                 if present and not applies:
-                    got = out.get(sib, value.get(sib))
-                    self.err(p, f"not used when {sib} = {_short(got)} (only when {sib} is "
+                    self.err(p, f"not used when {sib} = {_short(out[sib])} (only when {sib} is "
                                 + " or ".join(repr(a) for a in allowed) + ")")
                     failed = True
                     continue
@@ -627,8 +628,6 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
     for i, n in enumerate(names):
         if n in names[:i]:
             err(f"species[{i}].name", f"{n!r} is used twice; names must be unique")
-        if n in (cfg.get("materials") or {}):
-            err(f"species[{i}].name", f"{n!r} is also a [materials] name; use different names")
     mats = _Materials(cfg)
 
     def material(spec, path):
@@ -670,12 +669,11 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
         except ParameterError as e:
             err("packing.radii", str(e))
     if pk["kind"] == "file":
-        f = Path(pk["file"]).expanduser()
-        if not f.is_absolute():
-            f = (base_dir / f).resolve()
-        pk["file"] = str(f)
-        if not f.is_file():
-            err("packing.file", f"{str(f)!r}: no such file")
+        f = _resolve(pk["file"], base_dir)
+        if f is None or not os.path.isfile(f):
+            err("packing.file", f"{pk['file']!r}: no such file" + (f" ({f})" if f and f != pk["file"] else ""))
+        else:
+            pk["file"] = f
     # walls
     wnames = []
     for i, w in enumerate(cfg.get("wall") or []):
@@ -740,16 +738,35 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
         if "heal" in st and ("kc" in st["heal"]) == ("kc_k2" in st["heal"]):
             err(f"{p}.heal.kc", "give exactly one of kc (N/m) or kc_k2")
     if "directory" in cfg["output"]:
-        d = Path(cfg["output"]["directory"]).expanduser()
-        cfg["output"]["directory"] = str(d if d.is_absolute() else (base_dir / d).resolve())
+        d = _resolve(cfg["output"]["directory"], base_dir)
+        if d is None:
+            err("output.directory", f"{cfg['output']['directory']!r} is not a usable path")
+        else:
+            cfg["output"]["directory"] = d
 
 
-def validate(config: Dict[str, Any], source: str = "<dict>", base_dir: Union[str, os.PathLike, None] = None
+def _resolve(path: str, base_dir: Path) -> Optional[str]:
+    """An absolute path (relative ones against base_dir); None for an unusable one."""
+    try:
+        return os.path.abspath(os.path.join(base_dir, os.path.expanduser(path)))
+    except (ValueError, OSError):
+        return None
+
+
+class Config(dict):
+    """A validated config: a plain dict that remembers the file it came from (`source`)."""
+
+    source = "<dict>"
+
+
+def validate(config: Dict[str, Any], source: Optional[str] = None, base_dir: Union[str, os.PathLike, None] = None
              ) -> Dict[str, Any]:
     """Checks a config (a dict as read from TOML) against SCHEMA and returns a copy with the
     defaults filled in and relative paths resolved against `base_dir` (default: the current
     directory). Raises ConfigError listing every problem (file, dotted key, allowed values).
     Validating a validated config returns an equal dict."""
+    if source is None:
+        source = getattr(config, "source", "<dict>")
     c = _Checker(source)
     if not isinstance(config, dict):
         raise ConfigError(f"{source}: a config must be a table (dict), got {type(config).__name__}")
@@ -757,7 +774,9 @@ def validate(config: Dict[str, Any], source: str = "<dict>", base_dir: Union[str
     c.raise_if_any()
     _semantics(c, cfg, Path(base_dir) if base_dir is not None else Path.cwd())
     c.raise_if_any()
-    return cfg
+    out = Config(cfg)
+    out.source = source
+    return out
 
 
 def load_config(path: Union[str, os.PathLike]) -> Dict[str, Any]:
@@ -771,6 +790,9 @@ def load_config(path: Union[str, os.PathLike]) -> Dict[str, Any]:
         raise ConfigError(f"{p}: cannot read the config file: {e.strerror or e}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, ValueError) as e:
         raise ConfigError(f"{p}: not valid TOML: {e}") from None
+    if "sweep" in raw and "base" in raw:
+        raise ConfigError(f"{p}: this is a sweep spec ([base] and [sweep]), not a run config: "
+                          "run it with `sinterdem sweep`")
     cfg = validate(raw, source=str(p), base_dir=p.resolve().parent)
     cfg.setdefault("name", p.stem)
     cfg["output"].setdefault("directory", str(Path("runs", p.stem).resolve()))
@@ -778,10 +800,8 @@ def load_config(path: Union[str, os.PathLike]) -> Dict[str, Any]:
 
 
 def _as_config(config: Union[Dict[str, Any], str, os.PathLike]) -> Tuple[Dict[str, Any], str]:
-    if isinstance(config, (str, os.PathLike)):
-        return load_config(config), str(config)
-    src = "<dict>"
-    return validate(config, source=src), src
+    cfg = load_config(config) if isinstance(config, (str, os.PathLike)) else validate(config)
+    return cfg, cfg.source
 
 
 # ----------------------------------------------------------------------------- building
@@ -897,7 +917,7 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
                                                    pk["max_tries"]), dtype=np.float64).reshape(-1, 3)
     except ConfigError:
         raise
-    except ParameterError as e:
+    except (ParameterError, StateError) as e:
         raise ConfigError(f"{source}: packing: {e}") from None
     vel = None
     if pk["velocity_std"] > 0:
@@ -906,7 +926,7 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
         vel -= vel.mean(axis=0)
     try:
         sim.add_particles(pos, rad, species=pk.get("species", cfg["species"][0]["name"]), velocities=vel)
-    except ParameterError as e:
+    except (ParameterError, StateError) as e:
         raise ConfigError(f"{source}: packing: {e}") from None
     for i, w in enumerate(cfg.get("wall") or []):
         if "face" in w:
@@ -946,15 +966,28 @@ def config_hash(cfg: Dict[str, Any]) -> str:
 
 @contextlib.contextmanager
 def _no_signals():
-    """Defers SIGINT/SIGTERM over a few statements that must not be split by an interrupt."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+    """Defers SIGINT/SIGTERM over a few statements that must not be split by an interrupt:
+    their handlers only take note, and the previous handlers run at the end."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    got: List[int] = []
+    old = {}
+    for s in (signal.SIGINT, signal.SIGTERM):
+        h = signal.getsignal(s)
+        if h is not None:
+            old[s] = signal.signal(s, lambda signum, frame: got.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s, h in old.items():
+            signal.signal(s, h)
+        for s in got:
+            h = old.get(s)
+            if callable(h):
+                h(s, None)
+            elif h == signal.SIG_DFL:
+                signal.raise_signal(s)
 
 
 def _atomic_json(path: Path, data: Any) -> None:
@@ -971,7 +1004,7 @@ class _CaseOps:
     def __init__(self, sim, cfg: Dict[str, Any], out: Path, resume_time: Optional[float]):
         from .io.timeseries import CSVWriter, read_csv
         from .simulation import Periodic
-        from .writers import Thermo, VTKSeries
+        from .writers import Thermo, VTKSeries, standard_columns
 
         o = cfg["output"]
         self.case = sim.meta["case"]
@@ -986,9 +1019,8 @@ class _CaseOps:
             extra = [(f"strain_{a}", "-", (lambda s, k=k: (case["L0"][k] - s.extent(k)) / case["L0"][k]))
                      for k, a in enumerate("xyz")] + [("stage", "-", lambda s: case["stage"])]
             if before is not None and path.exists():
-                t = Thermo(path, sim, extra=extra, append=True)
-                t.close()
-                CSVWriter(path, [(n, u) for n, u, _ in t.columns], append=True, drop_after=before).close()
+                cols = [(n, u) for n, u, _ in standard_columns(sim) + extra]
+                CSVWriter(path, cols, append=True, drop_after=before).close()
                 data, _ = read_csv(path)
                 if len(data["step"]):
                     self.last_row = int(data["step"][-1])
@@ -1057,7 +1089,7 @@ def _set_dt(sim, st: Dict[str, Any]) -> None:
 
 def _check_dt(sim, source: str, key: str) -> None:
     try:
-        sim._core.check_time_step()
+        sim.check_time_step()
     except TimeStepError as e:
         raise TimeStepError(f"{source}: {key}: {e}") from None
 
@@ -1074,7 +1106,7 @@ def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Ma
     for sn, spec in (st.get("species_material") or {}).items():
         m = mats.get(spec, _join(f"{p}.species_material", sn))
         k = sim._species_index(sn)
-        sim._core.set_species_material(k, m.as_dict())
+        sim.set_species_material(k, m)
         sim.set_pair_material(k, k, m)
     for j, pm in enumerate(st.get("pair_material") or []):
         sim.set_pair_material(pm["a"], pm["b"], mats.get(pm["material"], f"{p}.pair_material[{j}].material"))
@@ -1266,10 +1298,9 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
             _atomic_json(out / "config.json", cfg)
             ops = _CaseOps(sim, cfg, out, sim.time if resumed else None)
             sim.add_updater(ops.update, ops)
-            if not resumed or sim.step == 0 or sim.step in case["stage_ends"]:
+            catch_up = resumed and sim.step != 0 and sim.step not in case["stage_ends"]
+            if not catch_up:
                 ops.write_all(sim)
-            else:
-                ops.update(sim)  # redo what was due at the restart step
             if not resumed:
                 sim.save(restart)
             stages = cfg["stage"]
@@ -1287,6 +1318,9 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
                     from .simulation import Periodic
 
                     ops.heal = (Periodic(he["every"], phase=case["start"]), he)
+                if catch_up:  # redo what was due at the restart step (mid-stage)
+                    ops.update(sim)
+                    catch_up = False
                 ts = time.monotonic()
                 met, value = _run_stage(sim, st, progress, restart, o["restart_every_s"])
                 ops.heal = None
@@ -1310,7 +1344,7 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
             raise
         except KeyboardInterrupt as e:
             path = str(restart) if restart.exists() else None
-            raise Interrupted(f"run interrupted ({e or 'SIGINT'})" + (f"; last restart: {path}" if path else ""),
+            raise Interrupted(f"run interrupted ({str(e) or 'SIGINT'})" + (f"; last restart: {path}" if path else ""),
                               restart=path) from None
         finally:
             if ops is not None:
@@ -1380,7 +1414,7 @@ dt_factor = 0.02                  # dt = t_c/50
 
 [box]
 lo = [0.0, 0.0, 0.0]
-hi = [1e-4, 1e-4, 1e-4]           # m
+hi = [6e-5, 6e-5, 1e-4]           # m
 periodic = [true, true, false]
 
 [materials.grain]
@@ -1392,7 +1426,7 @@ material = "grain"
 
 [packing]
 kind = "random_loose"
-count = 300
+count = 150
 radii = { distribution = "gaussian", mean = 5e-6, std = 2.5e-7 }
 
 [[wall]]
@@ -1406,9 +1440,15 @@ face = "z+"
 material = { base = "grain", kc = 0.0, mu_s = 0.01 }
 
 [[stage]]
-name = "settle"
-max_steps = 200000
-stop = { quantity = "energy_ratio", below = 1e-5 }
+name = "grow"
+max_steps = 300000
+growth_rate = 1e5                 # 1/s: da/dt = g_r a
+stop = { quantity = "volume_fraction", above = 0.55, check_every = 500 }
+
+[[stage]]
+name = "press"
+steps = 20000
+growth_rate = 0.0
 walls.top.motion = { kind = "servo", target = 1e6, gain = 1e-7, max_speed = 0.5 }
 
 [output]
@@ -1437,8 +1477,9 @@ def schema_markdown() -> str:
             if key.when is not None:
                 desc += f" (only when {key.when[0]} = " + " or ".join(f"`{v}`" for v in key.when[1]) + ")"
             t = key.type.replace("table[]:", "array of ").replace("table:", "table ").replace("map:", "names to ")
+            unit = key.unit if key.type in ("int", "float", "int[3]", "float[3]") else ""
             cells = [f"`{name}`", t.replace("|", " or "), _default_text(key), _range_text(key).replace("|", "\\|"),
-                     key.unit, desc.replace("|", "\\|")]
+                     unit, desc.replace("|", "\\|")]
             parts.append("| " + " | ".join(cells) + " |\n")
     return "".join(parts)
 

@@ -16,7 +16,7 @@ _UNITS = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Material:
     """Contact and particle parameters (SI units).
 
@@ -50,6 +50,31 @@ class Material:
     gamma_br: float = 0.0
     density: float = 2000.0
     coulomb: str = "adhesive_limit"
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:  # noqa: D107 (documented above)
+        names = [f.name for f in dataclasses.fields(self)]
+        unknown = [k for k in kwargs if k not in names]
+        if unknown:
+            import difflib
+
+            hints = [f" (did you mean '{m[0]}'?)" if (m := difflib.get_close_matches(k, names, 1)) else "" for k in unknown]
+            raise ParameterError(
+                "unknown material parameter(s) " + ", ".join(f"'{k}'{h}" for k, h in zip(unknown, hints))
+                + f"; allowed: {', '.join(names)}"
+            )
+        if len(args) > len(names):
+            raise ParameterError(f"Material takes at most {len(names)} positional parameters")
+        for name, v in zip(names, args):
+            if name in kwargs:
+                raise ParameterError(f"material parameter '{name}' given twice")
+            kwargs[name] = v
+        missing = [n for n in ("k1", "k2") if n not in kwargs]
+        if missing:
+            raise ParameterError(f"material parameter(s) {missing} missing: k1 and k2 (N/m) are required")
+        for f in dataclasses.fields(self):
+            default = None if f.name == "mu_d" else f.default
+            object.__setattr__(self, f.name, kwargs.get(f.name, default))
+        self.__post_init__()
 
     def __post_init__(self) -> None:
         if self.mu_d is None:

@@ -120,7 +120,7 @@ def run_stage(
             sim.save(checkpoint)
             path = str(checkpoint)
         raise Interrupted(
-            f"stage '{name}' interrupted at step {sim.step} ({e or 'SIGINT'})"
+            f"stage '{name}' interrupted at step {sim.step} ({str(e) or 'SIGINT'})"
             + (f"; restart written to {path}" if path else ""),
             restart=path,
         ) from None

@@ -289,13 +289,30 @@ class Simulation:
         """The contact material of species pair (a, b); contacts made from now on use it."""
         self._core.set_pair_material(self._species_index(a), self._species_index(b), material.as_dict())
 
+    def set_species_material(self, s: Union[int, str], material: Material) -> None:
+        """A species' own material (density, background damping); masses follow the density.
+        Its contact materials are set with set_pair_material."""
+        self._core.set_species_material(self._species_index(s), material.as_dict())
+
+    def species_material(self, s: Union[int, str] = 0) -> Material:
+        return Material(**self._core.species_material(self._species_index(s)))
+
+    def check_time_step(self) -> None:
+        """Raises TimeStepError if dt > t_c/10 (unless allow_large_dt)."""
+        self._core.check_time_step()
+
     def pair_material(self, a: Union[int, str] = 0, b: Union[int, str] = 0) -> Material:
         return Material(**self._core.pair_material(self._species_index(a), self._species_index(b)))
 
     def add_particles(self, positions, radii, species: Union[int, str, Sequence[int]] = 0, velocities=None) -> np.ndarray:
         """Adds spheres (positions (N,3) m, radii (N,) m); returns their ids."""
         pos = _f64(positions, 3, "positions")
-        rad = np.broadcast_to(np.asarray(radii, dtype=np.float64), (len(pos),)).copy()
+        rad = np.asarray(radii, dtype=np.float64)
+        if rad.ndim == 0:
+            rad = np.full(len(pos), float(rad))
+        if rad.shape != (len(pos),):
+            raise ParameterError(f"'radii' must be one number or {len(pos)} radii (m), one per position; got shape {rad.shape}")
+        rad = np.ascontiguousarray(rad)
         if isinstance(species, (int, str)):
             sp = np.full(len(pos), self._species_index(species), dtype=np.uint32)
         else:

@@ -642,8 +642,12 @@ def _hostname() -> str:
     return socket.gethostname()
 
 
-def _run_point(payload: str, runner: Optional[Callable] = None) -> Dict[str, Any]:
-    """Run one point (executed on a Dask worker). Never raises for runner errors."""
+def _run_point(payload: str, runner: Union[Callable, bytes, None] = None) -> Dict[str, Any]:
+    """Run one point (executed on a Dask worker). Never raises for runner errors.
+
+    ``runner`` is None (import ``task["runner"]``), a callable, or a pickled
+    callable, unpickled here so that a failure to do so is a point error.
+    """
     task = json.loads(payload)
     pdir = Path(task["dir"])
     t0 = time.perf_counter()
@@ -655,7 +659,14 @@ def _run_point(payload: str, runner: Optional[Callable] = None) -> Dict[str, Any
         config = task["config"]
         config["threads"] = task["threads"]
         _atomic_write(pdir / CONFIG_FILE, dumps_toml(config))
-        fn = runner if runner is not None else _import_runner(task["runner"], task["sys_path"])
+        if isinstance(runner, bytes):
+            import pickle
+
+            fn = pickle.loads(runner)
+        elif runner is not None:
+            fn = runner
+        else:
+            fn = _import_runner(task["runner"], task["sys_path"])
         with _thread_env(task["threads"]):
             summary = fn(copy.deepcopy(config), str(pdir))
         if not isinstance(summary, Mapping):
@@ -678,36 +689,47 @@ def _run_point(payload: str, runner: Optional[Callable] = None) -> Dict[str, Any
         return {"status": "failed", "record": record}
 
 
+def _dumps_by_value(fn: Callable) -> bytes:
+    """cloudpickle ``fn``; a plain function is pickled *by value* together with
+    the rest of its module's code, so workers need not import that module."""
+    import inspect
+
+    import cloudpickle
+
+    mod = sys.modules.get(getattr(fn, "__module__", None) or "") if inspect.isfunction(fn) else None
+    register = (mod is not None and mod.__name__ != "__main__"
+                and mod.__name__ not in cloudpickle.list_registry_pickle_by_value())
+    if register:
+        cloudpickle.register_pickle_by_value(mod)
+    try:
+        return cloudpickle.dumps(fn)
+    finally:
+        if register:
+            cloudpickle.unregister_pickle_by_value(mod)
+
+
 class _ByValue:
-    """Callable wrapper that pickles its function *by value* (cloudpickle).
+    """Callable wrapper whose pickle is ``pickle.loads(<fn pickled by value>)``.
 
     The task function is shipped to workers this way so that they never need
-    to import this module by name: it works when ``sinterdem`` is installed,
-    when this file was loaded by path (tests), and for runner callables defined
-    in a notebook or a script.
+    to import this module by name: it works when ``sinterdem`` is installed and
+    when this file was loaded by path (tests).
     """
 
     def __init__(self, fn: Callable):
         self.fn = fn
-        self.__name__ = getattr(fn, "__name__", "runner")
+        self.__name__ = getattr(fn, "__name__", "task")
+        self._blob: Optional[bytes] = None
 
     def __call__(self, *args, **kwargs):
         return self.fn(*args, **kwargs)
 
     def __reduce__(self):
-        import cloudpickle
+        import pickle
 
-        mod = sys.modules.get(getattr(self.fn, "__module__", None) or "")
-        registered = mod is None or mod.__name__ == "__main__" or (
-            mod.__name__ in cloudpickle.list_registry_pickle_by_value())
-        if not registered:
-            cloudpickle.register_pickle_by_value(mod)
-        try:
-            payload = cloudpickle.dumps(self.fn)
-        finally:
-            if not registered:
-                cloudpickle.unregister_pickle_by_value(mod)
-        return (cloudpickle.loads, (payload,))
+        if self._blob is None:
+            self._blob = _dumps_by_value(self.fn)
+        return (pickle.loads, (self._blob,))
 
 
 # --------------------------------------------------------------------------- client side
@@ -943,7 +965,7 @@ def run_sweep(
             report(p, res)
     elif todo:
         task_fn = _ByValue(_run_point)
-        shipped_runner = _ByValue(runner_fn) if runner_fn is not None else None
+        shipped_runner = _dumps_by_value(runner_fn) if runner_fn is not None else None
         run_id = uuid.uuid4().hex[:8]
         with _dask_client(scheduler, workers, threads_per_run, dashboard) as client:
             from distributed import as_completed

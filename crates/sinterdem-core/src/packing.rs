@@ -170,12 +170,14 @@ pub fn random_loose(
             }
         }
         if !ok {
-            return Err(Error::State(format!(
-                "random loose packing: could not place particle {placed} of {n} after {max_tries} tries; \
-                 the requested solid fraction {:.3} is too high for random placement (use a lower \
-                 fraction or a lattice)",
-                vol_s / (l.x * l.y * l.z)
-            )));
+            return Err(Error::Parameter {
+                name: "solid fraction of the random loose packing".into(),
+                value: format!("{:.3}", vol_s / (l.x * l.y * l.z)),
+                allowed: format!(
+                    "a fraction random placement reaches (about 0.3 or less; particle {placed} of {n} \
+                     found no place in {max_tries} tries): use a bigger box, fewer particles or a lattice"
+                ),
+            });
         }
     }
     Ok(out)

@@ -132,6 +132,29 @@ impl Simulation {
         Ok(s_old)
     }
 
+    /// Replaces a species' own material (density and background damping; not its contact
+    /// materials): masses and inertia of its particles follow a density change.
+    pub fn set_species_material(&mut self, s: usize, m: Material) -> Result<()> {
+        m.validate()?;
+        if s >= self.species.len() {
+            return Err(Error::State(format!(
+                "species {s} out of range: {} species",
+                self.species.len()
+            )));
+        }
+        self.species[s] = m;
+        let p = &mut self.particles;
+        for i in 0..p.len() {
+            if p.species[i] as usize == s {
+                let (mass, inertia) = Particles::sphere_mass(p.radius[i], m.density);
+                p.mass[i] = mass;
+                p.inertia[i] = inertia;
+            }
+        }
+        self.forces_valid = false;
+        Ok(())
+    }
+
     /// Sets the contact material of the species pair (a, b) (and (b, a)).
     pub fn set_pair_material(&mut self, a: usize, b: usize, m: Material) -> Result<()> {
         m.validate()?;
@@ -263,29 +286,7 @@ impl Simulation {
             if !(a.is_finite() && a > 0.0) {
                 return Err(param(&format!("radius[{i}]"), a, "a finite number > 0 (m)"));
             }
-            if !pos[i].is_finite() {
-                return Err(Error::Parameter {
-                    name: format!("position[{i}]"),
-                    value: format!("{:?}", pos[i].to_array()),
-                    allowed: "finite coordinates (m)".into(),
-                });
-            }
-            for k in 0..3 {
-                let x = pos[i].get(k);
-                if !self.domain.periodic[k]
-                    && (x < self.domain.lo.get(k) || x > self.domain.hi.get(k))
-                {
-                    return Err(Error::Parameter {
-                        name: format!("position[{i}]"),
-                        value: format!("{:?}", pos[i].to_array()),
-                        allowed: format!(
-                            "inside the box along bounded axis {k}: [{}, {}]",
-                            self.domain.lo.get(k),
-                            self.domain.hi.get(k)
-                        ),
-                    });
-                }
-            }
+            self.check_position(i, pos[i], "position")?;
             if species[i] as usize >= self.species.len() {
                 return Err(Error::Parameter {
                     name: format!("species[{i}]"),
@@ -324,6 +325,55 @@ impl Simulation {
         self.list_valid = false;
         self.forces_valid = false;
         Ok(ids)
+    }
+
+    /// Replaces all positions (m), checked like `add_particles`.
+    pub fn set_positions(&mut self, pos: &[Vec3]) -> Result<()> {
+        let n = self.particles.len();
+        if pos.len() != n {
+            return Err(Error::State(format!(
+                "positions: {} rows for {n} particles",
+                pos.len()
+            )));
+        }
+        for (i, p) in pos.iter().enumerate() {
+            self.check_position(i, *p, "positions")?;
+        }
+        if pos.iter().zip(&self.particles.pos).all(|(a, b)| a == b) {
+            return Ok(()); // written back unchanged: nothing to redo
+        }
+        for (i, p) in pos.iter().enumerate() {
+            self.particles.pos[i] = self.domain.wrap(*p);
+        }
+        self.invalidate();
+        self.invalidate_forces();
+        Ok(())
+    }
+
+    fn check_position(&self, i: usize, p: Vec3, what: &str) -> Result<()> {
+        if !p.is_finite() {
+            return Err(Error::Parameter {
+                name: format!("{what}[{i}]"),
+                value: format!("{:?}", p.to_array()),
+                allowed: "finite coordinates (m)".into(),
+            });
+        }
+        for k in 0..3 {
+            let x = p.get(k);
+            if !self.domain.periodic[k] && (x < self.domain.lo.get(k) || x > self.domain.hi.get(k))
+            {
+                return Err(Error::Parameter {
+                    name: format!("{what}[{i}]"),
+                    value: format!("{:?}", p.to_array()),
+                    allowed: format!(
+                        "inside the box along bounded axis {k}: [{}, {}]",
+                        self.domain.lo.get(k),
+                        self.domain.hi.get(k)
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     /// Sets all radii (m); masses and inertia follow the species density.
@@ -375,9 +425,15 @@ impl Simulation {
         self.threads
     }
 
-    /// Marks the list and forces as stale (after the state was edited from outside).
+    /// Marks the neighbour list as stale (positions or radii edited from outside); the history
+    /// and the last forces are carried over the rebuild.
     pub fn invalidate(&mut self) {
         self.list_valid = false;
+    }
+
+    /// Marks the forces as stale (velocities or force parameters edited from outside): the next
+    /// step first recomputes them, without advancing any spring.
+    pub fn invalidate_forces(&mut self) {
         self.forces_valid = false;
     }
 
@@ -484,10 +540,18 @@ impl Simulation {
             self.rebuild()?;
         }
         if !self.forces_valid {
-            self.compute_forces();
+            // no time passes: the springs must not advance (dt = 0 in the law)
+            self.compute_forces(0.0);
             self.forces_valid = true;
         }
         Ok(())
+    }
+
+    /// Whether the neighbour list and forces describe the current state (computes need it).
+    pub fn is_prepared(&self) -> bool {
+        self.list_valid
+            && self.forces_valid
+            && self.pairs.row_start.len() == self.particles.len() + 1
     }
 
     /// One velocity-Verlet step: half kick, drift, boundaries, (rebuild), forces, half kick.
@@ -521,8 +585,10 @@ impl Simulation {
             let i = (0..n).find(|&i| {
                 !self.particles.pos[i].is_finite() || !self.particles.vel[i].is_finite()
             });
+            self.time += dt;
+            self.step += 1;
             return Err(Error::Unstable {
-                step: self.step + 1,
+                step: self.step,
                 particle: i.map(|i| self.particles.id[i]),
                 what: "position or velocity became NaN or infinite (is dt too large, or an input \
                        NaN?)"
@@ -548,9 +614,13 @@ impl Simulation {
             .map(|(w, r)| (w.offset - r).abs())
             .fold(0.0, f64::max);
         if 2.0 * (dmax2.sqrt() + dr_max) + dw_max >= self.skin {
-            self.rebuild()?;
+            if let Err(e) = self.rebuild_at(self.step + 1) {
+                // the state is in the middle of this step: count it, so time = step dt holds
+                self.step += 1;
+                return Err(e);
+            }
         }
-        self.compute_forces();
+        self.compute_forces(dt);
         self.kick(0.5 * dt);
         self.step += 1;
         Ok(())
@@ -655,6 +725,11 @@ impl Simulation {
     // ------------------------------------------------------------------ neighbour list
 
     fn rebuild(&mut self) -> Result<()> {
+        self.rebuild_at(self.step)
+    }
+
+    /// Rebuilds the list; `step` is the step number reported if a particle left the box.
+    fn rebuild_at(&mut self, step: u64) -> Result<()> {
         let n = self.particles.len();
         // particles must stay inside the box along bounded axes; periodic ones wrap
         for i in 0..n {
@@ -664,7 +739,7 @@ impl Simulation {
                 let inside = x.get(k) >= self.domain.lo.get(k) && x.get(k) <= self.domain.hi.get(k);
                 if !self.domain.periodic[k] && !inside {
                     return Err(Error::Unstable {
-                        step: self.step,
+                        step,
                         particle: Some(self.particles.id[i]),
                         what: format!(
                             "left the domain along axis {k}: x = {:?}, box [{:?}, {:?}]",
@@ -736,9 +811,8 @@ impl Simulation {
 
     // ------------------------------------------------------------------ forces
 
-    fn compute_forces(&mut self) {
+    fn compute_forces(&mut self, dt: f64) {
         let parallel = self.parallel();
-        let dt = self.dt;
         let n = self.particles.len();
         let shifts = shift_table(&self.domain);
         let p = &mut self.particles;

@@ -507,14 +507,7 @@ impl PySim {
         m: &Bound<'_, PyDict>,
     ) -> PyResult<()> {
         let m = material(m)?;
-        guard(py, || {
-            let m = m?;
-            if s >= self.sim.species.len() {
-                return Err(state_err(format!("species {s} out of range")));
-            }
-            self.sim.species[s] = m;
-            Ok(())
-        })
+        guard(py, || self.sim.set_species_material(s, m?))
     }
 
     fn set_pair_material(
@@ -831,25 +824,25 @@ impl PySim {
     fn set_velocities(&mut self, py: Python<'_>, v: &[u8]) -> PyResult<()> {
         guard(py, || {
             let v = vec3s(v, "velocities")?;
-            set_checked(&mut self.sim.particles.vel, v, "velocities")?;
-            self.sim.invalidate();
+            if set_checked(&mut self.sim.particles.vel, v, "velocities")? {
+                self.sim.invalidate_forces();
+            }
             Ok(())
         })
     }
     fn set_angular_velocities(&mut self, py: Python<'_>, v: &[u8]) -> PyResult<()> {
         guard(py, || {
             let v = vec3s(v, "angular velocities")?;
-            set_checked(&mut self.sim.particles.omega, v, "angular velocities")?;
-            self.sim.invalidate();
+            if set_checked(&mut self.sim.particles.omega, v, "angular velocities")? {
+                self.sim.invalidate_forces();
+            }
             Ok(())
         })
     }
     fn set_positions(&mut self, py: Python<'_>, v: &[u8]) -> PyResult<()> {
         guard(py, || {
             let v = vec3s(v, "positions")?;
-            set_checked(&mut self.sim.particles.pos, v, "positions")?;
-            self.sim.invalidate();
-            Ok(())
+            self.sim.set_positions(&v)
         })
     }
     fn set_radii(&mut self, py: Python<'_>, v: &[u8]) -> PyResult<()> {
@@ -918,7 +911,7 @@ impl PySim {
                 });
             }
             self.sim.gravity = g;
-            self.sim.invalidate();
+            self.sim.invalidate_forces();
             Ok(())
         })
     }
@@ -976,16 +969,25 @@ impl PySim {
         self.sim.pairs.len()
     }
     /// Active particle-particle contacts.
-    fn n_contacts(&self) -> usize {
-        self.sim.pairs.hist.iter().filter(|h| h.is_active()).count()
+    fn n_contacts(&mut self, py: Python<'_>) -> PyResult<usize> {
+        self.ready(py)?;
+        Ok(self.sim.pairs.hist.iter().filter(|h| h.is_active()).count())
     }
 
-    // ----- computes (never change the state)
+    // ----- computes (never change the state; they first build the neighbour list and forces
+    // of the current state if no run has, which moves nothing)
+    fn ready(&mut self, py: Python<'_>) -> PyResult<()> {
+        if self.sim.is_prepared() {
+            return Ok(());
+        }
+        guard(py, || self.sim.prepare())
+    }
     fn kinetic_energy(&self) -> (f64, f64) {
         measure::kinetic_energy(&self.sim)
     }
-    fn elastic_energy(&self) -> f64 {
-        measure::elastic_energy_total(&self.sim)
+    fn elastic_energy(&mut self, py: Python<'_>) -> PyResult<f64> {
+        self.ready(py)?;
+        Ok(measure::elastic_energy_total(&self.sim))
     }
     fn gravity_energy(&self) -> f64 {
         measure::gravity_energy(&self.sim)
@@ -995,12 +997,13 @@ impl PySim {
         measure::wall_work(&self.sim)
     }
     /// (contact part, kinetic part) of the stress tensor, row-major, Pa.
-    fn stress(&self) -> (Vec<f64>, Vec<f64>) {
+    fn stress(&mut self, py: Python<'_>) -> PyResult<(Vec<f64>, Vec<f64>)> {
+        self.ready(py)?;
         let (c, k) = measure::stress(&self.sim);
-        (
+        Ok((
             c.iter().flatten().copied().collect(),
             k.iter().flatten().copied().collect(),
-        )
+        ))
     }
     fn volume(&self) -> f64 {
         measure::volume(&self.sim)
@@ -1009,17 +1012,23 @@ impl PySim {
         measure::volume_fraction(&self.sim)
     }
     #[pyo3(signature = (min_contacts=4))]
-    fn coordination(&self, min_contacts: u32) -> (f64, f64, usize) {
-        measure::coordination(&self.sim, min_contacts)
+    fn coordination(&mut self, py: Python<'_>, min_contacts: u32) -> PyResult<(f64, f64, usize)> {
+        self.ready(py)?;
+        Ok(measure::coordination(&self.sim, min_contacts))
     }
     fn extent(&self, axis: usize) -> f64 {
         self.sim.extent(axis.min(2))
     }
-    fn contacts_per_particle<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
-        bytes_u32(py, &measure::contacts_per_particle(&self.sim, true))
+    fn contacts_per_particle<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        self.ready(py)?;
+        Ok(bytes_u32(
+            py,
+            &measure::contacts_per_particle(&self.sim, true),
+        ))
     }
     /// Active contacts as a dict of byte arrays (see sinterdem.Simulation.contacts).
-    fn contacts<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    fn contacts<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        self.ready(py)?;
         let rows = measure::contacts(&self.sim);
         let d = PyDict::new(py);
         let col =
@@ -1110,7 +1119,8 @@ impl PySim {
     }
 }
 
-fn set_checked(dst: &mut Vec<Vec3>, v: Vec<Vec3>, what: &str) -> Result<(), Error> {
+/// Replaces a per-particle array after checking it; returns whether anything changed.
+fn set_checked(dst: &mut Vec<Vec3>, v: Vec<Vec3>, what: &str) -> Result<bool, Error> {
     if v.len() != dst.len() {
         return Err(state_err(format!(
             "{what}: {} rows for {} particles",
@@ -1125,8 +1135,11 @@ fn set_checked(dst: &mut Vec<Vec3>, v: Vec<Vec3>, what: &str) -> Result<(), Erro
             allowed: "finite values".into(),
         });
     }
+    if *dst == v {
+        return Ok(false);
+    }
     *dst = v;
-    Ok(())
+    Ok(true)
 }
 
 /// sphere-sphere geometry, exposed for tests of the binding.

@@ -361,7 +361,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     let rng = Rng { state: r.u64()? };
     let rebuilds = r.u64()?;
     let next_id = r.u64()?;
-    let mut sim = Simulation::new(lo, hi, periodic, dt, 0)?;
+    let mut sim = Simulation::new(lo, hi, periodic, dt, 0)
+        .map_err(|e| Error::Restart(format!("invalid box or time step: {e}")))?;
     sim.domain = Domain { lo, hi, periodic };
     let ns = r.len(145)?;
     for _ in 0..ns {

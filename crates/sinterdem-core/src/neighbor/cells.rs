@@ -19,8 +19,23 @@ impl CellGrid {
     /// (wrapped along periodic axes); a bounded axis clamps points on its faces into the edge cell.
     pub fn build(&mut self, domain: &Domain, pos: &[Vec3], min_size: f64) {
         let l = domain.lengths();
+        // at most a few cells per particle (a dilute system in a big box, or no particles,
+        // must not allocate a huge empty grid)
+        let max_cells = (4 * pos.len()).max(64) as f64;
+        let mut size = if min_size.is_finite() && min_size > 0.0 {
+            min_size
+        } else {
+            l.x.max(l.y).max(l.z)
+        };
+        while (0..3)
+            .map(|k| (l.get(k) / size).floor().max(1.0))
+            .product::<f64>()
+            > max_cells
+        {
+            size *= 1.25;
+        }
         for k in 0..3 {
-            let n = ((l.get(k) / min_size).floor() as usize).clamp(1, 1 << 10);
+            let n = ((l.get(k) / size).floor() as usize).clamp(1, 1 << 20);
             self.dims[k] = n;
             self.size.set(k, l.get(k) / n as f64);
         }

@@ -30,6 +30,8 @@ pub struct PairList {
     old_row_start: Vec<u32>,
     old_entry: Vec<PairEntry>,
     old_hist: Vec<ContactHistory>,
+    old_force: Vec<Vec3>,
+    old_torque_j: Vec<Vec3>,
     count: Vec<u32>,
 }
 
@@ -85,6 +87,8 @@ impl PairList {
         std::mem::swap(&mut self.row_start, &mut self.old_row_start);
         std::mem::swap(&mut self.entry, &mut self.old_entry);
         std::mem::swap(&mut self.hist, &mut self.old_hist);
+        std::mem::swap(&mut self.force, &mut self.old_force);
+        std::mem::swap(&mut self.torque_j, &mut self.old_torque_j);
         let had_old = self.old_row_start.len() == n + 1;
 
         // pass 1: count each row
@@ -108,10 +112,18 @@ impl PairList {
         self.entry.resize(total, PairEntry::default());
         self.hist.clear();
         self.hist.resize(total, ContactHistory::default());
+        // the last forces travel with their pairs, so computes stay valid across a rebuild
+        self.force.clear();
+        self.force.resize(total, Vec3::ZERO);
+        self.torque_j.clear();
+        self.torque_j.resize(total, Vec3::ZERO);
 
         // pass 2: fill, sort each row by partner, carry history
         let ent = SyncPtr(self.entry.as_mut_ptr());
         let his = SyncPtr(self.hist.as_mut_ptr());
+        let frc = SyncPtr(self.force.as_mut_ptr());
+        let trq = SyncPtr(self.torque_j.as_mut_ptr());
+        let (old_f, old_t) = (&self.old_force, &self.old_torque_j);
         let row_start = &self.row_start;
         let (old_rs, old_e, old_h) = (&self.old_row_start, &self.old_entry, &self.old_hist);
         par::for_each_index(n, inp.parallel, 64, |i| {
@@ -119,6 +131,8 @@ impl PairList {
             // SAFETY: rows are disjoint ranges of the entry and history arrays
             let row = unsafe { std::slice::from_raw_parts_mut(ent.get().add(a), b - a) };
             let hrow = unsafe { std::slice::from_raw_parts_mut(his.get().add(a), b - a) };
+            let frow = unsafe { std::slice::from_raw_parts_mut(frc.get().add(a), b - a) };
+            let trow = unsafe { std::slice::from_raw_parts_mut(trq.get().add(a), b - a) };
             let mut m = 0;
             visit_row(inp, i, |j, image| {
                 let param =
@@ -136,19 +150,20 @@ impl PairList {
                 let oi = map(i) as usize;
                 let orow = &old_e[old_rs[oi] as usize..old_rs[oi + 1] as usize];
                 let ohist = &old_h[old_rs[oi] as usize..old_rs[oi + 1] as usize];
-                for (e, h) in row.iter().zip(hrow.iter_mut()) {
+                let o0 = old_rs[oi] as usize;
+                for (m, e) in row.iter().enumerate() {
                     let oj = map(e.j as usize);
                     if let Ok(k) = orow.binary_search_by_key(&oj, |o| o.j) {
-                        *h = ohist[k];
+                        hrow[m] = ohist[k];
+                        if old_f.len() == old_e.len() {
+                            frow[m] = old_f[o0 + k];
+                            trow[m] = old_t[o0 + k];
+                        }
                     }
                 }
             }
         });
 
-        self.force.clear();
-        self.force.resize(total, Vec3::ZERO);
-        self.torque_j.clear();
-        self.torque_j.resize(total, Vec3::ZERO);
         self.build_transpose(n);
     }
 
@@ -244,21 +259,28 @@ impl WallList {
     ) {
         let old_p = std::mem::take(&mut self.particle);
         let old_h = std::mem::take(&mut self.hist);
+        let old_f = std::mem::take(&mut self.force);
+        let old_b = std::mem::take(&mut self.branch);
+        self.force.clear();
+        self.branch.clear();
         // the old list is sorted by its (old) particle index
         for (i, (&p, &a)) in pos.iter().zip(radius).enumerate() {
             if (p - point).dot(normal) < a + skin {
                 self.particle.push(i as u32);
                 let oi = perm.map_or(i as u32, |m| m[i]);
-                let h = old_p
-                    .binary_search(&oi)
-                    .map(|k| old_h[k])
-                    .unwrap_or_default();
-                self.hist.push(h);
+                match old_p.binary_search(&oi) {
+                    Ok(k) => {
+                        self.hist.push(old_h[k]);
+                        self.force.push(old_f[k]);
+                        self.branch.push(old_b[k]);
+                    }
+                    Err(_) => {
+                        self.hist.push(ContactHistory::default());
+                        self.force.push(Vec3::ZERO);
+                        self.branch.push(Vec3::ZERO);
+                    }
+                }
             }
         }
-        self.force.clear();
-        self.force.resize(self.particle.len(), Vec3::ZERO);
-        self.branch.clear();
-        self.branch.resize(self.particle.len(), Vec3::ZERO);
     }
 }

@@ -1,0 +1,376 @@
+//! Integration tests of the core's public API: the contact set against a brute-force search,
+//! bit-identical results for any thread count, exact restarts, and the Coulomb limit in tension.
+//!
+//! References: an O(N^2) minimum-image overlap check written here (spec "Geometry": a contact
+//! exists while a_i + a_j - |r_ij| > 0; a wall: a_i - distance > 0), the straight-through run
+//! (restart and thread contracts), and the spec's f_C = max(0, f_n + kc delta) (Luding 2008).
+use sinterdem_core::boundary::{Displacement, Servo, WallMotion};
+use sinterdem_core::contact::{
+    luding, ContactGeometry, ContactHistory, NormalState, RelativeMotion,
+};
+use sinterdem_core::io::restart;
+use sinterdem_core::material::{ContactParams, CoulombLimit, Material};
+use sinterdem_core::measure;
+use sinterdem_core::rng::Rng;
+use sinterdem_core::{Simulation, Vec3};
+use std::collections::BTreeSet;
+
+fn material() -> Material {
+    Material {
+        k1: 1.0e4,
+        k2: 3.0e4,
+        kc: 2.0e3,
+        phi_f: 0.01,
+        k_s: 2.0e3,
+        mu_s: 0.5,
+        mu_d: 0.5,
+        gamma_t: 0.5,
+        k_r: 1.0e3,
+        mu_r: 0.1,
+        gamma_r: 0.1,
+        k_o: 1.0e3,
+        mu_o: 0.1,
+        gamma_o: 0.1,
+        gamma_n: 2.0,
+        density: 1.0,
+        ..Default::default()
+    }
+}
+
+/// A jittered lattice of polydisperse spheres with random velocities and spins; walls (the
+/// upper one moving in, or a servo) on the bounded axes.
+fn gas(
+    periodic: [bool; 3],
+    l: [f64; 3],
+    spacing: f64,
+    r: (f64, f64),
+    v: f64,
+    seed: u64,
+    servo: bool,
+) -> Simulation {
+    let mut rng = Rng::new(seed);
+    let mut sim = Simulation::new(Vec3::ZERO, Vec3::from_array(l), periodic, 1.0e-4, seed).unwrap();
+    sim.add_species(material()).unwrap();
+    let mut pos = Vec::new();
+    let n: Vec<usize> = (0..3)
+        .map(|k| {
+            let span = if periodic[k] { l[k] } else { l[k] - spacing };
+            (span / spacing).floor() as usize
+        })
+        .collect();
+    for ix in 0..n[0] {
+        for iy in 0..n[1] {
+            for iz in 0..n[2] {
+                let mut p = [0.0; 3];
+                for (k, &i) in [ix, iy, iz].iter().enumerate() {
+                    let span = if periodic[k] { l[k] } else { l[k] - spacing };
+                    let off = if periodic[k] { 0.0 } else { 0.5 * spacing };
+                    p[k] =
+                        off + (i as f64 + 0.5) * span / n[k] as f64 + 0.02 * (rng.uniform() - 0.5);
+                }
+                pos.push(Vec3::from_array(p));
+            }
+        }
+    }
+    let radius: Vec<f64> = pos
+        .iter()
+        .map(|_| r.0 + (r.1 - r.0) * rng.uniform())
+        .collect();
+    let vel: Vec<Vec3> = pos
+        .iter()
+        .map(|_| Vec3::new(rng.normal(), rng.normal(), rng.normal()) * v)
+        .collect();
+    let species = vec![0u32; pos.len()];
+    sim.add_particles(&pos, &radius, &species, Some(&vel))
+        .unwrap();
+    for w in sim.particles.omega.iter_mut() {
+        *w = Vec3::new(rng.normal(), rng.normal(), rng.normal()) * v;
+    }
+    for k in 0..3 {
+        if !periodic[k] {
+            let mut e = [0.0; 3];
+            e[k] = 1.0;
+            let e = Vec3::from_array(e);
+            sim.add_wall(e, Vec3::ZERO, WallMotion::Fixed, material())
+                .unwrap();
+            let motion = if servo {
+                WallMotion::Servo(Servo {
+                    target: 20.0,
+                    start: 0.0,
+                    ramp_time: 0.05,
+                    gain: 1.0e-3,
+                    max_speed: 0.5,
+                })
+            } else {
+                WallMotion::Prescribed(Displacement::Linear { velocity: 0.3 })
+            };
+            sim.add_wall(-e, e * l[k], motion, material()).unwrap();
+        }
+    }
+    sim
+}
+
+/// Particle pairs (id, id) and wall contacts (id, wall index).
+type ContactSet = (BTreeSet<(u64, u64)>, BTreeSet<(u64, usize)>);
+
+fn brute_force(sim: &Simulation) -> ContactSet {
+    let p = &sim.particles;
+    let d = &sim.domain;
+    let mut pairs = BTreeSet::new();
+    for i in 0..p.len() {
+        for j in i + 1..p.len() {
+            let mut r = [0.0; 3];
+            for (k, rk) in r.iter_mut().enumerate() {
+                let l = d.hi.get(k) - d.lo.get(k);
+                let x = p.pos[i].get(k) - p.pos[j].get(k);
+                *rk = if d.periodic[k] {
+                    x - l * (x / l).round()
+                } else {
+                    x
+                };
+            }
+            let s = p.radius[i] + p.radius[j];
+            if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < s * s {
+                let (a, b) = (p.id[i], p.id[j]);
+                pairs.insert((a.min(b), a.max(b)));
+            }
+        }
+    }
+    let mut walls = BTreeSet::new();
+    for (w, wall) in sim.walls.iter().enumerate() {
+        for i in 0..p.len() {
+            if p.radius[i] - (p.pos[i] - wall.point()).dot(wall.normal) > 0.0 {
+                walls.insert((p.id[i], w));
+            }
+        }
+    }
+    (pairs, walls)
+}
+
+fn engine_set(sim: &Simulation) -> ContactSet {
+    let id = &sim.particles.id;
+    let mut pairs = BTreeSet::new();
+    let mut walls = BTreeSet::new();
+    for c in measure::contacts(sim) {
+        let a = id[c.i as usize];
+        if c.is_wall {
+            walls.insert((a, (u32::MAX - c.j) as usize));
+        } else {
+            let b = id[c.j as usize];
+            pairs.insert((a.min(b), a.max(b)));
+        }
+    }
+    (pairs, walls)
+}
+
+#[test]
+fn contact_set_equals_brute_force_over_many_rebuilds() {
+    for (periodic, l) in [
+        ([true, true, true], [7.3, 2.73, 7.3]),
+        ([true, true, false], [6.4, 4.6, 6.0]),
+        ([false, true, false], [5.5, 6.4, 5.5]),
+        ([false, false, false], [5.5, 5.5, 5.5]),
+    ] {
+        let mut sim = gas(periodic, l, 0.91, (0.25, 0.45), 3.0, 5, false);
+        let steps = 3000u64;
+        sim.growth_rate = (1.3f64).ln() / (steps as f64 * sim.dt);
+        let (mut np, mut nw) = (0usize, 0usize);
+        for _ in 0..steps / 37 {
+            sim.run(37).unwrap();
+            let (bp, bw) = brute_force(&sim);
+            let (ep, ew) = engine_set(&sim);
+            assert_eq!(ep, bp, "{periodic:?} step {}", sim.step);
+            assert_eq!(ew, bw, "{periodic:?} step {}", sim.step);
+            np += bp.len();
+            nw += bw.len();
+        }
+        assert!(sim.rebuilds > 40, "{}", sim.rebuilds);
+        assert!(np > 1000, "{np}");
+        assert!(periodic.iter().all(|&p| p) || nw > 100, "{nw}");
+    }
+}
+
+fn assert_bits_equal(a: &Simulation, b: &Simulation) {
+    let (pa, pb) = (&a.particles, &b.particles);
+    assert_eq!(pa.id, pb.id);
+    let bits = |v: &[Vec3]| {
+        v.iter()
+            .flat_map(|x| x.to_array().map(f64::to_bits))
+            .collect::<Vec<u64>>()
+    };
+    for (name, x, y) in [
+        ("pos", &pa.pos, &pb.pos),
+        ("vel", &pa.vel, &pb.vel),
+        ("omega", &pa.omega, &pb.omega),
+        ("force", &pa.force, &pb.force),
+        ("torque", &pa.torque, &pb.torque),
+    ] {
+        assert!(bits(x) == bits(y), "{name} differs");
+    }
+    assert_eq!(measure::contacts(a), measure::contacts(b));
+    assert_eq!(a.walls, b.walls);
+    assert_eq!(
+        (a.step, a.time.to_bits(), a.rebuilds),
+        (b.step, b.time.to_bits(), b.rebuilds)
+    );
+}
+
+#[test]
+fn thread_count_does_not_change_a_bit() {
+    // a dense polydisperse lattice (overlaps of a few per cent) between walls, one a servo
+    let run = |threads: usize| {
+        let mut sim = gas(
+            [true, true, false],
+            [12.0, 12.0, 12.5],
+            0.98,
+            (0.48, 0.52),
+            0.3,
+            9,
+            true,
+        );
+        sim.skin = 0.03;
+        sim.set_threads(threads).unwrap();
+        sim.run(1500).unwrap();
+        sim
+    };
+    let a = run(1);
+    assert!(a.particles.len() > 1500);
+    assert!(a.rebuilds > 5);
+    assert!(a.walls[1].speed != 0.0);
+    for threads in [2, 3] {
+        assert_bits_equal(&a, &run(threads));
+    }
+}
+
+#[test]
+fn restart_bytes_round_trip_and_continue_bit_identically() {
+    let mut a = gas(
+        [true, true, false],
+        [12.0, 12.0, 12.5],
+        0.98,
+        (0.48, 0.52),
+        0.3,
+        4,
+        true,
+    );
+    a.skin = 0.03;
+    a.run(600).unwrap();
+    let bytes = restart::to_bytes(&a, b"stage 2");
+    let (mut b, meta) = restart::from_bytes(&bytes).unwrap();
+    assert_eq!(meta, b"stage 2");
+    assert_eq!(
+        restart::to_bytes(&b, &meta),
+        bytes,
+        "a loaded state re-serialises identically"
+    );
+    b.set_threads(2).unwrap();
+    a.run(700).unwrap();
+    b.run(700).unwrap();
+    assert_bits_equal(&a, &b);
+    assert_eq!(restart::to_bytes(&a, b""), restart::to_bytes(&b, b""));
+    // damaged bytes are refused
+    assert!(restart::from_bytes(&bytes[..bytes.len() - 1]).is_err());
+    let mut bad = bytes.clone();
+    let k = bad.len() / 2;
+    bad[k] ^= 1;
+    let err = restart::from_bytes(&bad).unwrap_err().to_string();
+    assert!(err.contains("checksum"), "{err}");
+    assert!(restart::from_bytes(b"").is_err());
+}
+
+/// The tangential Coulomb limit of a contact in tension (f_n < 0 but f_n + kc delta > 0).
+#[test]
+fn sliding_limit_in_tension_uses_the_adhesive_limit() {
+    let (k1, k2, kc, mu) = (1.0e3, 5.0e3, 2.0e3, 0.4);
+    for coulomb in [
+        CoulombLimit::FromAdhesiveLimit,
+        CoulombLimit::AbsNormalForce,
+    ] {
+        let m = Material {
+            k1,
+            k2,
+            kc,
+            phi_f: 0.05,
+            k_s: 1.0e3,
+            mu_s: mu,
+            mu_d: mu,
+            coulomb,
+            ..Default::default()
+        };
+        let p = ContactParams::from(&m);
+        let (a, dm) = (1.0e-3, 4.0e-5); // equal spheres: d* = a, delta_lim = 6.25e-5
+        let lim = k2 / (k2 - k1) * 0.05 * a;
+        let ks = k1 + (k2 - k1) * dm / lim;
+        let d0 = (1.0 - k1 / ks) * dm;
+        let delta = 0.8 * d0; // on the unloading line, in tension
+        let f_n = ks * (delta - d0);
+        assert!(f_n < 0.0 && f_n > -kc * delta);
+        let g = ContactGeometry::new(
+            Vec3::new(0.0, 0.0, 1.0),
+            delta,
+            a,
+            a - delta / 2.0,
+            a - delta / 2.0,
+        );
+        let mut h = ContactHistory {
+            normal: NormalState { delta_max: dm, kc },
+            ..Default::default()
+        };
+        // a large tangential slip in one step
+        let mo = RelativeMotion {
+            v_i: Vec3::new(1.0e-2, 0.0, 0.0),
+            ..Default::default()
+        };
+        let c = luding(&g, &mo, &p, &mut h, 1.0);
+        assert!(
+            (c.f_n - f_n).abs() <= 1e-12 * f_n.abs(),
+            "{} {}",
+            c.f_n,
+            f_n
+        );
+        let f_c = match coulomb {
+            CoulombLimit::FromAdhesiveLimit => f_n + kc * delta,
+            CoulombLimit::AbsNormalForce => f_n.abs(),
+        };
+        let ft = c.f_t.norm();
+        assert!(
+            (ft - mu * f_c).abs() <= 1e-12 * mu * f_c,
+            "{coulomb:?}: {ft} vs {}",
+            mu * f_c
+        );
+        assert!(c.f_t.x < 0.0, "opposes the slip");
+    }
+}
+
+/// Writing the state back unchanged (an `invalidate`, as every setter does) must not change the
+/// run. It does today: the extra force evaluation in `prepare` advances the springs by v dt.
+#[test]
+fn invalidate_is_a_no_op_for_the_trajectory() {
+    let mut a = gas(
+        [true, true, true],
+        [9.5, 9.5, 9.5],
+        0.95,
+        (0.48, 0.52),
+        0.3,
+        2,
+        false,
+    );
+    a.run(100).unwrap();
+    let (mut b, _) = restart::from_bytes(&restart::to_bytes(&a, b"")).unwrap();
+    b.invalidate();
+    a.run(100).unwrap();
+    b.run(100).unwrap();
+    let max_dv = a
+        .particles
+        .id
+        .iter()
+        .enumerate()
+        .map(|(i, id)| {
+            let j = b.particles.id.iter().position(|x| x == id).unwrap();
+            (a.particles.vel[i] - b.particles.vel[j]).norm()
+        })
+        .fold(0.0, f64::max);
+    assert!(measure::contacts(&a).len() > 1000);
+    // (the rebuild reorders the particles: summation order, hence round-off, may change)
+    assert!(max_dv < 1e-10, "{max_dv}");
+}

@@ -1,0 +1,277 @@
+"""Shared pieces of the protocols: the review's parameter tables, reference scales, servo
+gains, time steps, result caching (done-markers), CSV columns and small utilities.
+
+SI units throughout. Results are reported dimensionless: stress / sigma_0 with
+sigma_0 = k1/(2 R_mean), pressure p d/k1 (swelling test).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..material import Material
+
+# ----------------------------------------------------------------------------- tables
+
+#: Review Table 1 (swelling test, Luding 2008 parameter set), SI, as ratios to k2/gamma_n.
+TABLE1: Dict[str, float] = dict(
+    k2=1e8, k1_k2=0.2, kc_k2=1.0, ks_k2=0.2, kr_k2=0.2, ko_k2=0.2, phi_f=0.05,
+    mu=1.0, mu_r=0.1, mu_o=0.1, gamma_n=2e-4, gt_gn=0.25, gr_gn=0.25, go_gn=0.25,
+    gb_gn=0.1, gbr_gn=0.05, density=2000.0,
+)
+
+#: Review Table 2 (pressure sintering, uniaxial tests, healing), SI. gamma_n = 5e-6 kg/s
+#: (the table's "5e3 units" is a misprint for 5e-3 units, see the spec's Units section).
+#: kc_k2 is the weak sample's adhesion (1/5).
+TABLE2: Dict[str, float] = dict(
+    k2=5e4, k1_k2=0.5, kc_k2=0.2, ks_k2=0.2, kr_k2=0.0, ko_k2=0.0, phi_f=0.05,
+    mu=1.0, mu_r=0.0, mu_o=0.0, gamma_n=5e-6, gt_gn=0.2, gr_gn=0.1, go_gn=0.1,
+    gb_gn=4.0, gbr_gn=1.0, density=2000.0,
+)
+
+#: Numbers of the review (and of Luding 2008 where the spec gives them), for the report only.
+REVIEW = {
+    "stage1": {"v": 0.676, "C": 7.17, "luding2008": {"v": 0.6754, "C": 7.16}},
+    "stage2": {"v": 0.63, "C": 6.09, "luding2008": {"v": 0.630, "C": "6.19-6.23"}},
+    "Ci_sigma0": 1.04,
+    "compression_over_tension": 5.0,
+    "compression_over_tension_luding2008": "6-7",
+    "healing_strains": {"compression": [0.019, 0.022, 0.026, 0.045],
+                        "tension": [-0.003, -0.005, -0.007]},
+    "healed_kc_k2": {"compression": 1.0, "tension": 20.0},
+    "fig3_kc_k2": [0.0, 0.05, 0.1, 0.2, 0.5, 1.0],
+    "s_small_e": 1.0,
+    "s_large_e": 0.4,
+    "v_low_pressure_range": (0.44, 0.64),
+}
+
+
+def material(params: Mapping[str, float], **overrides: Any) -> Material:
+    """A Material from a ratio table (TABLE1/TABLE2 style), with overrides."""
+    p = dict(params)
+    p.update(overrides)
+    return Material.from_ratios(**p)
+
+
+def sigma0(mat: Material, r_mean: float) -> float:
+    """Reference stress sigma_0 = k1/(2 R_mean), Pa."""
+    return mat.k1 / (2.0 * r_mean)
+
+
+def sphere_mass(r: float, density: float) -> float:
+    return density * 4.0 / 3.0 * math.pi * r**3
+
+
+def crossing_time(length: float, r_mean: float, k: float, density: float) -> float:
+    """Time a sound wave needs to cross `length`: L / c with c = d sqrt(k/m) (a chain of
+    springs k and masses m of spacing d = 2 R), s."""
+    m = sphere_mass(r_mean, density)
+    return length / (2.0 * r_mean * math.sqrt(k / m))
+
+
+def servo_gain(length: float, e_eff: float, tau: float) -> float:
+    """Gain of a first-order servo wall v = g (target - sigma): the stress error of a sample of
+    length L and stiffness E relaxes as exp(-t/tau) with tau = L/(E g), so g = L/(E tau),
+    m/(s Pa)."""
+    return length / (e_eff * tau)
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def atomic_write_text(path: os.PathLike, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _clean(o: Any) -> Any:
+    """JSON-safe copy: non-finite floats become None."""
+    if isinstance(o, dict):
+        return {str(k): _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, (float, np.floating)):
+        f = float(o)
+        return f if math.isfinite(f) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.ndarray):
+        return _clean(o.tolist())
+    if isinstance(o, Path):
+        return str(o)
+    return o
+
+
+def write_json(path: os.PathLike, obj: Any) -> None:
+    atomic_write_text(path, json.dumps(_clean(obj), indent=2, default=_json_default) + "\n")
+
+
+def read_json(path: os.PathLike) -> Optional[Any]:
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def config_key(config: Mapping[str, Any]) -> str:
+    """A canonical string of a configuration (for done-markers)."""
+    return json.dumps(_clean(dict(config)), sort_keys=True, default=_json_default)
+
+
+def cached_result(outdir: os.PathLike, config: Mapping[str, Any], resume: bool,
+                  name: str = "done.json") -> Optional[Dict[str, Any]]:
+    """The stored result of a finished stage in `outdir` if it was made with `config`."""
+    if not resume:
+        return None
+    rec = read_json(Path(outdir) / name)
+    if not isinstance(rec, dict) or rec.get("config_key") != config_key(config):
+        return None
+    return rec.get("result")
+
+
+def store_result(outdir: os.PathLike, config: Mapping[str, Any], result: Mapping[str, Any],
+                 name: str = "done.json") -> None:
+    """The done-marker: the result and the configuration it belongs to, written atomically."""
+    write_json(Path(outdir) / name, {"config_key": config_key(config), "config": dict(config),
+                                     "result": dict(result),
+                                     "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+
+
+def log(progress: bool, msg: str) -> None:
+    if progress:
+        print(msg, flush=True)
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def new_figure(w: float = 6.0, h: float = 4.2, ncols: int = 1, nrows: int = 1):
+    """A matplotlib Figure on the Agg canvas (no pyplot, no global backend change)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    return fig, axes
+
+
+def save_figure(fig, path: os.PathLike, dpi: int = 120) -> str:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + f".tmp{os.getpid()}" + path.suffix)
+    fig.tight_layout()
+    fig.savefig(tmp, dpi=dpi)
+    os.replace(tmp, path)
+    return str(path)
+
+
+# ----------------------------------------------------------------------------- analysis
+
+
+def curve_analysis(strain: Sequence[float], stress: Sequence[float], sign: float = 1.0,
+                   fit_fraction: float = 0.5, start_index: int = 0) -> Dict[str, float]:
+    """Peak stress, strain at the peak and initial stiffness of one stress-strain curve.
+
+    `sign` = +1 for compression (stress and strain positive), -1 for tension; the peak is
+    the extremum of sign*stress. The initial stiffness is the least-squares slope
+    d(stress)/d(strain) over the loading branch from the first point up to where sign*(stress
+    - stress_0) first exceeds `fit_fraction` of the peak's (the initial, nearly linear part).
+    All values keep their sign (tension: negative stress and strain, positive stiffness)."""
+    e = np.asarray(strain, dtype=float)[start_index:]
+    s = np.asarray(stress, dtype=float)[start_index:]
+    out = {"peak": math.nan, "strain_at_peak": math.nan, "stiffness": math.nan, "index_at_peak": -1}
+    if len(e) < 3:
+        return out
+    i = int(np.argmax(sign * s))
+    out["peak"] = float(s[i])
+    out["strain_at_peak"] = float(e[i])
+    out["index_at_peak"] = i + start_index
+    s0 = s[0]
+    rise = sign * (s[: i + 1] - s0)
+    lim = fit_fraction * sign * (s[i] - s0)
+    above = np.nonzero(rise > lim)[0]
+    j = int(above[0]) if len(above) else i
+    j = max(j, 2)
+    if j >= 2 and np.ptp(e[: j + 1]) > 0:
+        out["stiffness"] = float(np.polyfit(e[: j + 1], s[: j + 1], 1)[0])
+    return out
+
+
+def timer() -> Callable[[], float]:
+    t0 = time.monotonic()
+    return lambda: time.monotonic() - t0
+
+
+def ns_per_particle_step(wall_s: float, steps: int, n: int) -> float:
+    return 1e9 * wall_s / max(1, steps * n)
+
+
+# ----------------------------------------------------------------------------- sweeps
+
+
+def run_points(runner: str, base: Mapping[str, Any], axes: Sequence[Tuple[str, Sequence[Any]]],
+               outdir: os.PathLike, scheduler: Any = "inline", workers: Optional[int] = None,
+               mode: str = "zip", progress: bool = True, resume: bool = True) -> List[Dict[str, Any]]:
+    """Runs independent points `runner(config, outdir) -> dict` (a "module:function" name) and
+    returns their summaries in point order (None for a failed point), each with "point_dir".
+
+    scheduler="inline": in this process, one after the other, without Dask (each point in
+    outdir/<name>, the runner's own done-marker makes it resumable); anything else is handed
+    to sinterdem.sweep.run_sweep (None: a local Dask cluster of `workers` processes; "sync";
+    a scheduler address or a Client), which skips points whose result.json matches."""
+    from .. import sweep as sw
+
+    spec = {"base": dict(base), "sweep": {"runner": runner, "mode": mode, "seed_key": "",
+                                          "axis": [{"key": k, "values": list(v)} for k, v in axes]}}
+    points = sw.expand(spec)
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    if scheduler == "inline":
+        fn = sw._import_runner(runner)
+        out = []
+        for p in points:
+            cfg = dict(p.config)
+            cfg.setdefault("threads", 1)
+            pdir = outdir / p.name
+            pdir.mkdir(parents=True, exist_ok=True)
+            r = dict(fn(cfg, str(pdir)))
+            r["point_dir"] = str(pdir)
+            out.append(r)
+        return out
+    res = sw.run_sweep(spec, outdir, scheduler=scheduler, workers=workers, resume=resume, progress=progress)
+    out = []
+    for p in points:
+        rec = read_json(outdir / p.name / "result.json")
+        summ = rec.get("summary") if isinstance(rec, dict) else None
+        if isinstance(summ, dict):
+            summ = dict(summ, point_dir=str(outdir / p.name))
+        out.append(summ)
+    if res.failed:
+        log(progress, f"sweep {outdir}: {len(res.failed)} point(s) failed: {res.failed}")
+    return out

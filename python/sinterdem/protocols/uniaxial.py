@@ -1,0 +1,274 @@
+"""Uniaxial compression and tension of a prepared sample (review 3.3, Fig. 3).
+
+The top z wall ("zhi") follows a cosine ramp u(t) = A (1 - cos(pi t/T))/2 along its normal
+(A = eps_max L0; A > 0 moves it into the sample: compression; A < 0: tension), the bottom z
+wall is fixed, the four lateral walls keep the small confining stress of preparation stage 2
+by servo control. The ramp period follows from the largest strain rate:
+max d(eps)/dt = pi |eps_max| / (2 T) = `rate`.
+
+Measured: strain eps = (L0 - L)/L0 (positive = compression), the axial stress as the mean
+normal stress on the two z walls (force / lateral area from the lateral walls' box), and the
+volume-average sigma_zz, both / sigma_0 (compression positive). From each curve: peak
+stress, strain at the peak and the initial stiffness C_i (slope of the initial linear part,
+see common.curve_analysis).
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..runner import run_stage
+from ..simulation import CosineRamp, Fixed, Periodic, Simulation
+from ..writers import Thermo, VTKSeries
+from . import common as cm
+from .preparation import servo
+
+LATERAL = ("xlo", "xhi", "ylo", "yhi")
+
+#: Defaults at the review's scale: ramp amplitudes and the maximal strain rate (1/s).
+PAPER = dict(eps_max={"compression": 0.08, "tension": 0.04}, rate=500.0, rows=400)
+#: Coarser: fewer rows, faster ramp (demo and tests).
+QUICK = dict(eps_max={"compression": 0.08, "tension": 0.04}, rate=2000.0, rows=200)
+
+MODES = ("compression", "tension")
+
+
+def _sign(mode: str) -> float:
+    if mode not in MODES:
+        raise ValueError(f"mode = {mode!r} is invalid: allowed 'compression' or 'tension'")
+    return 1.0 if mode == "compression" else -1.0
+
+
+def axial_stress(sim: Simulation) -> float:
+    """Mean normal stress on the two z walls, Pa (compressive positive)."""
+    return 0.5 * (sim.wall("zlo").stress + sim.wall("zhi").stress)
+
+
+def strain(sim: Simulation) -> float:
+    return (sim.meta["loading"]["L0"] - sim.extent(2)) / sim.meta["loading"]["L0"]
+
+
+def columns(sim: Simulation) -> List[Tuple[str, str, Callable]]:
+    s0 = sim.meta["protocol"]["sigma0"]
+    return [
+        ("strain", "-", strain),
+        ("sigma_axial", "Pa", axial_stress),
+        ("sigma_axial_sigma0", "-", lambda s: axial_stress(s) / s0),
+        ("sigma_top_sigma0", "-", lambda s: s.wall("zhi").stress / s0),
+        ("sigma_bottom_sigma0", "-", lambda s: s.wall("zlo").stress / s0),
+        ("sigma_zz_sigma0", "-", lambda s: float(s.stress()[2, 2]) / s0),
+        ("lateral_stress_sigma0", "-", lambda s: float(np.mean([s.wall(n).stress for n in LATERAL])) / s0),
+        ("kc_mean_k2", "-", lambda s: _kc_mean(s)),
+    ]
+
+
+def _kc_mean(sim: Simulation) -> float:
+    c = sim.contacts()
+    pp = ~c["is_wall"]
+    k2 = sim.meta["protocol"]["k2"]
+    return float(np.mean(c["kc"][pp]) / k2) if np.any(pp) else 0.0
+
+
+def start_loading(sim: Simulation, mode: str, eps_max: float, rate: float, rows: int = 400) -> Dict[str, Any]:
+    """Sets the walls' motions of the uniaxial test and records the loading in sim.meta."""
+    sgn = _sign(mode)
+    p = sim.meta["protocol"]
+    l0 = sim.extent(2)
+    amp = sgn * abs(eps_max) * l0
+    period = math.pi * abs(eps_max) / (2.0 * rate)
+    sim.wall("zlo").set_motion(Fixed())
+    sim.wall("zhi").set_motion(CosineRamp(amplitude=amp, period=period))
+    servo(sim, p["p2"], walls=LATERAL)
+    nsteps = int(math.ceil(period / sim.dt))
+    load = {
+        "mode": mode, "sign": sgn, "eps_max": sgn * abs(eps_max), "rate": rate, "L0": l0,
+        "amplitude": amp, "period": period, "t0": sim.time, "step0": sim.step,
+        "step_end": sim.step + nsteps, "every": max(1, nsteps // max(1, int(rows))),
+    }
+    sim.meta["loading"] = load
+    return load
+
+
+def step_at_strain(sim: Simulation, eps: float) -> int:
+    """The step at which the ramp reaches strain `eps` (same sign as the loading)."""
+    ld = sim.meta["loading"]
+    x = eps / ld["eps_max"]
+    if not 0.0 <= x <= 1.0:
+        raise ValueError(f"strain {eps} is outside the ramp [0, {ld['eps_max']}]")
+    t = ld["period"] / math.pi * math.acos(1.0 - 2.0 * x)
+    return ld["step0"] + int(round(t / sim.dt))
+
+
+Event = Tuple[int, Callable[[Simulation], None]]
+
+
+def run_loading(sim: Simulation, outdir: Path, name: str, events: Sequence[Event] = (),
+                progress: bool = True, append: bool = False, until_step: Optional[int] = None,
+                updaters: Sequence[Tuple[Callable, int]] = ()) -> Dict[str, Any]:
+    """Advances the loading to its end (or `until_step`), writing <name>.csv every
+    `every` steps, running each event callback exactly at its step (events at or before the
+    current step are skipped: already done), and `updaters` (callable, period) meanwhile."""
+    ld = sim.meta["loading"]
+    end = int(until_step if until_step is not None else ld["step_end"])
+    th = Thermo(outdir / f"{name}.csv", sim, extra=columns(sim), append=append)
+    sim.add_writer(th, Periodic(int(ld["every"])))
+    ups = []
+    for fn, period in updaters:
+        sim.add_updater(fn, Periodic(int(period)))
+        ups.append(fn)
+    if not append:
+        sim.prepare()
+        th.write(sim)
+    ck = outdir / f"{name}.ckpt"
+    try:
+        first = sim.step if not append else sim.step + 1  # events at the start run now
+        todo = sorted(((s, f) for s, f in events if first <= s <= end), key=lambda x: x[0])
+        stops = [s for s, _ in todo] + [end]
+        for k, stop in enumerate(stops):
+            n = stop - sim.step
+            if n > 0:
+                run_stage(sim, name, max_steps=n, check_every=max(int(ld["every"]), 1000),
+                          progress=progress, checkpoint=ck, checkpoint_every_s=300.0)
+            if k < len(todo):
+                todo[k][1](sim)
+                th.write(sim)
+    finally:
+        th.flush()
+        sim.remove(th)
+        th.close()
+        for fn in ups:
+            sim.remove(fn)
+    if ck.exists():
+        ck.unlink()
+    return ld
+
+
+def read_curve(path: os.PathLike) -> Dict[str, np.ndarray]:
+    from ..io.timeseries import read_csv
+
+    d, _ = read_csv(path)
+    return d
+
+
+def analyse(curve: Mapping[str, np.ndarray], sign: float, start_strain: Optional[float] = None) -> Dict[str, Any]:
+    """Peak, strain at peak and initial stiffness of the wall-stress and volume-average curves
+    (only after `start_strain` if given: the part after healing)."""
+    e = np.asarray(curve["strain"], dtype=float)
+    k = 0
+    if start_strain is not None:
+        after = np.nonzero(sign * e >= sign * start_strain - 1e-12)[0]
+        k = int(after[0]) if len(after) else len(e)
+    out = {}
+    for key, col in (("wall", "sigma_axial_sigma0"), ("volume", "sigma_zz_sigma0")):
+        out[key] = cm.curve_analysis(e, curve[col], sign, start_index=k)
+    a = out["wall"]
+    return {"peak_sigma0": a["peak"], "strain_at_peak": a["strain_at_peak"],
+            "stiffness_sigma0": a["stiffness"], "peak_volume_sigma0": out["volume"]["peak"],
+            "strain_at_peak_volume": out["volume"]["strain_at_peak"],
+            "stiffness_volume_sigma0": out["volume"]["stiffness"],
+            "final_sigma0": float(curve["sigma_axial_sigma0"][-1]) if len(e) else math.nan,
+            "final_strain": float(e[-1]) if len(e) else math.nan}
+
+
+def restart_name(eps: float) -> str:
+    return f"eps_{float(eps) + 0.0:+.5f}.restart"  # + 0.0: no "-0.00000"
+
+
+def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compression",
+             kc_k2: Optional[float] = None, eps_max: Optional[float] = None,
+             rate: Optional[float] = None, scale: str = "paper", save_at: Sequence[float] = (),
+             save_grid: int = 0, rows: Optional[int] = None, progress: bool = True,
+             resume: bool = True, threads: int = 1, vtk: bool = False,
+             name: str = "uniaxial") -> Dict[str, Any]:
+    """Uniaxial compression or tension of the prepared sample (restart `prepared`) in `outdir`.
+
+    kc_k2: set kc/k2 at all particle contacts (and for new ones) before loading (None: keep
+    the sample's, 1/5); eps_max: ramp amplitude (default per mode); rate: maximal strain rate
+    1/s; save_at: strains at which to save restarts (restarts/eps_+0.01000.restart);
+    save_grid: additionally save that many equally spaced strains over the ramp.
+    Writes <name>.csv (time series with strain/stress columns), <name>.png, done.json (done-marker with the results)."""
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    base = {"paper": PAPER, "quick": QUICK}[scale]
+    sgn = _sign(mode)
+    eps_max = float(eps_max if eps_max is not None else base["eps_max"][mode])
+    rate = float(rate if rate is not None else base["rate"])
+    rows = int(rows if rows is not None else base["rows"])
+    grid = [sgn * abs(eps_max) * (i + 1) / (save_grid + 1) for i in range(save_grid)] if save_grid else []
+    saves = sorted({round(sgn * abs(float(e)), 6) for e in list(save_at) + grid}, key=abs)
+    cfg = {"prepared": str(Path(prepared).resolve()), "mode": mode, "kc_k2": kc_k2,
+           "eps_max": eps_max, "rate": rate, "rows": rows, "saves": saves, "name": name}
+    done = cm.cached_result(outdir, cfg, resume)
+    if done is not None:
+        cm.log(progress, f"uniaxial {name}: done already")
+        return done
+    clock = cm.timer()
+    ck = outdir / f"{name}.ckpt"
+    append = bool(resume and ck.exists())
+    if append:
+        sim = Simulation.load(ck, threads=threads)
+    else:
+        sim = Simulation.load(prepared, threads=threads)
+        if kc_k2 is not None:
+            sim.heal(kc_k2 * sim.meta["protocol"]["k2"], new_contacts=True)
+        sim.meta["kc_k2"] = kc_k2 if kc_k2 is not None else sim.pair_material().kc / sim.meta["protocol"]["k2"]
+        start_loading(sim, mode, eps_max, rate, rows)
+    rdir = outdir / "restarts"
+    saved: Dict[str, str] = {}
+
+    def saver(eps):
+        def f(s):
+            rdir.mkdir(exist_ok=True)
+            path = rdir / restart_name(eps)
+            s.save(path)
+        return f
+
+    events = [(step_at_strain(sim, e), saver(e)) for e in saves]
+    for e in saves:
+        saved[f"{e:+.6f}"] = str(rdir / restart_name(e))
+    step0 = sim.step
+    cm.log(progress, f"uniaxial {name}: {mode}, kc/k2={sim.meta['kc_k2']}, eps_max={eps_max}, "
+                     f"rate={rate}/s, {sim.meta['loading']['step_end'] - sim.step} steps, N={sim.n}")
+    run_loading(sim, outdir, name, events, progress=progress, append=append)
+    if vtk:
+        VTKSeries(outdir / "vtk", prefix=f"{name}_end_").write(sim)
+    sim.save(outdir / "final.restart")
+    curve = read_curve(outdir / f"{name}.csv")
+    res = analyse(curve, sgn)
+    wall = clock()
+    res.update(mode=mode, kc_k2=sim.meta["kc_k2"], eps_max=sgn * eps_max, rate=rate, N=sim.n,
+               L0=sim.meta["loading"]["L0"], period=sim.meta["loading"]["period"],
+               steps=sim.meta["loading"]["step_end"] - sim.meta["loading"]["step0"],
+               csv=str(outdir / f"{name}.csv"), restarts=saved, final_restart=str(outdir / "final.restart"),
+               wall_s=wall, ns_per_particle_step=cm.ns_per_particle_step(wall, sim.step - step0, sim.n),
+               v_end=sim.volume_fraction(), C_end=sim.coordination()["C"])
+    try:
+        plot_curves(outdir / f"{name}.png", [(f"kc/k2={res['kc_k2']:g}", curve, {})])
+    except Exception as e:  # noqa: BLE001
+        res["figure_error"] = repr(e)
+    cm.store_result(outdir, cfg, res)
+    cm.log(progress, f"uniaxial {name}: peak {res['peak_sigma0']:.4g} sigma0 at eps {res['strain_at_peak']:.4g}, "
+                     f"C_i {res['stiffness_sigma0']:.3g} sigma0 ({wall:.1f} s)")
+    return res
+
+
+def plot_curves(path: os.PathLike, curves, title: str = "", volume: bool = False,
+                marks: Sequence[Tuple[float, float]] = ()) -> str:
+    """Stress-strain plot: curves = [(label, curve dict, matplotlib kwargs)]."""
+    fig, ax = cm.new_figure()
+    a = ax[0, 0]
+    for label, c, kw in curves:
+        a.plot(c["strain"], c["sigma_axial_sigma0"], label=label, **kw)
+        if volume:
+            a.plot(c["strain"], c["sigma_zz_sigma0"], ":", color=a.lines[-1].get_color(), lw=0.8)
+    for e, s in marks:
+        a.plot([e], [s], "o", color="m", ms=5)
+    a.axhline(0, color="k", lw=0.5)
+    a.set(xlabel="axial strain  (L0 - L)/L0", ylabel="axial stress / sigma_0", title=title)
+    a.grid(alpha=0.3)
+    a.legend(fontsize=7)
+    return cm.save_figure(fig, path)

@@ -1,0 +1,394 @@
+"""Bad input is refused with sinterdem's own errors, each naming the parameter at fault
+(sinterdem/errors.py: "Every message names the parameter ... and the allowed range"); a run
+that goes bad stops with UnstableError naming the particle and the step, after flushing the
+writers; nothing ever surfaces as a panic (InternalError or pyo3's PanicException)."""
+import math
+import re
+
+import numpy as np
+import pytest
+
+import sinterdem as sd
+from sinterdem import contact
+
+BASE = dict(k1=1e4, k2=2e4)
+NAN, INF = float("nan"), float("inf")
+
+
+def sim_(periodic=False, box=10.0, dt=1e-4, **kw):
+    sim = sd.Simulation(box=((0, 0, 0), (box, box, box)), dt=dt, periodic=periodic, **kw)
+    sim.add_species("g", sd.Material(k1=1e4, k2=1e4, density=1.0))
+    return sim
+
+
+def names(excinfo, name):
+    msg = str(excinfo.value)
+    assert f"'{name}'" in msg, msg
+    return msg
+
+
+# ----------------------------------------------------------------------------- materials
+
+
+@pytest.mark.parametrize("kw,name", [
+    (dict(k1=-1.0), "k1"), (dict(k1=0.0), "k1"), (dict(k1=NAN), "k1"), (dict(k1=INF, k2=INF), "k1"),
+    (dict(k2=5e3), "k2"),  # k1 > k2
+    (dict(k2=NAN), "k2"),
+    (dict(kc=-1.0), "kc"), (dict(kc=NAN), "kc"),
+    (dict(phi_f=0.0), "phi_f"), (dict(phi_f=-0.1), "phi_f"), (dict(phi_f=1.0 + 1e-12), "phi_f"), (dict(phi_f=NAN), "phi_f"),
+    (dict(k_s=-1.0), "k_s"), (dict(k_r=-1.0), "k_r"), (dict(k_o=-1.0), "k_o"),
+    (dict(mu_s=-0.1), "mu_s"), (dict(mu_s=0.1, mu_d=0.2), "mu_d"), (dict(mu_r=NAN), "mu_r"), (dict(mu_o=-1.0), "mu_o"),
+    (dict(gamma_n=-1.0), "gamma_n"), (dict(gamma_t=NAN), "gamma_t"), (dict(gamma_r=-1.0), "gamma_r"),
+    (dict(gamma_o=INF), "gamma_o"), (dict(gamma_b=-1.0), "gamma_b"), (dict(gamma_br=NAN), "gamma_br"),
+    (dict(density=0.0), "density"), (dict(density=NAN), "density"),
+    (dict(coulomb="sometimes"), "coulomb"), (dict(kc="0.5"), "kc"), (dict(k_s=True), "k_s"),
+])
+def test_material_parameter_errors_name_the_parameter(kw, name):
+    with pytest.raises(sd.ParameterError) as ei:
+        sd.Material(**{**BASE, **kw})
+    names(ei, name)
+
+
+def test_material_limits_are_allowed():
+    sd.Material(k1=1.0, k2=1.0, phi_f=1.0)  # k1 = k2 (linear spring), phi_f = 1
+    sd.Material(k1=1.0, k2=2.0, phi_f=1e-9, kc=0.0, mu_s=0.3, mu_d=0.3)
+
+
+def test_replace_with_unknown_keyword():
+    with pytest.raises(sd.ParameterError) as ei:
+        sd.Material(**BASE).replace(mu=0.3)
+    assert "mu" in str(ei.value)
+
+
+def test_unknown_material_keyword_is_a_parameter_error():
+    with pytest.raises(sd.ParameterError) as ei:
+        sd.Material(k1=1e4, k2=2e4, mu=0.3)
+    names(ei, "mu")
+
+
+def test_material_errors_at_every_entry_point():
+    sim = sim_()
+    sim.add_particles([[5, 5, 5]], 0.5)
+    bad = {**BASE, "k1": 3e4}
+    with pytest.raises(sd.ParameterError) as ei:
+        sim._core.add_species(bad)
+    names(ei, "k2")
+    with pytest.raises(sd.ParameterError) as ei:
+        sim._core.set_pair_material(0, 0, {**BASE, "phi_f": 2.0})
+    names(ei, "phi_f")
+    with pytest.raises(sd.ParameterError) as ei:
+        sd._core.validate_material({**BASE, "friction": 0.5})
+    names(ei, "friction")
+
+
+# ----------------------------------------------------------------------------- particles
+
+
+@pytest.mark.parametrize("r", [0.0, -0.5, NAN, INF])
+def test_bad_radius(r):
+    sim = sim_()
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.add_particles([[2, 2, 2], [5, 5, 5]], [0.5, r])
+    names(ei, "radius[1]")
+    assert sim.n == 0  # nothing was added
+    sim.add_particles([[2, 2, 2], [5, 5, 5]], [0.5, 0.5])
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.radii = [0.5, r]
+    names(ei, "radius[1]")
+    assert np.array_equal(sim.radii, [0.5, 0.5])
+
+
+@pytest.mark.parametrize("bad", [NAN, INF])
+def test_non_finite_positions_and_velocities(bad):
+    sim = sim_()
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.add_particles([[2, 2, 2], [5, bad, 5]], 0.5)
+    names(ei, "position[1]")
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.add_particles([[2, 2, 2], [5, 5, 5]], 0.5, velocities=[[0, 0, 0], [bad, 0, 0]])
+    names(ei, "velocity[1]")
+    sim.add_particles([[2, 2, 2], [5, 5, 5]], 0.5)
+    for attr, key in (("positions", "positions[1]"), ("velocities", "velocities[1]"),
+                      ("angular_velocities", "angular velocities[1]")):
+        with pytest.raises(sd.ParameterError) as ei:
+            setattr(sim, attr, [[1, 1, 1], [1, bad, 1]])
+        names(ei, key)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("x", [-0.01, 10.01])
+def test_position_outside_a_bounded_box(axis, x):
+    sim = sim_(periodic=False)
+    p = np.array([[5.0, 5.0, 5.0], [5.0, 5.0, 5.0]])
+    p[1, axis] = x
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.add_particles(p, 0.5)
+    msg = names(ei, "position[1]")
+    assert f"axis {axis}" in msg
+
+
+def test_position_outside_a_periodic_axis_is_wrapped():
+    sim = sim_(periodic=(True, False, False))
+    sim.add_particles([[-2.5, 5, 5]], 0.5)
+    assert sim.positions[0, 0] == pytest.approx(7.5)
+
+
+def test_positions_setter_outside_a_bounded_box():
+    sim = sim_(periodic=False)
+    sim.add_particles([[5, 5, 5], [6, 5, 5]], 0.4)
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.positions = [[5, 5, 5], [10.5, 5, 5]]
+    names(ei, "positions[1]")
+
+
+def test_shape_and_size_errors():
+    sim = sim_()
+    with pytest.raises(sd.ParameterError, match="positions"):
+        sim.add_particles([[1, 2]], 0.5)
+    sim.add_particles([[2, 2, 2], [5, 5, 5]], 0.5)
+    with pytest.raises(sd.ParameterError, match="positions"):
+        sim.positions = np.zeros((2, 2))
+    with pytest.raises(sd.StateError, match="3 rows for 2 particles"):
+        sim.positions = np.ones((3, 3))
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.add_particles([[1, 1, 1]], 0.5, species=[3])
+    names(ei, "species[0]")
+    with pytest.raises(sd.ParameterError, match="unknown species 'sand'"):
+        sim.add_particles([[1, 1, 1]], 0.5, species="sand")
+
+
+def test_radii_of_the_wrong_length():
+    sim = sim_()
+    with pytest.raises(sd.ParameterError, match="radii"):
+        sim.add_particles([[1, 1, 1]], [0.5, 0.4])
+
+
+# ----------------------------------------------------------------------------- simulation set-up
+
+
+@pytest.mark.parametrize("kw,name", [
+    (dict(box=((0, 0, 0), (0, 1, 1))), "box length along axis 0"),
+    (dict(box=((0, 0, 0), (1, NAN, 1))), "box length along axis 1"),
+    (dict(box=((0, 0, 2), (1, 1, 1))), "box length along axis 2"),
+    (dict(dt=0.0), "dt"), (dict(dt=-1e-3), "dt"), (dict(dt=NAN), "dt"),
+    (dict(threads=0), "threads"), (dict(skin=-1.0), "skin"), (dict(skin=NAN), "skin"),
+    (dict(gravity=(0, 0, NAN)), "gravity"),
+])
+def test_simulation_parameter_errors(kw, name):
+    args = dict(box=((0, 0, 0), (1, 1, 1)), dt=1e-3)
+    args.update(kw)
+    with pytest.raises(sd.ParameterError) as ei:
+        sd.Simulation(**args)
+    names(ei, name)
+
+
+def test_setter_and_operation_errors():
+    sim = sim_()
+    sim.add_particles([[2, 2, 2], [5, 5, 5]], 0.5)
+    for attr, v in (("dt", 0.0), ("dt", NAN), ("threads", 0), ("growth_rate", NAN), ("gravity", (NAN, 0, 0))):
+        with pytest.raises(sd.ParameterError) as ei:
+            setattr(sim, attr, v)
+        names(ei, attr)
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.run(-1)
+    names(ei, "steps")
+    with pytest.raises(sd.ParameterError) as ei:
+        sd.Periodic(0)
+    names(ei, "period")
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.heal(-1.0)
+    names(ei, "kc_heal")
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.heal(1.0, where="everywhere")
+    names(ei, "mode")
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.heal(1.0, where="near_tensile_limit", fraction=1.5)
+    names(ei, "fraction")
+
+
+def test_wall_errors():
+    m = sd.Material(**BASE)
+    empty = sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=1e-3)
+    with pytest.raises(sd.StateError, match="species"):
+        empty.add_wall((0, 0, 1), (0, 0, 0), m)
+    sim = sim_()
+    for normal, point in (((0, 0, 0), (0, 0, 0)), ((0, 0, NAN), (0, 0, 0)), ((0, 0, 1), (INF, 0, 0))):
+        with pytest.raises(sd.ParameterError) as ei:
+            sim.add_wall(normal, point, m)
+        names(ei, "wall normal/point")
+    for motion, name in ((sd.Servo(target=1.0, gain=0.0, max_speed=1.0), "gain"),
+                         (sd.Servo(target=1.0, gain=1.0, max_speed=-1.0), "max_speed"),
+                         (sd.Servo(target=NAN, gain=1.0, max_speed=1.0), "target"),
+                         (sd.Servo(target=1.0, gain=1.0, max_speed=1.0, ramp_time=-1.0), "ramp_time"),
+                         (sd.CosineRamp(amplitude=1.0, period=0.0), "period"),
+                         (sd.CosineRamp(amplitude=INF, period=1.0), "amplitude"),
+                         (sd.Linear(NAN), "velocity")):
+        with pytest.raises(sd.ParameterError) as ei:
+            sim.add_wall((0, 0, 1), (0, 0, 0), m, motion=motion)
+        names(ei, name)
+    with pytest.raises(sd.ParameterError, match="wall motion"):
+        sim.add_wall((0, 0, 1), (0, 0, 0), m, motion="up")
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.add_wall((0, 0, 1), (0, 0, 0), m, area=-1.0)
+    names(ei, "area")
+    with pytest.raises(sd.ParameterError, match="unknown wall 'lid'"):
+        sim.wall("lid")
+
+
+def test_box_too_small_for_the_particles():
+    sim = sim_(periodic=True, box=2.0)
+    sim.add_particles([[1, 1, 1]], 0.5)
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.run(1)
+    names(ei, "box length along periodic axis 0")
+
+
+def test_probe_errors():
+    m = sd.Material(**BASE)
+    with pytest.raises(sd.ParameterError) as ei:
+        contact.normal_path(m, [1e-3, NAN], 1.0)
+    names(ei, "overlaps[1]")
+    with pytest.raises(sd.ParameterError) as ei:
+        contact.normal_path(m, [1e-3], 0.0)
+    names(ei, "r1")
+    with pytest.raises(sd.ParameterError) as ei:
+        contact.normal_path(m, [1e-3], 1.0, -1.0)
+    names(ei, "r2")
+    with pytest.raises(sd.ParameterError) as ei:
+        contact.tangential_path(m, 0.0, [[0, 0, 0]], 1.0)
+    names(ei, "overlap")
+    with pytest.raises(sd.ParameterError, match="displacements"):
+        contact.tangential_path(m, 1e-3, [[0, 0]], 1.0)
+    for k1, kt, name in ((0.0, 1.0, "kappa_1"), (1.5, 1.0, "kappa_1"), (0.2, -1.0, "kappa_t")):
+        with pytest.raises(sd.ParameterError) as ei:
+            contact.healing_prefactor(k1, kt)
+        names(ei, name)
+
+
+# ----------------------------------------------------------------------------- runs that go bad
+
+
+class Recorder:
+    def __init__(self):
+        self.rows, self.flushes = [], 0
+
+    def write(self, sim):
+        self.rows.append(sim.step)
+
+    def flush(self):
+        self.flushes += 1
+
+
+def shot_out():
+    """Particle id 1 moves at 1000 m/s along x from x = 5.05 in a bounded [0, 10] box, no walls:
+    after step k it is at 5.05 + 0.1 k, so it leaves the box during step 50."""
+    sim = sim_(periodic=False, dt=1e-4)
+    sim.add_particles([[2, 2, 2], [5.05, 5, 5], [7, 7, 7]], 0.1,
+                      velocities=[[0, 0, 0], [1000.0, 0, 0], [0, 0, 0]])
+    rec = Recorder()
+    sim.add_writer(rec, sd.Periodic(10))
+    with pytest.raises(sd.UnstableError) as ei:
+        sim.run(200)
+    return sim, rec, str(ei.value)
+
+
+def test_particle_leaving_a_bounded_box_names_particle_and_step_and_flushes_writers():
+    sim, rec, msg = shot_out()
+    assert "particle id 1" in msg, msg
+    assert "left the domain along axis 0" in msg, msg
+    m = re.search(r"step (\d+)", msg)
+    assert m and int(m.group(1)) in (49, 50), msg
+    # what was computed is kept: the writer ran at 10..40 and was flushed on the error
+    assert rec.rows == [10, 20, 30, 40]
+    assert rec.flushes == 1
+
+
+def test_leaving_the_box_reports_the_step_it_happened_in():
+    sim, _, msg = shot_out()
+    assert "run stopped at step 50:" in msg, msg
+    assert sim.time == pytest.approx(sim.step * sim.dt, rel=1e-12)
+
+
+def test_nan_produced_mid_run_is_unstable():
+    """Huge velocities (finite when set) overflow the displacement check: UnstableError."""
+    x = np.array([[1.0, 1.0, 1.0], [3.0, 3.0, 3.0]])
+    sim = sim_(periodic=True, box=10.0, allow_large_dt=True)
+    sim.add_particles(x, 0.5)
+    sim.run(10)
+    sim.velocities = np.full((2, 3), 1e300)
+    with pytest.raises(sd.UnstableError) as ei:
+        sim.run(100)
+    msg = str(ei.value)
+    assert "step 11" in msg and ("NaN" in msg or "infinite" in msg), msg
+
+
+def test_coincident_particles_are_unstable_not_a_panic():
+    """Two spheres at the same centre have no contact normal: the force is NaN and the first
+    step stops with UnstableError naming one of them."""
+    sim = sim_()
+    sim.add_particles([[5, 5, 5], [5, 5, 5], [2, 2, 2]], 0.5)
+    with pytest.raises(sd.UnstableError) as ei:
+        sim.run(3)
+    msg = str(ei.value)
+    assert "step 1" in msg and re.search(r"particle id [01]\b", msg), msg
+
+
+def test_large_dt_without_permission_is_refused_before_anything_moves():
+    sim = sim_()
+    sim.add_particles([[2, 2, 2], [2.9, 2, 2]], 0.5)
+    sim.dt = sim.contact_duration()
+    before = sim.positions
+    with pytest.raises(sd.TimeStepError):
+        sim.run(5)
+    assert sim.step == 0 and np.array_equal(sim.positions, before)
+
+
+# ----------------------------------------------------------------------------- never a panic
+
+
+COMPUTES = ["stress", "pressure", "contacts", "coordination", "contacts_per_particle", "energies",
+            "kinetic_energy", "volume", "volume_fraction", "contact_duration"]
+
+
+@pytest.mark.parametrize("compute", COMPUTES)
+def test_computes_on_a_prepared_simulation(compute):
+    sim = sim_()
+    sim.add_particles([[5, 5, 5], [5.9, 5, 5]], 0.5)
+    sim.prepare()
+    getattr(sim, compute)()
+
+
+def _call_without_panic(sim, compute):
+    try:
+        getattr(sim, compute)()
+    except sd.StateError:
+        pass  # a clear "prepare() first" would be acceptable
+    except BaseException as e:  # PanicException derives from BaseException
+        pytest.fail(f"{compute}() raised {type(e).__module__}.{type(e).__name__}: {e}")
+
+
+@pytest.mark.parametrize("compute", ["stress", "pressure", "contacts", "coordination", "contacts_per_particle",
+                                     "energies"])
+def test_computes_before_the_first_step_never_panic(compute):
+    sim = sim_()
+    sim.add_particles([[5, 5, 5], [5.9, 5, 5]], 0.5)
+    _call_without_panic(sim, compute)
+
+
+@pytest.mark.parametrize("compute", ["stress", "contacts", "energies"])
+def test_computes_after_adding_particles_never_panic(compute):
+    sim = sim_()
+    sim.add_particles([[5, 5, 5], [5.9, 5, 5]], 0.5)
+    sim.prepare()
+    sim.add_particles([[2, 2, 2]], 0.5)
+    _call_without_panic(sim, compute)
+
+
+def test_empty_simulation_computes():
+    sim = sim_()
+    assert sim.contacts()["i"].size == 0
+    assert np.array_equal(sim.stress(), np.zeros((3, 3)))
+    assert sim.coordination() == {"C": 0.0, "C_no_rattlers": 0.0, "rattlers": 0}
+    assert math.isinf(sim.contact_duration())
+    sim.run(5)  # nothing to move: time advances
+    assert sim.step == 5

@@ -1,0 +1,486 @@
+"""Run configs: the schema, validation messages, building, running and exact resumes."""
+import copy
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sinterdem import ConfigError, Material, Simulation, TimeStepError
+from sinterdem.config import SCHEMA, build_simulation, load_config, run_case, schema_markdown, validate
+from sinterdem.io import read_csv
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted(p for p in (ROOT / "examples").glob("*.toml") if p.name != "sweep_demo.toml")
+
+# A small, quick case: 2 species, walls, every kind of stage change.
+SMALL = """
+seed = 3
+dt_factor = 0.02
+
+[box]
+lo = [0.0, 0.0, 0.0]
+hi = [8e-5, 8e-5, 8e-5]
+periodic = [true, true, false]
+
+[materials.grain]
+ratios = { k2 = 5e4, k1_k2 = 0.5, ks_k2 = 0.2, gamma_n = 5e-6, gt_gn = 0.2, gb_gn = 4.0, gbr_gn = 1.0, mu = 1.0 }
+
+[[species]]
+name = "a"
+material = "grain"
+
+[[species]]
+name = "b"
+material = { base = "grain", kc = 1e3 }
+
+[[pair_material]]
+a = "a"
+b = "b"
+material = { base = "grain", ratios = { kc_k2 = 0.1 } }
+
+[packing]
+kind = "random_loose"
+count = 300
+radii = { distribution = "uniform", min = 4.5e-6, max = 5.5e-6 }
+velocity_std = 0.05
+
+[[wall]]
+name = "bottom"
+face = "z-"
+
+[[wall]]
+name = "top"
+face = "z+"
+material = { base = "grain", mu_s = 0.01 }
+
+[[stage]]
+name = "settle"
+steps = 3000
+walls.top.motion = { kind = "servo", target = 1e7, gain = 1e-6, max_speed = 1.0 }
+
+[[stage]]
+name = "press"
+max_steps = 150000
+stop = { quantity = "wall_stress", wall = "top", above = 7e5, check_every = 700, min_steps = 1000 }
+heal = { kc_k2 = 0.2, where = "near_tensile_limit", fraction = 0.5, every = 900 }
+walls.top.motion = { kind = "servo", target = 5e7, gain = 1e-7, max_speed = 1.0, ramp_time = 2e-6 }
+
+[[stage]]
+name = "hold"
+steps = 4000
+strain_reference = true
+growth_rate = 100.0
+walls."*".material = { base = "grain", kc = 0.0 }
+
+[output]
+thermo = 250
+vtk = 7000
+restart_every_s = 0.2
+"""
+
+
+def small_cfg(tmp_path, text=SMALL, name="small.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def message(excinfo):
+    return str(excinfo.value)
+
+
+# ----------------------------------------------------------------------------- schema and examples
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
+def test_examples_validate(path):
+    if path.name == "dense_periodic.toml" and not (ROOT.parent / "shared" / "bench" / "pack_1728.txt").exists():
+        pytest.skip("shared/bench/pack_1728.txt not in this checkout")
+    cfg = load_config(path)
+    assert cfg["stage"] and cfg["species"]
+    assert validate(cfg, source=str(path)) == cfg  # validation is idempotent
+
+
+def test_docs_config_md_in_sync():
+    doc = (ROOT / "docs" / "config.md").read_text()
+    assert doc == schema_markdown(), "regenerate: sinterdem schema > docs/config.md"
+
+
+def test_docs_example_validates():
+    import re
+    import tomllib
+
+    block = re.search(r"```toml\n(.*?)```", schema_markdown(), re.S).group(1)
+    cfg = validate(tomllib.loads(block), source="docs/config.md")
+    assert [s["name"] for s in cfg["stage"]] == ["grow", "press"]
+
+
+def test_every_key_has_a_description_and_numbers_a_unit():
+    for sec, keys in SCHEMA.items():
+        for name, k in keys.items():
+            assert k.description, (sec, name)
+            if k.type in ("int", "float", "float[3]"):
+                assert k.unit, (sec, name)
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+def test_unknown_key_did_you_mean(tmp_path):
+    p = small_cfg(tmp_path, SMALL.replace("velocity_std", "velocty_std"))
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    m = message(e)
+    assert str(p) in m and "packing.velocty_std: unknown key; did you mean 'velocity_std'?" in m
+
+
+def test_negative_radius_names_file_key_range_unit(tmp_path):
+    p = small_cfg(tmp_path, SMALL.replace("min = 4.5e-6", "min = -4.5e-6"))
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    m = message(e)
+    assert str(p) in m and "packing.radii.min" in m and "> 0" in m and "(m)" in m
+
+
+def test_material_key_in_dotted_path(tmp_path):
+    text = SMALL.replace('material = { base = "grain", kc = 1e3 }', 'material = { k1 = -1.0, k2 = 1e4 }')
+    with pytest.raises(ConfigError) as e:
+        load_config(small_cfg(tmp_path, text))
+    assert "species[1].material.k1: -1.0 is invalid: allowed a finite number > 0 (N/m)" in message(e)
+
+
+def test_material_cross_check_from_core(tmp_path):
+    text = SMALL.replace('material = { base = "grain", kc = 1e3 }', 'material = { k1 = 2e4, k2 = 1e4 }')
+    with pytest.raises(ConfigError) as e:
+        load_config(small_cfg(tmp_path, text))
+    assert "species[1].material" in message(e) and "k1" in message(e)
+
+
+def test_nan_and_inf_refused(tmp_path):
+    for bad in ("nan", "inf", "-inf"):
+        with pytest.raises(ConfigError) as e:
+            load_config(small_cfg(tmp_path, SMALL.replace("velocity_std = 0.05", f"velocity_std = {bad}")))
+        assert "packing.velocity_std" in message(e) and "finite" in message(e)
+
+
+def test_wrong_types(tmp_path):
+    cases = [("count = 300", 'count = "300"', "packing.count", "an integer"),
+             ("count = 300", "count = 300.0", "packing.count", "an integer"),
+             ("seed = 3", "seed = true", "seed", "an integer"),
+             ("periodic = [true, true, false]", "periodic = [1, 1, 0]", "box.periodic", "true/false"),
+             ("hi = [8e-5, 8e-5, 8e-5]", "hi = [8e-5, 8e-5]", "box.hi", "3 finite numbers"),
+             ('kind = "random_loose"', 'kind = "random_lose"', "packing.kind", "did you mean 'random_loose'")]
+    for old, new, key, allowed in cases:
+        assert old in SMALL
+        with pytest.raises(ConfigError) as e:
+            load_config(small_cfg(tmp_path, SMALL.replace(old, new, 1)))
+        assert key in message(e) and allowed in message(e), message(e)
+
+
+def test_missing_required(tmp_path):
+    with pytest.raises(ConfigError) as e:
+        load_config(small_cfg(tmp_path, SMALL.replace('name = "bottom"\n', "")))
+    assert "wall[0].name: missing required value (a string)" in message(e)
+    with pytest.raises(ConfigError) as e:
+        validate({"dt": 1e-9, "species": [], "packing": {"kind": "file"}, "stage": []}, source="case")
+    m = message(e)
+    assert m.startswith("case: ") and "packing.file: missing required value" in m
+
+
+def test_several_problems_reported_together(tmp_path):
+    text = SMALL.replace("seed = 3", "seed = -3").replace("count = 300", "count = 0").replace("thermo = 250",
+                                                                                             "thermo = -1")
+    with pytest.raises(ConfigError) as e:
+        load_config(small_cfg(tmp_path, text))
+    m = message(e)
+    assert "3 problems" in m and "seed" in m and "packing.count" in m and "output.thermo" in m
+
+
+def test_semantic_checks(tmp_path):
+    cases = [
+        ("dt_factor = 0.02", "dt_factor = 0.02\ndt = 1e-10", "dt: give exactly one of dt"),
+        ('wall = "top", above', 'wall = "tpo", above', "stage[1].stop.wall: unknown wall 'tpo'"),
+        ("walls.top.motion = { kind = \"servo\", target = 1e7",
+         "walls.topp.motion = { kind = \"servo\", target = 1e7", "did you mean 'top'?"),
+        ('a = "a"\nb = "b"', 'a = "a"\nb = "c"', "pair_material[0].b: unknown species 'c'"),
+        ('material = "grain"', 'material = "grian"', "unknown material 'grian'; did you mean 'grain'?"),
+        ("count = 300", "volume_fraction = 0.2\ncount = 300", "give exactly one of count or volume_fraction"),
+        ("steps = 3000", "steps = 3000\nmax_steps = 4000", "stage[0].steps: give exactly one of steps or max_steps"),
+        ("hi = [8e-5, 8e-5, 8e-5]", "hi = [8e-5, -8e-5, 8e-5]", "box.hi[1]"),
+        ('distribution = "uniform", min = 4.5e-6, max = 5.5e-6', 'distribution = "uniform", min = 5.5e-6, max = 4.5e-6',
+         "packing.radii"),
+        ('distribution = "uniform", min', 'distribution = "uniform", mean = 5e-6, min', "packing.radii.mean: not used"),
+    ]
+    for old, new, expect in cases:
+        assert old in SMALL, old
+        with pytest.raises(ConfigError) as e:
+            load_config(small_cfg(tmp_path, SMALL.replace(old, new, 1)))
+        assert expect in message(e), message(e)
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("seed = = 1\n")
+    with pytest.raises(ConfigError, match="bad.toml: not valid TOML"):
+        load_config(p)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(tmp_path / "nothere.toml")
+    p.write_bytes(b"\xff\xfe seed = 1")
+    with pytest.raises(ConfigError):
+        load_config(p)
+
+
+def test_dt_above_stability_limit_at_run_start(tmp_path):
+    text = SMALL.replace("dt_factor = 0.02", "dt = 1e-8")
+    cfg = load_config(small_cfg(tmp_path, text))  # valid: t_c is known only at the start
+    with pytest.raises(TimeStepError) as e:
+        run_case(cfg, tmp_path / "out", progress=False)
+    m = message(e)
+    assert "small.toml: dt:" in m and "dt = 1e-8" in m and "t_c =" in m and "allow_large_dt" in m
+    cfg["allow_large_dt"] = True
+    sim = build_simulation(cfg)
+    sim.run(10)  # allowed now
+
+
+# ----------------------------------------------------------------------------- fuzzing the loader
+
+_scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.integers(min_value=-2**70, max_value=2**70),
+                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=12),
+                     st.sampled_from(["random_loose", "file", "fixed", "servo", "gaussian", "a", "top", "*",
+                                      "energy_ratio", "strain", "x", "grain"]))
+_keys = st.one_of(st.text(max_size=8), st.sampled_from(
+    [k for sec in SCHEMA.values() for k in sec] + ["base", "ratios", "walls", "top", "*"]))
+_values = st.recursive(_scalars, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                         st.dictionaries(_keys, inner, max_size=5)), max_leaves=25)
+
+
+def _only_config_errors(cfg):
+    try:
+        out = validate(cfg, source="fuzz")
+    except ConfigError as e:
+        assert str(e).startswith("fuzz: ")
+    else:
+        assert isinstance(out, dict)
+        assert validate(out, source="fuzz") == out
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.dictionaries(_keys, _values, max_size=8))
+def test_fuzz_random_dicts(cfg):
+    _only_config_errors(cfg)
+
+
+_VALID = None
+
+
+def _valid():
+    global _VALID
+    if _VALID is None:
+        import tomllib
+
+        _VALID = tomllib.loads(SMALL)
+    return copy.deepcopy(_VALID)
+
+
+def _paths(d, prefix=()):
+    yield prefix
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            yield from _paths(v, prefix + (i,))
+
+
+@st.composite
+def _mutated(draw):
+    cfg = _valid()
+    for _ in range(draw(st.integers(1, 3))):
+        paths = [p for p in _paths(cfg) if p]
+        path = draw(st.sampled_from(paths))
+        parent = cfg
+        for k in path[:-1]:
+            parent = parent[k]
+        last = path[-1]
+        op = draw(st.sampled_from(["delete", "replace", "rename", "add"]))
+        if op == "delete":
+            del parent[last]
+        elif op == "replace":
+            parent[last] = draw(_values)
+        elif op == "rename" and isinstance(parent, dict):
+            parent[draw(_keys)] = parent.pop(last)
+        elif op == "add" and isinstance(parent, dict):
+            parent[draw(_keys)] = draw(_values)
+    return cfg
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_mutated())
+def test_fuzz_mutated_valid_config(cfg):
+    _only_config_errors(cfg)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.text(max_size=200))
+def test_fuzz_toml_text(tmp_path_factory, text):
+    p = tmp_path_factory.mktemp("fuzz") / "case.toml"
+    p.write_text(text)
+    try:
+        load_config(p)
+    except ConfigError:
+        pass
+
+
+# ----------------------------------------------------------------------------- materials and packings
+
+
+def test_material_forms_agree():
+    ratios = dict(k2=5e4, k1_k2=0.5, kc_k2=0.2, ks_k2=0.2, gamma_n=5e-6, gt_gn=0.2, gb_gn=4.0, mu=1.0)
+    base = {"dt": 1e-10, "box": {"lo": [0, 0, 0], "hi": [1e-4] * 3},
+            "packing": {"kind": "random_loose", "count": 2, "radii": {"distribution": "monodisperse",
+                                                                        "radius": 5e-6}},
+            "stage": [{"steps": 1}]}
+    forms = [{"ratios": ratios},
+             Material.from_ratios(**ratios).as_dict(),
+             {"base": "ref", "kc": 0.2 * 5e4},
+             {"base": "ref0", "ratios": {"kc_k2": 0.2}}]
+    ref0 = dict(ratios, kc_k2=0.0)
+    mats = []
+    for f in forms:
+        cfg = dict(base, materials={"ref": {"ratios": ratios}, "ref0": {"ratios": ref0}},
+                   species=[{"name": "s", "material": f}])
+        mats.append(build_simulation(validate(cfg)).pair_material(0, 0))
+    for m in mats[1:]:
+        assert m == mats[0]
+
+
+def test_material_reference_cycle_refused():
+    cfg = {"dt": 1e-10, "box": {"lo": [0, 0, 0], "hi": [1e-4] * 3},
+           "materials": {"a": {"base": "b"}, "b": {"base": "a"}},
+           "species": [{"name": "s", "material": "a"}],
+           "packing": {"kind": "random_loose", "count": 2, "radii": {"distribution": "monodisperse", "radius": 5e-6}},
+           "stage": [{"steps": 1}]}
+    with pytest.raises(ConfigError, match="cycle"):
+        validate(cfg)
+
+
+def test_packings(tmp_path):
+    base = {"dt_factor": 0.02, "box": {"lo": [0, 0, 0], "hi": [1e-4] * 3, "periodic": True},
+            "species": [{"name": "s", "material": {"k1": 1e4, "k2": 2e4}}], "stage": [{"steps": 1}]}
+    lat = dict(base, packing={"kind": "cubic_lattice", "count": 27,
+                              "radii": {"distribution": "monodisperse", "radius": 5e-6}})
+    sim = build_simulation(validate(lat))
+    assert sim.n == 27 and np.allclose(np.sort(np.unique(sim.positions[:, 0])), [1e-4 / 6, 0.5e-4, 5e-4 / 6])
+    vf = dict(base, packing={"kind": "random_loose", "volume_fraction": 0.2,
+                             "radii": {"distribution": "gaussian", "mean": 5e-6, "std": 5e-7}})
+    sim = build_simulation(validate(vf))
+    assert abs(sim.volume_fraction() - 0.2) < 0.01
+    f = tmp_path / "sub" / "pack.txt"
+    f.parent.mkdir()
+    f.write_text("# test\n2 4.0\n1 1 1 0.5\n3 3 3 0.5\n")
+    (tmp_path / "case.toml").write_text(
+        'dt = 1e-9\n[[species]]\nname = "s"\nmaterial = { k1 = 1e4, k2 = 2e4 }\n'
+        '[packing]\nkind = "file"\nfile = "sub/pack.txt"\nscale = 1e-5\n[[stage]]\nsteps = 1\n')
+    cfg = load_config(tmp_path / "case.toml")
+    assert cfg["packing"]["file"] == str(f)
+    sim = build_simulation(cfg)
+    assert sim.n == 2 and np.allclose(sim.box[1], 4e-5) and np.allclose(sim.radii, 5e-6)
+    f.write_text("# test\n3 4.0\n1 1 1 0.5\n")
+    with pytest.raises(ConfigError, match="N = 3 but 1 rows"):
+        build_simulation(cfg)
+    dense = dict(base, packing={"kind": "random_loose", "count": 3000,
+                                "radii": {"distribution": "monodisperse", "radius": 5e-6}, "max_tries": 5})
+    with pytest.raises(ConfigError, match="packing"):
+        build_simulation(validate(dense))
+
+
+# ----------------------------------------------------------------------------- running
+
+
+def test_run_case_dict_contract_and_resume_rules(tmp_path):
+    cfg = load_config(small_cfg(tmp_path))
+    for st_ in cfg["stage"]:
+        if "steps" in st_:
+            st_["steps"] = 500
+    cfg["stage"][1]["max_steps"] = 1500
+    out = tmp_path / "run"
+    s = run_case(copy.deepcopy(cfg), str(out), progress=False)
+    json.dumps(s)
+    assert s["steps"] == sum(r["steps"] for r in s["stages"]) and [r["name"] for r in s["stages"]] == \
+        ["settle", "press", "hold"]
+    assert set(s["wall_stress"]) == {"bottom", "top"} and 0 < s["volume_fraction"] < 1
+    for f in ("thermo.csv", "summary.json", "config.json", "restart.restart", "1_settle.restart", "3_hold.restart",
+              "vtk/particles.pvd"):
+        assert (out / f).exists(), f
+    data, units = read_csv(out / "thermo.csv")
+    assert data["step"][0] == 0 and data["step"][-1] == s["steps"] and units["top_stress"] == "Pa"
+    assert len(set(data["step"].tolist())) == len(data["step"])
+    # a finished run is not run again
+    again = run_case(copy.deepcopy(cfg), str(out), progress=False)
+    assert again == s
+    # a changed config is refused, unless starting over
+    cfg["stage"][0]["walls"]["top"]["motion"]["target"] = 2e7
+    with pytest.raises(ConfigError, match=r"different configuration \(changed: stage\[0\]"):
+        run_case(copy.deepcopy(cfg), str(out), progress=False)
+    s2 = run_case(copy.deepcopy(cfg), str(out), progress=False, resume=False, threads=2)
+    assert not s2["resumed"] and s2["steps"] > 0
+
+
+def _state(path):
+    sim = Simulation.load(path)
+    return {k: sim.by_id(getattr(sim, k)) for k in ("positions", "velocities", "angular_velocities", "radii")}, sim
+
+
+def test_killed_run_resumes_with_nothing_lost(tmp_path):
+    """SIGTERM, SIGINT and SIGKILL at random moments, each followed by a rerun: the thermo
+    rows, the VTK series, the final state and the summary equal an uninterrupted run's."""
+    case = small_cfg(tmp_path)
+    ref = tmp_path / "ref"
+    s_ref = run_case(case, ref, progress=False)
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "sinterdem.cli", "run", str(case), "--out", str(run), "--quiet"]
+    total_rows = len(read_csv(ref / "thermo.csv")[0]["step"])
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    interrupts = 0
+    for sig, frac in ((signal.SIGTERM, 0.2), (signal.SIGINT, 0.45), (signal.SIGKILL, 0.7)):
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        t0 = time.monotonic()
+        while p.poll() is None and time.monotonic() - t0 < 60:
+            rows = 0
+            if (run / "thermo.csv").exists():
+                rows = (run / "thermo.csv").read_text().count("\n") - 2
+            if rows >= frac * total_rows:
+                break
+            time.sleep(0.005)
+        if p.poll() is None:
+            p.send_signal(sig)
+            interrupts += 1
+        out, err = p.communicate(timeout=60)
+        if sig != signal.SIGKILL and p.returncode == 130:
+            assert "interrupted" in err and "restart" in err and "resumes from" in err, err
+        else:
+            assert p.returncode in (0, -signal.SIGKILL), (p.returncode, err)
+    assert interrupts >= 2
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
+    assert p.returncode == 0, p.stderr
+    assert (run / "thermo.csv").read_text() == (ref / "thermo.csv").read_text()
+    assert (run / "vtk" / "particles.pvd").read_text() == (ref / "vtk" / "particles.pvd").read_text()
+    a, sa = _state(ref / "restart.restart")
+    b, sb = _state(run / "restart.restart")
+    assert sa.step == sb.step and sa.time == sb.time
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+    s_run = json.loads((run / "summary.json").read_text())
+    for k in ("steps", "time", "volume_fraction", "pressure", "coordination", "wall_stress", "energies", "stress"):
+        assert s_run[k] == s_ref[k], k
+    assert [(r["name"], r["steps"], r["met"], r["value"]) for r in s_run["stages"]] == \
+        [(r["name"], r["steps"], r["met"], r["value"]) for r in s_ref["stages"]]
+    assert s_run["resumed"]

@@ -1,0 +1,43 @@
+"""Contact-law and time-series figures: PNG files are written (Agg, no display)."""
+import numpy as np
+import pytest
+
+from sinterdem import Material, ParameterError
+from sinterdem.figures import default_material, force_overlap_figure, healing_potential_figure, plot_timeseries
+from sinterdem.io import CSVWriter
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def is_png(p):
+    return p.exists() and p.stat().st_size > 1000 and p.read_bytes()[:8] == PNG
+
+
+def test_force_overlap_figure(tmp_path):
+    p = force_overlap_figure(default_material(), 5e-6, path=tmp_path / "sub" / "f.png")
+    assert is_png(p)
+    assert is_png(force_overlap_figure(Material.from_ratios(k2=1e8, k1_k2=0.2, kc_k2=1.0), 5e-6, 4e-6,
+                                       path=tmp_path / "pair.png"))
+    # no adhesion, and a linear spring (k1 = k2: no plastic limit)
+    assert is_png(force_overlap_figure(Material(k1=1e4, k2=1e4), 1e-3, path=tmp_path / "lin.png"))
+    fig = force_overlap_figure(default_material(), 5e-6)  # no path: the Figure itself
+    assert len(fig.axes) == 1 and len(fig.axes[0].lines) >= 4
+
+
+def test_healing_potential_figure(tmp_path):
+    assert is_png(healing_potential_figure(tmp_path / "h.png"))
+    fig = healing_potential_figure(None, kappa_1=0.5, kappa_t_values=(0.1, 1.0))
+    assert len(fig.axes[0].lines) == 2
+    with pytest.raises(ParameterError):
+        healing_potential_figure(tmp_path / "x.png", kappa_1=1.5)
+
+
+def test_plot_timeseries(tmp_path):
+    csv = tmp_path / "ts.csv"
+    with CSVWriter(csv, [("time", "s"), ("step", ""), ("sigma_zz", "Pa"), ("pressure", "Pa")]) as w:
+        for i in range(20):
+            w.write([i * 1e-6, i, float(np.sin(i)), 1.0 + i])
+    assert is_png(plot_timeseries(csv, "time", ["sigma_zz", "pressure"], tmp_path / "p.png", logy=False))
+    assert is_png(plot_timeseries(csv, "step", "pressure", tmp_path / "q.png", logx=True, logy=True))
+    with pytest.raises(ParameterError, match="did you mean 'pressure'"):
+        plot_timeseries(csv, "time", ["presure"], tmp_path / "r.png")
