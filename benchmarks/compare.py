@@ -46,6 +46,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tiles", type=int, nargs="+", default=[1, 2, 4])
     ap.add_argument("--steps", type=int, default=10000)
+    ap.add_argument("--max-particle-steps", type=float, default=None,
+                    help="cap steps so that particles x steps stays below this (large tiles)")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--peers", default="lammps-hooke-history,lammps-granular,liggghts",
                     help="comma list, 'all' (yade too) or 'none'")
@@ -55,9 +57,12 @@ def main(argv=None):
     names = [] if a.peers == "none" else (list(peers.PEERS) if a.peers == "all" else a.peers.split(","))
     rows = []
     for tile in a.tiles:
+        steps = a.steps
+        if a.max_particle_steps:
+            steps = max(100, min(steps, int(a.max_particle_steps / (1728 * tile**3))))
         for t in a.threads:
-            cases = [lambda c=c: ours(tile, a.steps, t, c) for c in ("linear", "luding")]
-            cases += [lambda n=n: peer(n, tile, a.steps, t) for n in names if not (n == "yade" and t > 1)]
+            cases = [lambda c=c: ours(tile, steps, t, c) for c in ("linear", "luding")]
+            cases += [lambda n=n: peer(n, tile, steps, t) for n in names if not (n == "yade" and t > 1)]
             for case in cases:
                 reps = [case() for _ in range(a.repeat)]
                 good = [r for r in reps if r.get("ns")]
@@ -65,16 +70,17 @@ def main(argv=None):
                 if good:
                     r["ns"] = statistics.median(x["ns"] for x in good)
                 r["tile"] = tile
+                r["steps"] = steps
                 rows.append(r)
                 print(json.dumps({k: v for k, v in r.items() if k != "raw"}), file=sys.stderr, flush=True)
                 if a.json:
                     with open(a.json, "a") as f:
                         f.write(json.dumps(r) + "\n")
     host = f"{platform.node()} ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
-    print(f"\n{datetime.date.today()} on {host}; {a.steps} steps; command: python benchmarks/compare.py "
+    print(f"\n{datetime.date.today()} on {host}; command: python benchmarks/compare.py "
           + " ".join(argv if argv is not None else sys.argv[1:]))
-    print("\n| particles | threads/ranks | code | ns per particle-step | vs LAMMPS hooke/history | contacts at end |")
-    print("|---:|---:|---|---:|---:|---:|")
+    print("\n| particles | steps | threads/ranks | code | ns per particle-step | LAMMPS hooke/history time / this | contacts at end |")
+    print("|---:|---:|---:|---|---:|---:|---:|")
     for tile in a.tiles:
         for t in a.threads:
             grp = [r for r in rows if r["tile"] == tile and r["ranks"] == t]
@@ -82,7 +88,7 @@ def main(argv=None):
             for r in grp:
                 ns = f"{r['ns']:.1f}" if r.get("ns") else f"failed: {r.get('error')}"
                 ratio = f"{ref / r['ns']:.2f}x" if (ref and r.get("ns")) else ""
-                print(f"| {r['particles']} | {t} | {r['code']} | {ns} | {ratio} | {r.get('contacts_end', '')} |")
+                print(f"| {r['particles']} | {r['steps']} | {t} | {r['code']} | {ns} | {ratio} | {r.get('contacts_end', '')} |")
 
 
 if __name__ == "__main__":

@@ -447,16 +447,7 @@ impl Simulation {
             let sp = self.particles.species[i] as usize;
             m_min[sp] = m_min[sp].min(m);
         }
-        let t_c = |k2: f64, gamma: f64, m_red: f64| {
-            let w2 = k2 / m_red - (gamma / (2.0 * m_red)).powi(2);
-            // an overdamped pair is bounded by its undamped oscillation
-            std::f64::consts::PI
-                / if w2 > 0.0 {
-                    w2.sqrt()
-                } else {
-                    (k2 / m_red).sqrt()
-                }
-        };
+        let t_c = contact_duration_of;
         let mut best = f64::INFINITY;
         for a in 0..s {
             for b in 0..s {
@@ -935,6 +926,18 @@ impl Simulation {
             wall.force = f_wall;
         }
     }
+}
+
+/// Contact duration t_c = pi / sqrt(k2/m_red - (gamma_n/(2 m_red))^2) of one pair, s; an
+/// overdamped pair is bounded by its undamped oscillation.
+pub fn contact_duration_of(k2: f64, gamma_n: f64, m_red: f64) -> f64 {
+    let w2 = k2 / m_red - (gamma_n / (2.0 * m_red)).powi(2);
+    std::f64::consts::PI
+        / if w2 > 0.0 {
+            w2.sqrt()
+        } else {
+            (k2 / m_red).sqrt()
+        }
 }
 
 fn validate_motion(m: &WallMotion) -> Result<()> {

@@ -221,14 +221,7 @@ fn validate_material(py: Python<'_>, d: &Bound<'_, PyDict>) -> PyResult<()> {
 #[pyfunction]
 #[pyo3(signature = (k2, gamma_n, m1, m2=None))]
 fn contact_duration(k2: f64, gamma_n: f64, m1: f64, m2: Option<f64>) -> f64 {
-    let m_red = m2.map_or(m1, |m2| m1 * m2 / (m1 + m2));
-    let w2 = k2 / m_red - (gamma_n / (2.0 * m_red)).powi(2);
-    std::f64::consts::PI
-        / if w2 > 0.0 {
-            w2.sqrt()
-        } else {
-            (k2 / m_red).sqrt()
-        }
+    sinterdem_core::sim::contact_duration_of(k2, gamma_n, m2.map_or(m1, |m2| m1 * m2 / (m1 + m2)))
 }
 
 // ---------------------------------------------------------------- contact probes

@@ -1,6 +1,10 @@
 //! Computes: functions of the state that never change it (they take `&Simulation`).
 //! They read the forces of the last step; call `Simulation::prepare` after editing the state.
-use crate::contact::{elastic_energy, peek_force, sphere_sphere, sphere_wall, tensile_extremum};
+use crate::contact::{
+    elastic_energy, peek_force, sphere_sphere, sphere_wall, tensile_extremum, ContactGeometry,
+    ContactHistory,
+};
+use crate::material::ContactParams;
 use crate::neighbor::pairs::shift_table;
 use crate::par;
 use crate::sim::Simulation;
@@ -271,6 +275,36 @@ pub struct ContactRow {
     pub f_hys: f64,
 }
 
+/// One output row from a contact's geometry, parameters, history and last force.
+fn contact_row(
+    i: usize,
+    j: u32,
+    is_wall: bool,
+    g: &ContactGeometry,
+    prm: &ContactParams,
+    h: &ContactHistory,
+    f: Vec3,
+) -> ContactRow {
+    let nf = peek_force(prm, g.delta, g.d_star, &h.normal);
+    let fnn = f.dot(g.n);
+    ContactRow {
+        i: i as u32,
+        j,
+        is_wall,
+        overlap: g.delta,
+        f_n: fnn,
+        f_t: (f - g.n * fnn).norm(),
+        delta_max: h.normal.delta_max,
+        delta_0: nf.delta_0,
+        kc: h.normal.kc,
+        healed: h.normal.kc != prm.kc,
+        force: f,
+        normal: g.n,
+        f_min: tensile_extremum(prm, g.d_star, &h.normal).1,
+        f_hys: nf.f_hys,
+    }
+}
+
 pub fn contacts(sim: &Simulation) -> Vec<ContactRow> {
     let p = &sim.particles;
     let pl = &sim.pairs;
@@ -289,25 +323,7 @@ pub fn contacts(sim: &Simulation) -> Vec<ContactRow> {
                 continue;
             };
             let prm = &sim.pair_params[en.param as usize];
-            let nf = peek_force(prm, g.delta, g.d_star, &h.normal);
-            let f = pl.force[k];
-            let fnn = f.dot(g.n);
-            out.push(ContactRow {
-                i: i as u32,
-                j: j as u32,
-                is_wall: false,
-                overlap: g.delta,
-                f_n: fnn,
-                f_t: (f - g.n * fnn).norm(),
-                delta_max: h.normal.delta_max,
-                delta_0: nf.delta_0,
-                kc: h.normal.kc,
-                healed: h.normal.kc != prm.kc,
-                force: f,
-                normal: g.n,
-                f_min: tensile_extremum(prm, g.d_star, &h.normal).1,
-                f_hys: nf.f_hys,
-            });
+            out.push(contact_row(i, j as u32, false, &g, prm, h, pl.force[k]));
         }
     }
     for (w, wall) in sim.walls.iter().enumerate() {
@@ -322,25 +338,15 @@ pub fn contacts(sim: &Simulation) -> Vec<ContactRow> {
                 continue;
             };
             let prm = &sim.wall_params[wall.material_row][p.species[i] as usize];
-            let nf = peek_force(prm, g.delta, g.d_star, &h.normal);
-            let f = list.force[c];
-            let fnn = f.dot(g.n);
-            out.push(ContactRow {
-                i: i as u32,
-                j: u32::MAX - w as u32,
-                is_wall: true,
-                overlap: g.delta,
-                f_n: fnn,
-                f_t: (f - g.n * fnn).norm(),
-                delta_max: h.normal.delta_max,
-                delta_0: nf.delta_0,
-                kc: h.normal.kc,
-                healed: h.normal.kc != prm.kc,
-                force: f,
-                normal: g.n,
-                f_min: tensile_extremum(prm, g.d_star, &h.normal).1,
-                f_hys: nf.f_hys,
-            });
+            out.push(contact_row(
+                i,
+                u32::MAX - w as u32,
+                true,
+                &g,
+                prm,
+                h,
+                list.force[c],
+            ));
         }
     }
     out
