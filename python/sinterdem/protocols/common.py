@@ -11,7 +11,7 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -185,8 +185,12 @@ def save_figure(fig, path: os.PathLike, dpi: int = 120) -> str:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + f".tmp{os.getpid()}" + path.suffix)
-    fig.tight_layout()
-    fig.savefig(tmp, dpi=dpi)
+    import warnings
+
+    with warnings.catch_warnings():  # layout hints are not worth failing a finished run
+        warnings.simplefilter("ignore", UserWarning)
+        fig.tight_layout()
+        fig.savefig(tmp, dpi=dpi)
     os.replace(tmp, path)
     return str(path)
 
@@ -195,14 +199,16 @@ def save_figure(fig, path: os.PathLike, dpi: int = 120) -> str:
 
 
 def curve_analysis(strain: Sequence[float], stress: Sequence[float], sign: float = 1.0,
-                   fit_fraction: float = 0.5, start_index: int = 0) -> Dict[str, float]:
+                   fit_fraction: float = 0.25, fit_max: float = 0.005, start_index: int = 0,
+                   min_points: int = 5) -> Dict[str, float]:
     """Peak stress, strain at the peak and initial stiffness of one stress-strain curve.
 
     `sign` = +1 for compression (stress and strain positive), -1 for tension; the peak is
-    the extremum of sign*stress. The initial stiffness is the least-squares slope
-    d(stress)/d(strain) over the loading branch from the first point up to where sign*(stress
-    - stress_0) first exceeds `fit_fraction` of the peak's (the initial, nearly linear part).
-    All values keep their sign (tension: negative stress and strain, positive stiffness)."""
+    the extremum of sign*stress. The initial stiffness C_i is the least-squares slope
+    d(stress)/d(strain) over the initial part of the loading branch: strains within
+    min(fit_fraction |eps_peak - eps_0|, fit_max) of the first point (at least `min_points`
+    points). All values keep their sign (tension: negative stress and strain, positive
+    stiffness)."""
     e = np.asarray(strain, dtype=float)[start_index:]
     s = np.asarray(stress, dtype=float)[start_index:]
     out = {"peak": math.nan, "strain_at_peak": math.nan, "stiffness": math.nan, "index_at_peak": -1}
@@ -212,12 +218,9 @@ def curve_analysis(strain: Sequence[float], stress: Sequence[float], sign: float
     out["peak"] = float(s[i])
     out["strain_at_peak"] = float(e[i])
     out["index_at_peak"] = i + start_index
-    s0 = s[0]
-    rise = sign * (s[: i + 1] - s0)
-    lim = fit_fraction * sign * (s[i] - s0)
-    above = np.nonzero(rise > lim)[0]
-    j = int(above[0]) if len(above) else i
-    j = max(j, 2)
+    w = min(fit_fraction * abs(e[i] - e[0]), fit_max)
+    m = np.nonzero(np.abs(e[: i + 1] - e[0]) <= w)[0]
+    j = max(int(m[-1]) if len(m) else 0, min(min_points - 1, len(e) - 1))
     if j >= 2 and np.ptp(e[: j + 1]) > 0:
         out["stiffness"] = float(np.polyfit(e[: j + 1], s[: j + 1], 1)[0])
     return out

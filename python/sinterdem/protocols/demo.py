@@ -9,7 +9,6 @@ summary.json (every printed number) and the runs' own files in subfolders.
 """
 from __future__ import annotations
 
-import math
 import os
 import time
 from pathlib import Path

@@ -17,7 +17,6 @@ References: the unhealed weak sample and the strong sample healed at zero strain
 """
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence

@@ -19,14 +19,11 @@ scheduler="inline".
 """
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence
-
-import numpy as np
 
 from . import common as cm
 from . import figures as fg
@@ -256,15 +253,19 @@ def _ratios(points: Sequence[Mapping[str, Any]]) -> List[Dict[str, Any]]:
     for kc in sorted({p["kc_k2"] for p in points}):
         c = next((p for p in points if p["kc_k2"] == kc and p["mode"] == "compression"), None)
         t = next((p for p in points if p["kc_k2"] == kc and p["mode"] == "tension"), None)
-        if c and t and t["peak_sigma0"]:
+        if c and t:
+            # no tensile strength (kc = 0): the ratio is meaningless
+            strong = t["peak_sigma0"] < 0 and abs(t["peak_sigma0"]) > 0.01 * abs(c["peak_sigma0"])
             out.append({"kc_k2": kc, "compression_peak": c["peak_sigma0"], "tension_peak": t["peak_sigma0"],
-                        "ratio": abs(c["peak_sigma0"] / t["peak_sigma0"])})
+                        "ratio": abs(c["peak_sigma0"] / t["peak_sigma0"]) if strong else None})
     return out
 
 
-def estimate_runtime(scale: str = "paper", ns_per_particle_step: float = 150.0, workers: int = 2) -> Dict[str, float]:
-    """Rough run time of `paper` from the particle-steps of each part and a measured cost per
-    particle-step (single thread), in seconds; sweeps divided over `workers`."""
+def estimate_runtime(scale: str = "paper", ns_per_particle_step: float = 145.0, workers: int = 2,
+                     ns_swelling: float = 56.0) -> Dict[str, float]:
+    """Rough run time of `paper` from the particle-steps of each part and the measured cost
+    per particle-step (single thread; dense samples ~145 ns, the mostly gaseous swelling test
+    ~56 ns on the development machine), in seconds; sweeps divided over `workers`."""
     import math as m
 
     pc = prep.config(scale)
@@ -274,7 +275,7 @@ def estimate_runtime(scale: str = "paper", ns_per_particle_step: float = 150.0, 
     mred = 0.5 * cm.sphere_mass(r * (1 - 3 * pc["width"]), mat.density)
     tc = m.pi / m.sqrt(mat.k2 / mred)
     dt = tc * pc["dt_frac"]
-    prep_steps = 2 * 400_000 if scale == "paper" else 2 * 100_000
+    prep_steps = 400_000 if scale == "paper" else 100_000
     uc = ux.PAPER if scale == "paper" else ux.QUICK
     rate = uc["rate"]
 
@@ -295,7 +296,7 @@ def estimate_runtime(scale: str = "paper", ns_per_particle_step: float = 150.0, 
     nsw = sc["n_side"] ** 3
     fig2 = sw_steps * len(_fig2_points()) + 2 * sw_steps
     c = ns_per_particle_step * 1e-9
-    out = {"prep_s": 2 * prep_steps * n * c, "fig2_s": fig2 * nsw * c / workers,
+    out = {"prep_s": 2 * prep_steps * n * c, "fig2_s": fig2 * nsw * ns_swelling * 1e-9 / workers,
            "fig3_s": fig3 * n * c / workers, "fig4_s": (unhealed + branches) * n * c / workers}
     out["total_s"] = sum(out.values())
     return out

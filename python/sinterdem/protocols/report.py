@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional
+from typing import Any, List, Mapping, Optional
 
 from . import common as cm
 from .efficiency import markdown_table
@@ -128,7 +128,7 @@ def write_report(outdir: os.PathLike, res: Mapping[str, Any]) -> str:
             L.append("")
             L.append("| kc/k2 | compressive peak | tensile peak | ratio | review | Luding 2008 | ratio - review |\n|---|---|---|---|---|---|---|")
             for r in res["fig3_ratio"]:
-                L.append(f"| {r['kc_k2']:g} | {_f(r['compression_peak'])} | {_f(r['tension_peak'])} | {_f(r['ratio'], '.3g')} | "
+                L.append(f"| {r['kc_k2']:g} | {_f(r['compression_peak'])} | {_f(r['tension_peak'])} | {_f(r['ratio'], '.3g') if r['ratio'] is not None else 'n/a (no tensile strength)'} | "
                          f"~{R['compression_over_tension']:g} | {R['compression_over_tension_luding2008']} | "
                          f"{_diff(r['ratio'], R['compression_over_tension'])} |")
         conv = res.get("fig3_convergence", {})

@@ -21,13 +21,13 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence
+from typing import Any, Dict, Mapping
 
 import numpy as np
 
 from .. import _core
 from ..runner import energy_ratio, run_stage
-from ..simulation import Periodic, Simulation
+from ..simulation import Simulation
 from ..writers import Thermo
 from . import common as cm
 
@@ -116,13 +116,19 @@ def swelling(outdir: os.PathLike, scale: str = "paper", progress: bool = True, r
     if not append:
         th.write(sim)
     step_start = sim.step
+    rows = 0
     try:
         while sim.volume_fraction() < cfg["v_max"]:
             sim.dt = sim.contact_duration() * cfg["dt_frac"]
             n = max(1, int(every_t / sim.dt))
-            run_stage(sim, "swelling", max_steps=n, check_every=max(1000, n), progress=progress,
+            # one row per call; the progress line is our own (every 10 % of the rows)
+            run_stage(sim, "swelling", max_steps=n, check_every=max(1000, n), progress=False,
                       checkpoint=ck, checkpoint_every_s=300.0)
             th.write(sim)
+            rows += 1
+            if progress and rows % max(1, cfg["rows"] // 10) == 0:
+                cm.log(progress, f"swelling: step {sim.step}, v = {sim.volume_fraction():.4f}, "
+                                 f"p d/k1 = {_pd_k1(sim):.3g}, dt = {sim.dt:.3g} s")
     finally:
         th.flush()
         th.close()

@@ -272,3 +272,36 @@ def plot_curves(path: os.PathLike, curves, title: str = "", volume: bool = False
     a.grid(alpha=0.3)
     a.legend(fontsize=7)
     return cm.save_figure(fig, path)
+
+
+def convergence(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compression",
+                rate: Optional[float] = None, factor: float = 0.5, scale: str = "paper",
+                kc_k2: Optional[float] = None, progress: bool = True, resume: bool = True,
+                threads: int = 1) -> Dict[str, Any]:
+    """The quasi-static check: the same test at `rate` and factor*rate; returns both peaks,
+    strains at peak and initial stiffnesses and their relative changes (convergence.json,
+    convergence.png)."""
+    outdir = Path(outdir)
+    base = {"paper": PAPER, "quick": QUICK}[scale]
+    rate = float(rate if rate is not None else base["rate"])
+    kw = dict(mode=mode, kc_k2=kc_k2, scale=scale, progress=progress, resume=resume, threads=threads)
+    a = uniaxial(prepared, outdir / "rate_1", rate=rate, **kw)
+    b = uniaxial(prepared, outdir / "rate_half", rate=rate * factor, **kw)
+
+    def rel(k):
+        return (b[k] - a[k]) / a[k] if a[k] else math.nan
+
+    res = {"mode": mode, "rate": rate, "rate_slow": rate * factor,
+           "peak": a["peak_sigma0"], "peak_slow": b["peak_sigma0"], "rel_change_peak": rel("peak_sigma0"),
+           "strain_at_peak": a["strain_at_peak"], "strain_at_peak_slow": b["strain_at_peak"],
+           "rel_change_strain_at_peak": rel("strain_at_peak"),
+           "stiffness": a["stiffness_sigma0"], "stiffness_slow": b["stiffness_sigma0"],
+           "rel_change_stiffness": rel("stiffness_sigma0")}
+    try:
+        plot_curves(outdir / "convergence.png", [(f"rate {rate:g}/s", read_curve(a["csv"]), {}),
+                                                 (f"rate {rate * factor:g}/s", read_curve(b["csv"]), {"ls": "--"})],
+                    title=f"rate check, {mode}")
+    except Exception as e:  # noqa: BLE001
+        res["figure_error"] = repr(e)
+    cm.write_json(outdir / "convergence.json", res)
+    return res

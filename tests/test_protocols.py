@@ -1,0 +1,272 @@
+"""Physics of the protocols at small scale (a few hundred particles, coarse rates).
+
+The default run takes about a minute on two cores; the paper-scale runs are marked slow.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+import sinterdem as sd
+from sinterdem.protocols import common as cm
+from sinterdem.protocols import efficiency as eff
+from sinterdem.protocols import healing as hl
+from sinterdem.protocols import preparation as prep
+from sinterdem.protocols import swelling as sw
+from sinterdem.protocols import uniaxial as ux
+from sinterdem.runner import Interrupted
+
+QUICK_PREP = dict(n=250)
+
+
+@pytest.fixture(scope="module")
+def prepared(tmp_path_factory):
+    d = tmp_path_factory.mktemp("prep")
+    res = prep.prepare(d, scale="quick", progress=False, vtk=False, **QUICK_PREP)
+    return d, res
+
+
+@pytest.fixture(scope="module")
+def healing_run(prepared, tmp_path_factory):
+    """Tension: unhealed, strong (kc/k2 = 20 from the start), healed at zero strain and at
+    e = 0.5 of the unhealed peak strain."""
+    d = tmp_path_factory.mktemp("heal")
+    _, pr = prepared
+    return hl.self_healing(pr["restart"], d, mode="tension", strains=[0.0], e_values=[0.5], scale="quick",
+                           eps_max=0.04, rate=2500.0, grid=16, progress=False)
+
+
+# ----------------------------------------------------------------------------- preparation
+
+def test_servo_reaches_and_holds_pressure(prepared):
+    d, res = prepared
+    s1 = res["stage1"]
+    assert s1["criterion_met"]
+    for name, s in s1["wall_stress_sigma0"].items():
+        assert s == pytest.approx(0.04, rel=0.01), name
+    # the volume average agrees with the walls in the quasi-static state
+    assert s1["p_sigma0"] == pytest.approx(0.04, rel=0.03)
+    # held: 20000 further steps under the same servo change the wall stress and v very little
+    sim = sd.Simulation.load(d / "stage1.restart")
+    sim.run(20000)
+    s0 = sim.meta["protocol"]["sigma0"]
+    for w in sim.walls:
+        assert w.stress / s0 == pytest.approx(0.04, rel=0.02), w.name
+    assert sim.volume_fraction() == pytest.approx(s1["v"], rel=0.005)
+    # a dense, well connected packing (review: v = 0.676, C = 7.17 at N ~ 1000)
+    assert 0.62 < s1["v"] < 0.70
+    assert s1["C"] > 5.5
+
+
+def test_stage2_relaxes_to_small_confinement(prepared):
+    _, res = prepared
+    s2 = res["stage2"]
+    assert s2["criterion_met"]
+    for name, s in s2["wall_stress_sigma0"].items():
+        assert s == pytest.approx(4e-5, rel=0.3), name
+    # released: lower density than under pressure, but still a connected solid
+    assert s2["v"] < res["stage1"]["v"]
+    assert s2["v"] > 0.55
+    assert s2["C_no_rattlers_min2"] > 3.5
+
+
+def test_adhesion_holds_the_sample_together(prepared, tmp_path):
+    """At near-zero confinement only adhesion gives the sample tensile strength: with kc = 0
+    the axial stress never becomes tensile (beyond noise), with kc/k2 = 1/5 it carries a
+    tensile stress of the order of 1e-3 sigma_0."""
+    _, pr = prepared
+    kw = dict(mode="tension", eps_max=0.02, rate=4000.0, scale="quick", progress=False)
+    weak = ux.uniaxial(pr["restart"], tmp_path / "kc0", kc_k2=0.0, **kw)
+    glued = ux.uniaxial(pr["restart"], tmp_path / "kc02", **kw)
+    assert glued["peak_sigma0"] < -3e-4
+    assert weak["peak_sigma0"] > -2e-5
+    assert abs(glued["peak_sigma0"]) > 20 * abs(weak["peak_sigma0"])
+
+
+def test_resume_skips_finished_stage(prepared):
+    d, res = prepared
+    t = time.monotonic()
+    again = prep.prepare(d, scale="quick", progress=False, vtk=False, **QUICK_PREP)
+    assert time.monotonic() - t < 2.0
+    assert again["stage2"]["v"] == res["stage2"]["v"]
+
+
+# ----------------------------------------------------------------------------- uniaxial
+
+def test_tensile_peak_below_compressive_peak(prepared, healing_run, tmp_path):
+    _, pr = prepared
+    comp = ux.uniaxial(pr["restart"], tmp_path / "c", mode="compression", eps_max=0.05, rate=2500.0,
+                       scale="quick", progress=False)
+    ten = healing_run["unhealed"]
+    assert comp["peak_sigma0"] > 0 and ten["peak_sigma0"] < 0
+    assert comp["strain_at_peak"] > 0 and ten["strain_at_peak"] < 0
+    # review: about five times (Luding 2008: 6-7); here at least twice
+    assert comp["peak_sigma0"] > 2.0 * abs(ten["peak_sigma0"])
+    # the initial stiffness is set by the preparation: similar in tension and compression
+    assert comp["stiffness_sigma0"] > 0 and ten["stiffness_sigma0"] > 0
+    assert 0.2 < comp["stiffness_sigma0"] / ten["stiffness_sigma0"] < 5
+    # wall stress and volume average agree (quasi-static)
+    assert comp["peak_volume_sigma0"] == pytest.approx(comp["peak_sigma0"], rel=0.05)
+    # the time series has the strain and stress columns
+    c = ux.read_curve(comp["csv"])
+    for col in ("strain", "sigma_axial_sigma0", "sigma_zz_sigma0", "sigma_xx", "volume_fraction", "C", "E_kin"):
+        assert col in c
+    assert c["strain"][-1] == pytest.approx(0.05, rel=1e-3)
+
+
+# ----------------------------------------------------------------------------- healing
+
+def _branch(run, eps):
+    return min(run["branches"], key=lambda b: abs(b["eps_heal"] - eps))
+
+
+def test_healed_curve_above_unhealed(healing_run):
+    un = ux.read_curve(healing_run["unhealed"]["csv"])
+    b = [b for b in healing_run["branches"] if abs(b["eps_heal"]) > 1e-6]
+    assert b, healing_run["branches"]
+    b = b[0]
+    h = ux.read_curve(b["csv"])
+    e = np.asarray(h["strain"])
+    after = e < b["eps_heal"] - 0.002  # tension: strains beyond the healing strain
+    su = np.interp(-e[after], -np.asarray(un["strain"]), un["sigma_axial_sigma0"])
+    sh = np.asarray(h["sigma_axial_sigma0"])[after]
+    # tensile stresses are negative: healed carries more tension than unhealed
+    assert np.mean(sh < su) > 0.9
+    assert b["peak_after_sigma0"] < 2.0 * healing_run["unhealed"]["peak_sigma0"]
+    # bounded by the strong envelope (within noise), s between 0.3 and 1.1
+    row = next(r for r in healing_run["efficiency"] if abs(r["eps_SH"] - b["eps_heal"]) < 1e-12)
+    assert 0.3 < row["s_strong_unhealed"] < 1.1
+    assert row["e_strong_unhealed"] == pytest.approx(0.5, abs=0.1)
+    assert b["n_healed"] > 0
+
+
+def test_healing_at_zero_strain_equals_strong_sample(healing_run):
+    """Healing all contacts at zero strain (branch from the restart saved at eps = 0) is the
+    strong sample (kc/k2 = 20 set before the loading): the same contacts get the same kc
+    at the same step, so the curves must agree to round-off; we allow 1e-6 of the peak
+    (far below the 1e-3 run-to-run scatter of a changed protocol)."""
+    b0 = _branch(healing_run, 0.0)
+    assert abs(b0["eps_heal"]) < 1e-9
+    strong = ux.read_curve(healing_run["strong"]["csv"])
+    healed = ux.read_curve(b0["csv"])
+    n = min(len(strong["strain"]), len(healed["strain"]))
+    assert n > 50
+    assert np.allclose(strong["strain"][:n], healed["strain"][:n], rtol=0, atol=1e-12)
+    scale = abs(healing_run["strong"]["peak_sigma0"])
+    diff = np.max(np.abs(np.asarray(strong["sigma_axial_sigma0"][:n]) - np.asarray(healed["sigma_axial_sigma0"][:n])))
+    assert diff <= 1e-6 * scale
+    assert b0["peak_after_sigma0"] == pytest.approx(healing_run["strong"]["peak_sigma0"], rel=1e-6)
+
+
+def test_local_healing_heals_only_near_limit(prepared, healing_run, tmp_path):
+    un = healing_run["unhealed"]
+    from pathlib import Path
+
+    saved = sorted(Path(un["csv"]).parent.glob("restarts/eps_-*.restart"))
+    restart = saved[2]  # an early strain of the unhealed tension run
+    b = hl.heal_branch(restart, tmp_path / "local", 20.0, where="near_tensile_limit", fraction=0.9,
+                       repeat_every=1000, progress=False)
+    sim = sd.Simulation.load(b["final_restart"])
+    c = sim.contacts()
+    pp = ~c["is_wall"]
+    healed = c["healed"][pp]
+    assert 0 < b["n_healed"]
+    assert 0 < healed.sum() < pp.sum()  # some, not all
+    k2 = sim.meta["protocol"]["k2"]
+    assert np.allclose(c["kc"][pp][healed], 20 * k2)
+    # contacts formed after healing keep the material's kc (local healing does not change it)
+    assert sim.pair_material().kc == pytest.approx(0.2 * k2)
+
+
+# ----------------------------------------------------------------------------- swelling
+
+def test_swelling_density_rises_with_pressure(tmp_path):
+    r = sw.swelling(tmp_path / "sw", scale="quick", progress=False)
+    v = r["v_at"]
+    assert r["v_end"] >= 0.75
+    assert v["0.001"] < v["0.01"] < v["0.04"] < v["0.1"]
+    assert 0.3 < v["0.001"] < 0.66
+    d = sw.read(r["csv"])
+    assert np.all(np.diff(d["radius"]) >= 0)  # radii only grow
+    # masses follow the radii: the growth keeps rho (checked on the final state)
+    sim = sd.Simulation.load(tmp_path / "sw" / "final.restart")
+    m = sim.masses
+    a = sim.radii
+    assert np.allclose(m, 2000.0 * 4.0 / 3.0 * math.pi * a**3, rtol=1e-12)
+
+
+# ----------------------------------------------------------------------------- analysis, CLI
+
+def test_curve_analysis_and_efficiency():
+    e = np.linspace(0, 0.05, 501)
+    s = np.where(e < 0.02, 1.0 * e, 0.02 - 0.5 * (e - 0.02))
+    a = cm.curve_analysis(e, s, 1.0)
+    assert a["peak"] == pytest.approx(0.02, rel=1e-3)
+    assert a["strain_at_peak"] == pytest.approx(0.02, rel=1e-3)
+    assert a["stiffness"] == pytest.approx(1.0, rel=1e-9)
+    t = cm.curve_analysis(-e, -s, -1.0)
+    assert t["peak"] == pytest.approx(-0.02, rel=1e-3) and t["stiffness"] == pytest.approx(1.0, rel=1e-9)
+    rows = eff.efficiency({"peak_sigma0": -0.001, "strain_at_peak": -0.01},
+                          {"peak_sigma0": -0.008, "strain_at_peak": -0.03},
+                          [{"eps_heal": -0.005, "peak_after_sigma0": -0.006}])
+    r = rows[0]
+    assert r["e_strong_unhealed"] == pytest.approx(0.5) and r["s_strong_unhealed"] == pytest.approx(0.75)
+    assert r["e_unhealed"] == pytest.approx(0.5) and r["s_unhealed"] == pytest.approx(6.0)
+    assert r["e_strong"] == pytest.approx(1 / 6) and r["s_strong"] == pytest.approx(0.75)
+
+
+def test_cli_commands_and_interrupt(capsys, tmp_path):
+    from sinterdem.protocols import cli
+
+    ap = argparse.ArgumentParser(prog="sinterdem")
+    sub = ap.add_subparsers(dest="command", required=True)
+    cli.add_commands(sub)
+    for argv in (["demo", "--out", "x", "--quiet"], ["paper", "--quick", "--no-resume"], ["swelling", "--quick"],
+                 ["prepare", "--quick", "--threads", "2"], ["uniaxial", "--sample", "s", "--mode", "tension"],
+                 ["heal", "--sample", "s", "--e-values", "0.5 1"]):
+        args = ap.parse_args(argv)
+        assert callable(args.func)
+    args = ap.parse_args(["paper", "--quick", "--no-resume"])
+    assert args.resume is False and args.quick is True
+
+    def boom(a):
+        raise Interrupted("stage 'x' interrupted at step 5", restart=str(tmp_path / "x.ckpt"))
+
+    rc = cli._guard(boom)(argparse.Namespace(quiet=True))
+    assert rc == 130
+    assert "x.ckpt" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- slow (paper scale)
+
+@pytest.mark.slow
+def test_demo_runs_and_shows_healing(tmp_path):
+    from sinterdem.protocols.demo import demo
+
+    s = demo(tmp_path / "demo", progress=False)
+    assert s["healed_above_unhealed"]
+    assert s["wall_time_s"] < 300
+    summary = json.loads((tmp_path / "demo" / "summary.json").read_text())
+    assert summary["N"] == s["N"] and (tmp_path / "demo" / "demo.png").exists()
+
+
+@pytest.mark.slow
+def test_paper_scale_preparation(tmp_path):
+    r = prep.prepare(tmp_path / "prep", scale="paper", progress=False)
+    assert r["stage1"]["v"] == pytest.approx(0.676, abs=0.02)
+    assert r["stage1"]["C"] == pytest.approx(7.17, rel=0.1)
+    assert r["stage2"]["v"] == pytest.approx(0.63, abs=0.04)
+
+
+@pytest.mark.slow
+def test_paper_quick_end_to_end(tmp_path):
+    from sinterdem.protocols.paper import paper
+
+    r = paper(tmp_path / "paper", scale="quick", scheduler="inline", progress=False)
+    assert (tmp_path / "paper" / "report.md").exists()
+    assert r["fig3_ratio"]
