@@ -18,7 +18,8 @@ from sinterdem.config import SCHEMA, build_simulation, load_config, run_case, sc
 from sinterdem.io import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = sorted(p for p in (ROOT / "examples").glob("*.toml") if p.name != "sweep_demo.toml")
+# sweep specs (sweep_*.toml) are not run configs: tests/test_sweep.py covers them
+EXAMPLES = sorted(p for p in (ROOT / "examples").glob("*.toml") if not p.name.startswith("sweep_"))
 
 # A small, quick case: 2 species, walls, every kind of stage change.
 SMALL = """

@@ -349,3 +349,15 @@ def test_unshippable_runner_is_a_point_error_not_a_hang(tmp_path, cluster):
                        scheduler=client, runner=functools.partial(st.analytic), progress=False)
     assert res.computed == 2 and len(res.failed) == 2
     assert all("ModuleNotFoundError" in msg for _, msg in res.failed)
+
+
+def test_adhesion_example_expands_to_valid_run_configs():
+    """examples/sweep_adhesion.toml: one point per kc/k2, each a config the run schema accepts
+    (the real runner, sinterdem.config:run_case, validates the same way before running)."""
+    config = pytest.importorskip("sinterdem.config")
+    spec = sw.load_spec(ROOT / "examples" / "sweep_adhesion.toml")
+    points = sw.expand(spec)
+    assert [p.params["stage.1.heal.kc_k2"] for p in points] == [0.0, 0.2, 1.0]
+    for p in points:
+        cfg = config.validate(copy.deepcopy(p.config), source=p.name, base_dir=ROOT / "examples")
+        assert cfg["stage"][1]["heal"]["kc_k2"] == p.params["stage.1.heal.kc_k2"]
