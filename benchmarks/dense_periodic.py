@@ -23,7 +23,10 @@ import numpy as np
 import sinterdem as sd
 
 HERE = Path(__file__).resolve().parent
+# the shared benchmark input beside the checkout; the tests' copy of it otherwise
 DEFAULT_PACK = HERE.parent.parent / "shared" / "bench" / "pack_1728.txt"
+if not DEFAULT_PACK.exists():
+    DEFAULT_PACK = HERE.parent / "tests" / "data" / "pack_1728.txt"
 
 
 def load_pack(path: Path, tile: int):

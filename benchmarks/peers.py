@@ -67,7 +67,7 @@ def _default_pack() -> Path:
         return Path(env)
     for cand in (HERE.parent / "shared" / "bench" / "pack_1728.txt",
                  HERE.parent.parent / "shared" / "bench" / "pack_1728.txt",
-                 Path("/work/shared/bench/pack_1728.txt")):
+                 HERE.parent / "tests" / "data" / "pack_1728.txt"):
         if cand.exists():
             return cand
     return HERE.parent / "shared" / "bench" / "pack_1728.txt"

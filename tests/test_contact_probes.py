@@ -6,6 +6,8 @@ resistance", "Healing potential"), which follows Luding, Granular Matter 10 (200
 review's eq. (1) and its B table. The engine's own helpers are never used to make a reference.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -376,7 +378,7 @@ def test_wall_tangential_limit():
 # ----------------------------------------------------------------------------- in the engine
 
 
-PACK = "/work/shared/bench/pack_1728.txt"
+PACK = str(Path(__file__).resolve().parent / "data" / "pack_1728.txt")  # copy of shared/bench
 
 
 def _pack():

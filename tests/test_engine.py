@@ -14,12 +14,14 @@ import subprocess
 import sys
 import textwrap
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import sinterdem as sd
 
-PACK = "/work/shared/bench/pack_1728.txt"
+PACK = str(Path(__file__).resolve().parent / "data" / "pack_1728.txt")  # copy of shared/bench
 
 
 def load_pack():

@@ -10,13 +10,15 @@ import os
 import struct
 import zlib
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import sinterdem as sd
 from sinterdem import _core
 
-PACK = "/work/shared/bench/pack_1728.txt"
+PACK = str(Path(__file__).resolve().parent / "data" / "pack_1728.txt")  # copy of shared/bench
 K1, K2, KC, PHI, MU = 1e4, 2e4, 2e3, 0.002, 0.5
 MAT = dict(k1=K1, k2=K2, kc=KC, phi_f=PHI, k_s=2e3, mu_s=MU, gamma_t=1.0, k_r=1e3, mu_r=0.1, gamma_r=0.2,
            k_o=1e3, mu_o=0.1, gamma_o=0.2, gamma_n=5.0, density=1.0)
