@@ -79,8 +79,8 @@ def main(argv=None):
     host = f"{platform.node()} ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
     print(f"\n{datetime.date.today()} on {host}; command: python benchmarks/compare.py "
           + " ".join(argv if argv is not None else sys.argv[1:]))
-    print("\n| particles | steps | threads/ranks | code | ns per particle-step | LAMMPS hooke/history time / this | contacts at end |")
-    print("|---:|---:|---:|---|---:|---:|---:|")
+    print("\n| particles | steps | threads/ranks | code | ns per particle-step (wall) | CPU ns per particle-step | LAMMPS hooke/history wall / this | contacts at end |")
+    print("|---:|---:|---:|---|---:|---:|---:|---:|")
     for tile in a.tiles:
         for t in a.threads:
             grp = [r for r in rows if r["tile"] == tile and r["ranks"] == t]
@@ -88,7 +88,8 @@ def main(argv=None):
             for r in grp:
                 ns = f"{r['ns']:.1f}" if r.get("ns") else f"failed: {r.get('error')}"
                 ratio = f"{ref / r['ns']:.2f}x" if (ref and r.get("ns")) else ""
-                print(f"| {r['particles']} | {r['steps']} | {t} | {r['code']} | {ns} | {ratio} | {r.get('contacts_end', '')} |")
+                cpu = f"{r['ns_cpu']:.1f}" if r.get("ns_cpu") else ""
+                print(f"| {r['particles']} | {r['steps']} | {t} | {r['code']} | {ns} | {cpu} | {ratio} | {r.get('contacts_end', '')} |")
 
 
 if __name__ == "__main__":
