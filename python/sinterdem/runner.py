@@ -80,7 +80,7 @@ def run_stage(
 ) -> StageResult:
     """Runs stage `name`: every `check_every` steps evaluates `criterion(sim)` and stops when
     `done(value)` (default: value <= target) after at least `min_steps`; at most `max_steps`.
-    `progress`: None = on a terminal only, False = quiet. `on_check(sim)` runs at each check
+    `progress`: None or True = on a terminal only, False = quiet. `on_check(sim)` runs at each check
     (updaters such as repeated local healing)."""
     if done is None and criterion is not None:
         if target is None:
@@ -92,7 +92,9 @@ def run_stage(
     sim.meta["stage"] = name
     value: Optional[float] = None
     met = False
-    quiet = None if progress is None else (not progress)
+    # the progress line shows on a terminal only (progress=False: never); logs and batch jobs
+    # get the stage summaries alone
+    quiet = True if progress is False else None
     bar = Progress(stage=name, total_steps=None if criterion else max_steps,
                    criterion_name=criterion_name or (getattr(criterion, "__name__", None) if criterion else None),
                    target=target, quiet=quiet)
