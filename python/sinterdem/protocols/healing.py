@@ -122,7 +122,8 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
                  eps_max: Optional[float] = None, rate: Optional[float] = None, grid: int = 40,
                  scheduler: Any = "inline", workers: Optional[int] = None, progress: bool = True,
                  resume: bool = True, threads: int = 1, unhealed_dir: Optional[os.PathLike] = None,
-                 strong_dir: Optional[os.PathLike] = None) -> Dict[str, Any]:
+                 strong_dir: Optional[os.PathLike] = None,
+                 unhealed_saves: Sequence[float] = ()) -> Dict[str, Any]:
     """Self-healing at a list of strains, each branch from the same unhealed run.
 
     strains: absolute healing strains (default: the review's for `mode`); e_values: healing
@@ -130,7 +131,9 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
     nearest of `grid` saved states). Runs (or reuses) the unhealed curve (unhealed/) and the
     strong reference healed at zero strain (strong/), then the branches (heal_<eps>/, through
     the sweep machinery unless scheduler="inline"), and writes healing.png, efficiency.csv and
-    done.json with each curve's peak stress, strain at peak, initial stiffness and s, e."""
+    healing.json with each curve's peak stress, strain at peak, initial stiffness and s, e.
+    unhealed_saves: further strains saved along the unhealed run without a branch (to share
+    one unhealed run, e.g. in unhealed_dir, between calls with different healing strains)."""
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     sgn = ux._sign(mode)
@@ -140,7 +143,8 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
     ud = Path(unhealed_dir) if unhealed_dir else outdir / "unhealed"
     sd_ = Path(strong_dir) if strong_dir else outdir / "strong"
     common = dict(scale=scale, eps_max=eps_max, rate=rate, progress=progress, resume=resume, threads=threads)
-    unhealed = ux.uniaxial(prepared, ud, mode, kc_k2=None, save_at=strains, save_grid=grid, **common)
+    saves = strains + [sgn * abs(float(s)) for s in unhealed_saves]
+    unhealed = ux.uniaxial(prepared, ud, mode, kc_k2=None, save_at=saves, save_grid=grid, **common)
     strong = ux.uniaxial(prepared, sd_, mode, kc_k2=kc_h, **common)
     saved = sorted(float(k) for k in unhealed["restarts"])
     targets: List[float] = list(strains)

@@ -194,7 +194,8 @@ def paper(outdir: os.PathLike = "paper", scale: str = "paper", resume: bool = Tr
             hl_loc = hl.self_healing(prepared, out / "fig4_local", mode="tension", strains=[], e_values=[0.5],
                                      where="near_tensile_limit", fraction=0.9, repeat_every=2000, scale=uscale,
                                      rate=rate0, grid=grid, unhealed_dir=udirs["tension"],
-                                     strong_dir=sdirs["tension"], threads=threads, **kw)
+                                     strong_dir=sdirs["tension"], unhealed_saves=hl.STRAINS["tension"],
+                                     threads=threads, **kw)
             res["fig4_local"] = {"branches": [{k: b[k] for k in ("eps_heal", "peak_after_sigma0", "n_healed")}
                                               for b in hl_loc["branches"]], "efficiency": hl_loc["efficiency"]}
             shutil.copy(hl_loc["figure"], figs / "fig4_local.png")

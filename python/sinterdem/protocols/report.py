@@ -51,7 +51,7 @@ def write_report(outdir: os.PathLike, res: Mapping[str, Any]) -> str:
     figs = res.get("figures", {})
     L: List[str] = []
     L.append(f"# sinterdem: the review's experiments ({res.get('scale')} scale)\n")
-    L.append(f"Run {res.get('started', '')} - {res.get('finished', '')}, wall time {_f(res.get('wall_s'), '.0f')} s. "
+    L.append(f"Run {res.get('started', '')} - {res.get('finished', '')}, wall time of this invocation {_f(res.get('wall_s'), '.0f')} s (finished parts are reused). "
              "Stresses are / sigma_0 = k1/(2 R_mean), compression positive; strain (L0 - L)/L0. "
              "Numbers of the review are targets to compare with, not inputs.\n")
 
