@@ -156,7 +156,7 @@ def swelling(outdir: os.PathLike, scale: str = "paper", progress: bool = True, r
 
 def _core_set_species_damping(sim: Simulation, mat) -> None:
     """Restores the background damping (a species property) after the free-gas phase."""
-    sim._core.set_species_material(0, mat.as_dict())
+    sim.set_species_material(0, mat)
 
 
 def read(path: os.PathLike) -> Dict[str, np.ndarray]:
