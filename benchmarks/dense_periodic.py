@@ -97,6 +97,7 @@ def main(argv=None) -> dict:
         "contacts_start": contacts_start,
         "contacts_end": sim._core.n_contacts(),
         "rebuilds": sim._core.rebuilds,
+        "isa": sim.isa,
         "kinetic_energy_end": sim.kinetic_energy(),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }

@@ -427,6 +427,13 @@ class Simulation:
         self._core.threads = int(t)
 
     @property
+    def isa(self) -> str:
+        """The force loop's instruction set ("avx512", "avx2" or "portable"): the best this CPU
+        has, or the one named by the environment variable SINTERDEM_SIMD. All give the same
+        bits."""
+        return self._core.isa
+
+    @property
     def growth_rate(self) -> float:
         """g_r in da/dt = g_r a (all radii grow, masses follow), 1/s."""
         return self._core.growth_rate

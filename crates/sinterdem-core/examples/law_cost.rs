@@ -1,4 +1,5 @@
 //! Cost of one evaluation of the contact law (no simulation): `cargo run --release --example law_cost`.
+#![allow(clippy::needless_range_loop)]
 use sinterdem_core::contact::{luding, sphere_sphere, ContactHistory, RelativeMotion};
 use sinterdem_core::material::{ContactParams, CoulombLimit, Material};
 use sinterdem_core::Vec3;
@@ -69,5 +70,48 @@ fn main() {
             "{name}: {:.2} ns per pair evaluation ({acc:?})",
             dt / (reps * n) as f64 * 1e9
         );
+        lanes_bench::bench(name, &p);
+    }
+}
+
+mod lanes_bench {
+    use sinterdem_core::contact::lanes::{run, Batch, Parts, LANES};
+    use sinterdem_core::material::ContactParams;
+    use sinterdem_core::simd::Isa;
+
+    pub fn bench(name: &str, p: &ContactParams) {
+        let n = 4096 / LANES;
+        let mut bs = vec![Batch::default(); n];
+        for (q, b) in bs.iter_mut().enumerate() {
+            for l in 0..LANES {
+                let t = (q * LANES + l) as f64 * 0.37;
+                let r = [t.cos(), t.sin(), 0.1 * (t * 1.3).cos()];
+                let s = 0.996 / (1.0f64 + 0.01).sqrt();
+                for c in 0..3 {
+                    b.r[c][l] = r[c] * s;
+                }
+                b.a_i[l] = 0.5;
+                b.a_j[l] = 0.5;
+                b.dv[0][l] = 1e-3;
+                b.dv[1][l] = 2e-3;
+                b.w_i[1][l] = 1e-3;
+            }
+        }
+        let parts = Parts::of(p);
+        for isa in Isa::available() {
+            let t0 = std::time::Instant::now();
+            let reps = 2000;
+            for _ in 0..reps {
+                for b in bs.iter_mut() {
+                    run(isa, parts, b, p, 2e-4);
+                }
+            }
+            let dt = t0.elapsed().as_secs_f64();
+            println!(
+                "{name} batch of {LANES}, {}: {:.2} ns per pair",
+                isa.name(),
+                dt / (reps * n * LANES) as f64 * 1e9
+            );
+        }
     }
 }

@@ -34,7 +34,7 @@ pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) 
     let pl = &mut sim.pairs;
     for i in 0..p.len() {
         for k in pl.row_start[i] as usize..pl.row_start[i + 1] as usize {
-            if !pl.hist[k].is_active() {
+            if !pl.hist.is_active(k) {
                 continue;
             }
             let e = pl.entry[k];
@@ -46,8 +46,9 @@ pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) 
                     match sphere_sphere(r, p.radius[i], p.radius[j]) {
                         Some(g) => {
                             let prm = &sim.pair_params[e.param as usize];
-                            let f = peek_force(prm, g.delta, g.d_star, &pl.hist[k].normal).f_hys;
-                            let f_min = tensile_extremum(prm, g.d_star, &pl.hist[k].normal).1;
+                            let h = pl.hist.get(k).normal;
+                            let f = peek_force(prm, g.delta, g.d_star, &h).f_hys;
+                            let f_min = tensile_extremum(prm, g.d_star, &h).1;
                             f < 0.0 && f <= q * f_min
                         }
                         None => false,
@@ -55,7 +56,7 @@ pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) 
                 }
             };
             if selected {
-                pl.hist[k].normal.kc = kc_heal;
+                pl.hist.kc[k] = kc_heal;
                 healed += 1;
             }
         }

@@ -25,6 +25,7 @@ pub mod packing;
 pub mod par;
 pub mod rng;
 pub mod sim;
+pub mod simd;
 pub mod state;
 pub mod vec3;
 

@@ -133,6 +133,10 @@ pub struct ContactParams {
     pub k_s: f64,
     pub k_r: f64,
     pub k_o: f64,
+    /// 1/k of the three springs (0 for a spring of zero stiffness): the slip reset multiplies.
+    pub inv_k_s: f64,
+    pub inv_k_r: f64,
+    pub inv_k_o: f64,
     pub mu_s: f64,
     pub mu_d: f64,
     pub mu_r: f64,
@@ -164,6 +168,9 @@ impl From<&Material> for ContactParams {
             k_s: m.k_s,
             k_r: m.k_r,
             k_o: m.k_o,
+            inv_k_s: inverse_or_zero(m.k_s),
+            inv_k_r: inverse_or_zero(m.k_r),
+            inv_k_o: inverse_or_zero(m.k_o),
             mu_s: m.mu_s,
             mu_d: m.mu_d,
             mu_r: m.mu_r,
@@ -177,6 +184,14 @@ impl From<&Material> for ContactParams {
             torsion: m.k_o > 0.0 || m.gamma_o > 0.0,
             sliding: m.k_s > 0.0 || m.gamma_t > 0.0,
         }
+    }
+}
+
+fn inverse_or_zero(k: f64) -> f64 {
+    if k > 0.0 {
+        1.0 / k
+    } else {
+        0.0
     }
 }
 

@@ -2,18 +2,18 @@
 //! (velocity Verlet for translation and rotation). `step` touches only what it is handed here;
 //! there is no global state.
 use crate::boundary::{Domain, Wall, WallMotion};
-use crate::contact::{luding, sphere_sphere, sphere_wall, ContactHistory, RelativeMotion};
+use crate::contact::lanes::{self, Batch, PairIndex, PairSource, Parts, LANES};
+use crate::contact::{luding, sphere_wall, ContactHistory, RelativeMotion};
 use crate::error::{param, Error, Result};
 use crate::material::{ContactParams, Material};
+use crate::neighbor::history::HistoryPtr;
 use crate::neighbor::pairs::{shift_table, RebuildInput};
 use crate::neighbor::{CellGrid, PairList, WallList};
 use crate::par::{self, SyncPtr};
 use crate::rng::Rng;
+use crate::simd::Isa;
 use crate::state::Particles;
 use crate::vec3::Vec3;
-
-/// Rows per parallel work item in the force loop (fixed, so the split never depends on threads).
-const ROW_BLOCK: usize = 256;
 
 #[derive(Debug)]
 pub struct Simulation {
@@ -49,10 +49,15 @@ pub struct Simulation {
     pub(crate) wall_ref: Vec<f64>,
     pub(crate) list_valid: bool,
     pub(crate) forces_valid: bool,
+    /// Whether the last forces were evaluated at half-step velocities (in a time step) rather
+    /// than at the current ones (`prepare`).
+    pub(crate) forces_at_half_step: bool,
     /// Energy put in by walls and gravity, for the ledger, J.
     pub gravity_work: f64,
     threads: usize,
     pool: Option<rayon::ThreadPool>,
+    /// The instruction set of the force loop (the best this CPU has; all give the same bits).
+    isa: Isa,
 }
 
 impl Simulation {
@@ -98,9 +103,11 @@ impl Simulation {
             wall_ref: Vec::new(),
             list_valid: false,
             forces_valid: false,
+            forces_at_half_step: false,
             gravity_work: 0.0,
             threads: 1,
             pool: None,
+            isa: Isa::detect(),
         })
     }
 
@@ -151,6 +158,7 @@ impl Simulation {
                 p.inertia[i] = inertia;
             }
         }
+        p.refresh_inverse();
         self.forces_valid = false;
         Ok(())
     }
@@ -322,6 +330,7 @@ impl Simulation {
             p.mass.push(m);
             p.inertia.push(inertia);
         }
+        p.refresh_inverse();
         self.list_valid = false;
         self.forces_valid = false;
         Ok(ids)
@@ -398,6 +407,7 @@ impl Simulation {
             p.mass[i] = m;
             p.inertia[i] = inertia;
         }
+        p.refresh_inverse();
         self.list_valid = false;
         self.forces_valid = false;
         Ok(())
@@ -423,6 +433,21 @@ impl Simulation {
 
     pub fn threads(&self) -> usize {
         self.threads
+    }
+
+    /// The instruction set the force loop uses.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
+    /// Chooses the force loop's instruction set (one of `Isa::available()`); results do not
+    /// depend on it, bit for bit.
+    pub fn set_isa(&mut self, isa: Isa) -> Result<()> {
+        if !Isa::available().contains(&isa) {
+            return Err(Error::State(format!("this CPU cannot run {}", isa.name())));
+        }
+        self.isa = isa;
+        Ok(())
     }
 
     /// Marks the neighbour list as stale (positions or radii edited from outside); the history
@@ -622,11 +647,11 @@ impl Simulation {
         let p = &mut self.particles;
         let n = p.len();
         let (vel, omega) = (SyncPtr(p.vel.as_mut_ptr()), SyncPtr(p.omega.as_mut_ptr()));
-        let (f, t, m, inertia) = (&p.force, &p.torque, &p.mass, &p.inertia);
+        let (f, t, inv_m, inv_i) = (&p.force, &p.torque, &p.inv_mass, &p.inv_inertia);
         par::for_each_index(n, parallel, 4096, |i| unsafe {
             // SAFETY: one index per call
-            *vel.get().add(i) += f[i] * (h / m[i]);
-            *omega.get().add(i) += t[i] * (h / inertia[i]);
+            *vel.get().add(i) += f[i] * (h * inv_m[i]);
+            *omega.get().add(i) += t[i] * (h * inv_i[i]);
         });
         if self.gravity != Vec3::ZERO {
             // work of gravity over the half step, for the energy ledger
@@ -646,6 +671,7 @@ impl Simulation {
             p.mass[i] = m;
             p.inertia[i] = inertia;
         }
+        p.refresh_inverse();
     }
 
     /// Wall areas for servo control: a given area, or the box spanned by the other walls (or the
@@ -779,6 +805,7 @@ impl Simulation {
                 parallel: self.parallel(),
             };
             self.pairs.rebuild(&inp);
+            self.pairs.set_slabs(&self.grid, self.domain.periodic[2]);
             for (w, list) in self.walls.iter().zip(self.wall_lists.iter_mut()) {
                 list.rebuild(
                     &p.pos,
@@ -806,89 +833,108 @@ impl Simulation {
         let parallel = self.parallel();
         let n = self.particles.len();
         let shifts = shift_table(&self.domain);
+        // a time step evaluates the forces at the half-step velocities, `prepare` at the current
+        // ones (computes that recompute pair forces need to know which)
+        self.forces_at_half_step = dt > 0.0;
         let p = &mut self.particles;
         let params = &self.pair_params;
         let pl = &mut self.pairs;
         let (pos, vel, omega, radius) = (&p.pos, &p.vel, &p.omega, &p.radius);
         let force = SyncPtr(p.force.as_mut_ptr());
         let torque = SyncPtr(p.torque.as_mut_ptr());
-        let hist = SyncPtr(pl.hist.as_mut_ptr());
-        let pf = SyncPtr(pl.force.as_mut_ptr());
-        let ptj = SyncPtr(pl.torque_j.as_mut_ptr());
-        let (row_start, entry) = (&pl.row_start, &pl.entry);
-        // phase 1: each row computes its pairs, sums i's share, stores j's share
-        let nblock = n.div_ceil(ROW_BLOCK);
-        par::for_each_index(nblock, parallel, 1, |b| {
-            for i in b * ROW_BLOCK..((b + 1) * ROW_BLOCK).min(n) {
-                let (pi, ai) = (pos[i], radius[i]);
-                let mut fi = Vec3::ZERO;
-                let mut ti = Vec3::ZERO;
-                for k in row_start[i] as usize..row_start[i + 1] as usize {
-                    let e = entry[k];
-                    let j = e.j as usize;
-                    // SAFETY: pair k belongs to row i alone
-                    let h = unsafe { &mut *hist.get().add(k) };
-                    let r_ij = pi - pos[j] + shifts[e.image as usize];
-                    match sphere_sphere(r_ij, ai, radius[j]) {
-                        None => {
-                            if h.is_active() {
-                                *h = ContactHistory::default();
-                            }
-                            unsafe {
-                                *pf.get().add(k) = Vec3::ZERO;
-                                *ptj.get().add(k) = Vec3::ZERO;
-                            }
-                        }
-                        Some(g) => {
-                            let m = RelativeMotion {
-                                v_i: vel[i],
-                                v_j: vel[j],
-                                w_i: omega[i],
-                                w_j: omega[j],
-                            };
-                            let c = luding(&g, &m, &params[e.param as usize], h, dt);
-                            fi += c.force;
-                            ti += c.torque_i;
-                            unsafe {
-                                *pf.get().add(k) = c.force;
-                                *ptj.get().add(k) = c.torque_j;
-                            }
-                        }
+        par::for_each_index(n, parallel, 4096, |i| unsafe {
+            // SAFETY: one index per call
+            *force.get().add(i) = Vec3::ZERO;
+            *torque.get().add(i) = Vec3::ZERO;
+        });
+        let hist = HistoryPtr::new(&mut pl.hist);
+        let (row_start, entry, pair_i) = (&pl.row_start, &pl.entry, &pl.pair_i);
+        let isa = self.isa;
+        let src = PairSource {
+            pos,
+            vel,
+            omega,
+            radius,
+            shifts: &shifts,
+        };
+        // the pairs of a slab in batches of LANES consecutive entries (the law runs
+        // lane-parallel); each pair adds its force to i and j at once (Newton's third law).
+        // Slabs of one colour touch disjoint particles and run in parallel; the colours run in
+        // a fixed order, so every particle sums its pairs in the same order for any thread count.
+        let slab = |s: usize| {
+            let (r0, r1) = (pl.slab_start[s] as usize, pl.slab_start[s + 1] as usize);
+            let (k0, k1) = (row_start[r0] as usize, row_start[r1] as usize);
+            let mut b = Batch::default();
+            let mut kb = k0;
+            while kb < k1 {
+                let m = LANES.min(k1 - kb);
+                let param = entry[kb].param;
+                let mut uniform = true;
+                let mut ix = PairIndex {
+                    i: [0; LANES],
+                    j: [0; LANES],
+                    image: [0; LANES],
+                    m,
+                };
+                for l in 0..m {
+                    let e = entry[kb + l];
+                    uniform &= e.param == param;
+                    ix.i[l] = pair_i[kb + l] as i32;
+                    ix.j[l] = e.j as i32;
+                    ix.image[l] = e.image as i32;
+                }
+                // SAFETY: the list was built for these arrays: i, j < n, image < 27
+                unsafe { lanes::fill(isa, &src, &ix, &mut b) };
+                let p = &params[param as usize];
+                let parts = Parts::of(p);
+                let fields = if uniform { parts.history_fields() } else { 9 };
+                // SAFETY: the entries of rows r0..r1 belong to this slab alone
+                unsafe { hist.load(kb, m, fields, &mut b) };
+                if uniform {
+                    lanes::run(isa, parts, &mut b, p, dt);
+                } else {
+                    for l in 0..m {
+                        lanes::run_lane(&mut b, l, &params[entry[kb + l].param as usize], dt);
                     }
                 }
-                // SAFETY: row i writes only particle i here
-                unsafe {
-                    *force.get().add(i) = fi;
-                    *torque.get().add(i) = ti;
+                unsafe { hist.store(kb, m, fields, &b) };
+                for l in 0..m {
+                    let k = kb + l;
+                    let (i, j) = (pair_i[k] as usize, entry[k].j as usize);
+                    let f = Vec3::new(b.force[0][l], b.force[1][l], b.force[2][l]);
+                    let t_i = Vec3::new(b.torque_i[0][l], b.torque_i[1][l], b.torque_i[2][l]);
+                    let t_j = Vec3::new(b.torque_j[0][l], b.torque_j[1][l], b.torque_j[2][l]);
+                    // SAFETY: i and j lie in this slab or its neighbours, which no other slab
+                    // running now touches
+                    unsafe {
+                        *force.get().add(i) += f;
+                        *torque.get().add(i) += t_i;
+                        *force.get().add(j) -= f;
+                        *torque.get().add(j) += t_j;
+                    }
                 }
+                kb += m;
             }
-        });
-        // phase 2: each particle adds the pairs where it is the partner, in pair order, then
+        };
+        let ns = pl.slab_start.len().saturating_sub(1);
+        let colours = if ns >= 3 { 3 } else { 1 };
+        for c in 0..colours {
+            let mine: Vec<usize> = (c..ns).step_by(colours).collect();
+            par::for_each_index(mine.len(), parallel && mine.len() > 1, 1, |q| slab(mine[q]));
+        }
         // background damping and gravity
-        let (in_start, in_pair) = (&pl.in_start, &pl.in_pair);
-        let (pair_f, pair_tj) = (&pl.force, &pl.torque_j);
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);
-        par::for_each_index(n, parallel, 1024, |j| {
+        par::for_each_index(n, parallel, 4096, |j| {
+            let m = &mats[species[j] as usize];
             // SAFETY: one particle per call
             let (fp, tp) = unsafe { (&mut *force.get().add(j), &mut *torque.get().add(j)) };
-            // accumulate in registers, in pair order, then add to the row's own sum
-            let mut f = Vec3::ZERO;
-            let mut t = Vec3::ZERO;
-            for &k in &in_pair[in_start[j] as usize..in_start[j + 1] as usize] {
-                f -= pair_f[k as usize];
-                t += pair_tj[k as usize];
-            }
-            let mut f = *fp + f;
-            let mut t = *tp + t;
-            let m = &mats[species[j] as usize];
             if m.gamma_b > 0.0 {
-                f -= vel[j] * m.gamma_b;
+                *fp -= vel[j] * m.gamma_b;
             }
             if m.gamma_br > 0.0 {
-                t -= omega[j] * (m.gamma_br * radius[j] * radius[j]);
+                *tp -= omega[j] * (m.gamma_br * radius[j] * radius[j]);
             }
-            *fp = f + g * mass[j];
-            *tp = t;
+            *fp += g * mass[j];
         });
         // walls: few contacts, summed serially in a fixed order
         for (w, wall) in self.walls.iter_mut().enumerate() {

@@ -15,6 +15,9 @@ pub struct Particles {
     /// Mass and moment of inertia (solid sphere, 2/5 m a^2), kept consistent with the radius.
     pub mass: Vec<f64>,
     pub inertia: Vec<f64>,
+    /// 1/mass and 1/inertia, for the integrator (kept by `refresh_inverse`).
+    pub inv_mass: Vec<f64>,
+    pub inv_inertia: Vec<f64>,
 }
 
 impl Particles {
@@ -29,6 +32,15 @@ impl Particles {
     pub fn sphere_mass(a: f64, rho: f64) -> (f64, f64) {
         let m = rho * 4.0 / 3.0 * std::f64::consts::PI * a * a * a;
         (m, 0.4 * m * a * a)
+    }
+
+    /// Recomputes 1/mass and 1/inertia after masses changed.
+    pub fn refresh_inverse(&mut self) {
+        self.inv_mass.clear();
+        self.inv_mass.extend(self.mass.iter().map(|m| 1.0 / m));
+        self.inv_inertia.clear();
+        self.inv_inertia
+            .extend(self.inertia.iter().map(|m| 1.0 / m));
     }
 
     /// Reorders every array by `perm` (new index -> old index), reusing `scratch` buffers.
@@ -47,5 +59,7 @@ impl Particles {
         apply(&mut self.radius, perm);
         apply(&mut self.mass, perm);
         apply(&mut self.inertia, perm);
+        apply(&mut self.inv_mass, perm);
+        apply(&mut self.inv_inertia, perm);
     }
 }

@@ -1,7 +1,9 @@
 //! A small 3-vector: the only linear algebra the DEM core needs.
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
+/// `repr(C)`: arrays of Vec3 are read as flat f64 arrays by the force loop's vector gathers.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
 pub struct Vec3 {
     pub x: f64,
     pub y: f64,

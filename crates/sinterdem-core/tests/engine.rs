@@ -12,6 +12,7 @@ use sinterdem_core::io::restart;
 use sinterdem_core::material::{ContactParams, CoulombLimit, Material};
 use sinterdem_core::measure;
 use sinterdem_core::rng::Rng;
+use sinterdem_core::simd::Isa;
 use sinterdem_core::{Simulation, Vec3};
 use std::collections::BTreeSet;
 
@@ -239,6 +240,82 @@ fn thread_count_does_not_change_a_bit() {
     assert!(a.walls[1].speed != 0.0);
     for threads in [2, 3] {
         assert_bits_equal(&a, &run(threads));
+    }
+}
+
+#[test]
+fn instruction_set_and_threads_do_not_change_a_bit_in_a_periodic_box() {
+    // fully periodic: the slab colouring wraps around (a multiple of three slabs); every
+    // instruction set the CPU has (SINTERDEM_SIMD aside) must give the portable code's bits
+    let run = |isa: Isa, threads: usize| {
+        let mut sim = gas(
+            [true; 3],
+            [11.0, 10.0, 13.0],
+            0.97,
+            (0.47, 0.53),
+            0.4,
+            21,
+            false,
+        );
+        sim.skin = 0.03;
+        sim.set_isa(isa).unwrap();
+        sim.set_threads(threads).unwrap();
+        sim.run(800).unwrap();
+        sim
+    };
+    let a = run(Isa::Portable, 1);
+    assert!(a.rebuilds > 3);
+    assert!(
+        a.pairs.slab_start.len() > 9,
+        "slabs {:?}",
+        a.pairs.slab_start
+    );
+    for isa in Isa::available() {
+        for threads in [1, 2] {
+            assert_bits_equal(&a, &run(isa, threads));
+        }
+    }
+}
+
+#[test]
+fn pair_forces_of_the_computes_are_the_time_steps() {
+    // computes recompute a pair's force from the state after the step (the step stores none);
+    // the sum over a particle's pairs and walls must give the force the integrator used
+    let mut sim = gas(
+        [true, true, false],
+        [9.0, 9.0, 9.5],
+        0.98,
+        (0.48, 0.52),
+        0.3,
+        5,
+        true,
+    );
+    sim.skin = 0.03;
+    sim.run(300).unwrap();
+    let n = sim.particles.len();
+    let mut sum = vec![Vec3::ZERO; n];
+    for i in 0..n {
+        for k in sim.pairs.row(i) {
+            if let Some((_, f)) = measure::pair_force(&sim, i, k) {
+                sum[i] += f;
+                sum[sim.pairs.entry[k].j as usize] -= f;
+            }
+        }
+    }
+    for l in &sim.wall_lists {
+        for (c, &i) in l.particle.iter().enumerate() {
+            sum[i as usize] += l.force[c];
+        }
+    }
+    let scale = sim
+        .particles
+        .force
+        .iter()
+        .map(|f| f.norm())
+        .fold(0.0, f64::max);
+    for (i, (s, f)) in sum.iter().zip(&sim.particles.force).enumerate() {
+        let d = (*s - *f).norm();
+        assert!(d <= 1e-9 * scale, "particle {i}: {d} vs {scale}");
     }
 }
 

@@ -942,6 +942,12 @@ impl PySim {
     fn set_threads(&mut self, py: Python<'_>, t: usize) -> PyResult<()> {
         guard(py, || self.sim.set_threads(t))
     }
+    /// The instruction set of the force loop: "avx512", "avx2" or "portable" (the best the CPU
+    /// has, or SINTERDEM_SIMD's choice); results are bit-identical for all of them.
+    #[getter]
+    fn isa(&self) -> &'static str {
+        self.sim.isa().name()
+    }
     #[getter]
     fn rebuilds(&self) -> u64 {
         self.sim.rebuilds
@@ -964,7 +970,14 @@ impl PySim {
     /// Active particle-particle contacts.
     fn n_contacts(&mut self, py: Python<'_>) -> PyResult<usize> {
         self.ready(py)?;
-        Ok(self.sim.pairs.hist.iter().filter(|h| h.is_active()).count())
+        Ok(self
+            .sim
+            .pairs
+            .hist
+            .delta_max
+            .iter()
+            .filter(|&&d| d > 0.0)
+            .count())
     }
 
     // ----- computes (never change the state; they first build the neighbour list and forces

@@ -1,4 +1,5 @@
 //! Contact geometry of sphere-sphere and sphere-plane pairs (spec "Geometry").
+use crate::simd::rsqrt;
 use crate::vec3::Vec3;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -24,16 +25,17 @@ pub fn sphere_sphere(r_ij: Vec3, a_i: f64, a_j: f64) -> Option<ContactGeometry> 
     if d2 >= sum * sum {
         return None;
     }
-    let d = d2.sqrt();
+    // 1/d by Newton steps (no divider: see simd::rsqrt), and one division for d* and 1/d*
+    let inv_d = rsqrt(d2);
+    let d = d2 * inv_d;
     let delta = sum - d;
-    // one division for both 1/d and 1/(a_i a_j)
     let prod = a_i * a_j;
-    let q = 1.0 / (d * prod);
+    let q = 1.0 / (prod * sum);
     Some(ContactGeometry {
-        n: r_ij * (q * prod),
+        n: r_ij * inv_d,
         delta,
-        d_star: 2.0 * prod / sum,
-        inv_d_star: 0.5 * sum * q * d,
+        d_star: 2.0 * prod * (prod * q),
+        inv_d_star: 0.5 * sum * (sum * q),
         l_i: a_i - 0.5 * delta,
         l_j: a_j - 0.5 * delta,
     })

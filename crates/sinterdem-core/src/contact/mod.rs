@@ -4,6 +4,7 @@
 //! Sign conventions (spec "Geometry"): n points from j to i, the force returned acts on i, the
 //! pair's forces are equal and opposite, torques are returned for both partners.
 pub mod geometry;
+pub mod lanes;
 pub mod normal;
 pub mod spring;
 
@@ -92,7 +93,7 @@ pub fn luding(
     // d(delta)/dt = -v_n
     let f_n = nf.f_hys - p.gamma_n * v_n;
     let f_c = match p.coulomb {
-        CoulombLimit::FromAdhesiveLimit => (f_n + h.normal.kc * g.delta).max(0.0),
+        CoulombLimit::FromAdhesiveLimit => positive_part(f_n + h.normal.kc * g.delta),
         CoulombLimit::AbsNormalForce => f_n.abs(),
     };
 
@@ -108,6 +109,7 @@ pub fn luding(
         h.xi_t = rotate_into_plane(h.xi_t, n);
         let s = SpringLimit {
             k: p.k_s,
+            inv_k: p.inv_k_s,
             gamma: p.gamma_t,
             static_limit: p.mu_s * f_c,
             sliding_force: p.mu_d * f_c,
@@ -124,6 +126,7 @@ pub fn luding(
         let lim = p.mu_r * f_c;
         let s = SpringLimit {
             k: p.k_r,
+            inv_k: p.inv_k_r,
             gamma: p.gamma_r,
             static_limit: lim,
             sliding_force: lim,
@@ -140,6 +143,7 @@ pub fn luding(
         let lim = p.mu_o * f_c;
         let s = SpringLimit {
             k: p.k_o,
+            inv_k: p.inv_k_o,
             gamma: p.gamma_o,
             static_limit: lim,
             sliding_force: lim,
@@ -154,6 +158,16 @@ pub fn luding(
     out.torque_i = torque_i;
     out.torque_j = torque_j;
     out
+}
+
+/// x if x > 0, else +0 (what vector max instructions do, so the lane kernel matches).
+#[inline(always)]
+pub(crate) fn positive_part(x: f64) -> f64 {
+    if x > 0.0 {
+        x
+    } else {
+        0.0
+    }
 }
 
 /// Elastic energy stored in a contact: the un-/reloading line (f_hys^2 / 2k*, relative to the

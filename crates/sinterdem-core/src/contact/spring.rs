@@ -1,10 +1,13 @@
 //! Linear springs with a Coulomb limit (Cundall-Strack): sliding, rolling, torsion.
+use crate::simd::rsqrt;
 use crate::vec3::Vec3;
 
 /// Spring stiffness, viscosity and the static/dynamic limits (already times f_C).
 #[derive(Clone, Copy, Debug)]
 pub struct SpringLimit {
     pub k: f64,
+    /// 1/k, or 0 for k = 0 (the spring then resets to zero length).
+    pub inv_k: f64,
     pub gamma: f64,
     pub static_limit: f64,
     pub sliding_force: f64,
@@ -26,12 +29,8 @@ pub fn spring_force(xi: &mut Vec3, v: Vec3, s: SpringLimit, dt: f64) -> Vec3 {
     if t2 <= s.static_limit * s.static_limit {
         trial
     } else {
-        let f = trial * (s.sliding_force / t2.sqrt());
-        *xi = if s.k > 0.0 {
-            -(f + s.gamma * v) / s.k
-        } else {
-            Vec3::ZERO
-        };
+        let f = trial * (s.sliding_force * rsqrt(t2));
+        *xi = -(f + s.gamma * v) * s.inv_k;
         f
     }
 }
@@ -44,12 +43,8 @@ pub fn spring_force_scalar(xi: &mut f64, v: f64, s: SpringLimit, dt: f64) -> f64
     if trial.abs() <= s.static_limit {
         trial
     } else {
-        let f = s.sliding_force * trial.signum();
-        *xi = if s.k > 0.0 {
-            -(f + s.gamma * v) / s.k
-        } else {
-            0.0
-        };
+        let f = s.sliding_force * 1f64.copysign(trial);
+        *xi = -(f + s.gamma * v) * s.inv_k;
         f
     }
 }
@@ -66,7 +61,8 @@ pub fn rotate_into_plane(xi: Vec3, n: Vec3) -> Vec3 {
     let proj = xi - n * xn;
     // rescale by (1 - e)^(-1/2), e = (xi.n)^2/|xi|^2: the normal turns little in one step, so
     // e is tiny and the series 1 + e/2 + 3e^2/8 is exact to round-off there (no square root)
-    let e = xn * xn / len2;
+    let inv_len = rsqrt(len2);
+    let e = xn * xn * (inv_len * inv_len);
     if e < 1e-4 {
         proj * (1.0 + e * (0.5 + 0.375 * e))
     } else if e < 1.0 {

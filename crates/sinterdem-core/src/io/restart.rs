@@ -14,7 +14,9 @@ use crate::state::Particles;
 use crate::vec3::Vec3;
 
 pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
-pub const VERSION: u32 = 1;
+/// 2: pair forces are no longer stored (computes recompute them); a flag says whether the last
+/// forces were computed at the half-step velocities.
+pub const VERSION: u32 = 2;
 
 #[derive(Default)]
 struct W(Vec<u8>);
@@ -302,14 +304,14 @@ pub fn to_bytes(sim: &Simulation, meta: &[u8]) -> Vec<u8> {
         w.u8(e.image);
         w.u32(e.param as u32);
     }
-    w.hists(&pl.hist);
-    w.v3s(&pl.force);
-    w.v3s(&pl.torque_j);
+    w.hists(&pl.hist.to_vec());
+    w.u32s(&pl.slab_start);
     w.v3s(&sim.pos_ref);
     w.f64s(&sim.radius_ref);
     w.f64s(&sim.wall_ref);
     w.u8(sim.list_valid as u8);
     w.u8(sim.forces_valid as u8);
+    w.u8(sim.forces_at_half_step as u8);
     w.bytes(meta);
 
     let payload = w.0;
@@ -440,6 +442,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     p.radius = r.f64s()?;
     p.mass = r.f64s()?;
     p.inertia = r.f64s()?;
+    p.refresh_inverse();
     let lens = [
         p.species.len(),
         p.pos.len(),
@@ -477,20 +480,20 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
         });
     }
     let hist = r.hists()?;
-    let pforce = r.v3s()?;
-    let ptj = r.v3s()?;
+    let slab_start = r.u32s()?;
     if !row_start.is_empty() {
         let ok = row_start.len() == n + 1
             && row_start[0] == 0
             && row_start.windows(2).all(|w| w[0] <= w[1])
             && *row_start.last().unwrap() as usize == ne;
-        if !ok || hist.len() != ne || pforce.len() != ne || ptj.len() != ne {
+        let slabs_ok = slab_start.len() >= 2
+            && slab_start[0] == 0
+            && slab_start.windows(2).all(|w| w[0] <= w[1])
+            && *slab_start.last().unwrap() as usize == n;
+        if !ok || hist.len() != ne || !slabs_ok {
             return Err(Error::Restart("inconsistent pair list".into()));
         }
-        let mut pl = PairList::from_parts(row_start, entry, hist);
-        pl.force = pforce;
-        pl.torque_j = ptj;
-        sim.pairs = pl;
+        sim.pairs = PairList::from_parts(row_start, entry, hist, slab_start);
     }
     for l in &sim.wall_lists {
         if l.particle.iter().any(|&i| i as usize >= n) {
@@ -504,6 +507,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     sim.wall_ref = r.f64s()?;
     sim.list_valid = r.u8()? != 0;
     sim.forces_valid = r.u8()? != 0;
+    sim.forces_at_half_step = r.u8()? != 0;
     let meta = r.bytes()?;
     if r.at != payload.len() {
         return Err(Error::Restart("trailing bytes after the payload".into()));

@@ -1,8 +1,8 @@
 //! Computes: functions of the state that never change it (they take `&Simulation`).
 //! They read the forces of the last step; call `Simulation::prepare` after editing the state.
 use crate::contact::{
-    elastic_energy, peek_force, sphere_sphere, sphere_wall, tensile_extremum, ContactGeometry,
-    ContactHistory,
+    elastic_energy, luding, peek_force, sphere_sphere, sphere_wall, tensile_extremum,
+    ContactGeometry, ContactHistory, RelativeMotion,
 };
 use crate::material::ContactParams;
 use crate::neighbor::pairs::shift_table;
@@ -11,6 +11,51 @@ use crate::sim::Simulation;
 use crate::vec3::Vec3;
 
 pub type Tensor = [[f64; 3]; 3];
+
+/// Velocity and spin of particle i when the last forces were evaluated: after a time step the
+/// half-step values v - (dt/2) F/m (the closing half kick undone, to rounding), else the
+/// current ones.
+fn motion_at_force_time(sim: &Simulation, i: usize) -> (Vec3, Vec3) {
+    let p = &sim.particles;
+    if sim.forces_at_half_step {
+        let h = 0.5 * sim.dt;
+        (
+            p.vel[i] - p.force[i] * (h * p.inv_mass[i]),
+            p.omega[i] - p.torque[i] * (h * p.inv_inertia[i]),
+        )
+    } else {
+        (p.vel[i], p.omega[i])
+    }
+}
+
+/// Force on i from j of pair entry k (row i) as the last force evaluation gave it, to rounding:
+/// the law re-evaluated on a copy of the history with no time passing. The time step itself
+/// stores no per-pair forces (that would double its memory traffic).
+pub fn pair_force(sim: &Simulation, i: usize, k: usize) -> Option<(ContactGeometry, Vec3)> {
+    let p = &sim.particles;
+    let pl = &sim.pairs;
+    let mut h = pl.hist.get(k);
+    if !h.is_active() {
+        return None;
+    }
+    let en = pl.entry[k];
+    let j = en.j as usize;
+    let shift = sim.domain.shift_vector(image_shift_of(en.image));
+    let g = sphere_sphere(p.pos[i] - p.pos[j] + shift, p.radius[i], p.radius[j])?;
+    let (v_i, w_i) = motion_at_force_time(sim, i);
+    let (v_j, w_j) = motion_at_force_time(sim, j);
+    let m = RelativeMotion { v_i, v_j, w_i, w_j };
+    let c = luding(&g, &m, &sim.pair_params[en.param as usize], &mut h, 0.0);
+    Some((g, c.force))
+}
+
+fn image_shift_of(code: u8) -> [i8; 3] {
+    [
+        (code % 3) as i8 - 1,
+        ((code / 3) % 3) as i8 - 1,
+        (code / 9) as i8 - 1,
+    ]
+}
 
 fn add(a: Tensor, b: Tensor) -> Tensor {
     let mut c = a;
@@ -58,7 +103,7 @@ pub fn elastic_energy_total(sim: &Simulation) -> f64 {
     let mut e = par::sum(n, sim.threads() > 1, 0.0, |i| {
         let mut s = 0.0;
         for k in pl.row(i) {
-            let h = &pl.hist[k];
+            let h = &pl.hist.get(k);
             if !h.is_active() {
                 continue;
             }
@@ -116,12 +161,11 @@ pub fn stress(sim: &Simulation) -> (Tensor, Tensor) {
     let mut contact = par::sum(n, par_, T9::default(), |i| {
         let mut s = T9::default();
         for k in pl.row(i) {
-            if !pl.hist[k].is_active() {
-                continue;
+            if let Some((_, f)) = pair_force(sim, i, k) {
+                let en = pl.entry[k];
+                let l = p.pos[i] - p.pos[en.j as usize] + shifts[en.image as usize];
+                s = s + T9(l.outer(f));
             }
-            let en = pl.entry[k];
-            let l = p.pos[i] - p.pos[en.j as usize] + shifts[en.image as usize];
-            s = s + T9(l.outer(pl.force[k]));
         }
         s
     })
@@ -160,7 +204,7 @@ pub fn contacts_per_particle(sim: &Simulation, include_walls: bool) -> Vec<u32> 
     let mut c = vec![0u32; p.len()];
     for i in 0..p.len() {
         for k in pl.row(i) {
-            if pl.hist[k].is_active() {
+            if pl.hist.is_active(k) {
                 c[i] += 1;
                 c[pl.entry[k].j as usize] += 1;
             }
@@ -191,7 +235,7 @@ pub fn coordination(sim: &Simulation, min_contacts: u32) -> (f64, f64, usize) {
     let mut pairs: Vec<(u32, u32)> = Vec::new();
     for i in 0..n {
         for k in pl.row(i) {
-            if pl.hist[k].is_active() {
+            if pl.hist.is_active(k) {
                 pairs.push((i as u32, pl.entry[k].j));
             }
         }
@@ -308,22 +352,19 @@ fn contact_row(
 pub fn contacts(sim: &Simulation) -> Vec<ContactRow> {
     let p = &sim.particles;
     let pl = &sim.pairs;
-    let shifts = shift_table(&sim.domain);
     let mut out = Vec::new();
     for i in 0..p.len() {
         for k in pl.row(i) {
-            let h = &pl.hist[k];
+            let h = &pl.hist.get(k);
             if !h.is_active() {
                 continue;
             }
             let en = pl.entry[k];
-            let j = en.j as usize;
-            let r = p.pos[i] - p.pos[j] + shifts[en.image as usize];
-            let Some(g) = sphere_sphere(r, p.radius[i], p.radius[j]) else {
+            let Some((g, f)) = pair_force(sim, i, k) else {
                 continue;
             };
             let prm = &sim.pair_params[en.param as usize];
-            out.push(contact_row(i, j as u32, false, &g, prm, h, pl.force[k]));
+            out.push(contact_row(i, en.j, false, &g, prm, h, f));
         }
     }
     for (w, wall) in sim.walls.iter().enumerate() {

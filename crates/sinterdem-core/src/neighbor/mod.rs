@@ -8,7 +8,9 @@
 //! beyond contact, and the rebuild criterion keeps every pair that can touch before the next
 //! rebuild in the list.
 pub mod cells;
+pub mod history;
 pub mod pairs;
 
 pub use cells::CellGrid;
+pub use history::HistoryStore;
 pub use pairs::{PairList, WallList};

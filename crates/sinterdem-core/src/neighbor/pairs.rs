@@ -1,5 +1,6 @@
 //! The Verlet pair list with contact history and force buffers stored next to its entries.
 use super::cells::CellGrid;
+use super::history::{HistoryPtr, HistoryStore};
 use crate::boundary::Domain;
 use crate::contact::ContactHistory;
 use crate::par::{self, SyncPtr};
@@ -18,20 +19,18 @@ pub struct PairEntry {
 pub struct PairList {
     pub row_start: Vec<u32>,
     pub entry: Vec<PairEntry>,
-    pub hist: Vec<ContactHistory>,
-    /// Force on i from j and torque on j, from the last force computation.
-    pub force: Vec<Vec3>,
-    pub torque_j: Vec<Vec3>,
-    /// The transposed index: in_pair[in_start[j]..in_start[j+1]] are the pairs whose partner is
-    /// j, in increasing pair order (a fixed summation order for any thread count).
-    pub in_start: Vec<u32>,
-    pub in_pair: Vec<u32>,
+    /// The row (particle i) of each entry, for the force loop's batches that span rows.
+    pub pair_i: Vec<u32>,
+    pub hist: HistoryStore,
+    /// Rows grouped into slabs of whole z-layers of cells: slab s is rows
+    /// slab_start[s]..slab_start[s+1]. A pair joins particles of the same or adjacent layers,
+    /// so slabs three apart never touch the same particle; the force loop runs the slabs of
+    /// one colour (s mod 3) in parallel and the colours one after another.
+    pub slab_start: Vec<u32>,
     // previous list, kept to carry the history over a rebuild
     old_row_start: Vec<u32>,
     old_entry: Vec<PairEntry>,
-    old_hist: Vec<ContactHistory>,
-    old_force: Vec<Vec3>,
-    old_torque_j: Vec<Vec3>,
+    old_hist: HistoryStore,
     count: Vec<u32>,
 }
 
@@ -76,6 +75,25 @@ impl PairList {
     pub fn is_empty(&self) -> bool {
         self.entry.is_empty()
     }
+    /// Slab boundaries from the cell grid the particles are sorted by (z-major cells).
+    pub fn set_slabs(&mut self, grid: &CellGrid, periodic_z: bool) {
+        let [nx, ny, nz] = grid.dims;
+        // a periodic axis wraps: the slab count must be a multiple of 3 for the colours to
+        // alternate across the boundary; below 3 layers everything is one slab
+        let ns = if nz < 3 {
+            1
+        } else if periodic_z {
+            3 * (nz / 3)
+        } else {
+            nz
+        };
+        self.slab_start.clear();
+        for s in 0..=ns {
+            let layer = s * nz / ns;
+            self.slab_start.push(grid.cell_start[layer * nx * ny]);
+        }
+    }
+
     pub fn row(&self, i: usize) -> std::ops::Range<usize> {
         self.row_start[i] as usize..self.row_start[i + 1] as usize
     }
@@ -87,8 +105,6 @@ impl PairList {
         std::mem::swap(&mut self.row_start, &mut self.old_row_start);
         std::mem::swap(&mut self.entry, &mut self.old_entry);
         std::mem::swap(&mut self.hist, &mut self.old_hist);
-        std::mem::swap(&mut self.force, &mut self.old_force);
-        std::mem::swap(&mut self.torque_j, &mut self.old_torque_j);
         let had_old = self.old_row_start.len() == n + 1;
 
         // pass 1: count each row
@@ -110,29 +126,22 @@ impl PairList {
         let total = acc as usize;
         self.entry.clear();
         self.entry.resize(total, PairEntry::default());
-        self.hist.clear();
-        self.hist.resize(total, ContactHistory::default());
-        // the last forces travel with their pairs, so computes stay valid across a rebuild
-        self.force.clear();
-        self.force.resize(total, Vec3::ZERO);
-        self.torque_j.clear();
-        self.torque_j.resize(total, Vec3::ZERO);
+        self.hist.reset(total);
+        self.pair_i.clear();
+        for i in 0..n {
+            let c = self.count[i] as usize;
+            self.pair_i.extend(std::iter::repeat_n(i as u32, c));
+        }
 
         // pass 2: fill, sort each row by partner, carry history
         let ent = SyncPtr(self.entry.as_mut_ptr());
-        let his = SyncPtr(self.hist.as_mut_ptr());
-        let frc = SyncPtr(self.force.as_mut_ptr());
-        let trq = SyncPtr(self.torque_j.as_mut_ptr());
-        let (old_f, old_t) = (&self.old_force, &self.old_torque_j);
+        let his = HistoryPtr::new(&mut self.hist);
         let row_start = &self.row_start;
         let (old_rs, old_e, old_h) = (&self.old_row_start, &self.old_entry, &self.old_hist);
         par::for_each_index(n, inp.parallel, 64, |i| {
             let (a, b) = (row_start[i] as usize, row_start[i + 1] as usize);
             // SAFETY: rows are disjoint ranges of the entry and history arrays
             let row = unsafe { std::slice::from_raw_parts_mut(ent.get().add(a), b - a) };
-            let hrow = unsafe { std::slice::from_raw_parts_mut(his.get().add(a), b - a) };
-            let frow = unsafe { std::slice::from_raw_parts_mut(frc.get().add(a), b - a) };
-            let trow = unsafe { std::slice::from_raw_parts_mut(trq.get().add(a), b - a) };
             let mut m = 0;
             visit_row(inp, i, |j, image| {
                 let param =
@@ -149,42 +158,16 @@ impl PairList {
                 let map = |x: usize| inp.perm.map_or(x as u32, |p| p[x]);
                 let oi = map(i) as usize;
                 let orow = &old_e[old_rs[oi] as usize..old_rs[oi + 1] as usize];
-                let ohist = &old_h[old_rs[oi] as usize..old_rs[oi + 1] as usize];
                 let o0 = old_rs[oi] as usize;
                 for (m, e) in row.iter().enumerate() {
                     let oj = map(e.j as usize);
                     if let Ok(k) = orow.binary_search_by_key(&oj, |o| o.j) {
-                        hrow[m] = ohist[k];
-                        if old_f.len() == old_e.len() {
-                            frow[m] = old_f[o0 + k];
-                            trow[m] = old_t[o0 + k];
-                        }
+                        // SAFETY: entry a + m belongs to this row alone
+                        unsafe { his.set(a + m, &old_h.get(o0 + k)) };
                     }
                 }
             }
         });
-
-        self.build_transpose(n);
-    }
-
-    fn build_transpose(&mut self, n: usize) {
-        self.in_start.clear();
-        self.in_start.resize(n + 1, 0);
-        for e in &self.entry {
-            self.in_start[e.j as usize + 1] += 1;
-        }
-        for j in 0..n {
-            self.in_start[j + 1] += self.in_start[j];
-        }
-        self.in_pair.clear();
-        self.in_pair.resize(self.entry.len(), 0);
-        self.count.clear();
-        self.count.extend_from_slice(&self.in_start[..n]);
-        for (k, e) in self.entry.iter().enumerate() {
-            let slot = &mut self.count[e.j as usize];
-            self.in_pair[*slot as usize] = k as u32;
-            *slot += 1;
-        }
     }
 
     /// Restores a list from its parts (restart files) and rebuilds the derived index.
@@ -192,19 +175,23 @@ impl PairList {
         row_start: Vec<u32>,
         entry: Vec<PairEntry>,
         hist: Vec<ContactHistory>,
+        slab_start: Vec<u32>,
     ) -> Self {
         let n = row_start.len() - 1;
         let total = entry.len();
-        let mut l = PairList {
+        let mut pair_i = Vec::with_capacity(total);
+        for i in 0..n {
+            let c = (row_start[i + 1] - row_start[i]) as usize;
+            pair_i.extend(std::iter::repeat_n(i as u32, c));
+        }
+        PairList {
             row_start,
             entry,
-            hist,
-            force: vec![Vec3::ZERO; total],
-            torque_j: vec![Vec3::ZERO; total],
+            pair_i,
+            hist: HistoryStore::from_slice(&hist),
+            slab_start,
             ..Default::default()
-        };
-        l.build_transpose(n);
-        l
+        }
     }
 }
 

@@ -1,0 +1,100 @@
+//! The dense-periodic benchmark without Python, for profiling the time step:
+//! `cargo run --release --example dense -- PACK TILE STEPS linear|luding THREADS`.
+use sinterdem_core::material::{CoulombLimit, Material};
+use sinterdem_core::{Simulation, Vec3};
+use std::time::Instant;
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let path = a.get(1).map_or("tests/data/pack_1728.txt", |s| s.as_str());
+    let tile: usize = a.get(2).map_or(1, |s| s.parse().unwrap());
+    let steps: u64 = a.get(3).map_or(1000, |s| s.parse().unwrap());
+    let luding = a.get(4).is_some_and(|s| s == "luding");
+    let threads: usize = a.get(5).map_or(1, |s| s.parse().unwrap());
+    let text = std::fs::read_to_string(path).expect("packing file");
+    let mut lines = text.lines().skip(1);
+    let head: Vec<f64> = lines
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let box0 = head[1];
+    let rows: Vec<[f64; 4]> = lines
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect();
+    let (mut pos, mut rad) = (Vec::new(), Vec::new());
+    for i in 0..tile {
+        for j in 0..tile {
+            for k in 0..tile {
+                for r in &rows {
+                    let s = Vec3::new(i as f64, j as f64, k as f64) * box0;
+                    pos.push(Vec3::new(r[0], r[1], r[2]) + s);
+                    rad.push(r[3]);
+                }
+            }
+        }
+    }
+    let l = box0 * tile as f64;
+    let mut sim = Simulation::new(Vec3::ZERO, Vec3::new(l, l, l), [true; 3], 2e-4, 1).unwrap();
+    let m = if luding {
+        Material {
+            k1: 5e3,
+            k2: 1e4,
+            kc: 2e3,
+            k_s: 2e3,
+            k_r: 2e3,
+            k_o: 2e3,
+            mu_s: 0.5,
+            mu_d: 0.5,
+            mu_r: 0.1,
+            mu_o: 0.1,
+            gamma_n: 5.0,
+            gamma_t: 1.0,
+            gamma_r: 1.0,
+            gamma_o: 1.0,
+            density: 1.0,
+            ..Default::default()
+        }
+    } else {
+        Material {
+            k1: 1e4,
+            k2: 1e4,
+            k_s: 2e3,
+            mu_s: 0.5,
+            mu_d: 0.5,
+            gamma_n: 5.0,
+            gamma_t: 1.0,
+            density: 1.0,
+            coulomb: CoulombLimit::AbsNormalForce,
+            ..Default::default()
+        }
+    };
+    sim.add_species(m).unwrap();
+    let mut rng = sinterdem_core::rng::Rng::new(7);
+    let vel: Vec<Vec3> = (0..pos.len())
+        .map(|_| Vec3::new(rng.normal(), rng.normal(), rng.normal()) * 0.01)
+        .collect();
+    let sp = vec![0u32; pos.len()];
+    sim.add_particles(&pos, &rad, &sp, Some(&vel)).unwrap();
+    sim.skin = 0.1;
+    sim.set_threads(threads).unwrap();
+    sim.prepare().unwrap();
+    let t0 = Instant::now();
+    sim.run(steps).unwrap();
+    let dt = t0.elapsed().as_secs_f64();
+    let n = pos.len();
+    let ke: f64 = (0..n)
+        .map(|i| 0.5 * sim.particles.mass[i] * sim.particles.vel[i].norm2())
+        .sum();
+    println!(
+        "N={n} pairs={} ns/particle-step={:.1} rebuilds={} ke={ke:.10e}",
+        sim.pairs.len(),
+        dt / (n as f64 * steps as f64) * 1e9,
+        sim.rebuilds
+    );
+}

@@ -1,0 +1,685 @@
+//! Luding's law for `LANES` sphere-sphere pairs at once, for the time step's force loop.
+//!
+//! The law is the scalar [`luding`](super::luding): this module evaluates its common path
+//! (stick or slip, loading or un-/reloading between the plastic and adhesive limits) as straight
+//! lane-wise code without branches, which the compiler turns into SIMD instructions, doing the
+//! same floating-point operations in the same order, so every lane gives the scalar law's bits.
+//! A lane that reaches a rare branch (the plastic limit, the adhesive limit, a spring that turned
+//! through a large angle) is flagged and recomputed by the scalar law from its saved history.
+//! `tests` checks bit-identity against the scalar law on random batches that visit every branch.
+use super::{luding, sphere_sphere, ContactHistory, NormalState, RelativeMotion};
+use crate::material::{ContactParams, CoulombLimit};
+use crate::simd::{rsqrt_lanes, Isa, Lanes, Mask, Portable};
+use crate::vec3::Vec3;
+
+/// Pairs per batch: 8 doubles fill one AVX-512 register (two AVX2 ones).
+pub const LANES: usize = crate::simd::N;
+type F = [f64; LANES];
+
+/// Inputs, history (in and out) and outputs of one batch of pairs, lane by lane.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Batch {
+    /// r_i - r_j (minimum image applied), radii, velocities and spins of both partners.
+    pub r: [F; 3],
+    pub a_i: F,
+    pub a_j: F,
+    /// v_i - v_j (the law uses only the difference of the velocities).
+    pub dv: [F; 3],
+    pub w_i: [F; 3],
+    pub w_j: [F; 3],
+    /// The history before the step, and after it.
+    pub hist: HistLanes,
+    pub hist_out: HistLanes,
+    /// Force on i, torques on i and on j (zero for pairs out of contact).
+    pub force: [F; 3],
+    pub torque_i: [F; 3],
+    pub torque_j: [F; 3],
+}
+
+/// A batch's contact history: normal (delta_max, kc), tangential, rolling and torsion springs.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct HistLanes {
+    pub delta_max: F,
+    pub kc: F,
+    pub xi_t: [F; 3],
+    pub xi_r: [F; 3],
+    pub xi_o: F,
+}
+
+/// Which optional parts of the law run (the scalar law's `sliding`, `rolling`, `torsion` flags).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Parts {
+    pub sliding: bool,
+    pub rolling: bool,
+    pub torsion: bool,
+}
+
+impl Parts {
+    pub fn of(p: &ContactParams) -> Self {
+        Parts {
+            sliding: p.sliding,
+            rolling: p.rolling,
+            torsion: p.torsion,
+        }
+    }
+
+    /// How many of the nine history fields (normal 2, tangential 3, rolling 3, torsion 1, in
+    /// that order) a law with these parts reads and writes; the others stay untouched in the
+    /// store (a law without rolling never reads its spring, and a new contact starts it at 0).
+    pub fn history_fields(self) -> usize {
+        if self.torsion {
+            9
+        } else if self.rolling {
+            8
+        } else {
+            5
+        }
+    }
+}
+
+type V3<S> = [S; 3];
+
+#[inline(always)]
+fn load3<S: Lanes>(a: &[F; 3]) -> V3<S> {
+    [S::load(&a[0]), S::load(&a[1]), S::load(&a[2])]
+}
+#[inline(always)]
+fn dot<S: Lanes>(a: V3<S>, b: V3<S>) -> S {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline(always)]
+fn cross<S: Lanes>(a: V3<S>, o: V3<S>) -> V3<S> {
+    [
+        a[1] * o[2] - a[2] * o[1],
+        a[2] * o[0] - a[0] * o[2],
+        a[0] * o[1] - a[1] * o[0],
+    ]
+}
+#[inline(always)]
+fn scale<S: Lanes>(a: V3<S>, s: S) -> V3<S> {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+#[inline(always)]
+fn sel3<S: Lanes>(m: S::Mask, a: V3<S>, b: V3<S>) -> V3<S> {
+    [
+        S::select(m, a[0], b[0]),
+        S::select(m, a[1], b[1]),
+        S::select(m, a[2], b[2]),
+    ]
+}
+
+/// A spring's force and update (`spring::spring_force`); the square root and division of slip
+/// only run when a lane slips.
+#[inline(always)]
+fn spring<S: Lanes>(
+    xi: &mut V3<S>,
+    v: V3<S>,
+    k: [f64; 2],
+    gamma: f64,
+    stat: S,
+    slide: S,
+    dt: f64,
+) -> V3<S> {
+    let (kk, g, dt) = (S::splat(-k[0]), S::splat(gamma), S::splat(dt));
+    let mut t = *xi;
+    for c in 0..3 {
+        xi[c] = xi[c] + v[c] * dt;
+        t[c] = xi[c] * kk - v[c] * g;
+    }
+    let t2 = dot(t, t);
+    let stick = t2.le(stat * stat);
+    if stick.all() {
+        return t;
+    }
+    let s = slide * rsqrt_lanes(t2);
+    let mut f = t;
+    for c in 0..3 {
+        let fs = t[c] * s;
+        let xs = -(fs + v[c] * g) * S::splat(k[1]);
+        f[c] = S::select(stick, t[c], fs);
+        xi[c] = S::select(stick, xi[c], xs);
+    }
+    f
+}
+
+/// Projects a spring onto the plane normal to n and restores its length by the series the scalar
+/// law uses; the mask marks lanes where the scalar law takes another branch (a large turn).
+#[inline(always)]
+fn rotate<S: Lanes>(xi: &mut V3<S>, n: V3<S>) -> S::Mask {
+    let len2 = dot(*xi, *xi);
+    let zero = len2.eq(S::splat(0.0));
+    if zero.all() {
+        return zero.not();
+    }
+    let xn = dot(*xi, n);
+    let inv_len = rsqrt_lanes(len2);
+    let e = xn * xn * (inv_len * inv_len);
+    let s = S::splat(1.0) + e * (S::splat(0.5) + S::splat(0.375) * e);
+    for c in 0..3 {
+        xi[c] = S::select(zero, xi[c], (xi[c] - n[c] * xn) * s);
+    }
+    zero.or(e.lt(S::splat(1e-4))).not()
+}
+
+/// Evaluates the law for every lane. Pairs out of contact get a cleared history and zero
+/// output. Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
+#[inline(always)]
+pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSION: bool>(
+    b: &mut Batch,
+    p: &ContactParams,
+    dt: f64,
+) -> u32 {
+    let zero = S::splat(0.0);
+    let half = S::splat(0.5);
+    let one = S::splat(1.0);
+    let r = load3::<S>(&b.r);
+    let (a_i, a_j) = (S::load(&b.a_i), S::load(&b.a_j));
+    // geometry (contact::sphere_sphere)
+    let sum = a_i + a_j;
+    let d2 = dot(r, r);
+    let touching = d2.ge(sum * sum).not();
+    if !touching.any() {
+        *b = Batch {
+            r: b.r,
+            a_i: b.a_i,
+            a_j: b.a_j,
+            ..Default::default()
+        };
+        return 0;
+    }
+    let inv_d = rsqrt_lanes(d2);
+    let d = d2 * inv_d;
+    let delta = sum - d;
+    let prod = a_i * a_j;
+    let n = scale(r, inv_d);
+    // d* and 1/d* need a division; a linear spring without rolling and torsion needs neither
+    // (its 1/delta_lim is 0, and 0 times 1/d* is 0 bit for bit)
+    let plastic = p.inv_lim_per_dstar != 0.0;
+    let q = if ROLLING || TORSION || plastic {
+        one / (prod * sum)
+    } else {
+        zero
+    };
+    let d_star = if ROLLING || TORSION {
+        S::splat(2.0) * prod * (prod * q)
+    } else {
+        zero
+    };
+    let l_i = a_i - half * delta;
+    let l_j = a_j - half * delta;
+    // a fresh contact starts from the material's adhesion and relaxed springs
+    let dmax0 = S::load(&b.hist.delta_max);
+    let active = dmax0.gt(zero);
+    let mut dmax = S::select(active, dmax0, zero);
+    let kc = S::select(active, S::load(&b.hist.kc), S::splat(p.kc));
+    let mut xi_t = sel3(active, load3(&b.hist.xi_t), [zero; 3]);
+    // the springs a law without them neither reads nor stores (HistoryPtr::fields_for)
+    let mut xi_r = if ROLLING || TORSION {
+        sel3(active, load3(&b.hist.xi_r), [zero; 3])
+    } else {
+        [zero; 3]
+    };
+    let mut xi_o = if TORSION {
+        S::select(active, S::load(&b.hist.xi_o), zero)
+    } else {
+        zero
+    };
+    // relative velocity at the contact point
+    let dv = load3::<S>(&b.dv);
+    let (w_i, w_j) = (load3::<S>(&b.w_i), load3::<S>(&b.w_j));
+    let s = [
+        w_i[0] * l_i + w_j[0] * l_j,
+        w_i[1] * l_i + w_j[1] * l_j,
+        w_i[2] * l_i + w_j[2] * l_j,
+    ];
+    let sxn = cross(s, n);
+    let v_ij = [dv[0] - sxn[0], dv[1] - sxn[1], dv[2] - sxn[2]];
+    let v_n = dot(v_ij, n);
+    let v_t = [
+        v_ij[0] - n[0] * v_n,
+        v_ij[1] - n[1] * v_n,
+        v_ij[2] - n[2] * v_n,
+    ];
+    // normal force (normal::normal_force) between the plastic and the adhesive limits
+    let inv_lim = if plastic {
+        S::splat(p.inv_lim_per_dstar) * (half * sum * (sum * q))
+    } else {
+        zero
+    };
+    let loading = delta.gt(dmax);
+    let mut rare = loading.and((delta * inv_lim).lt(one).not());
+    dmax = S::select(loading, delta, dmax);
+    let frac = dmax * inv_lim;
+    let k = S::splat(p.k1) + S::splat(p.k2 - p.k1) * S::select(frac.lt(one), frac, one);
+    let f_hys = k * delta - (k - S::splat(p.k1)) * dmax;
+    rare = rare.or(f_hys.lt(-kc * delta));
+    let f_n = f_hys - S::splat(p.gamma_n) * v_n;
+    let f_c = match p.coulomb {
+        CoulombLimit::AbsNormalForce => f_n.abs(),
+        CoulombLimit::FromAdhesiveLimit => (f_n + kc * delta).max0(),
+    };
+    let mut ti = [zero; 3];
+    let mut tj = [zero; 3];
+    let mut f_t = [zero; 3];
+    if SLIDING {
+        rare = rare.or(rotate(&mut xi_t, n));
+        let (stat, slide) = (S::splat(p.mu_s) * f_c, S::splat(p.mu_d) * f_c);
+        f_t = spring(
+            &mut xi_t,
+            v_t,
+            [p.k_s, p.inv_k_s],
+            p.gamma_t,
+            stat,
+            slide,
+            dt,
+        );
+        let nxf = cross(n, f_t);
+        for c in 0..3 {
+            ti[c] = ti[c] - nxf[c] * l_i;
+            tj[c] = tj[c] - nxf[c] * l_j;
+        }
+    }
+    if ROLLING {
+        rare = rare.or(rotate(&mut xi_r, n));
+        let wd = [w_i[0] - w_j[0], w_i[1] - w_j[1], w_i[2] - w_j[2]];
+        let v_r = scale(cross(n, wd), -d_star);
+        let lim = S::splat(p.mu_r) * f_c;
+        let f_r = spring(&mut xi_r, v_r, [p.k_r, p.inv_k_r], p.gamma_r, lim, lim, dt);
+        let nxf = cross(n, f_r);
+        for c in 0..3 {
+            let t = nxf[c] * d_star;
+            ti[c] = ti[c] + t;
+            tj[c] = tj[c] - t;
+        }
+    }
+    if TORSION {
+        let wd = [w_i[0] - w_j[0], w_i[1] - w_j[1], w_i[2] - w_j[2]];
+        let v_o = d_star * dot(wd, n);
+        let lim = S::splat(p.mu_o) * f_c;
+        let g = S::splat(p.gamma_o);
+        xi_o = xi_o + v_o * S::splat(dt);
+        let trial = S::splat(-p.k_o) * xi_o - g * v_o;
+        let stick = trial.abs().le(lim);
+        let f = lim * trial.sign_one();
+        let xs = -(f + g * v_o) * S::splat(p.inv_k_o);
+        let f_o = S::select(stick, trial, f);
+        xi_o = S::select(stick, xi_o, xs);
+        let t = d_star * f_o;
+        for c in 0..3 {
+            ti[c] = ti[c] + n[c] * t;
+            tj[c] = tj[c] - n[c] * t;
+        }
+    }
+    // write back: a pair out of contact forgets its history and carries no force
+    let h = &mut b.hist_out;
+    S::select(touching, dmax, zero).store(&mut h.delta_max);
+    S::select(touching, kc, zero).store(&mut h.kc);
+    if TORSION {
+        S::select(touching, xi_o, zero).store(&mut h.xi_o);
+    }
+    for c in 0..3 {
+        S::select(touching, xi_t[c], zero).store(&mut h.xi_t[c]);
+        if ROLLING || TORSION {
+            S::select(touching, xi_r[c], zero).store(&mut h.xi_r[c]);
+        }
+        S::select(touching, n[c] * f_n + f_t[c], zero).store(&mut b.force[c]);
+        S::select(touching, ti[c], zero).store(&mut b.torque_i[c]);
+        S::select(touching, tj[c], zero).store(&mut b.torque_j[c]);
+    }
+    touching.and(rare).bits()
+}
+
+/// Where a batch's inputs come from: the particle arrays and the 27 periodic image shifts.
+pub struct PairSource<'a> {
+    pub pos: &'a [Vec3],
+    pub vel: &'a [Vec3],
+    pub omega: &'a [Vec3],
+    pub radius: &'a [f64],
+    pub shifts: &'a [Vec3; 27],
+}
+
+/// The pairs of a batch: particles i and j and the image code of j, lanes 0..m (the rest are
+/// unused and must hold valid indices, e.g. 0).
+#[derive(Clone, Copy, Debug)]
+pub struct PairIndex {
+    pub i: [i32; LANES],
+    pub j: [i32; LANES],
+    pub image: [i32; LANES],
+    pub m: usize,
+}
+
+/// Fills a batch's inputs (r_ij = r_i - r_j + shift, v_i - v_j, spins, radii) with vector
+/// gathers; unused lanes get a pair far apart.
+///
+/// # Safety
+/// Every index of `ix` must be in range of `src`'s arrays (i, j < n, image < 27).
+#[inline]
+pub unsafe fn fill(isa: Isa, src: &PairSource, ix: &PairIndex, b: &mut Batch) {
+    match isa {
+        Isa::Portable => fill_with::<Portable>(src, ix, b),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => fill_avx2(src, ix, b),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => fill_avx512(src, ix, b),
+    }
+    for l in ix.m..LANES {
+        b.r[0][l] = 1e100;
+        b.a_i[l] = 1.0;
+        b.a_j[l] = 1.0;
+    }
+}
+
+#[inline(always)]
+unsafe fn fill_with<S: Lanes>(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
+    let (i3, j3, s3) = (
+        ix.i.map(|x| 3 * x),
+        ix.j.map(|x| 3 * x),
+        ix.image.map(|x| 3 * x),
+    );
+    let (pos, vel, omega) = (
+        src.pos.as_ptr() as *const f64,
+        src.vel.as_ptr() as *const f64,
+        src.omega.as_ptr() as *const f64,
+    );
+    let shifts = src.shifts.as_ptr() as *const f64;
+    for c in 0..3 {
+        // the scalar order: (r_i - r_j) + shift
+        let r = (S::gather(pos.add(c), &i3) - S::gather(pos.add(c), &j3))
+            + S::gather(shifts.add(c), &s3);
+        r.store(&mut b.r[c]);
+        (S::gather(vel.add(c), &i3) - S::gather(vel.add(c), &j3)).store(&mut b.dv[c]);
+        S::gather(omega.add(c), &i3).store(&mut b.w_i[c]);
+        S::gather(omega.add(c), &j3).store(&mut b.w_j[c]);
+    }
+    S::gather(src.radius.as_ptr(), &ix.i).store(&mut b.a_i);
+    S::gather(src.radius.as_ptr(), &ix.j).store(&mut b.a_j);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fill_avx2(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
+    fill_with::<crate::simd::Avx2>(src, ix, b)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fill_avx512(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
+    fill_with::<crate::simd::Avx512>(src, ix, b)
+}
+
+/// Evaluates a batch with the given instruction set and parts of the law, rare lanes included:
+/// the history, forces and torques of every lane come out as the scalar law's.
+#[inline]
+pub fn run(isa: Isa, parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) {
+    let mask = match isa {
+        Isa::Portable => by_parts::<Portable>(parts, b, p, dt),
+        // SAFETY: `Isa` values other than Portable come from run-time detection (Isa::available)
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { avx2(parts, b, p, dt) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { avx512(parts, b, p, dt) },
+    };
+    if mask != 0 {
+        fix_up(b, mask, p, dt);
+    }
+}
+
+#[inline(always)]
+fn by_parts<S: Lanes>(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
+    match (parts.sliding, parts.rolling, parts.torsion) {
+        (true, false, false) => evaluate::<S, true, false, false>(b, p, dt),
+        (true, true, true) => evaluate::<S, true, true, true>(b, p, dt),
+        (false, false, false) => evaluate::<S, false, false, false>(b, p, dt),
+        (true, true, false) => evaluate::<S, true, true, false>(b, p, dt),
+        (true, false, true) => evaluate::<S, true, false, true>(b, p, dt),
+        (false, true, true) => evaluate::<S, false, true, true>(b, p, dt),
+        (false, true, false) => evaluate::<S, false, true, false>(b, p, dt),
+        (false, false, true) => evaluate::<S, false, false, true>(b, p, dt),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn avx2(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
+    by_parts::<crate::simd::Avx2>(parts, b, p, dt)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn avx512(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
+    by_parts::<crate::simd::Avx512>(parts, b, p, dt)
+}
+
+/// Evaluates one lane with the scalar law (batches whose pairs have different materials).
+pub fn run_lane(b: &mut Batch, l: usize, p: &ContactParams, dt: f64) {
+    if sphere_sphere(v3(&b.r, l), b.a_i[l], b.a_j[l]).is_some() {
+        fix_up(b, 1 << l, p, dt);
+    } else {
+        let h = &mut b.hist_out;
+        h.delta_max[l] = 0.0;
+        h.kc[l] = 0.0;
+        h.xi_o[l] = 0.0;
+        for c in 0..3 {
+            h.xi_t[c][l] = 0.0;
+            h.xi_r[c][l] = 0.0;
+            b.force[c][l] = 0.0;
+            b.torque_i[c][l] = 0.0;
+            b.torque_j[c][l] = 0.0;
+        }
+    }
+}
+
+#[inline(always)]
+fn v3(a: &[F; 3], l: usize) -> Vec3 {
+    Vec3::new(a[0][l], a[1][l], a[2][l])
+}
+
+/// The history of lane l as the scalar law keeps it.
+pub fn lane_history(h: &HistLanes, l: usize) -> ContactHistory {
+    ContactHistory {
+        normal: NormalState {
+            delta_max: h.delta_max[l],
+            kc: h.kc[l],
+        },
+        xi_t: v3(&h.xi_t, l),
+        xi_r: v3(&h.xi_r, l),
+        xi_o: h.xi_o[l],
+    }
+}
+
+/// Recomputes the flagged lanes with the scalar law, from `hist` into `hist_out` and the forces.
+#[inline(never)]
+pub fn fix_up(b: &mut Batch, mut mask: u32, p: &ContactParams, dt: f64) {
+    while mask != 0 {
+        let l = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        // flagged lanes are in contact (NaN positions count as such, as in the scalar law)
+        let Some(g) = sphere_sphere(v3(&b.r, l), b.a_i[l], b.a_j[l]) else {
+            continue;
+        };
+        let m = RelativeMotion {
+            // (v_i - v_j) - 0 is v_i - v_j bit for bit
+            v_i: v3(&b.dv, l),
+            v_j: Vec3::ZERO,
+            w_i: v3(&b.w_i, l),
+            w_j: v3(&b.w_j, l),
+        };
+        let mut h = lane_history(&b.hist, l);
+        let c = luding(&g, &m, p, &mut h, dt);
+        let o = &mut b.hist_out;
+        o.delta_max[l] = h.normal.delta_max;
+        o.kc[l] = h.normal.kc;
+        o.xi_o[l] = h.xi_o;
+        for k in 0..3 {
+            o.xi_t[k][l] = h.xi_t.get(k);
+            o.xi_r[k][l] = h.xi_r.get(k);
+            b.force[k][l] = c.force.get(k);
+            b.torque_i[k][l] = c.torque_i.get(k);
+            b.torque_j[k][l] = c.torque_j.get(k);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::Material;
+    use crate::rng::Rng;
+
+    fn scalar(b: &Batch, l: usize, p: &ContactParams, dt: f64) -> (ContactHistory, [f64; 9]) {
+        let v3 = |a: &[F; 3]| Vec3::new(a[0][l], a[1][l], a[2][l]);
+        let mut h = lane_history(&b.hist, l);
+        match sphere_sphere(v3(&b.r), b.a_i[l], b.a_j[l]) {
+            None => (ContactHistory::default(), [0.0; 9]),
+            Some(g) => {
+                let m = RelativeMotion {
+                    v_i: v3(&b.dv),
+                    v_j: Vec3::ZERO,
+                    w_i: v3(&b.w_i),
+                    w_j: v3(&b.w_j),
+                };
+                let c = luding(&g, &m, p, &mut h, dt);
+                let (f, ti, tj) = (c.force, c.torque_i, c.torque_j);
+                (h, [f.x, f.y, f.z, ti.x, ti.y, ti.z, tj.x, tj.y, tj.z])
+            }
+        }
+    }
+
+    fn random_batch(rng: &mut Rng, p: &ContactParams) -> Batch {
+        let mut b = Batch::default();
+        let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
+        for l in 0..LANES {
+            b.a_i[l] = u(0.4, 0.6);
+            b.a_j[l] = u(0.4, 0.6);
+            let sum = b.a_i[l] + b.a_j[l];
+            // overlaps from -2 % (apart) to 12 % of the sum: beyond the plastic limit too
+            let d = sum * (1.0 - u(-0.02, 0.12));
+            let dir = [u(-1.0, 1.0), u(-1.0, 1.0), u(-1.0, 1.0)];
+            let nn = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+            for c in 0..3 {
+                b.r[c][l] = dir[c] / nn * d;
+                b.dv[c][l] = u(-1.0, 1.0) - u(-1.0, 1.0);
+                b.w_i[c][l] = u(-2.0, 2.0);
+                b.w_j[c][l] = u(-2.0, 2.0);
+                // springs sticking, slipping, and turned out of the tangent plane
+                b.hist.xi_t[c][l] = u(-1.0, 1.0) * 10f64.powf(u(-6.0, -2.0));
+                b.hist.xi_r[c][l] = u(-1.0, 1.0) * 10f64.powf(u(-6.0, -2.0));
+            }
+            let fresh = u(0.0, 1.0) < 0.2;
+            b.hist.delta_max[l] = if fresh { 0.0 } else { sum * u(0.0, 0.1) };
+            b.hist.kc[l] = p.kc * u(0.5, 3.0);
+            b.hist.xi_o[l] = u(-1e-3, 1e-3);
+        }
+        b
+    }
+
+    #[test]
+    fn every_lane_has_the_scalar_laws_bits() {
+        let full = Material {
+            k1: 5e3,
+            k2: 1e4,
+            kc: 2e3,
+            phi_f: 0.05,
+            k_s: 2e3,
+            k_r: 2e3,
+            k_o: 2e3,
+            mu_s: 0.5,
+            mu_d: 0.4,
+            mu_r: 0.1,
+            mu_o: 0.1,
+            gamma_n: 5.0,
+            gamma_t: 1.0,
+            gamma_r: 1.0,
+            gamma_o: 1.0,
+            density: 1.0,
+            ..Default::default()
+        };
+        let linear = Material {
+            k1: 1e4,
+            k2: 1e4,
+            kc: 0.0,
+            k_r: 0.0,
+            k_o: 0.0,
+            gamma_r: 0.0,
+            gamma_o: 0.0,
+            coulomb: CoulombLimit::AbsNormalForce,
+            ..full
+        };
+        let frictionless = Material {
+            k_s: 0.0,
+            gamma_t: 0.0,
+            ..linear
+        };
+        let mut rng = Rng::new(11);
+        let mut rare = 0;
+        for m in [full, linear, frictionless] {
+            let p = ContactParams::from(&m);
+            for _ in 0..400 {
+                let before = random_batch(&mut rng, &p);
+                for isa in Isa::available() {
+                    let mut b = before;
+                    rare += match Parts::of(&p) {
+                        Parts {
+                            sliding: true,
+                            rolling: true,
+                            ..
+                        } => evaluate::<Portable, true, true, true>(&mut b.clone(), &p, 1e-3),
+                        _ => 0,
+                    }
+                    .count_ones();
+                    run(isa, Parts::of(&p), &mut b, &p, 1e-3);
+                    for l in 0..LANES {
+                        let (h, out) = scalar(&before, l, &p, 1e-3);
+                        let got = [
+                            b.force[0][l],
+                            b.force[1][l],
+                            b.force[2][l],
+                            b.torque_i[0][l],
+                            b.torque_i[1][l],
+                            b.torque_i[2][l],
+                            b.torque_j[0][l],
+                            b.torque_j[1][l],
+                            b.torque_j[2][l],
+                        ];
+                        for (g, w) in got.iter().zip(out) {
+                            assert_eq!(
+                                g.to_bits(),
+                                w.to_bits(),
+                                "lane {l}, {isa:?}: {got:?} vs {out:?}"
+                            );
+                        }
+                        let o = lane_history(&b.hist_out, l);
+                        let hb = [
+                            o.normal.delta_max,
+                            o.normal.kc,
+                            o.xi_t.x,
+                            o.xi_t.y,
+                            o.xi_t.z,
+                            o.xi_r.x,
+                            o.xi_r.y,
+                            o.xi_r.z,
+                            o.xi_o,
+                        ];
+                        let hs = [
+                            h.normal.delta_max,
+                            h.normal.kc,
+                            h.xi_t.x,
+                            h.xi_t.y,
+                            h.xi_t.z,
+                            h.xi_r.x,
+                            h.xi_r.y,
+                            h.xi_r.z,
+                            h.xi_o,
+                        ];
+                        let nf = Parts::of(&p).history_fields();
+                        for (g, w) in hb.iter().zip(hs).take(nf) {
+                            assert_eq!(g.to_bits(), w.to_bits(), "history, lane {l}, {isa:?}");
+                        }
+                    }
+                }
+            }
+        }
+        // the random batches visit the rare branches too
+        assert!(rare > 100, "{rare}");
+    }
+}

@@ -1,0 +1,181 @@
+//! Contact history of the pair list in structure-of-arrays form: one array per field, indexed
+//! like the list entries, so the force loop loads and stores eight consecutive pairs' history as
+//! whole vectors (`contact::lanes::Batch`).
+use crate::contact::lanes::{Batch, HistLanes, LANES};
+use crate::contact::{ContactHistory, NormalState};
+use crate::vec3::Vec3;
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct HistoryStore {
+    pub delta_max: Vec<f64>,
+    pub kc: Vec<f64>,
+    pub xi_t: [Vec<f64>; 3],
+    pub xi_r: [Vec<f64>; 3],
+    pub xi_o: Vec<f64>,
+}
+
+impl HistoryStore {
+    pub fn len(&self) -> usize {
+        self.delta_max.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.delta_max.is_empty()
+    }
+
+    fn fields_mut(&mut self) -> [&mut Vec<f64>; 9] {
+        let [t0, t1, t2] = &mut self.xi_t;
+        let [r0, r1, r2] = &mut self.xi_r;
+        [
+            &mut self.delta_max,
+            &mut self.kc,
+            t0,
+            t1,
+            t2,
+            r0,
+            r1,
+            r2,
+            &mut self.xi_o,
+        ]
+    }
+
+    /// `n` entries of "no contact yet" (reusing the allocation).
+    pub fn reset(&mut self, n: usize) {
+        for f in self.fields_mut() {
+            f.clear();
+            f.resize(n, 0.0);
+        }
+    }
+
+    #[inline]
+    pub fn is_active(&self, k: usize) -> bool {
+        self.delta_max[k] > 0.0
+    }
+
+    #[inline]
+    pub fn get(&self, k: usize) -> ContactHistory {
+        ContactHistory {
+            normal: NormalState {
+                delta_max: self.delta_max[k],
+                kc: self.kc[k],
+            },
+            xi_t: Vec3::new(self.xi_t[0][k], self.xi_t[1][k], self.xi_t[2][k]),
+            xi_r: Vec3::new(self.xi_r[0][k], self.xi_r[1][k], self.xi_r[2][k]),
+            xi_o: self.xi_o[k],
+        }
+    }
+
+    #[inline]
+    pub fn set(&mut self, k: usize, h: &ContactHistory) {
+        self.delta_max[k] = h.normal.delta_max;
+        self.kc[k] = h.normal.kc;
+        for c in 0..3 {
+            self.xi_t[c][k] = h.xi_t.get(c);
+            self.xi_r[c][k] = h.xi_r.get(c);
+        }
+        self.xi_o[k] = h.xi_o;
+    }
+
+    pub fn from_slice(h: &[ContactHistory]) -> Self {
+        let mut s = HistoryStore::default();
+        s.reset(h.len());
+        for (k, x) in h.iter().enumerate() {
+            s.set(k, x);
+        }
+        s
+    }
+
+    pub fn to_vec(&self) -> Vec<ContactHistory> {
+        (0..self.len()).map(|k| self.get(k)).collect()
+    }
+}
+
+/// Raw access to a store for the parallel force loop, where each work item owns a disjoint
+/// range of entries.
+#[derive(Clone, Copy)]
+pub struct HistoryPtr {
+    f: [*mut f64; 9],
+}
+unsafe impl Send for HistoryPtr {}
+unsafe impl Sync for HistoryPtr {}
+
+impl HistoryPtr {
+    pub fn new(h: &mut HistoryStore) -> Self {
+        let f = h.fields_mut().map(|v| v.as_mut_ptr());
+        HistoryPtr { f }
+    }
+
+    /// Writes the first `fields` fields of the batch's lanes 0..m to entries k0..k0+m.
+    ///
+    /// # Safety
+    /// k0 + m must not exceed the store's length, and no other thread may access those entries.
+    #[inline(always)]
+    pub unsafe fn store(self, k0: usize, m: usize, fields: usize, b: &Batch) {
+        let h = &b.hist_out;
+        let src: [&[f64; LANES]; 9] = [
+            &h.delta_max,
+            &h.kc,
+            &h.xi_t[0],
+            &h.xi_t[1],
+            &h.xi_t[2],
+            &h.xi_r[0],
+            &h.xi_r[1],
+            &h.xi_r[2],
+            &h.xi_o,
+        ];
+        for (dst, s) in self.f.iter().zip(src).take(fields) {
+            // a full batch copies a fixed size: whole vectors, no call
+            if m == LANES {
+                *(dst.add(k0) as *mut [f64; LANES]) = *s;
+            } else {
+                std::ptr::copy_nonoverlapping(s.as_ptr(), dst.add(k0), m);
+            }
+        }
+    }
+
+    /// Writes one entry.
+    ///
+    /// # Safety
+    /// As for `store`: k within the store, the entry owned by the caller.
+    #[inline(always)]
+    pub unsafe fn set(self, k: usize, h: &ContactHistory) {
+        let v = [
+            h.normal.delta_max,
+            h.normal.kc,
+            h.xi_t.x,
+            h.xi_t.y,
+            h.xi_t.z,
+            h.xi_r.x,
+            h.xi_r.y,
+            h.xi_r.z,
+            h.xi_o,
+        ];
+        for (dst, x) in self.f.iter().zip(v) {
+            *dst.add(k) = x;
+        }
+    }
+
+    /// # Safety
+    /// As for `store`: k0 + m within the store, the entries owned by the caller.
+    #[inline(always)]
+    pub unsafe fn load(self, k0: usize, m: usize, fields: usize, b: &mut Batch) {
+        let dst: [&mut [f64; LANES]; 9] = {
+            let HistLanes {
+                delta_max,
+                kc,
+                xi_t,
+                xi_r,
+                xi_o,
+            } = &mut b.hist;
+            let [t0, t1, t2] = xi_t;
+            let [r0, r1, r2] = xi_r;
+            [delta_max, kc, t0, t1, t2, r0, r1, r2, xi_o]
+        };
+        for (src, d) in self.f.iter().zip(dst).take(fields) {
+            if m == LANES {
+                *d = *(src.add(k0) as *const [f64; LANES]);
+            } else {
+                std::ptr::copy_nonoverlapping(src.add(k0), d.as_mut_ptr(), m);
+            }
+        }
+    }
+}

@@ -1,0 +1,663 @@
+//! Batches of f64 lanes: AVX-512, AVX2 or plain arrays, chosen at run time.
+//!
+//! The contact kernel (`contact::lanes`) is written once against [`Lanes`] and compiled for each
+//! instruction set inside a `#[target_feature]` function. Every operation here is the IEEE
+//! operation the scalar code does (no fused multiply-add, no approximate reciprocals), so all
+//! three give the same bits as each other and as the scalar law.
+//!
+//! Why our own ~250 lines rather than a SIMD crate: the kernel needs a fixed 8-lane batch on
+//! every instruction set (the batch layout is the contact store's), stable Rust, and exactly the
+//! scalar semantics of max, sign and comparisons with NaN; `std::simd` is not stable and the
+//! crates we looked at vary their lane count with the instruction set.
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+/// Lanes per batch: two AVX-512 registers (four AVX2 ones), so two independent chains of
+/// the law run interleaved.
+pub const N: usize = 16;
+
+/// First guess of 1/sqrt(x) for x > 0 from its bits (within 3.5 %); `rsqrt` refines it.
+#[inline(always)]
+pub fn rsqrt_seed(x: f64) -> f64 {
+    f64::from_bits(RSQRT_MAGIC.wrapping_sub(x.to_bits() >> 1))
+}
+const RSQRT_MAGIC: u64 = 0x5FE6_EB50_C7B5_37A9;
+
+/// 1/sqrt(x) for finite x > 0 to about one ulp: the seed and four Newton steps, plain
+/// multiplications, so every instruction set gives the same bits (unlike hardware
+/// approximations) and no divider is needed (the divider limits the vector law).
+#[inline(always)]
+pub fn rsqrt(x: f64) -> f64 {
+    let hx = 0.5 * x;
+    let mut y = rsqrt_seed(x);
+    for _ in 0..4 {
+        y = y * (1.5 - hx * y * y);
+    }
+    y
+}
+
+/// `rsqrt` lane-wise, the same operations.
+#[inline(always)]
+pub fn rsqrt_lanes<S: Lanes>(x: S) -> S {
+    let hx = S::splat(0.5) * x;
+    let mut y = x.rsqrt_seed();
+    for _ in 0..4 {
+        y = y * (S::splat(1.5) - hx * y * y);
+    }
+    y
+}
+
+/// A vector of N f64 with the operations the contact law needs.
+pub trait Lanes:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+{
+    type Mask: Mask;
+    fn splat(x: f64) -> Self;
+    fn load(a: &[f64; N]) -> Self;
+    fn store(self, a: &mut [f64; N]);
+    fn sqrt(self) -> Self;
+    fn abs(self) -> Self;
+    /// x if x > 0, else +0 (also for NaN).
+    fn max0(self) -> Self;
+    /// +-1 with the sign bit of x (`1f64.copysign(x)`).
+    fn sign_one(self) -> Self;
+    /// The bit-level first guess of 1/sqrt(x) (`rsqrt_seed` below, lane-wise).
+    fn rsqrt_seed(self) -> Self;
+    fn lt(self, b: Self) -> Self::Mask;
+    fn le(self, b: Self) -> Self::Mask;
+    fn gt(self, b: Self) -> Self::Mask;
+    fn ge(self, b: Self) -> Self::Mask;
+    fn eq(self, b: Self) -> Self::Mask;
+    /// a where m, else b.
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    /// base[idx[l]] in lane l.
+    ///
+    /// # Safety
+    /// Every base + idx[l] must be a readable f64.
+    unsafe fn gather(base: *const f64, idx: &[i32; N]) -> Self;
+}
+
+pub trait Mask: Copy {
+    fn and(self, b: Self) -> Self;
+    fn or(self, b: Self) -> Self;
+    fn not(self) -> Self;
+    /// Lane l sets bit l.
+    fn bits(self) -> u32;
+    #[inline(always)]
+    fn all(self) -> bool {
+        self.bits() == (1 << N) - 1
+    }
+    #[inline(always)]
+    fn any(self) -> bool {
+        self.bits() != 0
+    }
+}
+
+// ---------------------------------------------------------------------------- portable
+
+/// Plain arrays (any CPU); the compiler vectorises what it can.
+#[derive(Clone, Copy, Debug)]
+pub struct Portable([f64; N]);
+#[derive(Clone, Copy, Debug)]
+pub struct PortableMask([bool; N]);
+
+macro_rules! lanewise {
+    ($t:ident; $($v:ident),*; $e:expr) => {{
+        let mut out = [Default::default(); N];
+        for i in 0..N {
+            $(let $v = $v.0[i];)*
+            out[i] = $e;
+        }
+        $t(out)
+    }};
+}
+
+macro_rules! portable_binop {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for Portable {
+            type Output = Portable;
+            #[inline(always)]
+            fn $f(self, b: Portable) -> Portable {
+                let a = self;
+                lanewise!(Portable; a, b; a $op b)
+            }
+        }
+    };
+}
+portable_binop!(Add, add, +);
+portable_binop!(Sub, sub, -);
+portable_binop!(Mul, mul, *);
+portable_binop!(Div, div, /);
+impl Neg for Portable {
+    type Output = Portable;
+    #[inline(always)]
+    fn neg(self) -> Portable {
+        let a = self;
+        lanewise!(Portable; a; -a)
+    }
+}
+
+impl Lanes for Portable {
+    type Mask = PortableMask;
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        Portable([x; N])
+    }
+    #[inline(always)]
+    fn load(a: &[f64; N]) -> Self {
+        Portable(*a)
+    }
+    #[inline(always)]
+    fn store(self, a: &mut [f64; N]) {
+        *a = self.0;
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        let a = self;
+        lanewise!(Portable; a; a.sqrt())
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        let a = self;
+        lanewise!(Portable; a; a.abs())
+    }
+    #[inline(always)]
+    fn max0(self) -> Self {
+        let a = self;
+        lanewise!(Portable; a; if a > 0.0 { a } else { 0.0 })
+    }
+    #[inline(always)]
+    fn sign_one(self) -> Self {
+        let a = self;
+        lanewise!(Portable; a; 1f64.copysign(a))
+    }
+    #[inline(always)]
+    fn rsqrt_seed(self) -> Self {
+        let a = self;
+        lanewise!(Portable; a; rsqrt_seed(a))
+    }
+    #[inline(always)]
+    fn lt(self, b: Self) -> PortableMask {
+        let a = self;
+        lanewise!(PortableMask; a, b; a < b)
+    }
+    #[inline(always)]
+    fn le(self, b: Self) -> PortableMask {
+        let a = self;
+        lanewise!(PortableMask; a, b; a <= b)
+    }
+    #[inline(always)]
+    fn gt(self, b: Self) -> PortableMask {
+        let a = self;
+        lanewise!(PortableMask; a, b; a > b)
+    }
+    #[inline(always)]
+    fn ge(self, b: Self) -> PortableMask {
+        let a = self;
+        lanewise!(PortableMask; a, b; a >= b)
+    }
+    #[inline(always)]
+    fn eq(self, b: Self) -> PortableMask {
+        let a = self;
+        lanewise!(PortableMask; a, b; a == b)
+    }
+    #[inline(always)]
+    fn select(m: PortableMask, a: Self, b: Self) -> Self {
+        lanewise!(Portable; m, a, b; if m { a } else { b })
+    }
+    #[inline(always)]
+    unsafe fn gather(base: *const f64, idx: &[i32; N]) -> Self {
+        Portable(std::array::from_fn(|l| *base.add(idx[l] as usize)))
+    }
+}
+
+impl Mask for PortableMask {
+    #[inline(always)]
+    fn and(self, b: Self) -> Self {
+        let a = self;
+        lanewise!(PortableMask; a, b; a & b)
+    }
+    #[inline(always)]
+    fn or(self, b: Self) -> Self {
+        let a = self;
+        lanewise!(PortableMask; a, b; a | b)
+    }
+    #[inline(always)]
+    fn not(self) -> Self {
+        let a = self;
+        lanewise!(PortableMask; a; !a)
+    }
+    #[inline(always)]
+    fn bits(self) -> u32 {
+        let mut m = 0;
+        for i in 0..N {
+            m |= (self.0[i] as u32) << i;
+        }
+        m
+    }
+}
+
+// ---------------------------------------------------------------------------- x86-64
+
+#[cfg(target_arch = "x86_64")]
+pub use x86::{Avx2, Avx512};
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    //! SAFETY (whole module): these types are only used inside functions compiled with
+    //! `#[target_feature(enable = ...)]` for their instruction set, which are only called after
+    //! run-time detection found it (`Isa::detect`), so every intrinsic here runs on a CPU that
+    //! has it. A batch spans several registers: their operations are independent, which keeps
+    //! the core busy while one register's long chain (Newton steps) waits.
+    use super::{Lanes, Mask, N, RSQRT_MAGIC};
+    use std::arch::x86_64::*;
+    use std::ops::{Add, Div, Mul, Neg, Sub};
+
+    const R512: usize = N / 8;
+    const R256: usize = N / 4;
+
+    /// Applies an intrinsic to each register (or pair of registers). Plain loops, not
+    /// closures: a closure is not inlined into the `#[target_feature]` caller, and an
+    /// intrinsic called out of line costs more than it computes.
+    macro_rules! each {
+        ($ty:ident, $n:expr; $a:expr; |$x:ident| $e:expr) => {{
+            let a = $a;
+            // SAFETY: all-zero bits are a valid value of every register and mask type
+            let mut out = unsafe { std::mem::zeroed::<[_; $n]>() };
+            for r in 0..$n {
+                let $x = a[r];
+                out[r] = $e;
+            }
+            $ty(out)
+        }};
+        ($ty:ident, $n:expr; $a:expr, $b:expr; |$x:ident, $y:ident| $e:expr) => {{
+            let (a, b) = ($a, $b);
+            let mut out = unsafe { std::mem::zeroed::<[_; $n]>() };
+            for r in 0..$n {
+                let ($x, $y) = (a[r], b[r]);
+                out[r] = $e;
+            }
+            $ty(out)
+        }};
+    }
+
+    #[derive(Clone, Copy, Debug)]
+    pub struct Avx512([__m512d; R512]);
+    #[derive(Clone, Copy, Debug)]
+    pub struct Mask512([__mmask8; R512]);
+
+    macro_rules! avx512_binop {
+        ($tr:ident, $f:ident, $intr:ident) => {
+            impl $tr for Avx512 {
+                type Output = Avx512;
+                #[inline(always)]
+                fn $f(self, b: Avx512) -> Avx512 {
+                    each!(Avx512, R512; self.0, b.0; |x, y| unsafe { $intr(x, y) })
+                }
+            }
+        };
+    }
+    avx512_binop!(Add, add, _mm512_add_pd);
+    avx512_binop!(Sub, sub, _mm512_sub_pd);
+    avx512_binop!(Mul, mul, _mm512_mul_pd);
+    avx512_binop!(Div, div, _mm512_div_pd);
+    impl Neg for Avx512 {
+        type Output = Avx512;
+        #[inline(always)]
+        fn neg(self) -> Avx512 {
+            each!(Avx512, R512; self.0; |x| unsafe {
+                let sign = _mm512_set1_epi64(i64::MIN);
+                _mm512_castsi512_pd(_mm512_xor_epi64(_mm512_castpd_si512(x), sign))
+            })
+        }
+    }
+
+    impl Mask for Mask512 {
+        #[inline(always)]
+        fn and(self, b: Self) -> Self {
+            each!(Mask512, R512; self.0, b.0; |x, y| x & y)
+        }
+        #[inline(always)]
+        fn or(self, b: Self) -> Self {
+            each!(Mask512, R512; self.0, b.0; |x, y| x | y)
+        }
+        #[inline(always)]
+        fn not(self) -> Self {
+            each!(Mask512, R512; self.0; |x| !x)
+        }
+        #[inline(always)]
+        fn bits(self) -> u32 {
+            let mut m = 0;
+            for r in 0..R512 {
+                m |= (self.0[r] as u32) << (8 * r);
+            }
+            m
+        }
+    }
+
+    macro_rules! avx512_cmp {
+        ($f:ident, $imm:ident) => {
+            #[inline(always)]
+            fn $f(self, b: Self) -> Mask512 {
+                each!(Mask512, R512; self.0, b.0; |x, y| unsafe {
+                    _mm512_cmp_pd_mask::<$imm>(x, y)
+                })
+            }
+        };
+    }
+
+    impl Lanes for Avx512 {
+        type Mask = Mask512;
+        #[inline(always)]
+        fn splat(x: f64) -> Self {
+            Avx512([unsafe { _mm512_set1_pd(x) }; R512])
+        }
+        #[inline(always)]
+        fn load(a: &[f64; N]) -> Self {
+            let mut out = unsafe { std::mem::zeroed::<[__m512d; R512]>() };
+            for r in 0..R512 {
+                out[r] = unsafe { _mm512_loadu_pd(a.as_ptr().add(8 * r)) };
+            }
+            Avx512(out)
+        }
+        #[inline(always)]
+        fn store(self, a: &mut [f64; N]) {
+            for r in 0..R512 {
+                unsafe { _mm512_storeu_pd(a.as_mut_ptr().add(8 * r), self.0[r]) }
+            }
+        }
+        #[inline(always)]
+        fn sqrt(self) -> Self {
+            each!(Avx512, R512; self.0; |x| unsafe { _mm512_sqrt_pd(x) })
+        }
+        #[inline(always)]
+        fn abs(self) -> Self {
+            each!(Avx512, R512; self.0; |x| unsafe { _mm512_abs_pd(x) })
+        }
+        #[inline(always)]
+        fn max0(self) -> Self {
+            // vmaxpd returns the second operand unless the first is greater: x > 0 ? x : 0
+            each!(Avx512, R512; self.0; |x| unsafe { _mm512_max_pd(x, _mm512_setzero_pd()) })
+        }
+        #[inline(always)]
+        fn sign_one(self) -> Self {
+            each!(Avx512, R512; self.0; |x| unsafe {
+                let sign = _mm512_set1_epi64(i64::MIN);
+                let one = _mm512_castpd_si512(_mm512_set1_pd(1.0));
+                let s = _mm512_and_epi64(_mm512_castpd_si512(x), sign);
+                _mm512_castsi512_pd(_mm512_or_epi64(s, one))
+            })
+        }
+        #[inline(always)]
+        fn rsqrt_seed(self) -> Self {
+            each!(Avx512, R512; self.0; |x| unsafe {
+                let half = _mm512_srli_epi64::<1>(_mm512_castpd_si512(x));
+                let magic = _mm512_set1_epi64(RSQRT_MAGIC as i64);
+                _mm512_castsi512_pd(_mm512_sub_epi64(magic, half))
+            })
+        }
+        avx512_cmp!(lt, _CMP_LT_OQ);
+        avx512_cmp!(le, _CMP_LE_OQ);
+        avx512_cmp!(gt, _CMP_GT_OQ);
+        avx512_cmp!(ge, _CMP_GE_OQ);
+        avx512_cmp!(eq, _CMP_EQ_OQ);
+        #[inline(always)]
+        fn select(m: Mask512, a: Self, b: Self) -> Self {
+            // blend takes the second operand where the mask bit is set
+            let mut out = unsafe { std::mem::zeroed::<[__m512d; R512]>() };
+            for r in 0..R512 {
+                out[r] = unsafe { _mm512_mask_blend_pd(m.0[r], b.0[r], a.0[r]) };
+            }
+            Avx512(out)
+        }
+        #[inline(always)]
+        unsafe fn gather(base: *const f64, idx: &[i32; N]) -> Self {
+            let mut out = std::mem::zeroed::<[__m512d; R512]>();
+            for r in 0..R512 {
+                let vi = _mm256_loadu_si256(idx.as_ptr().add(8 * r) as *const __m256i);
+                out[r] = _mm512_i32gather_pd::<8>(vi, base);
+            }
+            Avx512(out)
+        }
+    }
+
+    /// AVX2 registers of 4 lanes.
+    #[derive(Clone, Copy, Debug)]
+    pub struct Avx2([__m256d; R256]);
+    /// All-ones or all-zero lanes, as AVX2 compares give them.
+    #[derive(Clone, Copy, Debug)]
+    pub struct Mask256([__m256d; R256]);
+
+    macro_rules! avx2_binop {
+        ($tr:ident, $f:ident, $intr:ident) => {
+            impl $tr for Avx2 {
+                type Output = Avx2;
+                #[inline(always)]
+                fn $f(self, b: Avx2) -> Avx2 {
+                    each!(Avx2, R256; self.0, b.0; |x, y| unsafe { $intr(x, y) })
+                }
+            }
+        };
+    }
+    avx2_binop!(Add, add, _mm256_add_pd);
+    avx2_binop!(Sub, sub, _mm256_sub_pd);
+    avx2_binop!(Mul, mul, _mm256_mul_pd);
+    avx2_binop!(Div, div, _mm256_div_pd);
+    impl Neg for Avx2 {
+        type Output = Avx2;
+        #[inline(always)]
+        fn neg(self) -> Avx2 {
+            each!(Avx2, R256; self.0; |x| unsafe { _mm256_xor_pd(x, _mm256_set1_pd(-0.0)) })
+        }
+    }
+
+    impl Mask for Mask256 {
+        #[inline(always)]
+        fn and(self, b: Self) -> Self {
+            each!(Mask256, R256; self.0, b.0; |x, y| unsafe { _mm256_and_pd(x, y) })
+        }
+        #[inline(always)]
+        fn or(self, b: Self) -> Self {
+            each!(Mask256, R256; self.0, b.0; |x, y| unsafe { _mm256_or_pd(x, y) })
+        }
+        #[inline(always)]
+        fn not(self) -> Self {
+            each!(Mask256, R256; self.0; |x| unsafe {
+                _mm256_xor_pd(x, _mm256_castsi256_pd(_mm256_set1_epi64x(-1)))
+            })
+        }
+        #[inline(always)]
+        fn bits(self) -> u32 {
+            let mut m = 0;
+            for r in 0..R256 {
+                m |= (unsafe { _mm256_movemask_pd(self.0[r]) } as u32) << (4 * r);
+            }
+            m
+        }
+    }
+
+    macro_rules! avx2_cmp {
+        ($f:ident, $imm:ident) => {
+            #[inline(always)]
+            fn $f(self, b: Self) -> Mask256 {
+                each!(Mask256, R256; self.0, b.0; |x, y| unsafe { _mm256_cmp_pd::<$imm>(x, y) })
+            }
+        };
+    }
+
+    impl Lanes for Avx2 {
+        type Mask = Mask256;
+        #[inline(always)]
+        fn splat(x: f64) -> Self {
+            Avx2([unsafe { _mm256_set1_pd(x) }; R256])
+        }
+        #[inline(always)]
+        fn load(a: &[f64; N]) -> Self {
+            let mut out = unsafe { std::mem::zeroed::<[__m256d; R256]>() };
+            for r in 0..R256 {
+                out[r] = unsafe { _mm256_loadu_pd(a.as_ptr().add(4 * r)) };
+            }
+            Avx2(out)
+        }
+        #[inline(always)]
+        fn store(self, a: &mut [f64; N]) {
+            for r in 0..R256 {
+                unsafe { _mm256_storeu_pd(a.as_mut_ptr().add(4 * r), self.0[r]) }
+            }
+        }
+        #[inline(always)]
+        fn sqrt(self) -> Self {
+            each!(Avx2, R256; self.0; |x| unsafe { _mm256_sqrt_pd(x) })
+        }
+        #[inline(always)]
+        fn abs(self) -> Self {
+            each!(Avx2, R256; self.0; |x| unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), x) })
+        }
+        #[inline(always)]
+        fn max0(self) -> Self {
+            each!(Avx2, R256; self.0; |x| unsafe { _mm256_max_pd(x, _mm256_setzero_pd()) })
+        }
+        #[inline(always)]
+        fn sign_one(self) -> Self {
+            each!(Avx2, R256; self.0; |x| unsafe {
+                _mm256_or_pd(_mm256_and_pd(x, _mm256_set1_pd(-0.0)), _mm256_set1_pd(1.0))
+            })
+        }
+        #[inline(always)]
+        fn rsqrt_seed(self) -> Self {
+            each!(Avx2, R256; self.0; |x| unsafe {
+                let half = _mm256_srli_epi64::<1>(_mm256_castpd_si256(x));
+                _mm256_castsi256_pd(_mm256_sub_epi64(
+                    _mm256_set1_epi64x(RSQRT_MAGIC as i64),
+                    half,
+                ))
+            })
+        }
+        avx2_cmp!(lt, _CMP_LT_OQ);
+        avx2_cmp!(le, _CMP_LE_OQ);
+        avx2_cmp!(gt, _CMP_GT_OQ);
+        avx2_cmp!(ge, _CMP_GE_OQ);
+        avx2_cmp!(eq, _CMP_EQ_OQ);
+        #[inline(always)]
+        fn select(m: Mask256, a: Self, b: Self) -> Self {
+            // blendv takes the second operand where the mask's sign bit is set
+            let mut out = unsafe { std::mem::zeroed::<[__m256d; R256]>() };
+            for r in 0..R256 {
+                out[r] = unsafe { _mm256_blendv_pd(b.0[r], a.0[r], m.0[r]) };
+            }
+            Avx2(out)
+        }
+        #[inline(always)]
+        unsafe fn gather(base: *const f64, idx: &[i32; N]) -> Self {
+            let mut out = std::mem::zeroed::<[__m256d; R256]>();
+            for r in 0..R256 {
+                let vi = _mm_loadu_si128(idx.as_ptr().add(4 * r) as *const __m128i);
+                out[r] = _mm256_i32gather_pd::<8>(base, vi);
+            }
+            Avx2(out)
+        }
+    }
+}
+
+/// The instruction set the kernels run with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    Portable,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    /// The best this CPU has; `SINTERDEM_SIMD=portable|avx2|avx512` picks a lesser one (tests
+    /// compare them).
+    pub fn detect() -> Isa {
+        let want = std::env::var("SINTERDEM_SIMD").unwrap_or_default();
+        Self::available()
+            .into_iter()
+            .rev()
+            .find(|i| want.is_empty() || i.name() == want)
+            .unwrap_or(Isa::Portable)
+    }
+
+    /// Every instruction set this CPU can run, from the plainest.
+    pub fn available() -> Vec<Isa> {
+        #[allow(unused_mut)]
+        let mut v = vec![Isa::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                v.push(Isa::Avx2);
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                v.push(Isa::Avx512);
+            }
+        }
+        v
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Portable => "portable",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => "avx2",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => "avx512",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rsqrt_is_within_two_ulp_over_the_whole_range() {
+        let mut worst = 0.0f64;
+        let mut x = 1e-300f64;
+        while x < 1e300 {
+            for f in [1.0f64, 1.37, 2.0, 2.9, 3.999] {
+                let v = x * f;
+                let exact = 1.0 / v.sqrt();
+                let err = ((rsqrt(v) - exact) / exact).abs() / f64::EPSILON;
+                worst = worst.max(err);
+            }
+            x *= 7.3;
+        }
+        assert!(worst <= 2.0, "{worst} ulp");
+    }
+
+    #[test]
+    fn lanes_give_the_scalar_bits() {
+        let xs: [f64; N] = std::array::from_fn(|l| 0.3 + 1.7 * l as f64);
+        for isa in Isa::available() {
+            let mut out = [0.0; N];
+            match isa {
+                Isa::Portable => rsqrt_lanes(Portable::load(&xs)).store(&mut out),
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => unsafe { avx2_rsqrt(&xs, &mut out) },
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512 => unsafe { avx512_rsqrt(&xs, &mut out) },
+            }
+            for l in 0..N {
+                assert_eq!(out[l].to_bits(), rsqrt(xs[l]).to_bits(), "{isa:?} lane {l}");
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn avx2_rsqrt(x: &[f64; N], out: &mut [f64; N]) {
+        rsqrt_lanes(Avx2::load(x)).store(out)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn avx512_rsqrt(x: &[f64; N], out: &mut [f64; N]) {
+        rsqrt_lanes(Avx512::load(x)).store(out)
+    }
+}
