@@ -25,6 +25,7 @@ const RSQRT_MAGIC: u64 = 0x5FE6_EB50_C7B5_37A9;
 /// 1/sqrt(x) for finite x > 0 to about one ulp: the seed and four Newton steps, plain
 /// multiplications, so every instruction set gives the same bits (unlike hardware
 /// approximations) and no divider is needed (the divider limits the vector law).
+/// 1/sqrt(0) is infinite, as it must be (coincident spheres have no normal: NaN follows).
 #[inline(always)]
 pub fn rsqrt(x: f64) -> f64 {
     let hx = 0.5 * x;
@@ -32,7 +33,11 @@ pub fn rsqrt(x: f64) -> f64 {
     for _ in 0..4 {
         y = y * (1.5 - hx * y * y);
     }
-    y
+    if x == 0.0 {
+        f64::INFINITY
+    } else {
+        y
+    }
 }
 
 /// `rsqrt` lane-wise, the same operations.
@@ -43,7 +48,7 @@ pub fn rsqrt_lanes<S: Lanes>(x: S) -> S {
     for _ in 0..4 {
         y = y * (S::splat(1.5) - hx * y * y);
     }
-    y
+    S::select(x.eq(S::splat(0.0)), S::splat(f64::INFINITY), y)
 }
 
 /// A vector of N f64 with the operations the contact law needs.
@@ -634,7 +639,7 @@ mod tests {
 
     #[test]
     fn lanes_give_the_scalar_bits() {
-        let xs: [f64; N] = std::array::from_fn(|l| 0.3 + 1.7 * l as f64);
+        let xs: [f64; N] = std::array::from_fn(|l| if l == 3 { 0.0 } else { 0.3 + 1.7 * l as f64 });
         for isa in Isa::available() {
             let mut out = [0.0; N];
             match isa {
