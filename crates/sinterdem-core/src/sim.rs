@@ -576,20 +576,24 @@ impl Simulation {
         let dt = self.dt;
         let parallel = self.parallel();
         let n = self.particles.len();
-        self.kick(0.5 * dt);
-        // drift, and the largest displacement since the list was built
+        // half kick, drift, and the largest displacement since the list was built, in one pass
         let dmax2 = {
+            let h = 0.5 * dt;
             let p = &mut self.particles;
-            let (pos, vel) = (SyncPtr(p.pos.as_mut_ptr()), p.vel.as_ptr() as usize);
+            let (pos, vel) = (SyncPtr(p.pos.as_mut_ptr()), SyncPtr(p.vel.as_mut_ptr()));
+            let omega = SyncPtr(p.omega.as_mut_ptr());
+            let (f, t, inv_m, inv_i) = (&p.force, &p.torque, &p.inv_mass, &p.inv_inertia);
             let pos_ref = &self.pos_ref;
-            par::for_each_index(n, parallel, 4096, |i| unsafe {
-                // SAFETY: one index per call
-                let x = &mut *pos.get().add(i);
-                *x += *(vel as *const Vec3).add(i) * dt;
-            });
-            let pos = &p.pos;
             par::max(n, parallel, |i| {
-                let d2 = (pos[i] - pos_ref[i]).norm2();
+                // SAFETY: one index per call
+                let d2 = unsafe {
+                    let v = &mut *vel.get().add(i);
+                    *v += f[i] * (h * inv_m[i]);
+                    *omega.get().add(i) += t[i] * (h * inv_i[i]);
+                    let x = &mut *pos.get().add(i);
+                    *x += *v * dt;
+                    (*x - pos_ref[i]).norm2()
+                };
                 if d2.is_nan() {
                     f64::INFINITY
                 } else {
@@ -597,6 +601,7 @@ impl Simulation {
                 }
             })
         };
+        self.gravity_half_kick_work(0.5 * dt);
         if !dmax2.is_finite() {
             let i = (0..n).find(|&i| {
                 !self.particles.pos[i].is_finite() || !self.particles.vel[i].is_finite()
@@ -653,10 +658,16 @@ impl Simulation {
             *vel.get().add(i) += f[i] * (h * inv_m[i]);
             *omega.get().add(i) += t[i] * (h * inv_i[i]);
         });
+        self.gravity_half_kick_work(h);
+    }
+
+    /// Work of gravity over a half step (after its kick), for the energy ledger.
+    fn gravity_half_kick_work(&mut self, h: f64) {
         if self.gravity != Vec3::ZERO {
-            // work of gravity over the half step, for the energy ledger
-            let g = self.gravity;
-            self.gravity_work += h * par::sum(n, parallel, 0.0, |i| p.mass[i] * g.dot(p.vel[i]));
+            let (g, p) = (self.gravity, &self.particles);
+            let n = p.len();
+            let w = par::sum(n, self.parallel(), 0.0, |i| p.mass[i] * g.dot(p.vel[i]));
+            self.gravity_work += h * w;
         }
     }
 
