@@ -909,9 +909,12 @@ impl Simulation {
                     }
                 }
                 unsafe { hist.store(kb, m, fields, &b) };
-                for l in 0..m {
-                    let k = kb + l;
-                    let (i, j) = (pair_i[k] as usize, entry[k].j as usize);
+                // pairs out of contact add nothing
+                let mut touching = b.touching & ((1u32 << m) - 1);
+                while touching != 0 {
+                    let l = touching.trailing_zeros() as usize;
+                    touching &= touching - 1;
+                    let (i, j) = (ix.i[l] as usize, ix.j[l] as usize);
                     let f = Vec3::new(b.force[0][l], b.force[1][l], b.force[2][l]);
                     let t_i = Vec3::new(b.torque_i[0][l], b.torque_i[1][l], b.torque_i[2][l]);
                     let t_j = Vec3::new(b.torque_j[0][l], b.torque_j[1][l], b.torque_j[2][l]);

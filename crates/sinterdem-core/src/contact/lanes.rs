@@ -30,6 +30,8 @@ pub struct Batch {
     /// The history before the step, and after it.
     pub hist: HistLanes,
     pub hist_out: HistLanes,
+    /// Lanes in contact (bit l): the others have zero force and torques.
+    pub touching: u32,
     /// Force on i, torques on i and on j (zero for pairs out of contact).
     pub force: [F; 3],
     pub torque_i: [F; 3],
@@ -178,13 +180,12 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     let sum = a_i + a_j;
     let d2 = dot(r, r);
     let touching = d2.ge(sum * sum).not();
+    b.touching = touching.bits();
     if !touching.any() {
-        *b = Batch {
-            r: b.r,
-            a_i: b.a_i,
-            a_j: b.a_j,
-            ..Default::default()
-        };
+        b.hist_out = HistLanes::default();
+        b.force = Default::default();
+        b.torque_i = Default::default();
+        b.torque_j = Default::default();
         return 0;
     }
     let inv_d = rsqrt_lanes(d2);
@@ -453,8 +454,10 @@ unsafe fn avx512(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32
 /// Evaluates one lane with the scalar law (batches whose pairs have different materials).
 pub fn run_lane(b: &mut Batch, l: usize, p: &ContactParams, dt: f64) {
     if sphere_sphere(v3(&b.r, l), b.a_i[l], b.a_j[l]).is_some() {
+        b.touching |= 1 << l;
         fix_up(b, 1 << l, p, dt);
     } else {
+        b.touching &= !(1 << l);
         let h = &mut b.hist_out;
         h.delta_max[l] = 0.0;
         h.kc[l] = 0.0;
