@@ -936,8 +936,12 @@ impl Simulation {
             let mine: Vec<usize> = (c..ns).step_by(colours).collect();
             par::for_each_index(mine.len(), parallel && mine.len() > 1, 1, |q| slab(mine[q]));
         }
-        // background damping and gravity
+        // background damping and gravity (a pass only when there is any)
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);
+        let damped = mats.iter().any(|m| m.gamma_b > 0.0 || m.gamma_br > 0.0);
+        if !damped && g == Vec3::ZERO {
+            return self.wall_forces(dt);
+        }
         par::for_each_index(n, parallel, 4096, |j| {
             let m = &mats[species[j] as usize];
             // SAFETY: one particle per call
@@ -950,7 +954,12 @@ impl Simulation {
             }
             *fp += g * mass[j];
         });
-        // walls: few contacts, summed serially in a fixed order
+        self.wall_forces(dt);
+    }
+
+    /// Wall contacts: few, summed serially in a fixed order after the pairs.
+    fn wall_forces(&mut self, dt: f64) {
+        let p = &mut self.particles;
         for (w, wall) in self.walls.iter_mut().enumerate() {
             let list = &mut self.wall_lists[w];
             let point = wall.point();
