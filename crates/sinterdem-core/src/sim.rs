@@ -932,9 +932,10 @@ impl Simulation {
         };
         let ns = pl.slab_start.len().saturating_sub(1);
         let colours = if ns >= 3 { 3 } else { 1 };
-        for c in 0..colours {
-            let mine: Vec<usize> = (c..ns).step_by(colours).collect();
-            par::for_each_index(mine.len(), parallel && mine.len() > 1, 1, |q| slab(mine[q]));
+        for c in 0..colours.min(ns) {
+            // the slabs c, c + 3, c + 6, ... (no allocation in the time step)
+            let count = (ns - c).div_ceil(colours);
+            par::for_each_index(count, parallel && count > 1, 1, |q| slab(c + q * colours));
         }
         // background damping and gravity (a pass only when there is any)
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);
