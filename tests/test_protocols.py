@@ -242,6 +242,94 @@ def test_cli_commands_and_interrupt(capsys, tmp_path):
     assert "x.ckpt" in capsys.readouterr().err
 
 
+# ----------------------------------------------------------------------------- differences to the review
+
+def test_contact_loss_and_weak_planes(prepared):
+    """The diagnostics behind the report's causes: stage 2 loses the weak contacts of the
+    compacted packing (more of the low-force ones than of the high-force ones), and the
+    plane profile counts contacts crossing z planes, fewest next to the flat z walls."""
+    from sinterdem.protocols import figures as fg
+
+    d, res = prepared
+    cl = prep.contact_loss(d / "stage1.restart", res["restart"])
+    assert cl["kept"] + cl["lost"] == cl["n_stage1"]
+    assert cl["n_stage2"] == cl["kept"] + cl["new"]
+    assert cl["n_stage1"] == pytest.approx(res["stage1"]["C"] * res["N"] / 2, abs=1)
+    cls = [c for c in cl["classes"] if c["n"] >= 5]
+    assert cls[0]["lost_fraction"] > cls[-1]["lost_fraction"]
+    assert cl["f_lost_over_mean"] < 1.0 < cl["f_kept_over_mean"]
+    pl = fg.plane_profile(sd.Simulation.load(res["restart"]))
+    assert len(pl["z"]) == len(pl["count"]) == len(pl["strength"])
+    assert pl["bulk_count"] > 0
+    assert pl["weakest_bulk"]["count"] > 0
+
+
+def test_relax_mu_option_reuses_stage1_and_restores_friction(prepared, tmp_path):
+    """relax_mu: the stage-2 relaxation with another friction; stage 1 is reused (its marker
+    ignores stage-2 parameters), the saved sample has Table 2's mu = 1 again, and without
+    friction during the relaxation more contacts survive it."""
+    import shutil
+
+    d, res = prepared
+    for f in ("stage1.restart", "stage1.json"):
+        shutil.copy(d / f, tmp_path / f)
+    r = prep.prepare(tmp_path, scale="quick", progress=False, vtk=False, relax_mu=0.0, **QUICK_PREP)
+    assert r["stage1"]["v"] == res["stage1"]["v"]  # reused, not recomputed
+    sim = sd.Simulation.load(r["restart"])
+    assert sim.pair_material().mu_s == pytest.approx(1.0)
+    assert sim.pair_material().kc == pytest.approx(0.2 * sim.meta["protocol"]["k2"])
+    assert r["stage2"]["C"] > res["stage2"]["C"]
+    # the default's done-marker key is unchanged by the new (unset) option
+    again = prep.prepare(d, scale="quick", progress=False, vtk=False, **QUICK_PREP)
+    assert again["stage2"]["C"] == res["stage2"]["C"]
+
+
+def test_stiffness_windows():
+    e = np.linspace(0, 0.01, 101)
+    s = 0.5 * e - 10.0 * e**2
+    w = cm.stiffness_windows(e, s, (2.5e-4, 1e-3, 5e-3))
+    assert list(w) == ["0.00025", "0.001", "0.005"]
+    assert w["0.00025"] == pytest.approx(0.5, abs=0.01)
+    assert w["0.00025"] > w["0.001"] > w["0.005"]
+    assert math.isnan(cm.stiffness_windows(e[:2], s[:2], (1e-4,))["0.0001"])
+
+
+def test_report_states_causes_of_differences(tmp_path):
+    """Every report prints, next to the numbers that differ from the review's, the cause and
+    its evidence (and this run's own diagnostics when it has them)."""
+    from sinterdem.protocols import report as rp
+
+    st = {"v": 0.61, "C": 4.6, "C_no_rattlers": 0.0, "C_no_rattlers_min2": 4.6, "p_sigma0": 4e-5}
+    cl = {"n_stage1": 100, "n_stage2": 70, "kept": 68, "lost": 32, "new": 2, "wall_contacts_stage1": 10,
+          "wall_contacts_stage2": 5, "f_lost_over_mean": 0.4, "f_kept_over_mean": 1.3, "delta_max_lost_R": 0.03,
+          "delta_max_kept_R": 0.07, "classes": [{"f_lo": 0.0, "f_hi": 0.25, "n": 10, "lost_fraction": 0.9},
+                                               {"f_lo": 2.0, "f_hi": None, "n": 10, "lost_fraction": 0.0}]}
+    res = {"scale": "quick", "prep": {"N": 100, "dt": 1e-10, "gain": 1e-8, "max_speed": 1.0, "prep_mu": 0.0,
+                                      "width": 0.05, "stage1": st, "stage2": st, "contact_loss": cl},
+           "fig3": [{"kc_k2": 0.2, "mode": "compression", "rate": 500.0, "peak_sigma0": 0.006, "strain_at_peak": 0.02,
+                     "stiffness_sigma0": 0.4, "peak_volume_sigma0": 0.006,
+                     "stiffness_windows": {"0.00025": 0.46, "0.001": 0.44, "0.005": 0.40}}],
+           "fig4": {"tension": {"unhealed": {"kc_k2": 0.2, "peak_sigma0": -0.0013, "strain_at_peak": -0.011,
+                                             "stiffness_sigma0": 0.3},
+                                "strong": {"kc_k2": 20.0, "peak_sigma0": -0.0072, "strain_at_peak": -0.035,
+                                           "stiffness_sigma0": 0.4},
+                                "efficiency": eff.efficiency({"peak_sigma0": -0.0013, "strain_at_peak": -0.011},
+                                                             {"peak_sigma0": -0.0072, "strain_at_peak": -0.035},
+                                                             [{"eps_heal": -0.011, "peak_after_sigma0": -0.006}])}},
+           "failure": {"n_broken": 10, "n_start": 100, "z_max_broken": 0.85, "vtk_dir": "v",
+                       "planes": {"bulk_count": 135.0, "weakest_low": {"z": 0.1, "count": 99, "strength": 0.09},
+                                  "weakest_high": {"z": 0.88, "count": 96, "strength": 0.1},
+                                  "weakest_bulk": {"z": 0.26, "count": 121, "strength": 0.12}}}}
+    from pathlib import Path
+
+    text = Path(rp.write_report(tmp_path, res)).read_text()
+    for cause in (rp.CAUSE_STAGE2, rp.CAUSE_CI, rp.CAUSE_HEALING, rp.CAUSE_FAILURE):
+        assert cause in text
+    assert "stage 2 lost 32 (32 %)" in text
+    assert "0.460 (0.00025)" in text
+    assert "z/L = 0.88, 96 contacts" in text
+
+
 # ----------------------------------------------------------------------------- slow (paper scale)
 
 @pytest.mark.slow

@@ -107,6 +107,8 @@ def cmd_prepare(args):
         over["kc_k2"] = args.kc
     if args.prep_mu is not None:
         over["prep_mu"] = None if args.prep_mu < 0 else args.prep_mu
+    if getattr(args, "relax_mu", None) is not None:
+        over["relax_mu"] = None if args.relax_mu < 0 else args.relax_mu
     if args.seed is not None:
         over["seed"] = args.seed
     r = prep.prepare(args.out, scale=_scale(args), progress=not args.quiet, resume=args.resume,
@@ -176,6 +178,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--kc", type=float, default=None, help="kc/k2 set in stage 2 (default 0.2)")
     p.add_argument("--prep-mu", dest="prep_mu", type=float, default=None,
                    help="friction during stage 1 (default 0; negative: the material's, 1)")
+    p.add_argument("--relax-mu", dest="relax_mu", type=float, default=None,
+                   help="friction during the stage-2 relaxation only (default: the material's, 1); "
+                        "the saved sample has the material's friction")
     p.add_argument("--seed", type=int, default=None)
     p.set_defaults(func=_guard(cmd_prepare))
 

@@ -226,6 +226,20 @@ def curve_analysis(strain: Sequence[float], stress: Sequence[float], sign: float
     return out
 
 
+def stiffness_windows(strain: Sequence[float], stress: Sequence[float],
+                      windows: Sequence[float] = (2.5e-4, 1e-3, 5e-3)) -> Dict[str, float]:
+    """Least-squares slope d(stress)/d(strain) over the strains within each window of the
+    first point (at least 3 points), keyed by the window ('0.00025': slope): how much the
+    initial stiffness depends on the fit window."""
+    e = np.asarray(strain, dtype=float)
+    s = np.asarray(stress, dtype=float)
+    out: Dict[str, float] = {}
+    for w in windows:
+        m = np.nonzero(np.abs(e - e[0]) <= w)[0] if len(e) else np.zeros(0, dtype=int)
+        out[f"{w:g}"] = float(np.polyfit(e[m], s[m], 1)[0]) if len(m) >= 3 and np.ptp(e[m]) > 0 else math.nan
+    return out
+
+
 def timer() -> Callable[[], float]:
     t0 = time.monotonic()
     return lambda: time.monotonic() - t0

@@ -107,6 +107,41 @@ def _slab_panel(a, st: Mapping[str, Any], sim: Simulation, title: str, show_heal
     a.legend(fontsize=7, loc="upper right")
 
 
+def plane_profile(sim: Simulation, planes: int = 49) -> Dict[str, Any]:
+    """The particle contacts that cross horizontal planes z = const (between the z walls) in a
+    state, and their summed tensile strength |f_min| |n_z| (N): the sample's weak planes. A
+    bar under uniaxial tension carries the same force through every plane, so it breaks where
+    the fewest, weakest contacts cross. Returns z/L of the planes, the counts, the strengths,
+    the bulk mean count (planes with 0.25 <= z/L <= 0.75) and the weakest plane near each wall
+    (z/L < 0.25, > 0.75) and in the bulk."""
+    sim.prepare()
+    c = sim.contacts()
+    pp = ~c["is_wall"]
+    pos = sim.positions
+    zi, zj = pos[c["i"][pp], 2], pos[c["j"][pp], 2]
+    zmin, zmax = np.minimum(zi, zj), np.maximum(zi, zj)
+    fmin = np.abs(c["f_min"][pp]) * np.abs(c["normal"][pp][:, 2])
+    zlo, zhi = sim.wall("zlo").point[2], sim.wall("zhi").point[2]
+    zs = np.linspace(0.0, 1.0, planes + 2)[1:-1]
+    counts, strength = [], []
+    for z in zs:
+        m = (zmin < zlo + z * (zhi - zlo)) & (zmax >= zlo + z * (zhi - zlo))
+        counts.append(int(m.sum()))
+        strength.append(float(fmin[m].sum()))
+    counts_a = np.asarray(counts, dtype=float)
+    # planes between a wall and the centres of its first particle layer are crossed by no
+    # particle contact: only planes that some contact crosses count
+    has = counts_a > 0
+    bulk = has & (zs >= 0.25) & (zs <= 0.75)
+    out: Dict[str, Any] = {"z": zs.tolist(), "count": counts, "strength": strength,
+                           "bulk_count": float(np.mean(counts_a[bulk])) if bulk.any() else math.nan}
+    for name, m in (("low", has & (zs < 0.25)), ("high", has & (zs > 0.75)), ("bulk", bulk)):
+        if m.any():
+            k = np.nonzero(m)[0][int(np.argmin(counts_a[m]))]
+            out[f"weakest_{name}"] = {"z": float(zs[k]), "count": counts[k], "strength": strength[k]}
+    return out
+
+
 def failure_picture(start: os.PathLike, fail: os.PathLike, png: os.PathLike, vtk_dir: os.PathLike,
                     healed: Optional[os.PathLike] = None, healed_start: Optional[os.PathLike] = None,
                     labels: Sequence[str] = ("unhealed at tensile failure", "locally healed")) -> Dict[str, Any]:

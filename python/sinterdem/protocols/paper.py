@@ -81,6 +81,10 @@ def paper(outdir: os.PathLike = "paper", scale: str = "paper", resume: bool = Tr
                        vtk=False, prep_mu=None)
     res["prep"] = _prep_numbers(pr)
     res["prep_literal"] = _prep_numbers(lit)
+    try:  # which contacts the relaxation loses (evidence for the report)
+        res["prep"]["contact_loss"] = prep.contact_loss(out / "prep" / "stage1.restart", pr["restart"])
+    except Exception as e:  # noqa: BLE001
+        res["prep"]["contact_loss_error"] = repr(e)
     shutil.copy(out / "prep" / "preparation.png", figs / "preparation.png")
     res["figures"] = {"preparation": str(figs / "preparation.png"),
                       "contact_law": fg.contact_law(figs / "contact_law.png")}
@@ -217,6 +221,12 @@ def paper(outdir: os.PathLike = "paper", scale: str = "paper", resume: bool = Tr
             res["failure"] = fg.failure_picture(prepared, fail, figs / "failure.png", out / "failure" / "vtk",
                                                 healed=local_final)
             res["failure"]["restart"] = fail
+            try:  # the prepared sample's weak planes (where the fewest contacts cross)
+                from ..simulation import Simulation
+
+                res["failure"]["planes"] = fg.plane_profile(Simulation.load(prepared))
+            except Exception as e:  # noqa: BLE001
+                res["failure"]["planes_error"] = repr(e)
             res["figures"]["failure"] = str(figs / "failure.png")
 
     res["wall_s"] = time.monotonic() - t0
@@ -246,7 +256,13 @@ def _prep_numbers(pr: Mapping[str, Any]) -> Dict[str, Any]:
 def _curve_numbers(p: Mapping[str, Any]) -> Dict[str, Any]:
     keys = ("mode", "kc_k2", "rate", "peak_sigma0", "strain_at_peak", "stiffness_sigma0", "peak_volume_sigma0",
             "stiffness_volume_sigma0", "N", "steps", "wall_s", "ns_per_particle_step", "csv")
-    return {k: p.get(k) for k in keys}
+    out = {k: p.get(k) for k in keys}
+    try:  # C_i against the fit window (the report's evidence that the window is not the cause)
+        c = ux.read_curve(p["csv"])
+        out["stiffness_windows"] = cm.stiffness_windows(c["strain"], c["sigma_axial_sigma0"])
+    except Exception:  # noqa: BLE001  (a missing curve must not lose the numbers)
+        pass
+    return out
 
 
 def _ratios(points: Sequence[Mapping[str, Any]]) -> List[Dict[str, Any]]:

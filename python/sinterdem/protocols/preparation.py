@@ -11,6 +11,10 @@ Choices where the spec is silent (see docs/protocols.md):
 - initial state: random non-overlapping placement in a cube of side 0.115 mm (the review's
   L, read as the initial cuboid), i.e. v0 = 0.34 for N = 1000;
 - particle adhesion during stage 1: kc = 0 (the review: it hardly matters in compression);
+- friction during stage 2: Table 2's mu = 1 (`relax_mu` sets another value for the
+  relaxation only; the prepared sample gets Table 2's mu back before it is saved). The
+  relaxation loses the weak contacts; with mu = 0 during it far fewer (see docs/protocols.md,
+  "Differences to the review");
 - servo walls: v = g (target - sigma_wall), g = L/(E_eff tau) with E_eff = sigma_0 and
   tau = 10 sound-crossing times (c = 2R sqrt(k1/m)); max_speed = 1e-3 L per crossing time
   (a maximal strain rate of 1e-3 per crossing time); target ramped over 40 crossing times;
@@ -42,7 +46,7 @@ WALL_NAMES = ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")
 #: Defaults at the review's scale.
 PAPER = dict(
     n=1000, radius=5e-6, width=0.05, box_side=1.15e-4, v0=None, kc1_k2=0.0, kc_k2=0.2,
-    kc_pull_k2=20.0, mu_wall=0.01, wall_coulomb="abs_normal_force", prep_mu=0.0,
+    kc_pull_k2=20.0, mu_wall=0.01, wall_coulomb="abs_normal_force", prep_mu=0.0, relax_mu=None,
     p1=0.04, p2=4e-5, dt_frac=1.0 / 50, tau_crossings=10.0, strain_per_crossing=1e-3,
     ramp_crossings=40.0, release_crossings=0.0, ratio1=1e-7, ratio2=1e-7, tol1=0.01, tol2=0.2,
     max_steps1=3_000_000, max_steps2=3_000_000, check_every=2000, seed=1, material={},
@@ -64,7 +68,7 @@ def config(scale: str = "paper", **overrides: Any) -> Dict[str, Any]:
     return c
 
 
-STAGE2_KEYS = ("kc_k2", "p2", "ratio2", "tol2", "max_steps2", "release_crossings")
+STAGE2_KEYS = ("kc_k2", "p2", "ratio2", "tol2", "max_steps2", "release_crossings", "relax_mu")
 
 
 def stage1_config(cfg: Mapping[str, Any]) -> Dict[str, Any]:
@@ -188,7 +192,9 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     cfg = config(scale, **overrides)
-    done = cm.cached_result(outdir, cfg, resume)
+    # the done-marker's key leaves out relax_mu when unset (markers made before it existed)
+    key = {k: v for k, v in cfg.items() if not (k == "relax_mu" and v is None)}
+    done = cm.cached_result(outdir, key, resume)
     if done is not None and (outdir / "prepared.restart").exists():
         cm.log(progress, f"prepare: done already ({outdir / 'prepared.restart'})")
         return done
@@ -249,8 +255,10 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
         p = sim.meta["protocol"]
     else:
         mat = sd_material(p)
-        # back to the table's friction if stage 1 used another, then sinter: kc at all contacts
-        sim.set_pair_material(0, 0, sim.pair_material(0, 0).replace(mu_s=mat.mu_s, mu_d=mat.mu_d))
+        # back to the table's friction if stage 1 used another (or relax_mu during the
+        # relaxation), then sinter: kc at all contacts
+        mu2 = mat.mu_s if cfg.get("relax_mu") is None else float(cfg["relax_mu"])
+        sim.set_pair_material(0, 0, sim.pair_material(0, 0).replace(mu_s=mu2, mu_d=mu2))
         p["healed_stage2"] = sim.heal(cfg["kc_k2"] * mat.k2, new_contacts=True)
         rel = cfg["release_crossings"] * p["crossing_time_per_m"] * sim.extent(0)
         servo(sim, p["p2"], p["p1"] if rel > 0 else 0.0, rel)
@@ -268,6 +276,9 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
     cm.log(progress, f"prepare: stage 2, kc/k2={cfg['kc_k2']}, p_s/sigma0={cfg['p2']}")
     r2 = _run(sim, outdir, "stage2", cfg, crit2, cfg["max_steps2"],
               max(0, p["stage2_start_step"] + rel_steps - sim.step), progress, append)
+    if cfg.get("relax_mu") is not None:  # the prepared sample has Table 2's friction
+        mat = sd_material(p)
+        sim.set_pair_material(0, 0, sim.pair_material(0, 0).replace(mu_s=mat.mu_s, mu_d=mat.mu_d))
     st2 = _state(sim, p["sigma0"])
     st2.update(criterion_met=r2.met, steps=sim.step - p["stage2_start_step"], wall_s=t2(),
                ns_per_particle_step=cm.ns_per_particle_step(t2(), sim.step - s_start, sim.n))
@@ -291,8 +302,44 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
         result["figure"] = str(outdir / "preparation.png")
     except Exception as e:  # a figure must not lose a finished stage
         result["figure_error"] = repr(e)
-    cm.store_result(outdir, cfg, result)
+    cm.store_result(outdir, key, result)
     return result
+
+
+def contact_loss(stage1_restart: os.PathLike, prepared_restart: os.PathLike) -> Dict[str, Any]:
+    """Which particle contacts of the compacted sample (end of stage 1) the relaxation (stage 2)
+    loses, by their stage-1 normal force f relative to the mean <f>: the number of contacts at
+    both ends, how many were kept, lost and made new, and the lost fraction in force classes
+    f/<f> in [0, 0.25), [0.25, 0.5), [0.5, 1), [1, 2), [2, inf)."""
+    def table(sim):
+        sim.prepare()
+        c = sim.contacts()
+        pp = ~c["is_wall"]
+        ids = sim.ids
+        a, b = ids[c["i"][pp]].astype(np.int64), ids[c["j"][pp]].astype(np.int64)
+        key = np.minimum(a, b) * (1 << 32) + np.maximum(a, b)
+        return key, c["f_n"][pp], c["delta_max"][pp], int(np.sum(~pp))
+
+    s1 = Simulation.load(stage1_restart)
+    r_mean = float(np.mean(s1.radii))
+    k1, f1, dm1, w1 = table(s1)
+    k2, _, _, w2 = table(Simulation.load(prepared_restart))
+    kept = np.isin(k1, k2)
+    fm = float(np.mean(f1)) if len(f1) else math.nan
+    edges = [0.0, 0.25, 0.5, 1.0, 2.0, math.inf]
+    classes = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        m = (f1 >= lo * fm) & (f1 < hi * fm)
+        classes.append({"f_lo": lo, "f_hi": hi, "n": int(m.sum()),
+                        "lost_fraction": float(np.mean(~kept[m])) if m.any() else math.nan})
+    return {"n_stage1": int(len(k1)), "n_stage2": int(len(k2)), "kept": int(kept.sum()),
+            "lost": int((~kept).sum()), "new": int(np.sum(~np.isin(k2, k1))),
+            "wall_contacts_stage1": w1, "wall_contacts_stage2": w2,
+            "f_lost_over_mean": float(np.mean(f1[~kept]) / fm) if (~kept).any() else math.nan,
+            "f_kept_over_mean": float(np.mean(f1[kept]) / fm) if kept.any() else math.nan,
+            "delta_max_lost_R": float(np.mean(dm1[~kept])) / r_mean if (~kept).any() else math.nan,
+            "delta_max_kept_R": float(np.mean(dm1[kept])) / r_mean if kept.any() else math.nan,
+            "classes": classes}
 
 
 def sd_material(p: Mapping[str, Any]):
