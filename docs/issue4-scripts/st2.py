@@ -1,7 +1,8 @@
 """Stage-2 variants from the paper-scale stage-1 restart (N = 1000).
 usage: st2.py NAME key=value ...  keys: mu2 (friction in stage 2), rel (release ramp in crossing
 times), vmax (factor on max wall speed), gain (factor), gb (factor on background damping),
-kc (kc/k2 set in stage 2), steps, restart (stage-1 restart), quench (zero velocities every n steps)"""
+kc (kc/k2 set in stage 2), steps, restart (stage-1 restart), quench (zero velocities every n steps),
+absmu=1 (particle Coulomb limit mu |f_n| instead of Luding's mu (f_n + kc delta))"""
 import sys, math, json, numpy as np
 from sinterdem.simulation import Simulation, Servo
 from sinterdem.protocols import preparation as prep
@@ -15,6 +16,8 @@ p = sim.meta['protocol']
 m = sim.pair_material(0, 0)
 k2 = p['k2']
 sim.set_pair_material(0, 0, m.replace(mu_s=o['mu2'], mu_d=o['mu2']))
+if o.get('absmu'):
+    sim.set_pair_material(0, 0, sim.pair_material(0, 0).replace(coulomb='abs_normal_force'))
 if o['gb'] != 1.0:
     sm = sim.species_material(0)
     sim.set_species_material(0, sm.replace(gamma_b=sm.gamma_b * o['gb'], gamma_br=sm.gamma_br * o['gb']))
