@@ -55,6 +55,9 @@ pub struct Simulation {
     /// Energy put in by walls and gravity, for the ledger, J.
     pub gravity_work: f64,
     threads: usize,
+    /// Below this many particles the loops run serially even with several threads (each
+    /// parallel loop costs a hand-over of some microseconds; see `parallel`).
+    pub parallel_min_particles: usize,
     pool: Option<rayon::ThreadPool>,
     /// The instruction set of the force loop (the best this CPU has; all give the same bits).
     isa: Isa,
@@ -106,6 +109,7 @@ impl Simulation {
             forces_at_half_step: false,
             gravity_work: 0.0,
             threads: 1,
+            parallel_min_particles: 4096,
             pool: None,
             isa: Isa::detect(),
         })
@@ -545,8 +549,10 @@ impl Simulation {
         Ok(())
     }
 
+    /// Whether the step's loops run on the thread pool: with more than one thread and enough
+    /// particles to pay for the hand-overs (results are the same bits either way).
     fn parallel(&self) -> bool {
-        self.threads > 1
+        self.threads > 1 && self.particles.len() >= self.parallel_min_particles
     }
 
     /// Brings list and forces up to date without advancing time (before a first step, after

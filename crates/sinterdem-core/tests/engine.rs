@@ -231,6 +231,8 @@ fn thread_count_does_not_change_a_bit() {
         );
         sim.skin = 0.03;
         sim.set_threads(threads).unwrap();
+        // the parallel loops themselves, not the serial path of small systems
+        sim.parallel_min_particles = 0;
         sim.run(1500).unwrap();
         sim
     };
@@ -260,6 +262,8 @@ fn instruction_set_and_threads_do_not_change_a_bit_in_a_periodic_box() {
         sim.skin = 0.03;
         sim.set_isa(isa).unwrap();
         sim.set_threads(threads).unwrap();
+        // the parallel loops themselves, not the serial path of small systems
+        sim.parallel_min_particles = 0;
         sim.run(800).unwrap();
         sim
     };
@@ -341,6 +345,7 @@ fn restart_bytes_round_trip_and_continue_bit_identically() {
         "a loaded state re-serialises identically"
     );
     b.set_threads(2).unwrap();
+    b.parallel_min_particles = 0;
     a.run(700).unwrap();
     b.run(700).unwrap();
     assert_bits_equal(&a, &b);
