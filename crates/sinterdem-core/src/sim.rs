@@ -563,7 +563,7 @@ impl Simulation {
         }
         if !self.forces_valid {
             // no time passes: the springs must not advance (dt = 0 in the law)
-            self.compute_forces(0.0);
+            self.compute_forces(0.0, false);
             self.forces_valid = true;
         }
         Ok(())
@@ -588,14 +588,24 @@ impl Simulation {
             let p = &mut self.particles;
             let (pos, vel) = (SyncPtr(p.pos.as_mut_ptr()), SyncPtr(p.vel.as_mut_ptr()));
             let omega = SyncPtr(p.omega.as_mut_ptr());
-            let (f, t, inv_m, inv_i) = (&p.force, &p.torque, &p.inv_mass, &p.inv_inertia);
+            let (f, t) = (
+                SyncPtr(p.force.as_mut_ptr()),
+                SyncPtr(p.torque.as_mut_ptr()),
+            );
+            let (inv_m, inv_i) = (&p.inv_mass, &p.inv_inertia);
             let pos_ref = &self.pos_ref;
+            // the forces are used up by this half kick and summed anew below, so this pass also
+            // clears them (one pass less); until then they are not valid
+            self.forces_valid = false;
             par::max(n, parallel, |i| {
                 // SAFETY: one index per call
                 let d2 = unsafe {
                     let v = &mut *vel.get().add(i);
-                    *v += f[i] * (h * inv_m[i]);
-                    *omega.get().add(i) += t[i] * (h * inv_i[i]);
+                    let (fi, ti) = (&mut *f.get().add(i), &mut *t.get().add(i));
+                    *v += *fi * (h * inv_m[i]);
+                    *omega.get().add(i) += *ti * (h * inv_i[i]);
+                    *fi = Vec3::ZERO;
+                    *ti = Vec3::ZERO;
                     let x = &mut *pos.get().add(i);
                     *x += *v * dt;
                     (*x - pos_ref[i]).norm2()
@@ -647,7 +657,8 @@ impl Simulation {
                 return Err(e);
             }
         }
-        self.compute_forces(dt);
+        self.compute_forces(dt, true);
+        self.forces_valid = true;
         self.kick(0.5 * dt);
         self.step += 1;
         Ok(())
@@ -846,7 +857,9 @@ impl Simulation {
 
     // ------------------------------------------------------------------ forces
 
-    fn compute_forces(&mut self, dt: f64) {
+    /// The forces at the current positions; `cleared`: force and torque are zero already (the
+    /// step's first pass clears them).
+    fn compute_forces(&mut self, dt: f64, cleared: bool) {
         let parallel = self.parallel();
         let n = self.particles.len();
         let shifts = shift_table(&self.domain);
@@ -859,11 +872,13 @@ impl Simulation {
         let (pos, vel, omega, radius) = (&p.pos, &p.vel, &p.omega, &p.radius);
         let force = SyncPtr(p.force.as_mut_ptr());
         let torque = SyncPtr(p.torque.as_mut_ptr());
-        par::for_each_index(n, parallel, 4096, |i| unsafe {
-            // SAFETY: one index per call
-            *force.get().add(i) = Vec3::ZERO;
-            *torque.get().add(i) = Vec3::ZERO;
-        });
+        if !cleared {
+            par::for_each_index(n, parallel, 4096, |i| unsafe {
+                // SAFETY: one index per call
+                *force.get().add(i) = Vec3::ZERO;
+                *torque.get().add(i) = Vec3::ZERO;
+            });
+        }
         let hist = HistoryPtr::new(&mut pl.hist);
         let (row_start, entry, pair_i) = (&pl.row_start, &pl.entry, &pl.pair_i);
         let isa = self.isa;
