@@ -49,7 +49,7 @@ def _img(path: Optional[str], base: Path, alt: str) -> str:
 # ----------------------------------------------------------------------------- causes
 # Where our numbers differ from the review's, the report says why we think so. The evidence
 # quoted here comes from targeted runs at N = 1000 from the states of the paper-scale run
-# (ISSUE4_FINDINGS.md lists the scripts and all numbers); the report adds this run's own
+# (docs/differences-to-the-review.md lists the scripts and all numbers); the report adds this run's own
 # numbers where it has them (contacts lost in stage 2, C_i against the fit window, the
 # sample's weak planes).
 
@@ -175,7 +175,7 @@ def write_report(outdir: os.PathLike, res: Mapping[str, Any]) -> str:
              "Stresses are / sigma_0 = k1/(2 R_mean), compression positive; strain (L0 - L)/L0. "
              "Numbers of the review are targets to compare with, not inputs. "
              "The paragraphs 'Why ...' give the causes of the differences, with the evidence of targeted runs "
-             "at N = 1000 from the paper-scale run's states (ISSUE4_FINDINGS.md); the lines 'This run ...' "
+             "at N = 1000 from the paper-scale run's states (docs/differences-to-the-review.md); the lines 'This run ...' "
              "are this run's own diagnostics.\n")
 
     # ---------------------------------------------------------------- preparation
