@@ -5,7 +5,7 @@
 //! operation the scalar code does (no fused multiply-add, no approximate reciprocals), so all
 //! three give the same bits as each other and as the scalar law.
 //!
-//! Why our own ~250 lines rather than a SIMD crate: the kernel needs a fixed 8-lane batch on
+//! Why our own few hundred lines rather than a SIMD crate: the kernel needs a fixed 8-lane batch on
 //! every instruction set (the batch layout is the contact store's), stable Rust, and exactly the
 //! scalar semantics of max, sign and comparisons with NaN; `std::simd` is not stable and the
 //! crates we looked at vary their lane count with the instruction set.
@@ -64,7 +64,6 @@ pub trait Lanes:
     fn splat(x: f64) -> Self;
     fn load(a: &[f64; N]) -> Self;
     fn store(self, a: &mut [f64; N]);
-    fn sqrt(self) -> Self;
     fn abs(self) -> Self;
     /// x if x > 0, else +0 (also for NaN).
     fn max0(self) -> Self;
@@ -159,11 +158,6 @@ impl Lanes for Portable {
     #[inline(always)]
     fn store(self, a: &mut [f64; N]) {
         *a = self.0;
-    }
-    #[inline(always)]
-    fn sqrt(self) -> Self {
-        let a = self;
-        lanewise!(Portable; a; a.sqrt())
     }
     #[inline(always)]
     fn abs(self) -> Self {
@@ -376,10 +370,6 @@ mod x86 {
             }
         }
         #[inline(always)]
-        fn sqrt(self) -> Self {
-            each!(Avx512, R512; self.0; |x| unsafe { _mm512_sqrt_pd(x) })
-        }
-        #[inline(always)]
         fn abs(self) -> Self {
             each!(Avx512, R512; self.0; |x| unsafe { _mm512_abs_pd(x) })
         }
@@ -513,10 +503,6 @@ mod x86 {
             for r in 0..R256 {
                 unsafe { _mm256_storeu_pd(a.as_mut_ptr().add(4 * r), self.0[r]) }
             }
-        }
-        #[inline(always)]
-        fn sqrt(self) -> Self {
-            each!(Avx2, R256; self.0; |x| unsafe { _mm256_sqrt_pd(x) })
         }
         #[inline(always)]
         fn abs(self) -> Self {
