@@ -2,10 +2,11 @@
 //!
 //! The contact kernel (`contact::lanes`) is written once against [`Lanes`] and compiled for each
 //! instruction set inside a `#[target_feature]` function. Every operation here is the IEEE
-//! operation the scalar code does (no fused multiply-add, no approximate reciprocals), so all
-//! three give the same bits as each other and as the scalar law.
+//! operation the scalar code does (no fused multiply-add, no hardware reciprocal estimates; the
+//! 1/sqrt below is plain multiplications), so all three give the same bits as each other and as
+//! the scalar law.
 //!
-//! Why our own few hundred lines rather than a SIMD crate: the kernel needs a fixed 8-lane batch on
+//! Why our own few hundred lines rather than a SIMD crate: the kernel needs a fixed 16-lane batch on
 //! every instruction set (the batch layout is the contact store's), stable Rust, and exactly the
 //! scalar semantics of max, sign and comparisons with NaN; `std::simd` is not stable and the
 //! crates we looked at vary their lane count with the instruction set.
