@@ -1,7 +1,8 @@
 //! The dense-periodic benchmark without Python, for profiling the time step:
 //! `cargo run --release --example dense -- PACK TILE STEPS linear|luding THREADS`.
-use sinterdem_core::material::{CoulombLimit, Material};
 use sinterdem_core::{Simulation, Vec3};
+
+mod common;
 use std::time::Instant;
 
 fn main() {
@@ -42,37 +43,9 @@ fn main() {
     let l = box0 * tile as f64;
     let mut sim = Simulation::new(Vec3::ZERO, Vec3::new(l, l, l), [true; 3], 2e-4, 1).unwrap();
     let m = if luding {
-        Material {
-            k1: 5e3,
-            k2: 1e4,
-            kc: 2e3,
-            k_s: 2e3,
-            k_r: 2e3,
-            k_o: 2e3,
-            mu_s: 0.5,
-            mu_d: 0.5,
-            mu_r: 0.1,
-            mu_o: 0.1,
-            gamma_n: 5.0,
-            gamma_t: 1.0,
-            gamma_r: 1.0,
-            gamma_o: 1.0,
-            density: 1.0,
-            ..Default::default()
-        }
+        common::luding()
     } else {
-        Material {
-            k1: 1e4,
-            k2: 1e4,
-            k_s: 2e3,
-            mu_s: 0.5,
-            mu_d: 0.5,
-            gamma_n: 5.0,
-            gamma_t: 1.0,
-            density: 1.0,
-            coulomb: CoulombLimit::AbsNormalForce,
-            ..Default::default()
-        }
+        common::linear()
     };
     sim.add_species(m).unwrap();
     let mut rng = sinterdem_core::rng::Rng::new(7);

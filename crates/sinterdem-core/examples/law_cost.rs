@@ -1,42 +1,14 @@
 //! Cost of one evaluation of the contact law (no simulation): `cargo run --release --example law_cost`.
 #![allow(clippy::needless_range_loop)]
 use sinterdem_core::contact::{luding, sphere_sphere, ContactHistory, RelativeMotion};
-use sinterdem_core::material::{ContactParams, CoulombLimit, Material};
+use sinterdem_core::material::ContactParams;
 use sinterdem_core::Vec3;
 use std::time::Instant;
 
+mod common;
+
 fn main() {
-    let lin = Material {
-        k1: 1e4,
-        k2: 1e4,
-        k_s: 2e3,
-        mu_s: 0.5,
-        mu_d: 0.5,
-        gamma_n: 5.0,
-        gamma_t: 1.0,
-        density: 1.0,
-        coulomb: CoulombLimit::AbsNormalForce,
-        ..Default::default()
-    };
-    let lud = Material {
-        k1: 5e3,
-        k2: 1e4,
-        kc: 2e3,
-        k_s: 2e3,
-        k_r: 2e3,
-        k_o: 2e3,
-        mu_s: 0.5,
-        mu_d: 0.5,
-        mu_r: 0.1,
-        mu_o: 0.1,
-        gamma_n: 5.0,
-        gamma_t: 1.0,
-        gamma_r: 1.0,
-        gamma_o: 1.0,
-        density: 1.0,
-        ..Default::default()
-    };
-    for (name, m) in [("linear", lin), ("luding", lud)] {
+    for (name, m) in [("linear", common::linear()), ("luding", common::luding())] {
         let p = ContactParams::from(&m);
         let n = 4096;
         let mut hist = vec![ContactHistory::default(); n];

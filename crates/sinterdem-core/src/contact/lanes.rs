@@ -652,28 +652,7 @@ mod tests {
                             );
                         }
                         let o = lane_history(&b.hist_out, l);
-                        let hb = [
-                            o.normal.delta_max,
-                            o.normal.kc,
-                            o.xi_t.x,
-                            o.xi_t.y,
-                            o.xi_t.z,
-                            o.xi_r.x,
-                            o.xi_r.y,
-                            o.xi_r.z,
-                            o.xi_o,
-                        ];
-                        let hs = [
-                            h.normal.delta_max,
-                            h.normal.kc,
-                            h.xi_t.x,
-                            h.xi_t.y,
-                            h.xi_t.z,
-                            h.xi_r.x,
-                            h.xi_r.y,
-                            h.xi_r.z,
-                            h.xi_o,
-                        ];
+                        let (hb, hs) = (o.fields(), h.fields());
                         let nf = Parts::of(&p).history_fields();
                         for (g, w) in hb.iter().zip(hs).take(nf) {
                             assert_eq!(g.to_bits(), w.to_bits(), "history, lane {l}, {isa:?}");

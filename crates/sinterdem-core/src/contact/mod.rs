@@ -33,6 +33,22 @@ impl ContactHistory {
     pub fn is_active(&self) -> bool {
         self.normal.delta_max > 0.0
     }
+    /// The nine numbers of the history in the contact store's field order: delta_max, kc,
+    /// xi_t (3), xi_r (3), xi_o.
+    #[inline(always)]
+    pub fn fields(&self) -> [f64; 9] {
+        [
+            self.normal.delta_max,
+            self.normal.kc,
+            self.xi_t.x,
+            self.xi_t.y,
+            self.xi_t.z,
+            self.xi_r.x,
+            self.xi_r.y,
+            self.xi_r.z,
+            self.xi_o,
+        ]
+    }
     /// A fresh contact with the pair's adhesion stiffness.
     #[inline(always)]
     pub fn fresh(kc: f64) -> Self {

@@ -66,13 +66,9 @@ impl HistoryStore {
 
     #[inline]
     pub fn set(&mut self, k: usize, h: &ContactHistory) {
-        self.delta_max[k] = h.normal.delta_max;
-        self.kc[k] = h.normal.kc;
-        for c in 0..3 {
-            self.xi_t[c][k] = h.xi_t.get(c);
-            self.xi_r[c][k] = h.xi_r.get(c);
+        for (f, x) in self.fields_mut().into_iter().zip(h.fields()) {
+            f[k] = x;
         }
-        self.xi_o[k] = h.xi_o;
     }
 
     pub fn from_slice(h: &[ContactHistory]) -> Self {
@@ -138,18 +134,7 @@ impl HistoryPtr {
     /// As for `store`: k within the store, the entry owned by the caller.
     #[inline(always)]
     pub unsafe fn set(self, k: usize, h: &ContactHistory) {
-        let v = [
-            h.normal.delta_max,
-            h.normal.kc,
-            h.xi_t.x,
-            h.xi_t.y,
-            h.xi_t.z,
-            h.xi_r.x,
-            h.xi_r.y,
-            h.xi_r.z,
-            h.xi_o,
-        ];
-        for (dst, x) in self.f.iter().zip(v) {
+        for (dst, x) in self.f.iter().zip(h.fields()) {
             *dst.add(k) = x;
         }
     }
