@@ -61,3 +61,22 @@ pub fn max<F: Fn(usize) -> f64 + Sync + Send>(n: usize, parallel: bool, f: F) ->
         (0..n).map(f).fold(0.0, f64::max)
     }
 }
+
+/// Maximum of `f(range)` over the chunks of 0..n (each call gets a disjoint range of at most
+/// `REDUCE_CHUNK` indices, so its loop runs without a call per index).
+pub fn max_by_chunks<F: Fn(std::ops::Range<usize>) -> f64 + Sync + Send>(
+    n: usize,
+    parallel: bool,
+    f: F,
+) -> f64 {
+    let chunk = |c: usize| f(c * REDUCE_CHUNK..((c + 1) * REDUCE_CHUNK).min(n));
+    let nchunk = n.div_ceil(REDUCE_CHUNK);
+    if parallel && nchunk > 1 {
+        (0..nchunk)
+            .into_par_iter()
+            .map(chunk)
+            .reduce(|| 0.0, f64::max)
+    } else {
+        (0..nchunk).map(chunk).fold(0.0, f64::max)
+    }
+}

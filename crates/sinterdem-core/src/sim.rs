@@ -511,14 +511,25 @@ impl Simulation {
 
     /// Runs `steps` time steps.
     pub fn run(&mut self, steps: u64) -> Result<()> {
-        self.run_while(steps, |_| true)
+        self.run_steps(steps, |_| true, true)
     }
 
     /// Runs at most `steps` steps, stopping early (after a step) when `keep_going` is false.
     pub fn run_while(
         &mut self,
         steps: u64,
+        keep_going: impl FnMut(&Simulation) -> bool + Send,
+    ) -> Result<()> {
+        self.run_steps(steps, keep_going, false)
+    }
+
+    /// `fuse_kicks`: nothing looks at the state between steps, so a step's closing half kick
+    /// may wait for the next step's opening one (see `step`).
+    fn run_steps(
+        &mut self,
+        steps: u64,
         mut keep_going: impl FnMut(&Simulation) -> bool + Send,
+        fuse_kicks: bool,
     ) -> Result<()> {
         self.check_time_step()?;
         if self.particles.is_empty() {
@@ -528,8 +539,8 @@ impl Simulation {
         }
         let pool = self.pool.take();
         let res = match &pool {
-            Some(p) => p.install(|| self.run_inner(steps, &mut keep_going)),
-            None => self.run_inner(steps, &mut keep_going),
+            Some(p) => p.install(|| self.run_inner(steps, &mut keep_going, fuse_kicks)),
+            None => self.run_inner(steps, &mut keep_going, fuse_kicks),
         };
         self.pool = pool;
         res
@@ -539,9 +550,15 @@ impl Simulation {
         &mut self,
         steps: u64,
         keep_going: &mut (impl FnMut(&Simulation) -> bool + Send),
+        fuse_kicks: bool,
     ) -> Result<()> {
-        for _ in 0..steps {
-            self.step_once()?;
+        // gravity's work is booked after each half kick, so with gravity every kick stays apart
+        let fuse = fuse_kicks && self.gravity == Vec3::ZERO;
+        let mut pending = false;
+        for s in 0..steps {
+            let defer = fuse && s + 1 < steps;
+            self.step(pending, defer)?;
+            pending = defer;
             if !keep_going(self) {
                 break;
             }
@@ -578,7 +595,17 @@ impl Simulation {
 
     /// One velocity-Verlet step: half kick, drift, boundaries, (rebuild), forces, half kick.
     pub fn step_once(&mut self) -> Result<()> {
-        self.prepare()?;
+        self.step(false, false)
+    }
+
+    /// A step whose closing half kick waits (`defer`) for the next step, which then gives both
+    /// half kicks in its first pass (`pending`): v + h a + h a, the same operations in the same
+    /// order as two passes, one pass over the particles less. Only `run` uses it, which no
+    /// one observes between its steps; any error leaves the state as `step_once` would.
+    fn step(&mut self, pending: bool, defer: bool) -> Result<()> {
+        if !pending {
+            self.prepare()?;
+        }
         let dt = self.dt;
         let parallel = self.parallel();
         let n = self.particles.len();
@@ -597,23 +624,39 @@ impl Simulation {
             // the forces are used up by this half kick and summed anew below, so this pass also
             // clears them (one pass less); until then they are not valid
             self.forces_valid = false;
-            par::max(n, parallel, |i| {
-                // SAFETY: one index per call
-                let d2 = unsafe {
-                    let v = &mut *vel.get().add(i);
-                    let (fi, ti) = (&mut *f.get().add(i), &mut *t.get().add(i));
-                    *v += *fi * (h * inv_m[i]);
-                    *omega.get().add(i) += *ti * (h * inv_i[i]);
-                    *fi = Vec3::ZERO;
-                    *ti = Vec3::ZERO;
-                    let x = &mut *pos.get().add(i);
-                    *x += *v * dt;
-                    (*x - pos_ref[i]).norm2()
+            par::max_by_chunks(n, parallel, |r| {
+                // SAFETY: the chunks are disjoint ranges of 0..n
+                let (v, w, x, f, t) = unsafe {
+                    let len = r.len();
+                    (
+                        std::slice::from_raw_parts_mut(vel.get().add(r.start), len),
+                        std::slice::from_raw_parts_mut(omega.get().add(r.start), len),
+                        std::slice::from_raw_parts_mut(pos.get().add(r.start), len),
+                        std::slice::from_raw_parts_mut(f.get().add(r.start), len),
+                        std::slice::from_raw_parts_mut(t.get().add(r.start), len),
+                    )
                 };
-                if d2.is_nan() {
+                let (inv_m, inv_i, x_ref) =
+                    (&inv_m[r.clone()], &inv_i[r.clone()], &pos_ref[r.clone()]);
+                let (mut d2_max, mut nan) = (0.0f64, false);
+                for k in 0..v.len() {
+                    if pending {
+                        v[k] += f[k] * (h * inv_m[k]);
+                        w[k] += t[k] * (h * inv_i[k]);
+                    }
+                    v[k] += f[k] * (h * inv_m[k]);
+                    w[k] += t[k] * (h * inv_i[k]);
+                    f[k] = Vec3::ZERO;
+                    t[k] = Vec3::ZERO;
+                    x[k] += v[k] * dt;
+                    let d2 = (x[k] - x_ref[k]).norm2();
+                    nan |= d2.is_nan();
+                    d2_max = d2_max.max(d2);
+                }
+                if nan {
                     f64::INFINITY
                 } else {
-                    d2
+                    d2_max
                 }
             })
         };
@@ -659,7 +702,9 @@ impl Simulation {
         }
         self.compute_forces(dt, true);
         self.forces_valid = true;
-        self.kick(0.5 * dt);
+        if !defer {
+            self.kick(0.5 * dt);
+        }
         self.step += 1;
         Ok(())
     }
@@ -902,18 +947,28 @@ impl Simulation {
                 let m = LANES.min(k1 - kb);
                 let param = entry[kb].param;
                 let mut uniform = true;
+                let image = entry[kb].image;
+                let mut same_image = true;
                 let mut ix = PairIndex {
                     i: [0; LANES],
                     j: [0; LANES],
-                    image: [0; LANES],
+                    image: [image as i32; LANES],
                     m,
+                    same_image: true,
                 };
-                for l in 0..m {
-                    let e = entry[kb + l];
+                // (slices first: one bounds check per batch, not per entry)
+                let (es, is) = (&entry[kb..kb + m], &pair_i[kb..kb + m]);
+                for (l, (e, &i)) in es.iter().zip(is).enumerate() {
                     uniform &= e.param == param;
-                    ix.i[l] = pair_i[kb + l] as i32;
+                    same_image &= e.image == image;
+                    ix.i[l] = i as i32;
                     ix.j[l] = e.j as i32;
                     ix.image[l] = e.image as i32;
+                }
+                ix.same_image = same_image;
+                // unused lanes: i must not decrease (PairIndex)
+                for l in m..LANES {
+                    ix.i[l] = ix.i[m - 1];
                 }
                 // SAFETY: the list was built for these arrays: i, j < n, image < 27
                 unsafe { lanes::fill(isa, &src, &ix, &mut b) };

@@ -84,6 +84,17 @@ pub trait Lanes:
     /// # Safety
     /// Every base + idx[l] must be a readable f64.
     unsafe fn gather(base: *const f64, idx: &[i32; N]) -> Self;
+    /// `gather` for indices that lie close together and rise within each register (the i
+    /// side of a batch: a few consecutive rows): a register whose indices span fewer than 16
+    /// elements is two plain loads and a permute, where the instruction set has one.
+    ///
+    /// # Safety
+    /// As `gather`, and base + k must be readable for every k < `len`.
+    #[inline(always)]
+    unsafe fn gather_near(base: *const f64, idx: &[i32; N], len: usize) -> Self {
+        let _ = len;
+        Self::gather(base, idx)
+    }
 }
 
 pub trait Mask: Copy {
@@ -419,6 +430,24 @@ mod x86 {
             }
             Avx512(out)
         }
+        #[inline(always)]
+        unsafe fn gather_near(base: *const f64, idx: &[i32; N], len: usize) -> Self {
+            let mut out = std::mem::zeroed::<[__m512d; R512]>();
+            for r in 0..R512 {
+                let vi = _mm256_loadu_si256(idx.as_ptr().add(8 * r) as *const __m256i);
+                let (lo, hi) = (idx[8 * r], idx[8 * r + 7]);
+                out[r] = if hi - lo < 16 && lo as usize + 16 <= len {
+                    // the 16 elements from lo; lane l takes element idx[l] - lo of the two
+                    let (a, b) = (base.add(lo as usize), base.add(lo as usize + 8));
+                    let off =
+                        _mm512_sub_epi64(_mm512_cvtepi32_epi64(vi), _mm512_set1_epi64(lo as i64));
+                    _mm512_permutex2var_pd(_mm512_loadu_pd(a), off, _mm512_loadu_pd(b))
+                } else {
+                    _mm512_i32gather_pd::<8>(vi, base)
+                };
+            }
+            Avx512(out)
+        }
     }
 
     /// AVX2 registers of 4 lanes.
@@ -640,6 +669,48 @@ mod tests {
                 assert_eq!(out[l].to_bits(), rsqrt(xs[l]).to_bits(), "{isa:?} lane {l}");
             }
         }
+    }
+
+    #[test]
+    fn near_gathers_equal_gathers() {
+        // rising indices whose registers span less than, exactly, and more than the 16-element
+        // window, close to the end of the array (where the window would read past it)
+        let data: Vec<f64> = (0..100).map(|k| 1.0 + k as f64 * 0.25).collect();
+        let mut rng = crate::rng::Rng::new(3);
+        for case in 0..2000 {
+            let span = [4, 15, 16, 40][case % 4];
+            let lo = (rng.uniform() * (100 - span) as f64) as i32;
+            let mut idx: [i32; N] =
+                std::array::from_fn(|_| lo + (rng.uniform() * span as f64) as i32);
+            idx.sort();
+            let len = data.len();
+            for isa in Isa::available() {
+                let mut out = [0.0; N];
+                match isa {
+                    Isa::Portable => unsafe {
+                        Portable::gather_near(data.as_ptr(), &idx, len).store(&mut out)
+                    },
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx2 => unsafe { avx2_near(&data, &idx, &mut out) },
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx512 => unsafe { avx512_near(&data, &idx, &mut out) },
+                }
+                for l in 0..N {
+                    assert_eq!(out[l], data[idx[l] as usize], "{isa:?} lane {l} {idx:?}");
+                }
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn avx2_near(d: &[f64], idx: &[i32; N], out: &mut [f64; N]) {
+        Avx2::gather_near(d.as_ptr(), idx, d.len()).store(out)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn avx512_near(d: &[f64], idx: &[i32; N], out: &mut [f64; N]) {
+        Avx512::gather_near(d.as_ptr(), idx, d.len()).store(out)
     }
 
     #[cfg(target_arch = "x86_64")]

@@ -246,6 +246,33 @@ fn thread_count_does_not_change_a_bit() {
 }
 
 #[test]
+fn run_equals_single_steps_bit_for_bit() {
+    // `run` fuses each step's closing half kick with the next step's opening one; a servo wall
+    // and rebuilds in between, and a last step that must end with its half kick
+    let make = || {
+        let mut sim = gas(
+            [true, true, false],
+            [9.0, 9.0, 9.5],
+            0.98,
+            (0.48, 0.52),
+            0.3,
+            5,
+            true,
+        );
+        sim.skin = 0.03;
+        sim
+    };
+    let mut a = make();
+    a.run(400).unwrap();
+    let mut b = make();
+    for _ in 0..400 {
+        b.step_once().unwrap();
+    }
+    assert!(a.rebuilds > 2);
+    assert_bits_equal(&a, &b);
+}
+
+#[test]
 fn instruction_set_and_threads_do_not_change_a_bit_in_a_periodic_box() {
     // fully periodic: the slab colouring wraps around (a multiple of three slabs); every
     // instruction set the CPU has (SINTERDEM_SIMD aside) must give the portable code's bits

@@ -340,13 +340,16 @@ pub struct PairSource<'a> {
 }
 
 /// The pairs of a batch: particles i and j and the image code of j, lanes 0..m (the rest are
-/// unused and must hold valid indices, e.g. 0).
+/// unused and must hold valid indices). `i` must not decrease from lane to lane (the list's
+/// rows in order; unused lanes repeat the last i), and `same_image` says that every lane has
+/// the image of lane 0.
 #[derive(Clone, Copy, Debug)]
 pub struct PairIndex {
     pub i: [i32; LANES],
     pub j: [i32; LANES],
     pub image: [i32; LANES],
     pub m: usize,
+    pub same_image: bool,
 }
 
 /// Fills a batch's inputs (r_ij = r_i - r_j + shift, v_i - v_j, spins, radii) with vector
@@ -383,16 +386,23 @@ unsafe fn fill_with<S: Lanes>(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
         src.omega.as_ptr() as *const f64,
     );
     let shifts = src.shifts.as_ptr() as *const f64;
+    let n = src.radius.len();
     for c in 0..3 {
+        // the i side reads a few consecutive particles: near loads, not gathers
+        let len = 3 * n - c;
+        let shift = if ix.same_image {
+            S::splat(*shifts.add(s3[0] as usize + c))
+        } else {
+            S::gather(shifts.add(c), &s3)
+        };
         // the scalar order: (r_i - r_j) + shift
-        let r = (S::gather(pos.add(c), &i3) - S::gather(pos.add(c), &j3))
-            + S::gather(shifts.add(c), &s3);
+        let r = (S::gather_near(pos.add(c), &i3, len) - S::gather(pos.add(c), &j3)) + shift;
         r.store(&mut b.r[c]);
-        (S::gather(vel.add(c), &i3) - S::gather(vel.add(c), &j3)).store(&mut b.dv[c]);
-        S::gather(omega.add(c), &i3).store(&mut b.w_i[c]);
+        (S::gather_near(vel.add(c), &i3, len) - S::gather(vel.add(c), &j3)).store(&mut b.dv[c]);
+        S::gather_near(omega.add(c), &i3, len).store(&mut b.w_i[c]);
         S::gather(omega.add(c), &j3).store(&mut b.w_j[c]);
     }
-    S::gather(src.radius.as_ptr(), &ix.i).store(&mut b.a_i);
+    S::gather_near(src.radius.as_ptr(), &ix.i, n).store(&mut b.a_i);
     S::gather(src.radius.as_ptr(), &ix.j).store(&mut b.a_j);
 }
 
