@@ -1006,12 +1006,29 @@ impl Simulation {
                 kb += m;
             }
         };
-        let ns = pl.slab_start.len().saturating_sub(1);
-        let colours = if ns >= 3 { 3 } else { 1 };
-        for c in 0..colours.min(ns) {
-            // the slabs c, c + 3, c + 6, ... (no allocation in the time step)
-            let count = (ns - c).div_ceil(colours);
-            par::for_each_index(count, parallel && count > 1, 1, |q| slab(c + q * colours));
+        // each thread takes a run of neighbouring slabs with about its share of the colour's
+        // pairs: the same z-range in every colour and step, so its particles stay in its cache
+        // (results do not depend on the split: a colour's slabs touch disjoint particles)
+        let pairs = &pl.slab_pairs;
+        for c in 0..3 {
+            let order = &pl.slab_order[pl.colour_start[c]..pl.colour_start[c + 1]];
+            let parts = if parallel {
+                self.threads.min(order.len())
+            } else {
+                1
+            } as u64;
+            let total = 2 * order.iter().map(|&s| pairs[s as usize] as u64).sum::<u64>();
+            par::for_each_index(parts as usize, parts > 1, 1, |t| {
+                let mut before = 0u64;
+                for &s in order {
+                    let own = pairs[s as usize] as u64;
+                    // the part in which the slab's middle pair falls
+                    if (2 * before + own) * parts / total.max(1) == t as u64 {
+                        slab(s as usize);
+                    }
+                    before += own;
+                }
+            });
         }
         // background damping and gravity (a pass only when there is any)
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);

@@ -27,6 +27,11 @@ pub struct PairList {
     /// so slabs three apart never touch the same particle; the force loop runs the slabs of
     /// one colour (s mod 3) in parallel and the colours one after another.
     pub slab_start: Vec<u32>,
+    /// The slabs colour by colour (`colour_start[c]..colour_start[c+1]` of this), and the pair
+    /// count of each slab, by which the force loop shares a colour out among the threads.
+    pub slab_order: Vec<u32>,
+    pub slab_pairs: Vec<u32>,
+    pub colour_start: [usize; 4],
     // previous list, kept to carry the history over a rebuild
     old_row_start: Vec<u32>,
     old_entry: Vec<PairEntry>,
@@ -91,6 +96,32 @@ impl PairList {
         for s in 0..=ns {
             let layer = s * nz / ns;
             self.slab_start.push(grid.cell_start[layer * nx * ny]);
+        }
+        self.order_slabs();
+    }
+
+    /// The colours of the slabs (three when there are at least three slabs: s mod 3, else one)
+    /// and the slabs' pair counts.
+    pub fn order_slabs(&mut self) {
+        let ns = self.slab_start.len().saturating_sub(1);
+        let colours = if ns >= 3 { 3 } else { 1 };
+        self.slab_pairs.clear();
+        for s in 0..ns {
+            let (r0, r1) = (self.slab_start[s] as usize, self.slab_start[s + 1] as usize);
+            let pairs = self
+                .row_start
+                .get(r1)
+                .map_or(0, |&e| e - self.row_start[r0]);
+            self.slab_pairs.push(pairs);
+        }
+        self.slab_order.clear();
+        self.colour_start = [0; 4];
+        for c in 0..3 {
+            if c < colours.min(ns) {
+                self.slab_order
+                    .extend((c..ns).step_by(colours).map(|s| s as u32));
+            }
+            self.colour_start[c + 1] = self.slab_order.len();
         }
     }
 
@@ -184,14 +215,16 @@ impl PairList {
             let c = (row_start[i + 1] - row_start[i]) as usize;
             pair_i.extend(std::iter::repeat_n(i as u32, c));
         }
-        PairList {
+        let mut list = PairList {
             row_start,
             entry,
             pair_i,
             hist: HistoryStore::from_slice(&hist),
             slab_start,
             ..Default::default()
-        }
+        };
+        list.order_slabs();
+        list
     }
 }
 
