@@ -986,7 +986,7 @@ impl Simulation {
                 }
                 unsafe { hist.store(kb, m, fields, &b) };
                 // pairs out of contact add nothing
-                let mut touching = b.touching & ((1u32 << m) - 1);
+                let mut touching = b.touching & (u32::MAX >> (32 - m));
                 while touching != 0 {
                     let l = touching.trailing_zeros() as usize;
                     touching &= touching - 1;

@@ -2,19 +2,21 @@
 //!
 //! The contact kernel (`contact::lanes`) is written once against [`Lanes`] and compiled for each
 //! instruction set inside a `#[target_feature]` function. Every operation here is the IEEE
-//! operation the scalar code does (no fused multiply-add, no hardware reciprocal estimates; the
-//! 1/sqrt below is plain multiplications), so all three give the same bits as each other and as
-//! the scalar law.
+//! operation the scalar code does (fused multiply-adds where the scalar law has `mul_add`, no
+//! hardware reciprocal estimates; the 1/sqrt below is plain multiplications), so all three give
+//! the same bits as each other and as the scalar law.
 //!
-//! Why our own few hundred lines rather than a SIMD crate: the kernel needs a fixed 16-lane batch on
+//! Why our own few hundred lines rather than a SIMD crate: the kernel needs a fixed 32-lane batch on
 //! every instruction set (the batch layout is the contact store's), stable Rust, and exactly the
 //! scalar semantics of max, sign and comparisons with NaN; `std::simd` is not stable and the
 //! crates we looked at vary their lane count with the instruction set.
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
-/// Lanes per batch: two AVX-512 registers (four AVX2 ones), so two independent chains of
-/// the law run interleaved.
-pub const N: usize = 16;
+/// Pairs per batch. An instruction set evaluates a batch `Lanes::W` lanes at a time: AVX-512
+/// all 32 in four registers, AVX2 and plain code 16 (four AVX2 registers) twice. The law is a
+/// long chain of dependent operations (three Newton iterations for 1/sqrt in a row), so it runs
+/// faster the more independent registers are in flight, up to what the register file holds.
+pub const N: usize = 32;
 
 /// First guess of 1/sqrt(x) for x > 0 from its bits (within 3.5 %); `rsqrt` refines it.
 #[inline(always)]
@@ -62,10 +64,15 @@ pub trait Lanes:
     + Neg<Output = Self>
 {
     type Mask: Mask;
+    /// Lanes in a value (a divisor of N).
+    const W: usize;
     fn splat(x: f64) -> Self;
-    fn load(a: &[f64; N]) -> Self;
-    fn store(self, a: &mut [f64; N]);
+    /// a[0..W].
+    fn load(a: &[f64]) -> Self;
+    fn store(self, a: &mut [f64]);
     fn abs(self) -> Self;
+    /// self * b + c with one rounding (`f64::mul_add`, lane-wise).
+    fn mul_add(self, b: Self, c: Self) -> Self;
     /// x if x > 0, else +0 (also for NaN).
     fn max0(self) -> Self;
     /// +-1 with the sign bit of x (`1f64.copysign(x)`).
@@ -83,7 +90,7 @@ pub trait Lanes:
     ///
     /// # Safety
     /// Every base + idx[l] must be a readable f64.
-    unsafe fn gather(base: *const f64, idx: &[i32; N]) -> Self;
+    unsafe fn gather(base: *const f64, idx: &[i32]) -> Self;
     /// `gather` for indices that lie close together and rise within each register (the i
     /// side of a batch: a few consecutive rows): a register whose indices span fewer than 16
     /// elements is two plain loads and a permute, where the instruction set has one.
@@ -91,13 +98,14 @@ pub trait Lanes:
     /// # Safety
     /// As `gather`, and base + k must be readable for every k < `len`.
     #[inline(always)]
-    unsafe fn gather_near(base: *const f64, idx: &[i32; N], len: usize) -> Self {
+    unsafe fn gather_near(base: *const f64, idx: &[i32], len: usize) -> Self {
         let _ = len;
         Self::gather(base, idx)
     }
 }
 
 pub trait Mask: Copy {
+    const W: usize;
     fn and(self, b: Self) -> Self;
     fn or(self, b: Self) -> Self;
     fn not(self) -> Self;
@@ -105,7 +113,7 @@ pub trait Mask: Copy {
     fn bits(self) -> u32;
     #[inline(always)]
     fn all(self) -> bool {
-        self.bits() == (1 << N) - 1
+        self.bits() == u32::MAX >> (32 - Self::W)
     }
     #[inline(always)]
     fn any(self) -> bool {
@@ -115,16 +123,19 @@ pub trait Mask: Copy {
 
 // ---------------------------------------------------------------------------- portable
 
+/// Lanes of the plain code.
+const PW: usize = 16;
+
 /// Plain arrays (any CPU); the compiler vectorises what it can.
 #[derive(Clone, Copy, Debug)]
-pub struct Portable([f64; N]);
+pub struct Portable([f64; PW]);
 #[derive(Clone, Copy, Debug)]
-pub struct PortableMask([bool; N]);
+pub struct PortableMask([bool; PW]);
 
 macro_rules! lanewise {
     ($t:ident; $($v:ident),*; $e:expr) => {{
-        let mut out = [Default::default(); N];
-        for i in 0..N {
+        let mut out = [Default::default(); PW];
+        for i in 0..PW {
             $(let $v = $v.0[i];)*
             out[i] = $e;
         }
@@ -159,22 +170,28 @@ impl Neg for Portable {
 
 impl Lanes for Portable {
     type Mask = PortableMask;
+    const W: usize = PW;
     #[inline(always)]
     fn splat(x: f64) -> Self {
-        Portable([x; N])
+        Portable([x; PW])
     }
     #[inline(always)]
-    fn load(a: &[f64; N]) -> Self {
-        Portable(*a)
+    fn load(a: &[f64]) -> Self {
+        Portable(a[..PW].try_into().unwrap())
     }
     #[inline(always)]
-    fn store(self, a: &mut [f64; N]) {
-        *a = self.0;
+    fn store(self, a: &mut [f64]) {
+        a[..PW].copy_from_slice(&self.0);
     }
     #[inline(always)]
     fn abs(self) -> Self {
         let a = self;
         lanewise!(Portable; a; a.abs())
+    }
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        let a = self;
+        lanewise!(Portable; a, b, c; a.mul_add(b, c))
     }
     #[inline(always)]
     fn max0(self) -> Self {
@@ -221,12 +238,13 @@ impl Lanes for Portable {
         lanewise!(Portable; m, a, b; if m { a } else { b })
     }
     #[inline(always)]
-    unsafe fn gather(base: *const f64, idx: &[i32; N]) -> Self {
+    unsafe fn gather(base: *const f64, idx: &[i32]) -> Self {
         Portable(std::array::from_fn(|l| *base.add(idx[l] as usize)))
     }
 }
 
 impl Mask for PortableMask {
+    const W: usize = PW;
     #[inline(always)]
     fn and(self, b: Self) -> Self {
         let a = self;
@@ -245,7 +263,7 @@ impl Mask for PortableMask {
     #[inline(always)]
     fn bits(self) -> u32 {
         let mut m = 0;
-        for i in 0..N {
+        for i in 0..PW {
             m |= (self.0[i] as u32) << i;
         }
         m
@@ -264,12 +282,13 @@ mod x86 {
     //! run-time detection found it (`Isa::detect`), so every intrinsic here runs on a CPU that
     //! has it. A batch spans several registers: their operations are independent, which keeps
     //! the core busy while one register's long chain (Newton steps) waits.
-    use super::{Lanes, Mask, N, RSQRT_MAGIC};
+    use super::{Lanes, Mask, RSQRT_MAGIC};
     use std::arch::x86_64::*;
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
-    const R512: usize = N / 8;
-    const R256: usize = N / 4;
+    /// Registers per value of AVX2: 16 lanes (AVX-512 has twice the registers, and its
+    /// register count per value is a parameter: `Avx512<R>` has 8 R lanes).
+    const R256: usize = 4;
 
     /// Applies an intrinsic to each register (or pair of registers). Plain loops, not
     /// closures: a closure is not inlined into the `#[target_feature]` caller, and an
@@ -297,17 +316,17 @@ mod x86 {
     }
 
     #[derive(Clone, Copy, Debug)]
-    pub struct Avx512([__m512d; R512]);
+    pub struct Avx512<const R: usize>([__m512d; R]);
     #[derive(Clone, Copy, Debug)]
-    pub struct Mask512([__mmask8; R512]);
+    pub struct Mask512<const R: usize>([__mmask8; R]);
 
     macro_rules! avx512_binop {
         ($tr:ident, $f:ident, $intr:ident) => {
-            impl $tr for Avx512 {
-                type Output = Avx512;
+            impl<const R: usize> $tr for Avx512<R> {
+                type Output = Self;
                 #[inline(always)]
-                fn $f(self, b: Avx512) -> Avx512 {
-                    each!(Avx512, R512; self.0, b.0; |x, y| unsafe { $intr(x, y) })
+                fn $f(self, b: Self) -> Self {
+                    each!(Avx512, R; self.0, b.0; |x, y| unsafe { $intr(x, y) })
                 }
             }
         };
@@ -316,34 +335,35 @@ mod x86 {
     avx512_binop!(Sub, sub, _mm512_sub_pd);
     avx512_binop!(Mul, mul, _mm512_mul_pd);
     avx512_binop!(Div, div, _mm512_div_pd);
-    impl Neg for Avx512 {
-        type Output = Avx512;
+    impl<const R: usize> Neg for Avx512<R> {
+        type Output = Self;
         #[inline(always)]
-        fn neg(self) -> Avx512 {
-            each!(Avx512, R512; self.0; |x| unsafe {
+        fn neg(self) -> Self {
+            each!(Avx512, R; self.0; |x| unsafe {
                 let sign = _mm512_set1_epi64(i64::MIN);
                 _mm512_castsi512_pd(_mm512_xor_epi64(_mm512_castpd_si512(x), sign))
             })
         }
     }
 
-    impl Mask for Mask512 {
+    impl<const R: usize> Mask for Mask512<R> {
+        const W: usize = 8 * R;
         #[inline(always)]
         fn and(self, b: Self) -> Self {
-            each!(Mask512, R512; self.0, b.0; |x, y| x & y)
+            each!(Mask512, R; self.0, b.0; |x, y| x & y)
         }
         #[inline(always)]
         fn or(self, b: Self) -> Self {
-            each!(Mask512, R512; self.0, b.0; |x, y| x | y)
+            each!(Mask512, R; self.0, b.0; |x, y| x | y)
         }
         #[inline(always)]
         fn not(self) -> Self {
-            each!(Mask512, R512; self.0; |x| !x)
+            each!(Mask512, R; self.0; |x| !x)
         }
         #[inline(always)]
         fn bits(self) -> u32 {
             let mut m = 0;
-            for r in 0..R512 {
+            for r in 0..R {
                 m |= (self.0[r] as u32) << (8 * r);
             }
             m
@@ -353,46 +373,57 @@ mod x86 {
     macro_rules! avx512_cmp {
         ($f:ident, $imm:ident) => {
             #[inline(always)]
-            fn $f(self, b: Self) -> Mask512 {
-                each!(Mask512, R512; self.0, b.0; |x, y| unsafe {
+            fn $f(self, b: Self) -> Mask512<R> {
+                each!(Mask512, R; self.0, b.0; |x, y| unsafe {
                     _mm512_cmp_pd_mask::<$imm>(x, y)
                 })
             }
         };
     }
 
-    impl Lanes for Avx512 {
-        type Mask = Mask512;
+    impl<const R: usize> Lanes for Avx512<R> {
+        type Mask = Mask512<R>;
+        const W: usize = 8 * R;
         #[inline(always)]
         fn splat(x: f64) -> Self {
-            Avx512([unsafe { _mm512_set1_pd(x) }; R512])
+            Avx512([unsafe { _mm512_set1_pd(x) }; R])
         }
         #[inline(always)]
-        fn load(a: &[f64; N]) -> Self {
-            let mut out = unsafe { std::mem::zeroed::<[__m512d; R512]>() };
-            for r in 0..R512 {
+        fn load(a: &[f64]) -> Self {
+            let a = &a[..8 * R];
+            let mut out = unsafe { std::mem::zeroed::<[__m512d; R]>() };
+            for r in 0..R {
                 out[r] = unsafe { _mm512_loadu_pd(a.as_ptr().add(8 * r)) };
             }
             Avx512(out)
         }
         #[inline(always)]
-        fn store(self, a: &mut [f64; N]) {
-            for r in 0..R512 {
+        fn store(self, a: &mut [f64]) {
+            let a = &mut a[..8 * R];
+            for r in 0..R {
                 unsafe { _mm512_storeu_pd(a.as_mut_ptr().add(8 * r), self.0[r]) }
             }
         }
         #[inline(always)]
         fn abs(self) -> Self {
-            each!(Avx512, R512; self.0; |x| unsafe { _mm512_abs_pd(x) })
+            each!(Avx512, R; self.0; |x| unsafe { _mm512_abs_pd(x) })
+        }
+        #[inline(always)]
+        fn mul_add(self, b: Self, c: Self) -> Self {
+            let mut out = unsafe { std::mem::zeroed::<[__m512d; R]>() };
+            for r in 0..R {
+                out[r] = unsafe { _mm512_fmadd_pd(self.0[r], b.0[r], c.0[r]) };
+            }
+            Avx512(out)
         }
         #[inline(always)]
         fn max0(self) -> Self {
             // vmaxpd returns the second operand unless the first is greater: x > 0 ? x : 0
-            each!(Avx512, R512; self.0; |x| unsafe { _mm512_max_pd(x, _mm512_setzero_pd()) })
+            each!(Avx512, R; self.0; |x| unsafe { _mm512_max_pd(x, _mm512_setzero_pd()) })
         }
         #[inline(always)]
         fn sign_one(self) -> Self {
-            each!(Avx512, R512; self.0; |x| unsafe {
+            each!(Avx512, R; self.0; |x| unsafe {
                 let sign = _mm512_set1_epi64(i64::MIN);
                 let one = _mm512_castpd_si512(_mm512_set1_pd(1.0));
                 let s = _mm512_and_epi64(_mm512_castpd_si512(x), sign);
@@ -401,7 +432,7 @@ mod x86 {
         }
         #[inline(always)]
         fn rsqrt_seed(self) -> Self {
-            each!(Avx512, R512; self.0; |x| unsafe {
+            each!(Avx512, R; self.0; |x| unsafe {
                 let half = _mm512_srli_epi64::<1>(_mm512_castpd_si512(x));
                 let magic = _mm512_set1_epi64(RSQRT_MAGIC as i64);
                 _mm512_castsi512_pd(_mm512_sub_epi64(magic, half))
@@ -413,27 +444,28 @@ mod x86 {
         avx512_cmp!(ge, _CMP_GE_OQ);
         avx512_cmp!(eq, _CMP_EQ_OQ);
         #[inline(always)]
-        fn select(m: Mask512, a: Self, b: Self) -> Self {
+        fn select(m: Mask512<R>, a: Self, b: Self) -> Self {
             // blend takes the second operand where the mask bit is set
-            let mut out = unsafe { std::mem::zeroed::<[__m512d; R512]>() };
-            for r in 0..R512 {
+            let mut out = unsafe { std::mem::zeroed::<[__m512d; R]>() };
+            for r in 0..R {
                 out[r] = unsafe { _mm512_mask_blend_pd(m.0[r], b.0[r], a.0[r]) };
             }
             Avx512(out)
         }
         #[inline(always)]
-        unsafe fn gather(base: *const f64, idx: &[i32; N]) -> Self {
-            let mut out = std::mem::zeroed::<[__m512d; R512]>();
-            for r in 0..R512 {
+        unsafe fn gather(base: *const f64, idx: &[i32]) -> Self {
+            let idx = &idx[..8 * R];
+            let mut out = std::mem::zeroed::<[__m512d; R]>();
+            for r in 0..R {
                 let vi = _mm256_loadu_si256(idx.as_ptr().add(8 * r) as *const __m256i);
                 out[r] = _mm512_i32gather_pd::<8>(vi, base);
             }
             Avx512(out)
         }
         #[inline(always)]
-        unsafe fn gather_near(base: *const f64, idx: &[i32; N], len: usize) -> Self {
-            let mut out = std::mem::zeroed::<[__m512d; R512]>();
-            for r in 0..R512 {
+        unsafe fn gather_near(base: *const f64, idx: &[i32], len: usize) -> Self {
+            let mut out = std::mem::zeroed::<[__m512d; R]>();
+            for r in 0..R {
                 let vi = _mm256_loadu_si256(idx.as_ptr().add(8 * r) as *const __m256i);
                 let (lo, hi) = (idx[8 * r], idx[8 * r + 7]);
                 out[r] = if hi - lo < 16 && lo as usize + 16 <= len {
@@ -481,6 +513,7 @@ mod x86 {
     }
 
     impl Mask for Mask256 {
+        const W: usize = 4 * R256;
         #[inline(always)]
         fn and(self, b: Self) -> Self {
             each!(Mask256, R256; self.0, b.0; |x, y| unsafe { _mm256_and_pd(x, y) })
@@ -516,12 +549,14 @@ mod x86 {
 
     impl Lanes for Avx2 {
         type Mask = Mask256;
+        const W: usize = 4 * R256;
         #[inline(always)]
         fn splat(x: f64) -> Self {
             Avx2([unsafe { _mm256_set1_pd(x) }; R256])
         }
         #[inline(always)]
-        fn load(a: &[f64; N]) -> Self {
+        fn load(a: &[f64]) -> Self {
+            let a = &a[..4 * R256];
             let mut out = unsafe { std::mem::zeroed::<[__m256d; R256]>() };
             for r in 0..R256 {
                 out[r] = unsafe { _mm256_loadu_pd(a.as_ptr().add(4 * r)) };
@@ -529,7 +564,8 @@ mod x86 {
             Avx2(out)
         }
         #[inline(always)]
-        fn store(self, a: &mut [f64; N]) {
+        fn store(self, a: &mut [f64]) {
+            let a = &mut a[..4 * R256];
             for r in 0..R256 {
                 unsafe { _mm256_storeu_pd(a.as_mut_ptr().add(4 * r), self.0[r]) }
             }
@@ -537,6 +573,14 @@ mod x86 {
         #[inline(always)]
         fn abs(self) -> Self {
             each!(Avx2, R256; self.0; |x| unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), x) })
+        }
+        #[inline(always)]
+        fn mul_add(self, b: Self, c: Self) -> Self {
+            let mut out = unsafe { std::mem::zeroed::<[__m256d; R256]>() };
+            for r in 0..R256 {
+                out[r] = unsafe { _mm256_fmadd_pd(self.0[r], b.0[r], c.0[r]) };
+            }
+            Avx2(out)
         }
         #[inline(always)]
         fn max0(self) -> Self {
@@ -573,7 +617,8 @@ mod x86 {
             Avx2(out)
         }
         #[inline(always)]
-        unsafe fn gather(base: *const f64, idx: &[i32; N]) -> Self {
+        unsafe fn gather(base: *const f64, idx: &[i32]) -> Self {
+            let idx = &idx[..4 * R256];
             let mut out = std::mem::zeroed::<[__m256d; R256]>();
             for r in 0..R256 {
                 let vi = _mm_loadu_si128(idx.as_ptr().add(4 * r) as *const __m128i);
@@ -612,7 +657,7 @@ impl Isa {
         let mut v = vec![Isa::Portable];
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx2") {
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
                 v.push(Isa::Avx2);
             }
             if std::is_x86_feature_detected!("avx512f") {
@@ -659,7 +704,11 @@ mod tests {
         for isa in Isa::available() {
             let mut out = [0.0; N];
             match isa {
-                Isa::Portable => rsqrt_lanes(Portable::load(&xs)).store(&mut out),
+                Isa::Portable => {
+                    for o in (0..N).step_by(Portable::W) {
+                        rsqrt_lanes(Portable::load(&xs[o..])).store(&mut out[o..])
+                    }
+                }
                 #[cfg(target_arch = "x86_64")]
                 Isa::Avx2 => unsafe { avx2_rsqrt(&xs, &mut out) },
                 #[cfg(target_arch = "x86_64")]
@@ -688,7 +737,10 @@ mod tests {
                 let mut out = [0.0; N];
                 match isa {
                     Isa::Portable => unsafe {
-                        Portable::gather_near(data.as_ptr(), &idx, len).store(&mut out)
+                        for o in (0..N).step_by(Portable::W) {
+                            Portable::gather_near(data.as_ptr(), &idx[o..], len)
+                                .store(&mut out[o..])
+                        }
                     },
                     #[cfg(target_arch = "x86_64")]
                     Isa::Avx2 => unsafe { avx2_near(&data, &idx, &mut out) },
@@ -703,24 +755,32 @@ mod tests {
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,fma")]
     unsafe fn avx2_near(d: &[f64], idx: &[i32; N], out: &mut [f64; N]) {
-        Avx2::gather_near(d.as_ptr(), idx, d.len()).store(out)
+        for o in (0..N).step_by(Avx2::W) {
+            Avx2::gather_near(d.as_ptr(), &idx[o..], d.len()).store(&mut out[o..])
+        }
     }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     unsafe fn avx512_near(d: &[f64], idx: &[i32; N], out: &mut [f64; N]) {
-        Avx512::gather_near(d.as_ptr(), idx, d.len()).store(out)
+        for o in (0..N).step_by(Avx512::<4>::W) {
+            Avx512::<4>::gather_near(d.as_ptr(), &idx[o..], d.len()).store(&mut out[o..])
+        }
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,fma")]
     unsafe fn avx2_rsqrt(x: &[f64; N], out: &mut [f64; N]) {
-        rsqrt_lanes(Avx2::load(x)).store(out)
+        for o in (0..N).step_by(Avx2::W) {
+            rsqrt_lanes(Avx2::load(&x[o..])).store(&mut out[o..])
+        }
     }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     unsafe fn avx512_rsqrt(x: &[f64; N], out: &mut [f64; N]) {
-        rsqrt_lanes(Avx512::load(x)).store(out)
+        for o in (0..N).step_by(Avx512::<4>::W) {
+            rsqrt_lanes(Avx512::<4>::load(&x[o..])).store(&mut out[o..])
+        }
     }
 }

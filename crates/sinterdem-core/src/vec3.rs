@@ -36,6 +36,31 @@ impl Vec3 {
     pub fn norm2(self) -> f64 {
         self.dot(self)
     }
+    /// The contact law's arithmetic with fused multiply-adds (one rounding per a * b + c):
+    /// `contact::lanes` does the same operations lane-wise, so both give the same bits.
+    /// self * s + c.
+    #[inline(always)]
+    pub fn mul_add(self, s: f64, c: Vec3) -> Vec3 {
+        Vec3::new(
+            self.x.mul_add(s, c.x),
+            self.y.mul_add(s, c.y),
+            self.z.mul_add(s, c.z),
+        )
+    }
+    /// x x' + y y' + z z' as fma(z, z', fma(y, y', x x')).
+    #[inline(always)]
+    pub fn dot_fused(self, o: Vec3) -> f64 {
+        self.z.mul_add(o.z, self.y.mul_add(o.y, self.x * o.x))
+    }
+    /// The cross product, each component as fma(a, b, -(c d)).
+    #[inline(always)]
+    pub fn cross_fused(self, o: Vec3) -> Vec3 {
+        Vec3::new(
+            self.y.mul_add(o.z, -(self.z * o.y)),
+            self.z.mul_add(o.x, -(self.x * o.z)),
+            self.x.mul_add(o.y, -(self.y * o.x)),
+        )
+    }
     #[inline(always)]
     pub fn norm(self) -> f64 {
         self.norm2().sqrt()

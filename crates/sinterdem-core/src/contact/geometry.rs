@@ -21,14 +21,14 @@ pub struct ContactGeometry {
 #[inline(always)]
 pub fn sphere_sphere(r_ij: Vec3, a_i: f64, a_j: f64) -> Option<ContactGeometry> {
     let sum = a_i + a_j;
-    let d2 = r_ij.norm2();
+    let d2 = r_ij.dot_fused(r_ij);
     if d2 >= sum * sum {
         return None;
     }
     // 1/d by Newton steps (no divider: see simd::rsqrt), and one division for d* and 1/d*
     let inv_d = rsqrt(d2);
-    let d = d2 * inv_d;
-    let delta = sum - d;
+    // delta = sum - d, d = d2 / sqrt(d2) (fused multiply-adds: see Vec3::mul_add)
+    let delta = (-d2).mul_add(inv_d, sum);
     let prod = a_i * a_j;
     let q = 1.0 / (prod * sum);
     Some(ContactGeometry {
@@ -36,8 +36,8 @@ pub fn sphere_sphere(r_ij: Vec3, a_i: f64, a_j: f64) -> Option<ContactGeometry> 
         delta,
         d_star: 2.0 * prod * (prod * q),
         inv_d_star: 0.5 * sum * (sum * q),
-        l_i: a_i - 0.5 * delta,
-        l_j: a_j - 0.5 * delta,
+        l_i: (-0.5f64).mul_add(delta, a_i),
+        l_j: (-0.5f64).mul_add(delta, a_j),
     })
 }
 

@@ -12,7 +12,7 @@ use crate::material::{ContactParams, CoulombLimit};
 use crate::simd::{rsqrt_lanes, Isa, Lanes, Mask, Portable};
 use crate::vec3::Vec3;
 
-/// Pairs per batch: 8 doubles fill one AVX-512 register (two AVX2 ones).
+/// Pairs per batch (`simd::N`): four AVX-512 registers per value, or twice four AVX2 ones.
 pub const LANES: usize = crate::simd::N;
 type F = [f64; LANES];
 
@@ -82,19 +82,25 @@ impl Parts {
 type V3<S> = [S; 3];
 
 #[inline(always)]
-fn load3<S: Lanes>(a: &[F; 3]) -> V3<S> {
-    [S::load(&a[0]), S::load(&a[1]), S::load(&a[2])]
+fn load3<S: Lanes>(a: &[F; 3], o: usize) -> V3<S> {
+    [
+        S::load(&a[0][o..]),
+        S::load(&a[1][o..]),
+        S::load(&a[2][o..]),
+    ]
 }
+/// `Vec3::dot_fused`, lane-wise.
 #[inline(always)]
 fn dot<S: Lanes>(a: V3<S>, b: V3<S>) -> S {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    a[2].mul_add(b[2], a[1].mul_add(b[1], a[0] * b[0]))
 }
+/// `Vec3::cross_fused`, lane-wise.
 #[inline(always)]
 fn cross<S: Lanes>(a: V3<S>, o: V3<S>) -> V3<S> {
     [
-        a[1] * o[2] - a[2] * o[1],
-        a[2] * o[0] - a[0] * o[2],
-        a[0] * o[1] - a[1] * o[0],
+        a[1].mul_add(o[2], -(a[2] * o[1])),
+        a[2].mul_add(o[0], -(a[0] * o[2])),
+        a[0].mul_add(o[1], -(a[1] * o[0])),
     ]
 }
 #[inline(always)]
@@ -125,8 +131,8 @@ fn spring<S: Lanes>(
     let (kk, g, dt) = (S::splat(-k[0]), S::splat(gamma), S::splat(dt));
     let mut t = *xi;
     for c in 0..3 {
-        xi[c] = xi[c] + v[c] * dt;
-        t[c] = xi[c] * kk - v[c] * g;
+        xi[c] = v[c].mul_add(dt, xi[c]);
+        t[c] = xi[c].mul_add(kk, -(v[c] * g));
     }
     let t2 = dot(t, t);
     let stick = t2.le(stat * stat);
@@ -137,7 +143,7 @@ fn spring<S: Lanes>(
     let mut f = t;
     for c in 0..3 {
         let fs = t[c] * s;
-        let xs = -(fs + v[c] * g) * S::splat(k[1]);
+        let xs = -(v[c].mul_add(g, fs)) * S::splat(k[1]);
         f[c] = S::select(stick, t[c], fs);
         xi[c] = S::select(stick, xi[c], xs);
     }
@@ -156,9 +162,9 @@ fn rotate<S: Lanes>(xi: &mut V3<S>, n: V3<S>) -> S::Mask {
     let xn = dot(*xi, n);
     let inv_len = rsqrt_lanes(len2);
     let e = xn * xn * (inv_len * inv_len);
-    let s = S::splat(1.0) + e * (S::splat(0.5) + S::splat(0.375) * e);
+    let s = e.mul_add(S::splat(0.375).mul_add(e, S::splat(0.5)), S::splat(1.0));
     for c in 0..3 {
-        xi[c] = S::select(zero, xi[c], (xi[c] - n[c] * xn) * s);
+        xi[c] = S::select(zero, xi[c], n[c].mul_add(-xn, xi[c]) * s);
     }
     zero.or(e.lt(S::splat(1e-4))).not()
 }
@@ -170,27 +176,39 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     b: &mut Batch,
     p: &ContactParams,
     dt: f64,
+    o: usize,
 ) -> u32 {
     let zero = S::splat(0.0);
     let half = S::splat(0.5);
     let one = S::splat(1.0);
-    let r = load3::<S>(&b.r);
-    let (a_i, a_j) = (S::load(&b.a_i), S::load(&b.a_j));
+    let r = load3::<S>(&b.r, o);
+    let (a_i, a_j) = (S::load(&b.a_i[o..]), S::load(&b.a_j[o..]));
     // geometry (contact::sphere_sphere)
     let sum = a_i + a_j;
     let d2 = dot(r, r);
     let touching = d2.ge(sum * sum).not();
-    b.touching = touching.bits();
+    b.touching |= touching.bits() << o;
     if !touching.any() {
-        b.hist_out = HistLanes::default();
-        b.force = Default::default();
-        b.torque_i = Default::default();
-        b.torque_j = Default::default();
+        let h = &mut b.hist_out;
+        let w = o..o + S::W;
+        for x in [&mut h.delta_max, &mut h.kc, &mut h.xi_o] {
+            x[w.clone()].fill(0.0);
+        }
+        for c in 0..3 {
+            for x in [
+                &mut h.xi_t[c],
+                &mut h.xi_r[c],
+                &mut b.force[c],
+                &mut b.torque_i[c],
+                &mut b.torque_j[c],
+            ] {
+                x[w.clone()].fill(0.0);
+            }
+        }
         return 0;
     }
     let inv_d = rsqrt_lanes(d2);
-    let d = d2 * inv_d;
-    let delta = sum - d;
+    let delta = (-d2).mul_add(inv_d, sum);
     let prod = a_i * a_j;
     let n = scale(r, inv_d);
     // d* and 1/d* need a division; a linear spring without rolling and torsion needs neither
@@ -206,40 +224,40 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     } else {
         zero
     };
-    let l_i = a_i - half * delta;
-    let l_j = a_j - half * delta;
+    let l_i = (-half).mul_add(delta, a_i);
+    let l_j = (-half).mul_add(delta, a_j);
     // a fresh contact starts from the material's adhesion and relaxed springs
-    let dmax0 = S::load(&b.hist.delta_max);
+    let dmax0 = S::load(&b.hist.delta_max[o..]);
     let active = dmax0.gt(zero);
     let mut dmax = S::select(active, dmax0, zero);
-    let kc = S::select(active, S::load(&b.hist.kc), S::splat(p.kc));
-    let mut xi_t = sel3(active, load3(&b.hist.xi_t), [zero; 3]);
+    let kc = S::select(active, S::load(&b.hist.kc[o..]), S::splat(p.kc));
+    let mut xi_t = sel3(active, load3(&b.hist.xi_t, o), [zero; 3]);
     // the springs a law without them neither reads nor stores (HistoryPtr::fields_for)
     let mut xi_r = if ROLLING || TORSION {
-        sel3(active, load3(&b.hist.xi_r), [zero; 3])
+        sel3(active, load3(&b.hist.xi_r, o), [zero; 3])
     } else {
         [zero; 3]
     };
     let mut xi_o = if TORSION {
-        S::select(active, S::load(&b.hist.xi_o), zero)
+        S::select(active, S::load(&b.hist.xi_o[o..]), zero)
     } else {
         zero
     };
     // relative velocity at the contact point
-    let dv = load3::<S>(&b.dv);
-    let (w_i, w_j) = (load3::<S>(&b.w_i), load3::<S>(&b.w_j));
+    let dv = load3::<S>(&b.dv, o);
+    let (w_i, w_j) = (load3::<S>(&b.w_i, o), load3::<S>(&b.w_j, o));
     let s = [
-        w_i[0] * l_i + w_j[0] * l_j,
-        w_i[1] * l_i + w_j[1] * l_j,
-        w_i[2] * l_i + w_j[2] * l_j,
+        w_j[0].mul_add(l_j, w_i[0] * l_i),
+        w_j[1].mul_add(l_j, w_i[1] * l_i),
+        w_j[2].mul_add(l_j, w_i[2] * l_i),
     ];
     let sxn = cross(s, n);
     let v_ij = [dv[0] - sxn[0], dv[1] - sxn[1], dv[2] - sxn[2]];
     let v_n = dot(v_ij, n);
     let v_t = [
-        v_ij[0] - n[0] * v_n,
-        v_ij[1] - n[1] * v_n,
-        v_ij[2] - n[2] * v_n,
+        n[0].mul_add(-v_n, v_ij[0]),
+        n[1].mul_add(-v_n, v_ij[1]),
+        n[2].mul_add(-v_n, v_ij[2]),
     ];
     // normal force (normal::normal_force) between the plastic and the adhesive limits
     let inv_lim = if plastic {
@@ -251,13 +269,13 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     let mut rare = loading.and((delta * inv_lim).lt(one).not());
     dmax = S::select(loading, delta, dmax);
     let frac = dmax * inv_lim;
-    let k = S::splat(p.k1) + S::splat(p.k2 - p.k1) * S::select(frac.lt(one), frac, one);
-    let f_hys = k * delta - (k - S::splat(p.k1)) * dmax;
+    let k = S::splat(p.k2 - p.k1).mul_add(S::select(frac.lt(one), frac, one), S::splat(p.k1));
+    let f_hys = k.mul_add(delta, -((k - S::splat(p.k1)) * dmax));
     rare = rare.or(f_hys.lt(-kc * delta));
-    let f_n = f_hys - S::splat(p.gamma_n) * v_n;
+    let f_n = S::splat(-p.gamma_n).mul_add(v_n, f_hys);
     let f_c = match p.coulomb {
         CoulombLimit::AbsNormalForce => f_n.abs(),
-        CoulombLimit::FromAdhesiveLimit => (f_n + kc * delta).max0(),
+        CoulombLimit::FromAdhesiveLimit => kc.mul_add(delta, f_n).max0(),
     };
     let mut ti = [zero; 3];
     let mut tj = [zero; 3];
@@ -276,8 +294,8 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
         );
         let nxf = cross(n, f_t);
         for c in 0..3 {
-            ti[c] = ti[c] - nxf[c] * l_i;
-            tj[c] = tj[c] - nxf[c] * l_j;
+            ti[c] = nxf[c].mul_add(-l_i, ti[c]);
+            tj[c] = nxf[c].mul_add(-l_j, tj[c]);
         }
     }
     if ROLLING {
@@ -288,9 +306,8 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
         let f_r = spring(&mut xi_r, v_r, [p.k_r, p.inv_k_r], p.gamma_r, lim, lim, dt);
         let nxf = cross(n, f_r);
         for c in 0..3 {
-            let t = nxf[c] * d_star;
-            ti[c] = ti[c] + t;
-            tj[c] = tj[c] - t;
+            ti[c] = nxf[c].mul_add(d_star, ti[c]);
+            tj[c] = nxf[c].mul_add(-d_star, tj[c]);
         }
     }
     if TORSION {
@@ -298,36 +315,36 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
         let v_o = d_star * dot(wd, n);
         let lim = S::splat(p.mu_o) * f_c;
         let g = S::splat(p.gamma_o);
-        xi_o = xi_o + v_o * S::splat(dt);
-        let trial = S::splat(-p.k_o) * xi_o - g * v_o;
+        xi_o = v_o.mul_add(S::splat(dt), xi_o);
+        let trial = xi_o.mul_add(S::splat(-p.k_o), -(g * v_o));
         let stick = trial.abs().le(lim);
         let f = lim * trial.sign_one();
-        let xs = -(f + g * v_o) * S::splat(p.inv_k_o);
+        let xs = -(v_o.mul_add(g, f)) * S::splat(p.inv_k_o);
         let f_o = S::select(stick, trial, f);
         xi_o = S::select(stick, xi_o, xs);
         let t = d_star * f_o;
         for c in 0..3 {
-            ti[c] = ti[c] + n[c] * t;
-            tj[c] = tj[c] - n[c] * t;
+            ti[c] = n[c].mul_add(t, ti[c]);
+            tj[c] = n[c].mul_add(-t, tj[c]);
         }
     }
     // write back: a pair out of contact forgets its history and carries no force
     let h = &mut b.hist_out;
-    S::select(touching, dmax, zero).store(&mut h.delta_max);
-    S::select(touching, kc, zero).store(&mut h.kc);
+    S::select(touching, dmax, zero).store(&mut h.delta_max[o..]);
+    S::select(touching, kc, zero).store(&mut h.kc[o..]);
     if TORSION {
-        S::select(touching, xi_o, zero).store(&mut h.xi_o);
+        S::select(touching, xi_o, zero).store(&mut h.xi_o[o..]);
     }
     for c in 0..3 {
-        S::select(touching, xi_t[c], zero).store(&mut h.xi_t[c]);
+        S::select(touching, xi_t[c], zero).store(&mut h.xi_t[c][o..]);
         if ROLLING || TORSION {
-            S::select(touching, xi_r[c], zero).store(&mut h.xi_r[c]);
+            S::select(touching, xi_r[c], zero).store(&mut h.xi_r[c][o..]);
         }
-        S::select(touching, n[c] * f_n + f_t[c], zero).store(&mut b.force[c]);
-        S::select(touching, ti[c], zero).store(&mut b.torque_i[c]);
-        S::select(touching, tj[c], zero).store(&mut b.torque_j[c]);
+        S::select(touching, n[c].mul_add(f_n, f_t[c]), zero).store(&mut b.force[c][o..]);
+        S::select(touching, ti[c], zero).store(&mut b.torque_i[c][o..]);
+        S::select(touching, tj[c], zero).store(&mut b.torque_j[c][o..]);
     }
-    touching.and(rare).bits()
+    touching.and(rare).bits() << o
 }
 
 /// Where a batch's inputs come from: the particle arrays and the 27 periodic image shifts.
@@ -387,27 +404,31 @@ unsafe fn fill_with<S: Lanes>(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
     );
     let shifts = src.shifts.as_ptr() as *const f64;
     let n = src.radius.len();
-    for c in 0..3 {
-        // the i side reads a few consecutive particles: near loads, not gathers
-        let len = 3 * n - c;
-        let shift = if ix.same_image {
-            S::splat(*shifts.add(s3[0] as usize + c))
-        } else {
-            S::gather(shifts.add(c), &s3)
-        };
-        // the scalar order: (r_i - r_j) + shift
-        let r = (S::gather_near(pos.add(c), &i3, len) - S::gather(pos.add(c), &j3)) + shift;
-        r.store(&mut b.r[c]);
-        (S::gather_near(vel.add(c), &i3, len) - S::gather(vel.add(c), &j3)).store(&mut b.dv[c]);
-        S::gather_near(omega.add(c), &i3, len).store(&mut b.w_i[c]);
-        S::gather(omega.add(c), &j3).store(&mut b.w_j[c]);
+    for o in (0..LANES).step_by(S::W) {
+        let (i3, j3, s3) = (&i3[o..], &j3[o..], &s3[o..]);
+        for c in 0..3 {
+            // the i side reads a few consecutive particles: near loads, not gathers
+            let len = 3 * n - c;
+            let shift = if ix.same_image {
+                S::splat(*shifts.add(s3[0] as usize + c))
+            } else {
+                S::gather(shifts.add(c), s3)
+            };
+            // the scalar order: (r_i - r_j) + shift
+            let r = (S::gather_near(pos.add(c), i3, len) - S::gather(pos.add(c), j3)) + shift;
+            r.store(&mut b.r[c][o..]);
+            let dv = S::gather_near(vel.add(c), i3, len) - S::gather(vel.add(c), j3);
+            dv.store(&mut b.dv[c][o..]);
+            S::gather_near(omega.add(c), i3, len).store(&mut b.w_i[c][o..]);
+            S::gather(omega.add(c), j3).store(&mut b.w_j[c][o..]);
+        }
+        S::gather_near(src.radius.as_ptr(), &ix.i[o..], n).store(&mut b.a_i[o..]);
+        S::gather(src.radius.as_ptr(), &ix.j[o..]).store(&mut b.a_j[o..]);
     }
-    S::gather_near(src.radius.as_ptr(), &ix.i, n).store(&mut b.a_i);
-    S::gather(src.radius.as_ptr(), &ix.j).store(&mut b.a_j);
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn fill_avx2(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
     fill_with::<crate::simd::Avx2>(src, ix, b)
 }
@@ -415,7 +436,7 @@ unsafe fn fill_avx2(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn fill_avx512(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
-    fill_with::<crate::simd::Avx512>(src, ix, b)
+    fill_with::<crate::simd::Avx512<4>>(src, ix, b)
 }
 
 /// Evaluates a batch with the given instruction set and parts of the law, rare lanes included:
@@ -437,20 +458,25 @@ pub fn run(isa: Isa, parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) {
 
 #[inline(always)]
 fn by_parts<S: Lanes>(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
-    match (parts.sliding, parts.rolling, parts.torsion) {
-        (true, false, false) => evaluate::<S, true, false, false>(b, p, dt),
-        (true, true, true) => evaluate::<S, true, true, true>(b, p, dt),
-        (false, false, false) => evaluate::<S, false, false, false>(b, p, dt),
-        (true, true, false) => evaluate::<S, true, true, false>(b, p, dt),
-        (true, false, true) => evaluate::<S, true, false, true>(b, p, dt),
-        (false, true, true) => evaluate::<S, false, true, true>(b, p, dt),
-        (false, true, false) => evaluate::<S, false, true, false>(b, p, dt),
-        (false, false, true) => evaluate::<S, false, false, true>(b, p, dt),
+    b.touching = 0;
+    let mut rare = 0;
+    for o in (0..LANES).step_by(S::W) {
+        rare |= match (parts.sliding, parts.rolling, parts.torsion) {
+            (true, false, false) => evaluate::<S, true, false, false>(b, p, dt, o),
+            (true, true, true) => evaluate::<S, true, true, true>(b, p, dt, o),
+            (false, false, false) => evaluate::<S, false, false, false>(b, p, dt, o),
+            (true, true, false) => evaluate::<S, true, true, false>(b, p, dt, o),
+            (true, false, true) => evaluate::<S, true, false, true>(b, p, dt, o),
+            (false, true, true) => evaluate::<S, false, true, true>(b, p, dt, o),
+            (false, true, false) => evaluate::<S, false, true, false>(b, p, dt, o),
+            (false, false, true) => evaluate::<S, false, false, true>(b, p, dt, o),
+        };
     }
+    rare
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn avx2(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
     by_parts::<crate::simd::Avx2>(parts, b, p, dt)
 }
@@ -458,7 +484,9 @@ unsafe fn avx2(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn avx512(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
-    by_parts::<crate::simd::Avx512>(parts, b, p, dt)
+    // four registers per value: the full law (rolling, torsion) ran as fast with two, the
+    // linear one 5-10 % faster with four
+    by_parts::<crate::simd::Avx512<4>>(parts, b, p, dt)
 }
 
 /// Evaluates one lane with the scalar law (batches whose pairs have different materials).
@@ -636,7 +664,7 @@ mod tests {
                             sliding: true,
                             rolling: true,
                             ..
-                        } => evaluate::<Portable, true, true, true>(&mut b.clone(), &p, 1e-3),
+                        } => by_parts::<Portable>(Parts::of(&p), &mut b.clone(), &p, 1e-3),
                         _ => 0,
                     }
                     .count_ones();

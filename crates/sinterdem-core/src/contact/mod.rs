@@ -88,8 +88,42 @@ pub struct ContactForces {
 
 /// Luding's contact: elasto-plastic adhesive normal force, tangential sliding, rolling and
 /// torsion resistance. `g.delta` must be > 0 (the caller ends contacts at delta <= 0).
-#[inline(always)]
+///
+/// The law uses fused multiply-adds (as its lane-wise twin in `lanes` does): compiled for the
+/// FMA instructions where the CPU has them, else through the C library's `fma`, which gives the
+/// same, correctly rounded, bits.
+#[inline]
 pub fn luding(
+    g: &ContactGeometry,
+    m: &RelativeMotion,
+    p: &ContactParams,
+    h: &mut ContactHistory,
+    dt: f64,
+) -> ContactForces {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has FMA
+            return unsafe { luding_fma(g, m, p, h, dt) };
+        }
+    }
+    luding_in_line(g, m, p, h, dt)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "fma")]
+unsafe fn luding_fma(
+    g: &ContactGeometry,
+    m: &RelativeMotion,
+    p: &ContactParams,
+    h: &mut ContactHistory,
+    dt: f64,
+) -> ContactForces {
+    luding_in_line(g, m, p, h, dt)
+}
+
+#[inline(always)]
+fn luding_in_line(
     g: &ContactGeometry,
     m: &RelativeMotion,
     p: &ContactParams,
@@ -101,15 +135,16 @@ pub fn luding(
         *h = ContactHistory::fresh(p.kc);
     }
     // relative velocity at the contact point, of i with respect to j
-    let v_ij = (m.v_i - m.v_j) - (m.w_i * g.l_i + m.w_j * g.l_j).cross(n);
-    let v_n = v_ij.dot(n);
-    let v_t = v_ij - n * v_n;
+    // (fused multiply-adds where lanes.rs has them: Vec3::mul_add)
+    let v_ij = (m.v_i - m.v_j) - m.w_j.mul_add(g.l_j, m.w_i * g.l_i).cross_fused(n);
+    let v_n = v_ij.dot_fused(n);
+    let v_t = n.mul_add(-v_n, v_ij);
 
     let nf = normal_force(p, g.delta, g.inv_d_star, &mut h.normal);
     // d(delta)/dt = -v_n
-    let f_n = nf.f_hys - p.gamma_n * v_n;
+    let f_n = (-p.gamma_n).mul_add(v_n, nf.f_hys);
     let f_c = match p.coulomb {
-        CoulombLimit::FromAdhesiveLimit => positive_part(f_n + h.normal.kc * g.delta),
+        CoulombLimit::FromAdhesiveLimit => positive_part(h.normal.kc.mul_add(g.delta, f_n)),
         CoulombLimit::AbsNormalForce => f_n.abs(),
     };
 
@@ -131,14 +166,14 @@ pub fn luding(
             sliding_force: p.mu_d * f_c,
         };
         let f_t = spring_force(&mut h.xi_t, v_t, s, dt);
-        let nxf = n.cross(f_t);
-        torque_i -= nxf * g.l_i;
-        torque_j -= nxf * g.l_j;
+        let nxf = n.cross_fused(f_t);
+        torque_i = nxf.mul_add(-g.l_i, torque_i);
+        torque_j = nxf.mul_add(-g.l_j, torque_j);
         out.f_t = f_t;
     }
     if p.rolling {
         h.xi_r = rotate_into_plane(h.xi_r, n);
-        let v_r = -g.d_star * n.cross(m.w_i - m.w_j);
+        let v_r = n.cross_fused(m.w_i - m.w_j) * -g.d_star;
         let lim = p.mu_r * f_c;
         let s = SpringLimit {
             k: p.k_r,
@@ -148,14 +183,14 @@ pub fn luding(
             sliding_force: lim,
         };
         let f_r = spring_force(&mut h.xi_r, v_r, s, dt);
-        let t = n.cross(f_r) * g.d_star;
-        torque_i += t;
-        torque_j -= t;
+        let nxf = n.cross_fused(f_r);
+        torque_i = nxf.mul_add(g.d_star, torque_i);
+        torque_j = nxf.mul_add(-g.d_star, torque_j);
         out.f_r = f_r;
     }
     if p.torsion {
         // the spring along n turns with n: its signed length is the rotated spring
-        let v_o = g.d_star * (m.w_i - m.w_j).dot(n);
+        let v_o = g.d_star * (m.w_i - m.w_j).dot_fused(n);
         let lim = p.mu_o * f_c;
         let s = SpringLimit {
             k: p.k_o,
@@ -165,12 +200,12 @@ pub fn luding(
             sliding_force: lim,
         };
         let f_o = spring_force_scalar(&mut h.xi_o, v_o, s, dt);
-        let t = n * (g.d_star * f_o);
-        torque_i += t;
-        torque_j -= t;
+        let t = g.d_star * f_o;
+        torque_i = n.mul_add(t, torque_i);
+        torque_j = n.mul_add(-t, torque_j);
         out.f_o = f_o;
     }
-    out.force = n * f_n + out.f_t;
+    out.force = n.mul_add(f_n, out.f_t);
     out.torque_i = torque_i;
     out.torque_j = torque_j;
     out

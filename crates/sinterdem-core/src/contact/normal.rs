@@ -25,7 +25,7 @@ pub struct NormalOut {
 #[inline(always)]
 fn unloading_stiffness(p: &ContactParams, delta_max: f64, inv_lim: f64) -> f64 {
     let frac = delta_max * inv_lim; // 0 for a linear spring (delta_lim infinite)
-    p.k1 + (p.k2 - p.k1) * if frac < 1.0 { frac } else { 1.0 }
+    (p.k2 - p.k1).mul_add(if frac < 1.0 { frac } else { 1.0 }, p.k1)
 }
 
 /// Hysteretic force at overlap `delta > 0` for a contact with 1/d* = `inv_d_star`; updates the
@@ -52,7 +52,7 @@ pub fn normal_force(
     // 2.-4. the un-/reloading line through (delta_0, 0) with slope k*
     let dm = h.delta_max;
     let mut k = unloading_stiffness(p, dm, inv_lim);
-    let mut f_hys = k * delta - (k - p.k1) * dm;
+    let mut f_hys = k.mul_add(delta, -((k - p.k1) * dm));
     let mut dm_out = dm;
     // 5. tensile limit -kc delta, with the exact history that puts the current point on the line
     let kc = h.kc;

@@ -23,14 +23,14 @@ pub struct SpringLimit {
 /// the sliding force and the spring reset to the length that gives it.
 #[inline(always)]
 pub fn spring_force(xi: &mut Vec3, v: Vec3, s: SpringLimit, dt: f64) -> Vec3 {
-    *xi += v * dt;
-    let trial = -s.k * *xi - s.gamma * v;
-    let t2 = trial.norm2();
+    *xi = v.mul_add(dt, *xi);
+    let trial = xi.mul_add(-s.k, -(v * s.gamma));
+    let t2 = trial.dot_fused(trial);
     if t2 <= s.static_limit * s.static_limit {
         trial
     } else {
         let f = trial * (s.sliding_force * rsqrt(t2));
-        *xi = -(f + s.gamma * v) * s.inv_k;
+        *xi = -v.mul_add(s.gamma, f) * s.inv_k;
         f
     }
 }
@@ -38,13 +38,13 @@ pub fn spring_force(xi: &mut Vec3, v: Vec3, s: SpringLimit, dt: f64) -> Vec3 {
 /// The same routine for a spring along a fixed axis (torsion), as a signed scalar.
 #[inline(always)]
 pub fn spring_force_scalar(xi: &mut f64, v: f64, s: SpringLimit, dt: f64) -> f64 {
-    *xi += v * dt;
-    let trial = -s.k * *xi - s.gamma * v;
+    *xi = v.mul_add(dt, *xi);
+    let trial = xi.mul_add(-s.k, -(s.gamma * v));
     if trial.abs() <= s.static_limit {
         trial
     } else {
         let f = s.sliding_force * 1f64.copysign(trial);
-        *xi = -(f + s.gamma * v) * s.inv_k;
+        *xi = -v.mul_add(s.gamma, f) * s.inv_k;
         f
     }
 }
@@ -53,18 +53,18 @@ pub fn spring_force_scalar(xi: &mut f64, v: f64, s: SpringLimit, dt: f64) -> f64
 /// restores its length, so a rigid co-rotation of the pair produces no force (objectivity).
 #[inline(always)]
 pub fn rotate_into_plane(xi: Vec3, n: Vec3) -> Vec3 {
-    let len2 = xi.norm2();
+    let len2 = xi.dot_fused(xi);
     if len2 == 0.0 {
         return xi;
     }
-    let xn = xi.dot(n);
-    let proj = xi - n * xn;
+    let xn = xi.dot_fused(n);
+    let proj = n.mul_add(-xn, xi);
     // rescale by (1 - e)^(-1/2), e = (xi.n)^2/|xi|^2: the normal turns little in one step, so
     // e is tiny and the series 1 + e/2 + 3e^2/8 is exact to round-off there (no square root)
     let inv_len = rsqrt(len2);
     let e = xn * xn * (inv_len * inv_len);
     if e < 1e-4 {
-        proj * (1.0 + e * (0.5 + 0.375 * e))
+        proj * e.mul_add(0.375f64.mul_add(e, 0.5), 1.0)
     } else if e < 1.0 {
         proj * (1.0 / (1.0 - e).sqrt())
     } else {
