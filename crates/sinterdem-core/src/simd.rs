@@ -13,7 +13,8 @@
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// Pairs per batch. An instruction set evaluates a batch `Lanes::W` lanes at a time: AVX-512
-/// all 32 in four registers, AVX2 and plain code 16 (four AVX2 registers) twice. The law is a
+/// all 32 in four registers (the full law 16 in two, twice), AVX2 and plain code 16 (four AVX2
+/// registers) twice. The law is a
 /// long chain of dependent operations (three Newton iterations for 1/sqrt in a row), so it runs
 /// faster the more independent registers are in flight, up to what the register file holds.
 pub const N: usize = 32;

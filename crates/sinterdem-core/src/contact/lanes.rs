@@ -484,9 +484,14 @@ unsafe fn avx2(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn avx512(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
-    // four registers per value: the full law (rolling, torsion) ran as fast with two, the
-    // linear one 5-10 % faster with four
-    by_parts::<crate::simd::Avx512<4>>(parts, b, p, dt)
+    // four registers per value for the short law (5-10 % faster than two in the time step);
+    // the long one (rolling, torsion) has more values alive than 32 registers hold four
+    // times: with two it runs as fast in the step and faster where the law dominates
+    if parts.rolling || parts.torsion {
+        by_parts::<crate::simd::Avx512<2>>(parts, b, p, dt)
+    } else {
+        by_parts::<crate::simd::Avx512<4>>(parts, b, p, dt)
+    }
 }
 
 /// Evaluates one lane with the scalar law (batches whose pairs have different materials).
