@@ -216,20 +216,27 @@ fn assert_bits_equal(a: &Simulation, b: &Simulation) {
     );
 }
 
+/// A dense polydisperse lattice (overlaps of a few per cent), periodic in x and y, between
+/// walls in z (one a servo), in a box of l x l x (l + 0.5).
+fn walled_lattice(l: f64, seed: u64) -> Simulation {
+    let mut sim = gas(
+        [true, true, false],
+        [l, l, l + 0.5],
+        0.98,
+        (0.48, 0.52),
+        0.3,
+        seed,
+        true,
+    );
+    sim.skin = 0.03;
+    sim
+}
+
 #[test]
 fn thread_count_does_not_change_a_bit() {
     // a dense polydisperse lattice (overlaps of a few per cent) between walls, one a servo
     let run = |threads: usize| {
-        let mut sim = gas(
-            [true, true, false],
-            [12.0, 12.0, 12.5],
-            0.98,
-            (0.48, 0.52),
-            0.3,
-            9,
-            true,
-        );
-        sim.skin = 0.03;
+        let mut sim = walled_lattice(12.0, 9);
         sim.set_threads(threads).unwrap();
         // the parallel loops themselves, not the serial path of small systems
         sim.parallel_min_particles = 0;
@@ -249,19 +256,7 @@ fn thread_count_does_not_change_a_bit() {
 fn run_equals_single_steps_bit_for_bit() {
     // `run` fuses each step's closing half kick with the next step's opening one; a servo wall
     // and rebuilds in between, and a last step that must end with its half kick
-    let make = || {
-        let mut sim = gas(
-            [true, true, false],
-            [9.0, 9.0, 9.5],
-            0.98,
-            (0.48, 0.52),
-            0.3,
-            5,
-            true,
-        );
-        sim.skin = 0.03;
-        sim
-    };
+    let make = || walled_lattice(9.0, 5);
     let mut a = make();
     a.run(400).unwrap();
     let mut b = make();
