@@ -2,7 +2,7 @@
 //! (velocity Verlet for translation and rotation). `step` touches only what it is handed here;
 //! there is no global state.
 use crate::boundary::{Domain, Wall, WallMotion};
-use crate::contact::lanes::{self, Batch, PairIndex, PairSource, Parts, LANES};
+use crate::contact::lanes::{self, Batch, PairSource, Parts, LANES};
 use crate::contact::{luding, sphere_wall, ContactHistory, RelativeMotion};
 use crate::error::{param, Error, Result};
 use crate::material::{ContactParams, Material};
@@ -946,30 +946,7 @@ impl Simulation {
             while kb < k1 {
                 let m = LANES.min(k1 - kb);
                 let param = entry[kb].param;
-                let mut uniform = true;
-                let image = entry[kb].image;
-                let mut same_image = true;
-                let mut ix = PairIndex {
-                    i: [0; LANES],
-                    j: [0; LANES],
-                    image: [image as i32; LANES],
-                    m,
-                    same_image: true,
-                };
-                // (slices first: one bounds check per batch, not per entry)
-                let (es, is) = (&entry[kb..kb + m], &pair_i[kb..kb + m]);
-                for (l, (e, &i)) in es.iter().zip(is).enumerate() {
-                    uniform &= e.param == param;
-                    same_image &= e.image == image;
-                    ix.i[l] = i as i32;
-                    ix.j[l] = e.j as i32;
-                    ix.image[l] = e.image as i32;
-                }
-                ix.same_image = same_image;
-                // unused lanes: i must not decrease (PairIndex)
-                for l in m..LANES {
-                    ix.i[l] = ix.i[m - 1];
-                }
+                let (ix, uniform) = lanes::index(isa, &entry[kb..kb + m], &pair_i[kb..kb + m]);
                 // SAFETY: the list was built for these arrays: i, j < n, image < 27
                 unsafe { lanes::fill(isa, &src, &ix, &mut b) };
                 let p = &params[param as usize];

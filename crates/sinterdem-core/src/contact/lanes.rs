@@ -9,6 +9,7 @@
 //! `tests` checks bit-identity against the scalar law on random batches that visit every branch.
 use super::{luding, sphere_sphere, ContactHistory, NormalState, RelativeMotion};
 use crate::material::{ContactParams, CoulombLimit};
+use crate::neighbor::pairs::PairEntry;
 use crate::simd::{rsqrt_lanes, Isa, Lanes, Mask, Portable};
 use crate::vec3::Vec3;
 
@@ -369,6 +370,87 @@ pub struct PairIndex {
     pub same_image: bool,
 }
 
+/// A batch's indices (`PairIndex`) from its 1..=LANES list entries and their rows, and whether
+/// its pairs share one species pair; AVX-512 reads a full batch eight entries per vector.
+#[inline]
+pub fn index(isa: Isa, entry: &[PairEntry], pair_i: &[u32]) -> (PairIndex, bool) {
+    assert!(entry.len() == pair_i.len() && (1..=LANES).contains(&entry.len()));
+    match isa {
+        // SAFETY: `Isa::Avx512` comes from run-time detection; the lengths are checked
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { index_avx512(entry, pair_i) },
+        _ => index_with(entry, pair_i),
+    }
+}
+
+#[inline(always)]
+fn index_with(entry: &[PairEntry], pair_i: &[u32]) -> (PairIndex, bool) {
+    let m = entry.len();
+    let (param, image) = (entry[0].param, entry[0].image);
+    let (mut uniform, mut same_image) = (true, true);
+    let mut ix = PairIndex {
+        i: [0; LANES],
+        j: [0; LANES],
+        image: [image as i32; LANES],
+        m,
+        same_image: true,
+    };
+    for (l, (e, &i)) in entry.iter().zip(pair_i).enumerate() {
+        uniform &= e.param == param;
+        same_image &= e.image == image;
+        ix.i[l] = i as i32;
+        ix.j[l] = e.j as i32;
+        ix.image[l] = e.image as i32;
+    }
+    ix.same_image = same_image;
+    // unused lanes: i must not decrease
+    for l in m..LANES {
+        ix.i[l] = ix.i[m - 1];
+    }
+    (ix, uniform)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn index_avx512(entry: &[PairEntry], pair_i: &[u32]) -> (PairIndex, bool) {
+    use std::arch::x86_64::*;
+    if entry.len() != LANES {
+        return index_with(entry, pair_i);
+    }
+    let mut ix = PairIndex {
+        i: [0; LANES],
+        j: [0; LANES],
+        image: [0; LANES],
+        m: LANES,
+        same_image: true,
+    };
+    let first = _mm512_set1_epi64(*(entry.as_ptr() as *const i64));
+    let (mut param_diff, mut image_diff) = (0u8, 0u8);
+    for q in 0..LANES / 8 {
+        // eight entries: j in the low 32 bits, image in bits 32-39, param in bits 48-63
+        let v = _mm512_loadu_si512(entry.as_ptr().add(8 * q) as *const _);
+        _mm256_storeu_si256(
+            ix.j.as_mut_ptr().add(8 * q) as *mut _,
+            _mm512_cvtepi64_epi32(v),
+        );
+        let image = _mm512_and_si512(_mm512_srli_epi64::<32>(v), _mm512_set1_epi64(0xff));
+        _mm256_storeu_si256(
+            ix.image.as_mut_ptr().add(8 * q) as *mut _,
+            _mm512_cvtepi64_epi32(image),
+        );
+        let hi = _mm512_set1_epi64(0xffff_0000_0000_0000u64 as i64);
+        let im = _mm512_set1_epi64(0x0000_00ff_0000_0000);
+        param_diff |= _mm512_test_epi64_mask(_mm512_xor_si512(v, first), hi);
+        image_diff |= _mm512_test_epi64_mask(_mm512_xor_si512(v, first), im);
+    }
+    for q in 0..LANES / 16 {
+        let i = _mm512_loadu_si512(pair_i.as_ptr().add(16 * q) as *const _);
+        _mm512_storeu_si512(ix.i.as_mut_ptr().add(16 * q) as *mut _, i);
+    }
+    ix.same_image = image_diff == 0;
+    (ix, param_diff == 0)
+}
+
 /// Fills a batch's inputs (r_ij = r_i - r_j + shift, v_i - v_j, spins, radii) with vector
 /// gathers; unused lanes get a pair far apart.
 ///
@@ -617,6 +699,47 @@ mod tests {
             b.hist.xi_o[l] = u(-1e-3, 1e-3);
         }
         b
+    }
+
+    #[test]
+    fn vector_index_equals_the_plain_one() {
+        // full batches with one or several species pairs and images, and a short one
+        let mut rng = Rng::new(5);
+        for case in 0..400 {
+            let m = if case % 10 == 9 { 7 } else { LANES };
+            let entry: Vec<PairEntry> = (0..m)
+                .map(|_| PairEntry {
+                    j: (rng.uniform() * 1e6) as u32,
+                    image: if case % 3 == 0 {
+                        (rng.uniform() * 27.0) as u8
+                    } else {
+                        13
+                    },
+                    param: if case % 4 == 0 {
+                        (rng.uniform() * 3.0) as u16
+                    } else {
+                        1
+                    },
+                })
+                .collect();
+            let mut i0 = (rng.uniform() * 1e5) as u32;
+            let pair_i: Vec<u32> = (0..m)
+                .map(|_| {
+                    i0 += (rng.uniform() < 0.25) as u32;
+                    i0
+                })
+                .collect();
+            let (a, ua) = index_with(&entry, &pair_i);
+            for isa in Isa::available() {
+                let (b, ub) = index(isa, &entry, &pair_i);
+                assert_eq!(
+                    (a.i, a.j, a.image, a.m),
+                    (b.i, b.j, b.image, b.m),
+                    "{isa:?}"
+                );
+                assert_eq!((a.same_image, ua), (b.same_image, ub), "{isa:?}");
+            }
+        }
     }
 
     #[test]

@@ -7,7 +7,10 @@ use crate::par::{self, SyncPtr};
 use crate::vec3::Vec3;
 
 /// One list entry: the partner j, the periodic image it is seen in, the species-pair row.
+/// `repr(C)`, 8 bytes: j in bytes 0-3, image in byte 4, param in bytes 6-7 (the force loop
+/// reads eight entries as one vector, `lanes::index`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[repr(C)]
 pub struct PairEntry {
     pub j: u32,
     /// (s_x+1) + 3 (s_y+1) + 9 (s_z+1) for the image shift s of j.
