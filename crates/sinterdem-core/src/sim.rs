@@ -988,20 +988,19 @@ impl Simulation {
         // (results do not depend on the split: a colour's slabs touch disjoint particles)
         let pairs = &pl.slab_pairs;
         for c in 0..3 {
-            let order = &pl.slab_order[pl.colour_start[c]..pl.colour_start[c + 1]];
             let parts = if parallel {
-                self.threads.min(order.len())
+                self.threads.min(pl.colour(c).len())
             } else {
                 1
             } as u64;
-            let total = 2 * order.iter().map(|&s| pairs[s as usize] as u64).sum::<u64>();
+            let total = 2 * pl.colour(c).map(|s| pairs[s] as u64).sum::<u64>();
             par::for_each_index(parts as usize, parts > 1, 1, |t| {
                 let mut before = 0u64;
-                for &s in order {
-                    let own = pairs[s as usize] as u64;
+                for s in pl.colour(c) {
+                    let own = pairs[s] as u64;
                     // the part in which the slab's middle pair falls
                     if (2 * before + own) * parts / total.max(1) == t as u64 {
-                        slab(s as usize);
+                        slab(s);
                     }
                     before += own;
                 }

@@ -30,11 +30,8 @@ pub struct PairList {
     /// so slabs three apart never touch the same particle; the force loop runs the slabs of
     /// one colour (s mod 3) in parallel and the colours one after another.
     pub slab_start: Vec<u32>,
-    /// The slabs colour by colour (`colour_start[c]..colour_start[c+1]` of this), and the pair
-    /// count of each slab, by which the force loop shares a colour out among the threads.
-    pub slab_order: Vec<u32>,
+    /// The pair count of each slab, by which the force loop shares a colour out among threads.
     pub slab_pairs: Vec<u32>,
-    pub colour_start: [usize; 4],
     // previous list, kept to carry the history over a rebuild
     old_row_start: Vec<u32>,
     old_entry: Vec<PairEntry>,
@@ -100,14 +97,24 @@ impl PairList {
             let layer = s * nz / ns;
             self.slab_start.push(grid.cell_start[layer * nx * ny]);
         }
-        self.order_slabs();
+        self.count_slab_pairs();
     }
 
-    /// The colours of the slabs (three when there are at least three slabs: s mod 3, else one)
-    /// and the slabs' pair counts.
-    pub fn order_slabs(&mut self) {
+    /// The slabs of colour c (0, 1, 2): c, c + 3, c + 6, ... when there are at least three
+    /// slabs; with fewer, colour 0 holds them all and the others none.
+    pub fn colour(&self, c: usize) -> std::iter::StepBy<std::ops::Range<usize>> {
         let ns = self.slab_start.len().saturating_sub(1);
-        let colours = if ns >= 3 { 3 } else { 1 };
+        let (colours, from) = if ns >= 3 {
+            (3, c)
+        } else {
+            (1, if c == 0 { 0 } else { ns })
+        };
+        (from..ns).step_by(colours)
+    }
+
+    /// `slab_pairs` from the slabs and rows.
+    pub fn count_slab_pairs(&mut self) {
+        let ns = self.slab_start.len().saturating_sub(1);
         self.slab_pairs.clear();
         for s in 0..ns {
             let (r0, r1) = (self.slab_start[s] as usize, self.slab_start[s + 1] as usize);
@@ -116,15 +123,6 @@ impl PairList {
                 .get(r1)
                 .map_or(0, |&e| e - self.row_start[r0]);
             self.slab_pairs.push(pairs);
-        }
-        self.slab_order.clear();
-        self.colour_start = [0; 4];
-        for c in 0..3 {
-            if c < colours.min(ns) {
-                self.slab_order
-                    .extend((c..ns).step_by(colours).map(|s| s as u32));
-            }
-            self.colour_start[c + 1] = self.slab_order.len();
         }
     }
 
@@ -226,7 +224,7 @@ impl PairList {
             slab_start,
             ..Default::default()
         };
-        list.order_slabs();
+        list.count_slab_pairs();
         list
     }
 }
