@@ -951,17 +951,24 @@ impl Simulation {
                 unsafe { lanes::fill(isa, &src, &ix, &mut b) };
                 let p = &params[param as usize];
                 let parts = Parts::of(p);
-                let fields = if uniform { parts.history_fields() } else { 9 };
-                // SAFETY: the entries of rows r0..r1 belong to this slab alone
-                unsafe { hist.load(kb, m, fields, &mut b) };
-                if uniform {
-                    lanes::run(isa, parts, &mut b, p, dt);
+                if uniform && m == LANES {
+                    // SAFETY: the entries of rows r0..r1 belong to this slab alone
+                    unsafe { lanes::run_in_store(isa, parts, &mut b, p, dt, hist.at(kb)) };
                 } else {
-                    for l in 0..m {
-                        lanes::run_lane(&mut b, l, &params[entry[kb + l].param as usize], dt);
+                    // a slab's last batch and mixed materials go through the batch's copy
+                    let fields = if uniform { parts.history_fields() } else { 9 };
+                    // SAFETY: as above
+                    unsafe { hist.load(kb, m, fields, &mut b) };
+                    if uniform {
+                        lanes::run(isa, parts, &mut b, p, dt);
+                    } else {
+                        for l in 0..m {
+                            let q = &params[entry[kb + l].param as usize];
+                            lanes::run_lane(&mut b, l, q, dt);
+                        }
                     }
+                    unsafe { hist.store(kb, m, fields, &b) };
                 }
-                unsafe { hist.store(kb, m, fields, &b) };
                 // pairs out of contact add nothing
                 let mut touching = b.touching & (u32::MAX >> (32 - m));
                 while touching != 0 {

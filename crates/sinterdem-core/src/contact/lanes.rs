@@ -17,8 +17,10 @@ use crate::vec3::Vec3;
 pub const LANES: usize = crate::simd::N;
 type F = [f64; LANES];
 
-/// Inputs, history (in and out) and outputs of one batch of pairs, lane by lane.
+/// Inputs, history (in and out) and outputs of one batch of pairs, lane by lane. Aligned so that
+/// every array starts a cache line: vector stores and the loads after them match one to one.
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
 pub struct Batch {
     /// r_i - r_j (minimum image applied), radii, velocities and spins of both partners.
     pub r: [F; 3],
@@ -31,22 +33,57 @@ pub struct Batch {
     /// The history before the step, and after it.
     pub hist: HistLanes,
     pub hist_out: HistLanes,
-    /// Lanes in contact (bit l): the others have zero force and torques.
-    pub touching: u32,
     /// Force on i, torques on i and on j (zero for pairs out of contact).
     pub force: [F; 3],
     pub torque_i: [F; 3],
     pub torque_j: [F; 3],
+    /// Lanes in contact (bit l): the others have zero force and torques.
+    pub touching: u32,
 }
 
 /// A batch's contact history: normal (delta_max, kc), tangential, rolling and torsion springs.
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
 pub struct HistLanes {
     pub delta_max: F,
     pub kc: F,
     pub xi_t: [F; 3],
     pub xi_r: [F; 3],
     pub xi_o: F,
+}
+
+impl HistLanes {
+    /// Field f in the store's order (delta_max, kc, xi_t, xi_r, xi_o).
+    #[inline(always)]
+    pub fn field(&self, f: usize) -> &F {
+        match f {
+            0 => &self.delta_max,
+            1 => &self.kc,
+            2..=4 => &self.xi_t[f - 2],
+            5..=7 => &self.xi_r[f - 5],
+            _ => &self.xi_o,
+        }
+    }
+    #[inline(always)]
+    pub fn field_mut(&mut self, f: usize) -> &mut F {
+        match f {
+            0 => &mut self.delta_max,
+            1 => &mut self.kc,
+            2..=4 => &mut self.xi_t[f - 2],
+            5..=7 => &mut self.xi_r[f - 5],
+            _ => &mut self.xi_o,
+        }
+    }
+}
+
+/// Where `evaluate` reads and writes the history: the batch's `hist` and `hist_out`, or the
+/// list's store in place (its nine field arrays, each pointer at the batch's first entry), which
+/// spares copying it through the batch. In place, a lane flagged for the scalar law first saves
+/// its history to `hist`, from which `fix_up` recomputes it.
+#[derive(Clone, Copy, Debug)]
+pub enum HistAt {
+    Batch,
+    Store([*mut f64; 9]),
 }
 
 /// Which optional parts of the law run (the scalar law's `sliding`, `rolling`, `torsion` flags).
@@ -170,6 +207,25 @@ fn rotate<S: Lanes>(xi: &mut V3<S>, n: V3<S>) -> S::Mask {
     zero.or(e.lt(S::splat(1e-4))).not()
 }
 
+/// History field f of a register's lanes o.. from where `at` says (`evaluate`).
+#[inline(always)]
+fn hload<S: Lanes>(at: HistAt, b: &Batch, o: usize, f: usize) -> S {
+    match at {
+        HistAt::Batch => S::load(&b.hist.field(f)[o..]),
+        // SAFETY: `run_in_store`'s caller owns entries 0..LANES of every used field
+        HistAt::Store(h) => S::load(unsafe { std::slice::from_raw_parts(h[f].add(o), S::W) }),
+    }
+}
+
+#[inline(always)]
+fn hstore<S: Lanes>(at: HistAt, b: &mut Batch, o: usize, f: usize, x: S) {
+    match at {
+        HistAt::Batch => x.store(&mut b.hist_out.field_mut(f)[o..]),
+        // SAFETY: as for hload
+        HistAt::Store(h) => x.store(unsafe { std::slice::from_raw_parts_mut(h[f].add(o), S::W) }),
+    }
+}
+
 /// Evaluates the law for every lane. Pairs out of contact get a cleared history and zero
 /// output. Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
 #[inline(always)]
@@ -178,7 +234,10 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     p: &ContactParams,
     dt: f64,
     o: usize,
+    at: HistAt,
 ) -> u32 {
+    // the history fields this law reads and writes (Parts::history_fields)
+    let used = |f: usize| f < 5 || TORSION || (f < 8 && ROLLING);
     let zero = S::splat(0.0);
     let half = S::splat(0.5);
     let one = S::splat(1.0);
@@ -190,19 +249,14 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     let touching = d2.ge(sum * sum).not();
     b.touching |= touching.bits() << o;
     if !touching.any() {
-        let h = &mut b.hist_out;
         let w = o..o + S::W;
-        for x in [&mut h.delta_max, &mut h.kc, &mut h.xi_o] {
-            x[w.clone()].fill(0.0);
+        for f in 0..9 {
+            if used(f) || matches!(at, HistAt::Batch) {
+                hstore(at, b, o, f, zero);
+            }
         }
         for c in 0..3 {
-            for x in [
-                &mut h.xi_t[c],
-                &mut h.xi_r[c],
-                &mut b.force[c],
-                &mut b.torque_i[c],
-                &mut b.torque_j[c],
-            ] {
+            for x in [&mut b.force[c], &mut b.torque_i[c], &mut b.torque_j[c]] {
                 x[w.clone()].fill(0.0);
             }
         }
@@ -228,19 +282,35 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     let l_i = (-half).mul_add(delta, a_i);
     let l_j = (-half).mul_add(delta, a_j);
     // a fresh contact starts from the material's adhesion and relaxed springs
-    let dmax0 = S::load(&b.hist.delta_max[o..]);
+    let dmax0 = hload::<S>(at, b, o, 0);
     let active = dmax0.gt(zero);
     let mut dmax = S::select(active, dmax0, zero);
-    let kc = S::select(active, S::load(&b.hist.kc[o..]), S::splat(p.kc));
-    let mut xi_t = sel3(active, load3(&b.hist.xi_t, o), [zero; 3]);
-    // the springs a law without them neither reads nor stores (HistoryPtr::fields_for)
+    let kc = S::select(active, hload::<S>(at, b, o, 1), S::splat(p.kc));
+    let mut xi_t = sel3(
+        active,
+        [
+            hload::<S>(at, b, o, 2),
+            hload::<S>(at, b, o, 3),
+            hload::<S>(at, b, o, 4),
+        ],
+        [zero; 3],
+    );
+    // the springs a law without them neither reads nor stores (Parts::history_fields)
     let mut xi_r = if ROLLING || TORSION {
-        sel3(active, load3(&b.hist.xi_r, o), [zero; 3])
+        sel3(
+            active,
+            [
+                hload::<S>(at, b, o, 5),
+                hload::<S>(at, b, o, 6),
+                hload::<S>(at, b, o, 7),
+            ],
+            [zero; 3],
+        )
     } else {
         [zero; 3]
     };
     let mut xi_o = if TORSION {
-        S::select(active, S::load(&b.hist.xi_o[o..]), zero)
+        S::select(active, hload::<S>(at, b, o, 8), zero)
     } else {
         zero
     };
@@ -329,23 +399,30 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
             tj[c] = n[c].mul_add(-t, tj[c]);
         }
     }
+    let flagged = touching.and(rare);
+    if let (HistAt::Store(_), true) = (at, flagged.any()) {
+        // in place: keep the history before the step for the scalar law (fix_up)
+        for f in (0..9).filter(|&f| used(f)) {
+            let x = hload::<S>(at, b, o, f);
+            x.store(&mut b.hist.field_mut(f)[o..]);
+        }
+    }
     // write back: a pair out of contact forgets its history and carries no force
-    let h = &mut b.hist_out;
-    S::select(touching, dmax, zero).store(&mut h.delta_max[o..]);
-    S::select(touching, kc, zero).store(&mut h.kc[o..]);
+    hstore(at, b, o, 0, S::select(touching, dmax, zero));
+    hstore(at, b, o, 1, S::select(touching, kc, zero));
     if TORSION {
-        S::select(touching, xi_o, zero).store(&mut h.xi_o[o..]);
+        hstore(at, b, o, 8, S::select(touching, xi_o, zero));
     }
     for c in 0..3 {
-        S::select(touching, xi_t[c], zero).store(&mut h.xi_t[c][o..]);
+        hstore(at, b, o, 2 + c, S::select(touching, xi_t[c], zero));
         if ROLLING || TORSION {
-            S::select(touching, xi_r[c], zero).store(&mut h.xi_r[c][o..]);
+            hstore(at, b, o, 5 + c, S::select(touching, xi_r[c], zero));
         }
         S::select(touching, n[c].mul_add(f_n, f_t[c]), zero).store(&mut b.force[c][o..]);
         S::select(touching, ti[c], zero).store(&mut b.torque_i[c][o..]);
         S::select(touching, tj[c], zero).store(&mut b.torque_j[c][o..]);
     }
-    touching.and(rare).bits() << o
+    flagged.bits() << o
 }
 
 /// Where a batch's inputs come from: the particle arrays and the 27 periodic image shifts.
@@ -525,33 +602,77 @@ unsafe fn fill_avx512(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
 /// the history, forces and torques of every lane come out as the scalar law's.
 #[inline]
 pub fn run(isa: Isa, parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) {
-    let mask = match isa {
-        Isa::Portable => by_parts::<Portable>(parts, b, p, dt),
-        // SAFETY: `Isa` values other than Portable come from run-time detection (Isa::available)
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { avx2(parts, b, p, dt) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { avx512(parts, b, p, dt) },
-    };
+    // SAFETY: in the batch, `evaluate` touches nothing else
+    let mask = unsafe { dispatch(isa, parts, b, p, dt, HistAt::Batch) };
     if mask != 0 {
         fix_up(b, mask, p, dt);
     }
 }
 
+/// `run` on a full batch whose history stays in the list's store: `hist` holds the nine field
+/// pointers at the batch's first entry. Only the fields the law uses are read and written
+/// (`Parts::history_fields`); `b.hist` and `b.hist_out` serve lanes for the scalar law.
+///
+/// # Safety
+/// Entries 0..LANES behind every pointer of a used field must be valid and owned by the caller.
+#[inline]
+pub unsafe fn run_in_store(
+    isa: Isa,
+    parts: Parts,
+    b: &mut Batch,
+    p: &ContactParams,
+    dt: f64,
+    hist: [*mut f64; 9],
+) {
+    let mask = dispatch(isa, parts, b, p, dt, HistAt::Store(hist));
+    if mask != 0 {
+        fix_up(b, mask, p, dt);
+        let mut m = mask;
+        while m != 0 {
+            let l = m.trailing_zeros() as usize;
+            m &= m - 1;
+            for (f, h) in hist.iter().enumerate().take(parts.history_fields()) {
+                *h.add(l) = b.hist_out.field(f)[l];
+            }
+        }
+    }
+}
+
+/// # Safety
+/// As `run_in_store` where `at` is a store.
 #[inline(always)]
-fn by_parts<S: Lanes>(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
+unsafe fn dispatch(
+    isa: Isa,
+    parts: Parts,
+    b: &mut Batch,
+    p: &ContactParams,
+    dt: f64,
+    at: HistAt,
+) -> u32 {
+    match isa {
+        Isa::Portable => by_parts::<Portable>(parts, b, p, dt, at),
+        // SAFETY: `Isa` values other than Portable come from run-time detection (Isa::available)
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => avx2(parts, b, p, dt, at),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => avx512(parts, b, p, dt, at),
+    }
+}
+
+#[inline(always)]
+fn by_parts<S: Lanes>(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64, at: HistAt) -> u32 {
     b.touching = 0;
     let mut rare = 0;
     for o in (0..LANES).step_by(S::W) {
         rare |= match (parts.sliding, parts.rolling, parts.torsion) {
-            (true, false, false) => evaluate::<S, true, false, false>(b, p, dt, o),
-            (true, true, true) => evaluate::<S, true, true, true>(b, p, dt, o),
-            (false, false, false) => evaluate::<S, false, false, false>(b, p, dt, o),
-            (true, true, false) => evaluate::<S, true, true, false>(b, p, dt, o),
-            (true, false, true) => evaluate::<S, true, false, true>(b, p, dt, o),
-            (false, true, true) => evaluate::<S, false, true, true>(b, p, dt, o),
-            (false, true, false) => evaluate::<S, false, true, false>(b, p, dt, o),
-            (false, false, true) => evaluate::<S, false, false, true>(b, p, dt, o),
+            (true, false, false) => evaluate::<S, true, false, false>(b, p, dt, o, at),
+            (true, true, true) => evaluate::<S, true, true, true>(b, p, dt, o, at),
+            (false, false, false) => evaluate::<S, false, false, false>(b, p, dt, o, at),
+            (true, true, false) => evaluate::<S, true, true, false>(b, p, dt, o, at),
+            (true, false, true) => evaluate::<S, true, false, true>(b, p, dt, o, at),
+            (false, true, true) => evaluate::<S, false, true, true>(b, p, dt, o, at),
+            (false, true, false) => evaluate::<S, false, true, false>(b, p, dt, o, at),
+            (false, false, true) => evaluate::<S, false, false, true>(b, p, dt, o, at),
         };
     }
     rare
@@ -559,20 +680,20 @@ fn by_parts<S: Lanes>(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn avx2(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
-    by_parts::<crate::simd::Avx2>(parts, b, p, dt)
+unsafe fn avx2(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64, at: HistAt) -> u32 {
+    by_parts::<crate::simd::Avx2>(parts, b, p, dt, at)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn avx512(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) -> u32 {
+unsafe fn avx512(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64, at: HistAt) -> u32 {
     // four registers per value for the short law (5-10 % faster than two in the time step);
     // the long one (rolling, torsion) has more values alive than 32 registers hold four
     // times: with two it runs as fast in the step and faster where the law dominates
     if parts.rolling || parts.torsion {
-        by_parts::<crate::simd::Avx512<2>>(parts, b, p, dt)
+        by_parts::<crate::simd::Avx512<2>>(parts, b, p, dt, at)
     } else {
-        by_parts::<crate::simd::Avx512<4>>(parts, b, p, dt)
+        by_parts::<crate::simd::Avx512<4>>(parts, b, p, dt, at)
     }
 }
 
@@ -743,6 +864,83 @@ mod tests {
     }
 
     #[test]
+    fn in_place_history_equals_the_batch_copy() {
+        // run_in_store reads and writes the history where it lies; rare lanes included
+        let full = Material {
+            k1: 5e3,
+            k2: 1e4,
+            kc: 2e3,
+            phi_f: 0.05,
+            k_r: 2e3,
+            k_o: 2e3,
+            mu_r: 0.1,
+            mu_o: 0.1,
+            gamma_r: 1.0,
+            gamma_o: 1.0,
+            density: 1.0,
+            ..Default::default()
+        };
+        let rolling_only = Material {
+            k_o: 0.0,
+            gamma_o: 0.0,
+            mu_o: 0.0,
+            ..full
+        };
+        let linear = Material {
+            k1: 1e4,
+            k2: 1e4,
+            kc: 0.0,
+            k_r: 0.0,
+            k_o: 0.0,
+            ..full
+        };
+        let mut rng = Rng::new(3);
+        for m in [full, rolling_only, linear] {
+            let p = ContactParams::from(&m);
+            let parts = Parts::of(&p);
+            for _ in 0..100 {
+                let before = random_batch(&mut rng, &p);
+                for isa in Isa::available() {
+                    let mut a = before;
+                    run(isa, parts, &mut a, &p, 1e-3);
+                    let mut store: Vec<Vec<f64>> =
+                        (0..9).map(|f| before.hist.field(f).to_vec()).collect();
+                    let ptrs: [*mut f64; 9] = std::array::from_fn(|f| store[f].as_mut_ptr());
+                    let mut b = before;
+                    // a stale copy in the batch must not matter
+                    b.hist = HistLanes::default();
+                    unsafe { run_in_store(isa, parts, &mut b, &p, 1e-3, ptrs) };
+                    assert_eq!(a.touching, b.touching);
+                    for c in 0..3 {
+                        assert_eq!(a.force[c].map(f64::to_bits), b.force[c].map(f64::to_bits));
+                        assert_eq!(
+                            a.torque_i[c].map(f64::to_bits),
+                            b.torque_i[c].map(f64::to_bits)
+                        );
+                        assert_eq!(
+                            a.torque_j[c].map(f64::to_bits),
+                            b.torque_j[c].map(f64::to_bits)
+                        );
+                    }
+                    for (f, field) in store.iter().enumerate() {
+                        // fields the law does not use stay as they were
+                        let want = if f < parts.history_fields() {
+                            a.hist_out.field(f)
+                        } else {
+                            before.hist.field(f)
+                        };
+                        assert_eq!(
+                            field.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                            want.map(f64::to_bits).to_vec(),
+                            "field {f}, {isa:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn every_lane_has_the_scalar_laws_bits() {
         let full = Material {
             k1: 5e3,
@@ -792,7 +990,13 @@ mod tests {
                             sliding: true,
                             rolling: true,
                             ..
-                        } => by_parts::<Portable>(Parts::of(&p), &mut b.clone(), &p, 1e-3),
+                        } => by_parts::<Portable>(
+                            Parts::of(&p),
+                            &mut b.clone(),
+                            &p,
+                            1e-3,
+                            HistAt::Batch,
+                        ),
                         _ => 0,
                     }
                     .count_ones();

@@ -100,6 +100,15 @@ impl HistoryPtr {
         HistoryPtr { f }
     }
 
+    /// The nine field pointers at entry k (for `lanes::run_in_store`).
+    ///
+    /// # Safety
+    /// k must not exceed the store's length.
+    #[inline(always)]
+    pub unsafe fn at(self, k: usize) -> [*mut f64; 9] {
+        self.f.map(|p| p.add(k))
+    }
+
     /// Writes the first `fields` fields of the batch's lanes 0..m to entries k0..k0+m.
     ///
     /// # Safety
