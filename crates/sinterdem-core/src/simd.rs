@@ -26,16 +26,20 @@ pub fn rsqrt_seed(x: f64) -> f64 {
 }
 const RSQRT_MAGIC: u64 = 0x5FE6_EB50_C7B5_37A9;
 
-/// 1/sqrt(x) for finite x > 0 to about one ulp: the seed and four Newton steps, plain
-/// multiplications, so every instruction set gives the same bits (unlike hardware
-/// approximations) and no divider is needed (the divider limits the vector law).
+/// 1/sqrt(x) for finite x > 0 to about one ulp: the seed and two fourth-order steps, plain
+/// multiplications and fused multiply-adds, so every instruction set gives the same bits
+/// (unlike hardware approximations) and no divider is needed (the divider limits the vector
+/// law). Each step multiplies y by the series of (1 - r)^(-1/2) to r^3, r = 1 - x y^2: the
+/// seed's 3.5 % (|r| < 0.07) becomes 7e-6, then about 1e-20, in five dependent operations per
+/// step where Newton's method needs four steps of four.
 /// 1/sqrt(0) is infinite, as it must be (coincident spheres have no normal: NaN follows).
 #[inline(always)]
 pub fn rsqrt(x: f64) -> f64 {
-    let hx = 0.5 * x;
     let mut y = rsqrt_seed(x);
-    for _ in 0..4 {
-        y = y * (1.5 - hx * y * y);
+    for _ in 0..2 {
+        let r = (-(x * y)).mul_add(y, 1.0);
+        let p = r.mul_add(r.mul_add(5.0 / 16.0, 0.375), 0.5);
+        y = (y * r).mul_add(p, y);
     }
     if x == 0.0 {
         f64::INFINITY
@@ -47,10 +51,14 @@ pub fn rsqrt(x: f64) -> f64 {
 /// `rsqrt` lane-wise, the same operations.
 #[inline(always)]
 pub fn rsqrt_lanes<S: Lanes>(x: S) -> S {
-    let hx = S::splat(0.5) * x;
     let mut y = x.rsqrt_seed();
-    for _ in 0..4 {
-        y = y * (S::splat(1.5) - hx * y * y);
+    for _ in 0..2 {
+        let r = (-(x * y)).mul_add(y, S::splat(1.0));
+        let p = r.mul_add(
+            r.mul_add(S::splat(5.0 / 16.0), S::splat(0.375)),
+            S::splat(0.5),
+        );
+        y = (y * r).mul_add(p, y);
     }
     S::select(x.eq(S::splat(0.0)), S::splat(f64::INFINITY), y)
 }
@@ -684,7 +692,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn rsqrt_is_within_two_ulp_over_the_whole_range() {
+    fn rsqrt_is_within_one_and_a_half_ulp_over_the_whole_range() {
         let mut worst = 0.0f64;
         let mut x = 1e-300f64;
         while x < 1e300 {
@@ -696,7 +704,14 @@ mod tests {
             }
             x *= 7.3;
         }
-        assert!(worst <= 2.0, "{worst} ulp");
+        // densely over two octaves (the seed's error repeats with period 4 in x)
+        for k in 0..200_000 {
+            let v = 1.0 + 3.0 * (k as f64 + 0.5) / 200_000.0;
+            let exact = 1.0 / v.sqrt();
+            worst = worst.max(((rsqrt(v) - exact) / exact).abs() / f64::EPSILON);
+        }
+        // 1.17 measured: the last step's rounding, as for a correctly rounded division
+        assert!(worst <= 1.5, "{worst} ulp");
     }
 
     #[test]

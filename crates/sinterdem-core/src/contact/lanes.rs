@@ -198,8 +198,7 @@ fn rotate<S: Lanes>(xi: &mut V3<S>, n: V3<S>) -> S::Mask {
         return zero.not();
     }
     let xn = dot(*xi, n);
-    let inv_len = rsqrt_lanes(len2);
-    let e = xn * xn * (inv_len * inv_len);
+    let e = xn * xn / len2;
     let s = e.mul_add(S::splat(0.375).mul_add(e, S::splat(0.5)), S::splat(1.0));
     for c in 0..3 {
         xi[c] = S::select(zero, xi[c], n[c].mul_add(-xn, xi[c]) * s);

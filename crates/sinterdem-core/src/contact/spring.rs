@@ -60,9 +60,9 @@ pub fn rotate_into_plane(xi: Vec3, n: Vec3) -> Vec3 {
     let xn = xi.dot_fused(n);
     let proj = n.mul_add(-xn, xi);
     // rescale by (1 - e)^(-1/2), e = (xi.n)^2/|xi|^2: the normal turns little in one step, so
-    // e is tiny and the series 1 + e/2 + 3e^2/8 is exact to round-off there (no square root)
-    let inv_len = rsqrt(len2);
-    let e = xn * xn * (inv_len * inv_len);
+    // e is tiny and the series 1 + e/2 + 3e^2/8 is exact to round-off there (no square root;
+    // one division, exact on every instruction set)
+    let e = xn * xn / len2;
     if e < 1e-4 {
         proj * e.mul_add(0.375f64.mul_add(e, 0.5), 1.0)
     } else if e < 1.0 {
