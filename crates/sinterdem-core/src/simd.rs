@@ -13,10 +13,10 @@
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// Pairs per batch. An instruction set evaluates a batch `Lanes::W` lanes at a time: AVX-512
-/// all 32 in four registers (the full law 16 in two, twice), AVX2 and plain code 16 (four AVX2
-/// registers) twice. The law is a
-/// long chain of dependent operations (three Newton iterations for 1/sqrt in a row), so it runs
-/// faster the more independent registers are in flight, up to what the register file holds.
+/// 16 in two registers, AVX2 and plain code 16 (four AVX2 registers), twice each. The law is a
+/// chain of dependent operations (two 1/sqrt in a row, more when a spring slips), so it runs
+/// faster with several independent registers in flight, up to what the register file holds
+/// without spilling.
 pub const N: usize = 32;
 
 /// First guess of 1/sqrt(x) for x > 0 from its bits (within 3.5 %); `rsqrt` refines it.

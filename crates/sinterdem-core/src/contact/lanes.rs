@@ -13,7 +13,7 @@ use crate::neighbor::pairs::PairEntry;
 use crate::simd::{rsqrt_lanes, Isa, Lanes, Mask, Portable};
 use crate::vec3::Vec3;
 
-/// Pairs per batch (`simd::N`): four AVX-512 registers per value, or twice four AVX2 ones.
+/// Pairs per batch (`simd::N`), evaluated 16 at a time (two AVX-512 or four AVX2 registers).
 pub const LANES: usize = crate::simd::N;
 type F = [f64; LANES];
 
@@ -686,14 +686,10 @@ unsafe fn avx2(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64, at: Hist
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn avx512(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64, at: HistAt) -> u32 {
-    // four registers per value for the short law (5-10 % faster than two in the time step);
-    // the long one (rolling, torsion) has more values alive than 32 registers hold four
-    // times: with two it runs as fast in the step and faster where the law dominates
-    if parts.rolling || parts.torsion {
-        by_parts::<crate::simd::Avx512<2>>(parts, b, p, dt, at)
-    } else {
-        by_parts::<crate::simd::Avx512<4>>(parts, b, p, dt, at)
-    }
+    // two registers per value, 16 lanes at a time: with 1/sqrt's shorter chain of dependent
+    // steps, four (all 32 lanes at once) spill more than they hide (linear law 0.87-0.96 of the
+    // time of four, alternating runs); one is no faster for the full law
+    by_parts::<crate::simd::Avx512<2>>(parts, b, p, dt, at)
 }
 
 /// Evaluates one lane with the scalar law (batches whose pairs have different materials).
