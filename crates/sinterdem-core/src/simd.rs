@@ -290,7 +290,7 @@ mod x86 {
     //! `#[target_feature(enable = ...)]` for their instruction set, which are only called after
     //! run-time detection found it (`Isa::detect`), so every intrinsic here runs on a CPU that
     //! has it. A batch spans several registers: their operations are independent, which keeps
-    //! the core busy while one register's long chain (Newton steps) waits.
+    //! the core busy while one register's chain (1/sqrt's steps) waits.
     use super::{Lanes, Mask, RSQRT_MAGIC};
     use std::arch::x86_64::*;
     use std::ops::{Add, Div, Mul, Neg, Sub};

@@ -25,7 +25,7 @@ pub fn sphere_sphere(r_ij: Vec3, a_i: f64, a_j: f64) -> Option<ContactGeometry> 
     if d2 >= sum * sum {
         return None;
     }
-    // 1/d by Newton steps (no divider: see simd::rsqrt), and one division for d* and 1/d*
+    // 1/d by a seed and two fourth-order steps (no divider: see simd::rsqrt), and one division for d* and 1/d*
     let inv_d = rsqrt(d2);
     // delta = sum - d, d = d2 / sqrt(d2) (fused multiply-adds: see Vec3::mul_add)
     let delta = (-d2).mul_add(inv_d, sum);
