@@ -817,6 +817,41 @@ mod tests {
         b
     }
 
+    /// The full law (plastic, adhesive, all springs) and the benchmark's linear contact.
+    fn materials() -> (Material, Material) {
+        let full = Material {
+            k1: 5e3,
+            k2: 1e4,
+            kc: 2e3,
+            phi_f: 0.05,
+            k_s: 2e3,
+            k_r: 2e3,
+            k_o: 2e3,
+            mu_s: 0.5,
+            mu_d: 0.4,
+            mu_r: 0.1,
+            mu_o: 0.1,
+            gamma_n: 5.0,
+            gamma_t: 1.0,
+            gamma_r: 1.0,
+            gamma_o: 1.0,
+            density: 1.0,
+            ..Default::default()
+        };
+        let linear = Material {
+            k1: 1e4,
+            k2: 1e4,
+            kc: 0.0,
+            k_r: 0.0,
+            k_o: 0.0,
+            gamma_r: 0.0,
+            gamma_o: 0.0,
+            coulomb: CoulombLimit::AbsNormalForce,
+            ..full
+        };
+        (full, linear)
+    }
+
     #[test]
     fn vector_index_equals_the_plain_one() {
         // full batches with one or several species pairs and images, and a short one
@@ -861,32 +896,11 @@ mod tests {
     #[test]
     fn in_place_history_equals_the_batch_copy() {
         // run_in_store reads and writes the history where it lies; rare lanes included
-        let full = Material {
-            k1: 5e3,
-            k2: 1e4,
-            kc: 2e3,
-            phi_f: 0.05,
-            k_r: 2e3,
-            k_o: 2e3,
-            mu_r: 0.1,
-            mu_o: 0.1,
-            gamma_r: 1.0,
-            gamma_o: 1.0,
-            density: 1.0,
-            ..Default::default()
-        };
+        let (full, linear) = materials();
         let rolling_only = Material {
             k_o: 0.0,
             gamma_o: 0.0,
             mu_o: 0.0,
-            ..full
-        };
-        let linear = Material {
-            k1: 1e4,
-            k2: 1e4,
-            kc: 0.0,
-            k_r: 0.0,
-            k_o: 0.0,
             ..full
         };
         let mut rng = Rng::new(3);
@@ -937,36 +951,7 @@ mod tests {
 
     #[test]
     fn every_lane_has_the_scalar_laws_bits() {
-        let full = Material {
-            k1: 5e3,
-            k2: 1e4,
-            kc: 2e3,
-            phi_f: 0.05,
-            k_s: 2e3,
-            k_r: 2e3,
-            k_o: 2e3,
-            mu_s: 0.5,
-            mu_d: 0.4,
-            mu_r: 0.1,
-            mu_o: 0.1,
-            gamma_n: 5.0,
-            gamma_t: 1.0,
-            gamma_r: 1.0,
-            gamma_o: 1.0,
-            density: 1.0,
-            ..Default::default()
-        };
-        let linear = Material {
-            k1: 1e4,
-            k2: 1e4,
-            kc: 0.0,
-            k_r: 0.0,
-            k_o: 0.0,
-            gamma_r: 0.0,
-            gamma_o: 0.0,
-            coulomb: CoulombLimit::AbsNormalForce,
-            ..full
-        };
+        let (full, linear) = materials();
         let frictionless = Material {
             k_s: 0.0,
             gamma_t: 0.0,
