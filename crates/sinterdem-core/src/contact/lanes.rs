@@ -235,8 +235,14 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     o: usize,
     at: HistAt,
 ) -> u32 {
-    // the history fields this law reads and writes (Parts::history_fields)
-    let used = |f: usize| f < 5 || TORSION || (f < 8 && ROLLING);
+    // the history fields this law reads and writes
+    let fields = Parts {
+        sliding: SLIDING,
+        rolling: ROLLING,
+        torsion: TORSION,
+    }
+    .history_fields();
+    let used = |f: usize| f < fields;
     let zero = S::splat(0.0);
     let half = S::splat(0.5);
     let one = S::splat(1.0);

@@ -1,7 +1,7 @@
 //! Contact history of the pair list in structure-of-arrays form: one array per field, indexed
 //! like the list entries, so the force loop loads and stores eight consecutive pairs' history as
 //! whole vectors (`contact::lanes::Batch`).
-use crate::contact::lanes::{Batch, HistLanes, LANES};
+use crate::contact::lanes::{Batch, LANES};
 use crate::contact::{ContactHistory, NormalState};
 use crate::vec3::Vec3;
 
@@ -115,19 +115,8 @@ impl HistoryPtr {
     /// k0 + m must not exceed the store's length, and no other thread may access those entries.
     #[inline(always)]
     pub unsafe fn store(self, k0: usize, m: usize, fields: usize, b: &Batch) {
-        let h = &b.hist_out;
-        let src: [&[f64; LANES]; 9] = [
-            &h.delta_max,
-            &h.kc,
-            &h.xi_t[0],
-            &h.xi_t[1],
-            &h.xi_t[2],
-            &h.xi_r[0],
-            &h.xi_r[1],
-            &h.xi_r[2],
-            &h.xi_o,
-        ];
-        for (dst, s) in self.f.iter().zip(src).take(fields) {
+        for (f, dst) in self.f.iter().enumerate().take(fields) {
+            let s = b.hist_out.field(f);
             // a full batch copies a fixed size: whole vectors, no call
             if m == LANES {
                 *(dst.add(k0) as *mut [f64; LANES]) = *s;
@@ -152,19 +141,8 @@ impl HistoryPtr {
     /// As for `store`: k0 + m within the store, the entries owned by the caller.
     #[inline(always)]
     pub unsafe fn load(self, k0: usize, m: usize, fields: usize, b: &mut Batch) {
-        let dst: [&mut [f64; LANES]; 9] = {
-            let HistLanes {
-                delta_max,
-                kc,
-                xi_t,
-                xi_r,
-                xi_o,
-            } = &mut b.hist;
-            let [t0, t1, t2] = xi_t;
-            let [r0, r1, r2] = xi_r;
-            [delta_max, kc, t0, t1, t2, r0, r1, r2, xi_o]
-        };
-        for (src, d) in self.f.iter().zip(dst).take(fields) {
+        for (f, src) in self.f.iter().enumerate().take(fields) {
+            let d = b.hist.field_mut(f);
             if m == LANES {
                 *d = *(src.add(k0) as *const [f64; LANES]);
             } else {
