@@ -200,6 +200,27 @@ def test_changing_threads_mid_run_is_bit_identical():
     assert_bit_identical(a, b)
 
 
+def test_pruning_the_list_does_not_change_a_bit():
+    # the force loop skips listed pairs more than prune_skin apart; they cannot touch before the
+    # next prune, so any reach gives the same trajectory (here off, automatic, and tiny: a prune
+    # almost every step)
+    runs = {}
+    for prune_skin in (0.03, 0.0, 1e-5):
+        sim = dense_with_walls()
+        sim.prune_skin = prune_skin
+        sim.run(600)
+        runs[prune_skin] = sim
+    off, auto, tiny = runs[0.03], runs[0.0], runs[1e-5]
+    assert_bit_identical(off, auto)
+    assert_bit_identical(off, tiny)
+    lists = [s.neighbor_list for s in (off, auto, tiny)]
+    assert lists[0]["listed"] == lists[0]["candidates"] and lists[0]["prunes"] == lists[0]["rebuilds"]
+    assert lists[1]["prunes"] > lists[1]["rebuilds"]
+    assert lists[2]["prunes"] > 300 and lists[2]["listed"] < lists[1]["listed"]
+    with pytest.raises(sd.ParameterError, match="prune_skin"):
+        off.prune_skin = -1.0
+
+
 # ============================================================================ collisions
 
 

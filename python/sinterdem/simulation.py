@@ -232,7 +232,8 @@ class Simulation:
     box: ((xlo, ylo, zlo), (xhi, yhi, zhi)) in m; periodic: one bool or three; dt: time step in
     s (checked against the shortest contact duration when a run starts: dt > t_c/10 is refused
     unless allow_large_dt); seed: for everything random; threads: worker threads (results are
-    bit-identical for any count); skin: Verlet skin in m (None: 10 % of the largest diameter).
+    bit-identical for any count); skin: Verlet skin in m (None: 10 % of the largest diameter);
+    prune_skin: the force loop's list reach in m (0: automatic; see the property).
     """
 
     def __init__(
@@ -245,6 +246,7 @@ class Simulation:
         skin: Optional[float] = None,
         allow_large_dt: bool = False,
         gravity: Sequence[float] = (0.0, 0.0, 0.0),
+        prune_skin: float = 0.0,
         _core_sim: Any = None,
     ):
         if isinstance(periodic, bool):
@@ -259,6 +261,8 @@ class Simulation:
             _core_sim.gravity = tuple(float(g) for g in gravity)
             if skin is not None:
                 _core_sim.skin = float(skin)
+            if prune_skin:
+                _core_sim.prune_skin = float(prune_skin)
         self._core = _core_sim
         self.seed = int(seed)
         self.species_names: List[str] = []
@@ -425,6 +429,37 @@ class Simulation:
     @threads.setter
     def threads(self, t: int) -> None:
         self._core.threads = int(t)
+
+    @property
+    def skin(self) -> float:
+        """Verlet skin, m: the neighbour list holds the pairs within a_i + a_j + skin and is
+        rebuilt when a particle has moved half of it (setting it rebuilds the list)."""
+        return self._core.skin
+
+    @skin.setter
+    def skin(self, v: float) -> None:
+        self._core.skin = float(v)
+
+    @property
+    def prune_skin(self) -> float:
+        """Gap below which a listed pair stays in the force loop's list, m (dynamic pruning,
+        re-pruned when a particle has moved half of it). 0, the default, chooses it: an eighth
+        of the skin, widened up to a half (then no pruning until the next rebuild) when prunes
+        come within 16 steps of each other. At least the skin: no pruning. Results are
+        bit-identical for any value; only the cost changes."""
+        return self._core.prune_skin
+
+    @prune_skin.setter
+    def prune_skin(self, v: float) -> None:
+        self._core.prune_skin = float(v)
+
+    @property
+    def neighbor_list(self) -> Dict[str, int]:
+        """Counts of the neighbour search: rebuilds and prunes so far, the Verlet list's
+        pairs (candidates) and the force loop's list (listed)."""
+        c = self._core
+        return {"rebuilds": c.rebuilds, "prunes": c.prunes, "candidates": c.n_candidates(),
+                "listed": c.n_pairs_listed()}
 
     @property
     def isa(self) -> str:

@@ -55,6 +55,10 @@ fn main() {
     let sp = vec![0u32; pos.len()];
     sim.add_particles(&pos, &rad, &sp, Some(&vel)).unwrap();
     sim.skin = 0.1;
+    // SINTERDEM_PRUNE_SKIN: the force loop's list reach (Simulation::prune_skin), for probes
+    if let Ok(v) = std::env::var("SINTERDEM_PRUNE_SKIN") {
+        sim.prune_skin = v.parse().expect("SINTERDEM_PRUNE_SKIN: a number");
+    }
     sim.set_threads(threads).unwrap();
     sim.prepare().unwrap();
     let t0 = Instant::now();
@@ -65,9 +69,11 @@ fn main() {
         .map(|i| 0.5 * sim.particles.mass[i] * sim.particles.vel[i].norm2())
         .sum();
     println!(
-        "N={n} pairs={} ns/particle-step={:.1} rebuilds={} ke={ke:.10e}",
+        "N={n} pairs={} candidates={} ns/particle-step={:.1} rebuilds={} prunes={} ke={ke:.10e}",
         sim.pairs.len(),
+        sim.candidates.len(),
         dt / (n as f64 * steps as f64) * 1e9,
-        sim.rebuilds
+        sim.rebuilds,
+        sim.prunes
     );
 }

@@ -62,21 +62,22 @@ pub fn max<F: Fn(usize) -> f64 + Sync + Send>(n: usize, parallel: bool, f: F) ->
     }
 }
 
-/// Maximum of `f(range)` over the chunks of 0..n (each call gets a disjoint range of at most
-/// `REDUCE_CHUNK` indices, so its loop runs without a call per index).
-pub fn max_by_chunks<F: Fn(std::ops::Range<usize>) -> f64 + Sync + Send>(
+/// Element-wise maxima of `f(range)` over the chunks of 0..n (each call gets a disjoint range of
+/// at most `REDUCE_CHUNK` indices, so its loop runs without a call per index).
+pub fn max_by_chunks<const K: usize, F: Fn(std::ops::Range<usize>) -> [f64; K] + Sync + Send>(
     n: usize,
     parallel: bool,
     f: F,
-) -> f64 {
+) -> [f64; K] {
     let chunk = |c: usize| f(c * REDUCE_CHUNK..((c + 1) * REDUCE_CHUNK).min(n));
+    let max = |a: [f64; K], b: [f64; K]| std::array::from_fn(|k| a[k].max(b[k]));
     let nchunk = n.div_ceil(REDUCE_CHUNK);
     if parallel && nchunk > 1 {
         (0..nchunk)
             .into_par_iter()
             .map(chunk)
-            .reduce(|| 0.0, f64::max)
+            .reduce(|| [0.0; K], max)
     } else {
-        (0..nchunk).map(chunk).fold(0.0, f64::max)
+        (0..nchunk).map(chunk).fold([0.0; K], max)
     }
 }

@@ -7,7 +7,7 @@ use crate::contact::{luding, sphere_wall, ContactHistory, RelativeMotion};
 use crate::error::{param, Error, Result};
 use crate::material::{ContactParams, Material};
 use crate::neighbor::history::HistoryPtr;
-use crate::neighbor::pairs::{shift_table, RebuildInput};
+use crate::neighbor::pairs::{shift_table, Candidates, PruneInput, RebuildInput};
 use crate::neighbor::{CellGrid, PairList, WallList};
 use crate::par::{self, SyncPtr};
 use crate::rng::Rng;
@@ -29,13 +29,22 @@ pub struct Simulation {
     pub wall_material: Vec<Vec<Material>>,
     pub(crate) wall_params: Vec<Vec<ContactParams>>,
     pub wall_lists: Vec<WallList>,
+    /// The force loop's list: the Verlet list's pairs that can touch before the next prune.
     pub pairs: PairList,
+    /// The Verlet list (pairs within a_i + a_j + skin when it was built), pruned into `pairs`.
+    pub candidates: Candidates,
     pub(crate) grid: CellGrid,
     pub dt: f64,
     pub time: f64,
     pub step: u64,
     /// Verlet skin, m: the list holds pairs within a_i + a_j + skin.
     pub skin: f64,
+    /// Gap below which a listed pair stays in the force loop's list, m (dynamic pruning: the
+    /// list is pruned anew when a particle has moved half of it); 0: a quarter of the skin;
+    /// at least the skin: no pruning. Pruning never changes a result, only what it costs.
+    pub prune_skin: f64,
+    /// Prunes of the list (each rebuild prunes once).
+    pub prunes: u64,
     pub gravity: Vec3,
     /// Radius growth rate g_r of da/dt = g_r a, 1/s (swelling test); 0 = off.
     pub growth_rate: f64,
@@ -47,6 +56,13 @@ pub struct Simulation {
     pub(crate) pos_ref: Vec<Vec3>,
     pub(crate) radius_ref: Vec<f64>,
     pub(crate) wall_ref: Vec<f64>,
+    // prune bookkeeping: positions and radii at the last prune, and the gap it kept
+    pos_prune: Vec<Vec3>,
+    radius_prune: Vec<f64>,
+    pruned_reach: f64,
+    last_prune_step: u64,
+    /// The automatic prune reach as a fraction of the skin (`adapt_prune_fraction`).
+    prune_fraction: f64,
     pub(crate) list_valid: bool,
     pub(crate) forces_valid: bool,
     /// Whether the last forces were evaluated at half-step velocities (in a time step) rather
@@ -90,11 +106,14 @@ impl Simulation {
             wall_params: Vec::new(),
             wall_lists: Vec::new(),
             pairs: PairList::default(),
+            candidates: Candidates::default(),
             grid: CellGrid::default(),
             dt,
             time: 0.0,
             step: 0,
             skin: 0.0,
+            prune_skin: 0.0,
+            prunes: 0,
             gravity: Vec3::ZERO,
             growth_rate: 0.0,
             allow_large_dt: false,
@@ -104,6 +123,11 @@ impl Simulation {
             pos_ref: Vec::new(),
             radius_ref: Vec::new(),
             wall_ref: Vec::new(),
+            pos_prune: Vec::new(),
+            radius_prune: Vec::new(),
+            pruned_reach: 0.0,
+            last_prune_step: 0,
+            prune_fraction: 0.125,
             list_valid: false,
             forces_valid: false,
             forces_at_half_step: false,
@@ -578,6 +602,10 @@ impl Simulation {
         if !self.list_valid {
             self.rebuild()?;
         }
+        if self.pos_prune.len() != self.particles.len() {
+            // a list restored from a restart file is pruned here
+            self.prune();
+        }
         if !self.forces_valid {
             // no time passes: the springs must not advance (dt = 0 in the law)
             self.compute_forces(0.0, false);
@@ -609,8 +637,9 @@ impl Simulation {
         let dt = self.dt;
         let parallel = self.parallel();
         let n = self.particles.len();
-        // half kick, drift, and the largest displacement since the list was built, in one pass
-        let dmax2 = {
+        // half kick, drift, and the largest displacements since the list was built and since
+        // it was pruned, in one pass
+        let [dmax2, dprune2] = {
             let h = 0.5 * dt;
             let p = &mut self.particles;
             let (pos, vel) = (SyncPtr(p.pos.as_mut_ptr()), SyncPtr(p.vel.as_mut_ptr()));
@@ -620,7 +649,7 @@ impl Simulation {
                 SyncPtr(p.torque.as_mut_ptr()),
             );
             let (inv_m, inv_i) = (&p.inv_mass, &p.inv_inertia);
-            let pos_ref = &self.pos_ref;
+            let (pos_ref, pos_prune) = (&self.pos_ref, &self.pos_prune);
             // the forces are used up by this half kick and summed anew below, so this pass also
             // clears them (one pass less); until then they are not valid
             self.forces_valid = false;
@@ -636,9 +665,13 @@ impl Simulation {
                         std::slice::from_raw_parts_mut(t.get().add(r.start), len),
                     )
                 };
-                let (inv_m, inv_i, x_ref) =
-                    (&inv_m[r.clone()], &inv_i[r.clone()], &pos_ref[r.clone()]);
-                let (mut d2_max, mut nan) = (0.0f64, false);
+                let (inv_m, inv_i, x_ref, x_prune) = (
+                    &inv_m[r.clone()],
+                    &inv_i[r.clone()],
+                    &pos_ref[r.clone()],
+                    &pos_prune[r.clone()],
+                );
+                let (mut d2_max, mut dp2_max, mut nan) = (0.0f64, 0.0f64, false);
                 for k in 0..v.len() {
                     if pending {
                         v[k] += f[k] * (h * inv_m[k]);
@@ -652,11 +685,12 @@ impl Simulation {
                     let d2 = (x[k] - x_ref[k]).norm2();
                     nan |= d2.is_nan();
                     d2_max = d2_max.max(d2);
+                    dp2_max = dp2_max.max((x[k] - x_prune[k]).norm2());
                 }
                 if nan {
-                    f64::INFINITY
+                    [f64::INFINITY; 2]
                 } else {
-                    d2_max
+                    [d2_max, dp2_max]
                 }
             })
         };
@@ -698,6 +732,18 @@ impl Simulation {
                 // the state is in the middle of this step: count it, so time = step dt holds
                 self.step += 1;
                 return Err(e);
+            }
+        } else if self.pruned_reach < self.skin {
+            let dr_prune = if self.growth_rate != 0.0 {
+                par::max(n, parallel, |i| {
+                    self.particles.radius[i] - self.radius_prune[i]
+                })
+            } else {
+                0.0
+            };
+            if 2.0 * (dprune2.sqrt() + dr_prune) >= self.pruned_reach {
+                self.adapt_prune_fraction();
+                self.prune();
             }
         }
         self.compute_forces(dt, true);
@@ -847,6 +893,10 @@ impl Simulation {
             // default skin: 10 % of the largest diameter
             self.skin = 0.2 * a_max;
         }
+        // a list left unpruned (prunes came too often) tries again at half the skin
+        if self.prune_fraction >= 1.0 {
+            self.prune_fraction = 0.5;
+        }
         let cutoff = 2.0 * a_max + self.skin;
         for k in 0..3 {
             if self.domain.periodic[k] && self.domain.length(k) < 2.0 * cutoff {
@@ -874,10 +924,11 @@ impl Simulation {
                 species: &p.species,
                 n_species: self.species.len(),
                 skin: self.skin,
+                reach: self.listed_reach(),
                 perm: if had_list { Some(&perm) } else { None },
                 parallel: self.parallel(),
             };
-            self.pairs.rebuild(&inp);
+            self.pairs.rebuild(&inp, &mut self.candidates);
             self.pairs.set_slabs(&self.grid, self.domain.periodic[2]);
             for (w, list) in self.walls.iter().zip(self.wall_lists.iter_mut()) {
                 list.rebuild(
@@ -897,7 +948,76 @@ impl Simulation {
         self.wall_ref = self.walls.iter().map(|w| w.offset).collect();
         self.rebuilds += 1;
         self.list_valid = true;
+        // the rebuild pruned the list
+        self.pruned_at(self.prune_reach());
         Ok(())
+    }
+
+    /// The gap below which a listed pair stays in the force loop's list (`prune_skin`).
+    pub fn prune_reach(&self) -> f64 {
+        if self.prune_skin > 0.0 {
+            self.prune_skin.min(self.skin)
+        } else {
+            self.prune_fraction * self.skin
+        }
+    }
+
+    /// The automatic reach follows how often the list is pruned: a prune costs about a step,
+    /// so a list pruned every few steps is kept wider (half the skin, then not pruned until
+    /// the next rebuild), and one that lasts long is kept narrower (down to an eighth).
+    fn adapt_prune_fraction(&mut self) {
+        let interval = self.step.saturating_sub(self.last_prune_step);
+        let f = self.prune_fraction;
+        self.prune_fraction = if interval < 16 {
+            if f >= 0.5 {
+                1.0
+            } else {
+                2.0 * f
+            }
+        } else if interval > 256 {
+            (0.5 * f).max(0.125)
+        } else {
+            f
+        };
+    }
+
+    /// Keeps in the force loop's list the Verlet list's pairs whose gap is below the prune
+    /// reach now (`PairList::prune`); without pruning the list is the whole Verlet list.
+    pub(crate) fn prune(&mut self) {
+        let pruned = self.pairs.len() != self.candidates.len();
+        let reach = self.prune_reach();
+        if reach < self.skin || pruned {
+            let shifts = shift_table(&self.domain);
+            let inp = PruneInput {
+                pos: &self.particles.pos,
+                radius: &self.particles.radius,
+                shifts: &shifts,
+                // pruning switched off on a pruned list: back to every candidate
+                reach: self.listed_reach(),
+                parallel: self.parallel(),
+            };
+            self.pairs.prune(&self.candidates, &inp);
+        }
+        self.pruned_at(reach);
+    }
+
+    /// The gap a prune lists pairs within: the prune reach, or every candidate without pruning.
+    fn listed_reach(&self) -> f64 {
+        let reach = self.prune_reach();
+        if reach < self.skin {
+            reach
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// Books a prune with this reach at the current state.
+    fn pruned_at(&mut self, reach: f64) {
+        self.pruned_reach = reach;
+        self.last_prune_step = self.step;
+        self.pos_prune.clone_from(&self.particles.pos);
+        self.radius_prune.clone_from(&self.particles.radius);
+        self.prunes += 1;
     }
 
     // ------------------------------------------------------------------ forces

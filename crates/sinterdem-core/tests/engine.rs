@@ -253,6 +253,49 @@ fn thread_count_does_not_change_a_bit() {
 }
 
 #[test]
+fn pruning_the_list_does_not_change_a_bit() {
+    // the force loop's list keeps the Verlet list's pairs within prune_skin of touching; what it
+    // drops is out of contact until the next prune, so the trajectory must be the unpruned
+    // one's whatever the reach: off (the skin), automatic, and so small that it prunes almost
+    // every step, with growing radii, walls (one moving in) and two threads
+    let run = |prune_skin: f64, threads: usize| {
+        let mut sim = gas(
+            [true, true, false],
+            [6.4, 4.6, 6.0],
+            0.91,
+            (0.3, 0.45),
+            1.0,
+            8,
+            false,
+        );
+        sim.growth_rate = (1.2f64).ln() / (1200.0 * sim.dt);
+        sim.skin = 0.05;
+        sim.prune_skin = prune_skin;
+        sim.set_threads(threads).unwrap();
+        sim.parallel_min_particles = 0;
+        sim.run(1200).unwrap();
+        sim
+    };
+    let off = run(0.05, 1);
+    assert_eq!(off.prunes, off.rebuilds);
+    assert!(off.rebuilds > 5, "{}", off.rebuilds);
+    let auto = run(0.0, 1);
+    assert!(
+        auto.prunes > auto.rebuilds,
+        "{} {}",
+        auto.prunes,
+        auto.rebuilds
+    );
+    assert_bits_equal(&off, &auto);
+    for threads in [1, 2] {
+        let tiny = run(1e-4, threads);
+        assert!(tiny.prunes > 600, "{}", tiny.prunes);
+        assert!(tiny.pairs.len() < off.pairs.len());
+        assert_bits_equal(&off, &tiny);
+    }
+}
+
+#[test]
 fn run_equals_single_steps_bit_for_bit() {
     // `run` fuses each step's closing half kick with the next step's opening one; a servo wall
     // and rebuilds in between, and a last step that must end with its half kick

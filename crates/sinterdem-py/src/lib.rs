@@ -888,6 +888,35 @@ impl PySim {
             Ok(())
         })
     }
+    /// Gap below which a listed pair stays in the force loop's list, m (0: automatic).
+    #[getter]
+    fn prune_skin(&self) -> f64 {
+        self.sim.prune_skin
+    }
+    #[setter]
+    fn set_prune_skin(&mut self, py: Python<'_>, prune_skin: f64) -> PyResult<()> {
+        guard(py, || {
+            if !(prune_skin.is_finite() && prune_skin >= 0.0) {
+                return Err(Error::Parameter {
+                    name: "prune_skin".into(),
+                    value: format!("{prune_skin}"),
+                    allowed: ">= 0 (m; 0 = automatic, an eighth to a half of the skin; at least \
+                              the skin = no pruning)"
+                        .into(),
+                });
+            }
+            self.sim.prune_skin = prune_skin;
+            self.sim.invalidate();
+            Ok(())
+        })
+    }
+    #[getter]
+    fn prunes(&self) -> u64 {
+        self.sim.prunes
+    }
+    fn n_candidates(&self) -> usize {
+        self.sim.candidates.len()
+    }
     #[getter]
     fn gravity(&self) -> [f64; 3] {
         self.sim.gravity.to_array()

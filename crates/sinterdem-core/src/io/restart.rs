@@ -296,15 +296,16 @@ pub fn to_bytes(sim: &Simulation, meta: &[u8]) -> Vec<u8> {
     for v in [&p.radius, &p.mass, &p.inertia] {
         w.f64s(v);
     }
-    let pl = &sim.pairs;
-    w.u32s(&pl.row_start);
-    w.len(pl.entry.len());
-    for e in &pl.entry {
+    // the Verlet list with the history of its listed pairs (pruning is redone on reading)
+    let (pl, cand) = (&sim.pairs, &sim.candidates);
+    w.u32s(&cand.row_start);
+    w.len(cand.entry.len());
+    for e in &cand.entry {
         w.u32(e.j);
         w.u8(e.image);
         w.u32(e.param as u32);
     }
-    w.hists(&pl.hist.to_vec());
+    w.hists(&pl.history_on(cand));
     w.u32s(&pl.slab_start);
     w.v3s(&sim.pos_ref);
     w.f64s(&sim.radius_ref);
@@ -494,6 +495,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
             return Err(Error::Restart("inconsistent pair list".into()));
         }
         sim.pairs = PairList::from_parts(row_start, entry, hist, slab_start);
+        sim.candidates.copy_from(&sim.pairs);
     }
     for l in &sim.wall_lists {
         if l.particle.iter().any(|&i| i as usize >= n) {

@@ -32,11 +32,44 @@ pub struct PairList {
     pub slab_start: Vec<u32>,
     /// The pair count of each slab, by which the force loop shares a colour out among threads.
     pub slab_pairs: Vec<u32>,
-    // previous list, kept to carry the history over a rebuild
+    // previous list, kept to carry the history over a rebuild or a prune
     old_row_start: Vec<u32>,
     old_entry: Vec<PairEntry>,
     old_hist: HistoryStore,
     count: Vec<u32>,
+    keep: Vec<bool>,
+}
+
+/// The Verlet list's entries (pairs within a_i + a_j + skin when it was built), rows as in
+/// `PairList`, without history: what a prune selects the force loop's list from.
+#[derive(Clone, Debug, Default)]
+pub struct Candidates {
+    pub row_start: Vec<u32>,
+    pub entry: Vec<PairEntry>,
+}
+
+impl Candidates {
+    pub fn len(&self) -> usize {
+        self.entry.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.entry.is_empty()
+    }
+    /// The entries of a list (after a rebuild, before its first prune).
+    pub fn copy_from(&mut self, list: &PairList) {
+        self.row_start.clone_from(&list.row_start);
+        self.entry.clone_from(&list.entry);
+    }
+}
+
+/// What a prune measures gaps with: the particles now and the reach a pair's gap must be
+/// below to stay listed.
+pub struct PruneInput<'a> {
+    pub pos: &'a [Vec3],
+    pub radius: &'a [f64],
+    pub shifts: &'a [Vec3; 27],
+    pub reach: f64,
+    pub parallel: bool,
 }
 
 /// Image code of a shift.
@@ -68,6 +101,8 @@ pub struct RebuildInput<'a> {
     pub species: &'a [u32],
     pub n_species: usize,
     pub skin: f64,
+    /// The gap below which a candidate is listed (`PairList::prune`; infinite: every one).
+    pub reach: f64,
     /// new index -> index in the previous list (None: unchanged order)
     pub perm: Option<&'a [u32]>,
     pub parallel: bool,
@@ -130,50 +165,68 @@ impl PairList {
         self.row_start[i] as usize..self.row_start[i + 1] as usize
     }
 
-    /// Finds the pairs within a_i + a_j + skin and carries over the history of those already
-    /// listed.
-    pub fn rebuild(&mut self, inp: &RebuildInput) {
+    /// Finds the pairs within a_i + a_j + skin (the candidates) and lists those within
+    /// a_i + a_j + `reach` (a prune at once, `prune`), carrying over the history of those
+    /// already listed.
+    pub fn rebuild(&mut self, inp: &RebuildInput, cand: &mut Candidates) {
         let n = inp.pos.len();
         std::mem::swap(&mut self.row_start, &mut self.old_row_start);
         std::mem::swap(&mut self.entry, &mut self.old_entry);
         std::mem::swap(&mut self.hist, &mut self.old_hist);
         let had_old = self.old_row_start.len() == n + 1;
+        let shifts = shift_table(inp.domain);
 
-        // pass 1: count each row
+        // pass 1: count each row's candidates and listed pairs
         self.count.clear();
-        self.count.resize(n, 0);
+        self.count.resize(2 * n, 0);
         let cnt = SyncPtr(self.count.as_mut_ptr());
         par::for_each_index(n, inp.parallel, 64, |i| {
-            let c = visit_row(inp, i, |_, _| {});
-            // SAFETY: each i writes only its own slot
-            unsafe { *cnt.get().add(i) = c };
+            let (pi, ai) = (inp.pos[i], inp.radius[i]);
+            let mut listed = 0;
+            let c = visit_row(inp, i, |j, image| {
+                let r = pi - inp.pos[j] + shifts[image as usize];
+                listed += within(r, ai + inp.radius[j] + inp.reach) as u32;
+            });
+            // SAFETY: each i writes only its own slots
+            unsafe {
+                *cnt.get().add(2 * i) = c;
+                *cnt.get().add(2 * i + 1) = listed;
+            }
         });
+        cand.row_start.clear();
+        cand.row_start.push(0);
         self.row_start.clear();
         self.row_start.push(0);
-        let mut acc = 0u32;
-        for &c in &self.count {
-            acc += c;
-            self.row_start.push(acc);
+        let (mut acc, mut acc_listed) = (0u32, 0u32);
+        for c in self.count.chunks_exact(2) {
+            acc += c[0];
+            acc_listed += c[1];
+            cand.row_start.push(acc);
+            self.row_start.push(acc_listed);
         }
-        let total = acc as usize;
+        cand.entry.clear();
+        cand.entry.resize(acc as usize, PairEntry::default());
+        let total = acc_listed as usize;
         self.entry.clear();
         self.entry.resize(total, PairEntry::default());
         self.hist.reset(total);
         self.pair_i.clear();
         for i in 0..n {
-            let c = self.count[i] as usize;
+            let c = self.count[2 * i + 1] as usize;
             self.pair_i.extend(std::iter::repeat_n(i as u32, c));
         }
 
-        // pass 2: fill, sort each row by partner, carry history
+        // pass 2: fill the candidates, sort each row by partner, list the near ones and carry
+        // their history
+        let cent = SyncPtr(cand.entry.as_mut_ptr());
         let ent = SyncPtr(self.entry.as_mut_ptr());
         let his = HistoryPtr::new(&mut self.hist);
-        let row_start = &self.row_start;
+        let (row_start, cand_rs) = (&self.row_start, &cand.row_start);
         let (old_rs, old_e, old_h) = (&self.old_row_start, &self.old_entry, &self.old_hist);
         par::for_each_index(n, inp.parallel, 64, |i| {
-            let (a, b) = (row_start[i] as usize, row_start[i + 1] as usize);
+            let (a, b) = (cand_rs[i] as usize, cand_rs[i + 1] as usize);
             // SAFETY: rows are disjoint ranges of the entry and history arrays
-            let row = unsafe { std::slice::from_raw_parts_mut(ent.get().add(a), b - a) };
+            let row = unsafe { std::slice::from_raw_parts_mut(cent.get().add(a), b - a) };
             let mut m = 0;
             visit_row(inp, i, |j, image| {
                 let param =
@@ -186,20 +239,139 @@ impl PairList {
                 m += 1;
             });
             row.sort_unstable_by_key(|e| e.j);
-            if had_old {
-                let map = |x: usize| inp.perm.map_or(x as u32, |p| p[x]);
-                let oi = map(i) as usize;
-                let orow = &old_e[old_rs[oi] as usize..old_rs[oi + 1] as usize];
+            let (pi, ai) = (inp.pos[i], inp.radius[i]);
+            let map = |x: usize| inp.perm.map_or(x as u32, |p| p[x]);
+            let oi = map(i) as usize;
+            let (orow, o0) = if had_old {
                 let o0 = old_rs[oi] as usize;
-                for (m, e) in row.iter().enumerate() {
+                (&old_e[o0..old_rs[oi + 1] as usize], o0)
+            } else {
+                (&old_e[..0], 0)
+            };
+            let mut k = row_start[i] as usize;
+            for e in row.iter() {
+                let r = pi - inp.pos[e.j as usize] + shifts[e.image as usize];
+                if !within(r, ai + inp.radius[e.j as usize] + inp.reach) {
+                    continue;
+                }
+                // SAFETY: entries row_start[i].. belong to this row alone
+                unsafe {
+                    *ent.get().add(k) = *e;
                     let oj = map(e.j as usize);
-                    if let Ok(k) = orow.binary_search_by_key(&oj, |o| o.j) {
-                        // SAFETY: entry a + m belongs to this row alone
-                        unsafe { his.set(a + m, &old_h.get(o0 + k)) };
+                    if let Ok(q) = orow.binary_search_by_key(&oj, |o| o.j) {
+                        his.set(k, &old_h.get(o0 + q));
                     }
                 }
+                k += 1;
             }
         });
+    }
+
+    /// Keeps the candidates whose gap |r_ij| - a_i - a_j is below `reach` now, carrying their
+    /// history over from this list (whose rows must be sub-rows of the candidates', as after a
+    /// rebuild or an earlier prune). A dropped pair is out of contact, so it has no history the
+    /// force loop would not clear, and it cannot touch before some particle has moved reach / 2
+    /// (or grown by it): the force loop then skips the listed pairs that cannot carry force.
+    pub fn prune(&mut self, cand: &Candidates, inp: &PruneInput) {
+        let n = cand.row_start.len().saturating_sub(1);
+        std::mem::swap(&mut self.row_start, &mut self.old_row_start);
+        std::mem::swap(&mut self.entry, &mut self.old_entry);
+        std::mem::swap(&mut self.hist, &mut self.old_hist);
+        // pass 1: which candidates stay, and each row's count
+        self.keep.clear();
+        self.keep.resize(cand.entry.len(), false);
+        self.count.clear();
+        self.count.resize(n, 0);
+        let (keep, cnt) = (
+            SyncPtr(self.keep.as_mut_ptr()),
+            SyncPtr(self.count.as_mut_ptr()),
+        );
+        par::for_each_index(n, inp.parallel, 256, |i| {
+            let (pi, ai) = (inp.pos[i], inp.radius[i]);
+            let mut c = 0;
+            for k in cand.row_start[i] as usize..cand.row_start[i + 1] as usize {
+                let e = cand.entry[k];
+                let j = e.j as usize;
+                let r = pi - inp.pos[j] + inp.shifts[e.image as usize];
+                let kept = within(r, ai + inp.radius[j] + inp.reach);
+                // SAFETY: row i's entries and count belong to this call alone
+                unsafe { *keep.get().add(k) = kept };
+                c += kept as u32;
+            }
+            unsafe { *cnt.get().add(i) = c };
+        });
+        self.row_start.clear();
+        self.row_start.push(0);
+        let mut acc = 0u32;
+        for &c in &self.count {
+            acc += c;
+            self.row_start.push(acc);
+        }
+        let total = acc as usize;
+        self.entry.clear();
+        self.entry.resize(total, PairEntry::default());
+        self.pair_i.clear();
+        self.pair_i.resize(total, 0);
+        self.hist.reset(total);
+        // pass 2: copy the kept entries, merging in the history of the old rows (both sorted by j)
+        let (ent, pi) = (
+            SyncPtr(self.entry.as_mut_ptr()),
+            SyncPtr(self.pair_i.as_mut_ptr()),
+        );
+        let his = HistoryPtr::new(&mut self.hist);
+        let (row_start, keep) = (&self.row_start, &self.keep);
+        let (old_rs, old_e, old_h) = (&self.old_row_start, &self.old_entry, &self.old_hist);
+        let had_old = old_rs.len() == n + 1;
+        par::for_each_index(n, inp.parallel, 256, |i| {
+            let mut m = row_start[i] as usize;
+            let (mut o, o1) = if had_old {
+                (old_rs[i] as usize, old_rs[i + 1] as usize)
+            } else {
+                (0, 0)
+            };
+            for k in cand.row_start[i] as usize..cand.row_start[i + 1] as usize {
+                if !keep[k] {
+                    continue;
+                }
+                let e = cand.entry[k];
+                while o < o1 && old_e[o].j < e.j {
+                    o += 1;
+                }
+                // SAFETY: entries row_start[i].. belong to row i alone
+                unsafe {
+                    *ent.get().add(m) = e;
+                    *pi.get().add(m) = i as u32;
+                    if o < o1 && old_e[o].j == e.j {
+                        his.set(m, &old_h.get(o));
+                    }
+                }
+                m += 1;
+            }
+        });
+        self.count_slab_pairs();
+    }
+
+    /// This list's history on the candidates' entries (none where a candidate is not listed),
+    /// as restart files keep it.
+    pub fn history_on(&self, cand: &Candidates) -> Vec<ContactHistory> {
+        let mut out = vec![ContactHistory::default(); cand.entry.len()];
+        if self.row_start.len() != cand.row_start.len() {
+            return out;
+        }
+        for i in 0..cand.row_start.len().saturating_sub(1) {
+            let mut o = self.row_start[i] as usize;
+            let o1 = self.row_start[i + 1] as usize;
+            for k in cand.row_start[i] as usize..cand.row_start[i + 1] as usize {
+                let j = cand.entry[k].j;
+                while o < o1 && self.entry[o].j < j {
+                    o += 1;
+                }
+                if o < o1 && self.entry[o].j == j {
+                    out[k] = self.hist.get(o);
+                }
+            }
+        }
+        out
     }
 
     /// Restores a list from its parts (restart files) and rebuilds the derived index.
@@ -227,6 +399,13 @@ impl PairList {
         list.count_slab_pairs();
         list
     }
+}
+
+/// Whether a pair at r_ij is nearer than `range` (centre to centre): the one test by which a
+/// rebuild and a prune list a pair, so both count and fill alike.
+#[inline(always)]
+fn within(r: Vec3, range: f64) -> bool {
+    r.norm2() < range * range
 }
 
 /// Calls `f(j, image)` for each partner of i within range; returns their count.
