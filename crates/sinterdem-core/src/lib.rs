@@ -7,7 +7,8 @@
 //! - [`state`]: particles in structure-of-arrays form;
 //! - [`neighbor`]: linked cells and Verlet lists with contact history;
 //! - [`boundary`]: periodic domain and walls;
-//! - [`sim`]: the simulation (integration, force computation);
+//! - [`integrate`]: velocity Verlet's particle updates;
+//! - [`sim`]: the simulation (the time step, force computation);
 //! - [`measure`]: computes that never change the state;
 //! - [`io`]: restart files and packings.
 // Index loops over several parallel arrays read better than zipped iterators in this code.
@@ -17,6 +18,7 @@ pub mod boundary;
 pub mod contact;
 pub mod error;
 pub mod healing;
+pub mod integrate;
 pub mod io;
 pub mod material;
 pub mod measure;

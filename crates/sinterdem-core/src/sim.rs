@@ -5,6 +5,7 @@ use crate::boundary::{Domain, Wall, WallMotion};
 use crate::contact::lanes::{self, Batch, PairSource, Parts, LANES};
 use crate::contact::{luding, sphere_wall, ContactHistory, RelativeMotion};
 use crate::error::{param, Error, Result};
+use crate::integrate;
 use crate::material::{ContactParams, Material};
 use crate::neighbor::history::HistoryPtr;
 use crate::neighbor::pairs::{shift_table, Candidates, PruneInput, RebuildInput};
@@ -653,45 +654,24 @@ impl Simulation {
             // the forces are used up by this half kick and summed anew below, so this pass also
             // clears them (one pass less); until then they are not valid
             self.forces_valid = false;
+            let isa = self.isa;
             par::max_by_chunks(n, parallel, |r| {
                 // SAFETY: the chunks are disjoint ranges of 0..n
-                let (v, w, x, f, t) = unsafe {
+                let mut c = unsafe {
                     let len = r.len();
-                    (
-                        std::slice::from_raw_parts_mut(vel.get().add(r.start), len),
-                        std::slice::from_raw_parts_mut(omega.get().add(r.start), len),
-                        std::slice::from_raw_parts_mut(pos.get().add(r.start), len),
-                        std::slice::from_raw_parts_mut(f.get().add(r.start), len),
-                        std::slice::from_raw_parts_mut(t.get().add(r.start), len),
-                    )
-                };
-                let (inv_m, inv_i, x_ref, x_prune) = (
-                    &inv_m[r.clone()],
-                    &inv_i[r.clone()],
-                    &pos_ref[r.clone()],
-                    &pos_prune[r.clone()],
-                );
-                let (mut d2_max, mut dp2_max, mut nan) = (0.0f64, 0.0f64, false);
-                for k in 0..v.len() {
-                    if pending {
-                        v[k] += f[k] * (h * inv_m[k]);
-                        w[k] += t[k] * (h * inv_i[k]);
+                    integrate::Chunk {
+                        vel: std::slice::from_raw_parts_mut(vel.get().add(r.start), len),
+                        omega: std::slice::from_raw_parts_mut(omega.get().add(r.start), len),
+                        pos: std::slice::from_raw_parts_mut(pos.get().add(r.start), len),
+                        force: std::slice::from_raw_parts_mut(f.get().add(r.start), len),
+                        torque: std::slice::from_raw_parts_mut(t.get().add(r.start), len),
+                        inv_mass: &inv_m[r.clone()],
+                        inv_inertia: &inv_i[r.clone()],
+                        pos_built: &pos_ref[r.clone()],
+                        pos_pruned: &pos_prune[r.clone()],
                     }
-                    v[k] += f[k] * (h * inv_m[k]);
-                    w[k] += t[k] * (h * inv_i[k]);
-                    f[k] = Vec3::ZERO;
-                    t[k] = Vec3::ZERO;
-                    x[k] += v[k] * dt;
-                    let d2 = (x[k] - x_ref[k]).norm2();
-                    nan |= d2.is_nan();
-                    d2_max = d2_max.max(d2);
-                    dp2_max = dp2_max.max((x[k] - x_prune[k]).norm2());
-                }
-                if nan {
-                    [f64::INFINITY; 2]
-                } else {
-                    [d2_max, dp2_max]
-                }
+                };
+                integrate::open_step(isa, &mut c, h, dt, pending)
             })
         };
         self.gravity_half_kick_work(0.5 * dt);

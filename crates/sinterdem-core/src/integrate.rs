@@ -1,0 +1,268 @@
+//! Velocity Verlet's particle updates. The time step opens with one pass over the particles:
+//! the half kick (two, where the last step's closing one waited), the drift, clearing force and
+//! torque for the force loop, and the largest displacements since the neighbour list was built
+//! and since it was pruned.
+//!
+//! The pass streams thirteen arrays and does little arithmetic on each element, so on AVX-512
+//! it runs eight particles at a time over the arrays of `Vec3` read as flat f64 arrays (three
+//! registers per array and eight particles). Every element gets the scalar code's operations in
+//! the scalar code's order (v + f (h / m), x + v dt, (dx^2 + dy^2) + dz^2), so both give the
+//! same bits (tested); only the maxima's order differs, and a maximum is exact.
+use crate::simd::Isa;
+use crate::vec3::Vec3;
+
+/// The arrays of one chunk of particles (all the same length).
+pub struct Chunk<'a> {
+    pub vel: &'a mut [Vec3],
+    pub omega: &'a mut [Vec3],
+    pub pos: &'a mut [Vec3],
+    pub force: &'a mut [Vec3],
+    pub torque: &'a mut [Vec3],
+    pub inv_mass: &'a [f64],
+    pub inv_inertia: &'a [f64],
+    /// Positions when the list was built and when it was last pruned.
+    pub pos_built: &'a [Vec3],
+    pub pos_pruned: &'a [Vec3],
+}
+
+/// The opening pass over a chunk with half step h and step dt; `pending`: the last step's
+/// closing half kick is still to give. Returns the largest squared displacements since the
+/// list was built and since it was pruned, or infinity if a position became NaN.
+pub fn open_step(isa: Isa, c: &mut Chunk, h: f64, dt: f64, pending: bool) -> [f64; 2] {
+    let n = c.vel.len();
+    assert!(
+        [
+            c.omega.len(),
+            c.pos.len(),
+            c.force.len(),
+            c.torque.len(),
+            c.inv_mass.len(),
+            c.inv_inertia.len(),
+            c.pos_built.len(),
+            c.pos_pruned.len()
+        ]
+        .iter()
+        .all(|&m| m == n),
+        "open_step: arrays of different lengths"
+    );
+    let (done, mut m) = match isa {
+        // SAFETY: `Isa::Avx512` comes from run-time detection; the lengths are checked
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { open_avx512(c, h, dt, pending) },
+        _ => (0, [0.0, 0.0, 0.0]),
+    };
+    for k in done..n {
+        let v = &mut c.vel[k];
+        let w = &mut c.omega[k];
+        let (f, t) = (c.force[k], c.torque[k]);
+        if pending {
+            *v += f * (h * c.inv_mass[k]);
+            *w += t * (h * c.inv_inertia[k]);
+        }
+        *v += f * (h * c.inv_mass[k]);
+        *w += t * (h * c.inv_inertia[k]);
+        c.force[k] = Vec3::ZERO;
+        c.torque[k] = Vec3::ZERO;
+        c.pos[k] += *v * dt;
+        let d2 = (c.pos[k] - c.pos_built[k]).norm2();
+        // m[2] flags NaN (f64::max would pass over it)
+        m[2] = if d2.is_nan() { 1.0 } else { m[2] };
+        m[0] = m[0].max(d2);
+        m[1] = m[1].max((c.pos[k] - c.pos_pruned[k]).norm2());
+    }
+    if m[2] != 0.0 {
+        [f64::INFINITY; 2]
+    } else {
+        [m[0], m[1]]
+    }
+}
+
+/// Particles 0..8 floor(n / 8) of the chunk; returns how many it did and the maxima so far
+/// (built, pruned, and 1.0 if a NaN was seen).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn open_avx512(c: &mut Chunk, h: f64, dt: f64, pending: bool) -> (usize, [f64; 3]) {
+    use std::arch::x86_64::*;
+    let n8 = c.vel.len() / 8 * 8;
+    let flat = |a: &mut [Vec3]| a.as_mut_ptr() as *mut f64;
+    let (v, w, x) = (flat(c.vel), flat(c.omega), flat(c.pos));
+    let (f, t) = (flat(c.force), flat(c.torque));
+    let (x_b, x_p) = (
+        c.pos_built.as_ptr() as *const f64,
+        c.pos_pruned.as_ptr() as *const f64,
+    );
+    // lane l of register q holds element 8 q + l of the flat array, component (8 q + l) mod 3
+    // of particle (8 q + l) / 3: these spread eight per-particle values over the three registers
+    let spread = [
+        _mm512_set_epi64(2, 2, 1, 1, 1, 0, 0, 0),
+        _mm512_set_epi64(5, 4, 4, 4, 3, 3, 3, 2),
+        _mm512_set_epi64(7, 7, 7, 6, 6, 6, 5, 5),
+    ];
+    // and these gather component c of the eight particles back: element 3 p + c, first from
+    // registers 0 and 1 (indices 0..16), then the rest from register 2 (indices 8..16 there)
+    let pick = |c: i64| {
+        let mut a = [0i64; 8];
+        let mut b = [0i64; 8];
+        for p in 0..8 {
+            let e = 3 * p + c;
+            if e < 16 {
+                a[p as usize] = e;
+                b[p as usize] = p;
+            } else {
+                b[p as usize] = 8 + e - 16;
+            }
+        }
+        (
+            _mm512_loadu_si512(a.as_ptr() as *const _),
+            _mm512_loadu_si512(b.as_ptr() as *const _),
+        )
+    };
+    let picks = [pick(0), pick(1), pick(2)];
+    let component = |s: [__m512d; 3], c: usize| {
+        let (a, b) = picks[c];
+        _mm512_permutex2var_pd(_mm512_permutex2var_pd(s[0], a, s[1]), b, s[2])
+    };
+    let norm2 = |s: [__m512d; 3]| {
+        _mm512_add_pd(
+            _mm512_add_pd(component(s, 0), component(s, 1)),
+            component(s, 2),
+        )
+    };
+    let (hv, dtv, zero) = (_mm512_set1_pd(h), _mm512_set1_pd(dt), _mm512_setzero_pd());
+    let (mut m_b, mut m_p) = (zero, zero);
+    let mut nan: __mmask8 = 0;
+    for k in (0..n8).step_by(8) {
+        let sm = _mm512_mul_pd(hv, _mm512_loadu_pd(c.inv_mass.as_ptr().add(k)));
+        let si = _mm512_mul_pd(hv, _mm512_loadu_pd(c.inv_inertia.as_ptr().add(k)));
+        let mut sq_b = [zero; 3];
+        let mut sq_p = [zero; 3];
+        for q in 0..3 {
+            let o = 3 * k + 8 * q;
+            let kick_v = _mm512_mul_pd(
+                _mm512_loadu_pd(f.add(o)),
+                _mm512_permutexvar_pd(spread[q], sm),
+            );
+            let kick_w = _mm512_mul_pd(
+                _mm512_loadu_pd(t.add(o)),
+                _mm512_permutexvar_pd(spread[q], si),
+            );
+            let (mut vv, mut wv) = (_mm512_loadu_pd(v.add(o)), _mm512_loadu_pd(w.add(o)));
+            if pending {
+                vv = _mm512_add_pd(vv, kick_v);
+                wv = _mm512_add_pd(wv, kick_w);
+            }
+            vv = _mm512_add_pd(vv, kick_v);
+            wv = _mm512_add_pd(wv, kick_w);
+            _mm512_storeu_pd(v.add(o), vv);
+            _mm512_storeu_pd(w.add(o), wv);
+            _mm512_storeu_pd(f.add(o), zero);
+            _mm512_storeu_pd(t.add(o), zero);
+            let xv = _mm512_add_pd(_mm512_loadu_pd(x.add(o)), _mm512_mul_pd(vv, dtv));
+            _mm512_storeu_pd(x.add(o), xv);
+            let d_b = _mm512_sub_pd(xv, _mm512_loadu_pd(x_b.add(o)));
+            let d_p = _mm512_sub_pd(xv, _mm512_loadu_pd(x_p.add(o)));
+            sq_b[q] = _mm512_mul_pd(d_b, d_b);
+            sq_p[q] = _mm512_mul_pd(d_p, d_p);
+        }
+        let d2_b = norm2(sq_b);
+        nan |= _mm512_cmp_pd_mask::<_CMP_UNORD_Q>(d2_b, d2_b);
+        m_b = _mm512_max_pd(m_b, d2_b);
+        m_p = _mm512_max_pd(m_p, norm2(sq_p));
+    }
+    (
+        n8,
+        [
+            _mm512_reduce_max_pd(m_b),
+            _mm512_reduce_max_pd(m_p),
+            if nan != 0 { 1.0 } else { 0.0 },
+        ],
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    #[test]
+    fn every_instruction_set_gives_the_scalar_bits() {
+        let mut rng = Rng::new(3);
+        for n in [0usize, 1, 7, 8, 9, 40, 1023] {
+            let mut r = |s: f64| (0..n).map(|_| s * rng.normal()).collect::<Vec<f64>>();
+            let v3 = |a: Vec<f64>, b: Vec<f64>, c: Vec<f64>| -> Vec<Vec3> {
+                (0..a.len()).map(|k| Vec3::new(a[k], b[k], c[k])).collect()
+            };
+            let arrays = [
+                v3(r(1.0), r(1.0), r(1.0)),
+                v3(r(1.0), r(1.0), r(1.0)),
+                v3(r(10.0), r(10.0), r(10.0)),
+                v3(r(1e3), r(1e3), r(1e3)),
+                v3(r(1e3), r(1e3), r(1e3)),
+                v3(r(10.0), r(10.0), r(10.0)),
+                v3(r(10.0), r(10.0), r(10.0)),
+            ];
+            let inv: Vec<Vec<f64>> = (0..2)
+                .map(|_| r(1.0).iter().map(|x| 1.0 + x.abs()).collect())
+                .collect();
+            for pending in [false, true] {
+                let run = |isa: Isa| {
+                    let mut a = arrays.clone();
+                    let [vel, omega, pos, force, torque, built, pruned] = &mut a;
+                    let mut c = Chunk {
+                        vel,
+                        omega,
+                        pos,
+                        force,
+                        torque,
+                        inv_mass: &inv[0],
+                        inv_inertia: &inv[1],
+                        pos_built: built,
+                        pos_pruned: pruned,
+                    };
+                    let m = open_step(isa, &mut c, 1e-3, 2e-3, pending);
+                    let bits: Vec<u64> = a[..5]
+                        .iter()
+                        .flatten()
+                        .flat_map(|x| x.to_array().map(f64::to_bits))
+                        .collect();
+                    (m.map(f64::to_bits), bits)
+                };
+                let want = run(Isa::Portable);
+                if n > 0 {
+                    assert!(want.0[0] != 0 && want.0[1] != 0);
+                }
+                for isa in Isa::available() {
+                    assert_eq!(run(isa), want, "{isa:?} n {n} pending {pending}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_nan_position_gives_infinity() {
+        for at in [0usize, 5, 12] {
+            let n = 16;
+            let mut a: Vec<Vec<Vec3>> = vec![vec![Vec3::ZERO; n]; 7];
+            a[0][at].y = f64::NAN;
+            let ones = vec![1.0; n];
+            for isa in Isa::available() {
+                let mut b = a.clone();
+                let [vel, omega, pos, force, torque, built, pruned] = &mut b[..] else {
+                    unreachable!()
+                };
+                let mut c = Chunk {
+                    vel,
+                    omega,
+                    pos,
+                    force,
+                    torque,
+                    inv_mass: &ones,
+                    inv_inertia: &ones,
+                    pos_built: built,
+                    pos_pruned: pruned,
+                };
+                assert_eq!(open_step(isa, &mut c, 0.5, 1.0, false), [f64::INFINITY; 2]);
+            }
+        }
+    }
+}
