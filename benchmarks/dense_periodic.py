@@ -97,6 +97,10 @@ def main(argv=None) -> dict:
         "contacts_start": contacts_start,
         "contacts_end": sim._core.n_contacts(),
         "rebuilds": sim._core.rebuilds,
+        # the Verlet list and the force loop's pruned list (Simulation.neighbor_list)
+        "prunes": sim.neighbor_list["prunes"],
+        "pairs_candidates": sim.neighbor_list["candidates"],
+        "pairs_listed": sim.neighbor_list["listed"],
         "isa": sim.isa,
         "kinetic_energy_end": sim.kinetic_energy(),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
