@@ -184,6 +184,22 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
 
+    /// A chunk over velocities, spins, positions, forces, torques and the two references.
+    fn chunk<'a>(a: &'a mut [Vec<Vec3>; 7], inv_m: &'a [f64], inv_i: &'a [f64]) -> Chunk<'a> {
+        let [vel, omega, pos, force, torque, built, pruned] = a;
+        Chunk {
+            vel,
+            omega,
+            pos,
+            force,
+            torque,
+            inv_mass: inv_m,
+            inv_inertia: inv_i,
+            pos_built: built,
+            pos_pruned: pruned,
+        }
+    }
+
     #[test]
     fn every_instruction_set_gives_the_scalar_bits() {
         let mut rng = Rng::new(3);
@@ -207,19 +223,13 @@ mod tests {
             for pending in [false, true] {
                 let run = |isa: Isa| {
                     let mut a = arrays.clone();
-                    let [vel, omega, pos, force, torque, built, pruned] = &mut a;
-                    let mut c = Chunk {
-                        vel,
-                        omega,
-                        pos,
-                        force,
-                        torque,
-                        inv_mass: &inv[0],
-                        inv_inertia: &inv[1],
-                        pos_built: built,
-                        pos_pruned: pruned,
-                    };
-                    let m = open_step(isa, &mut c, 1e-3, 2e-3, pending);
+                    let m = open_step(
+                        isa,
+                        &mut chunk(&mut a, &inv[0], &inv[1]),
+                        1e-3,
+                        2e-3,
+                        pending,
+                    );
                     let bits: Vec<u64> = a[..5]
                         .iter()
                         .flatten()
@@ -242,25 +252,12 @@ mod tests {
     fn a_nan_position_gives_infinity() {
         for at in [0usize, 5, 12] {
             let n = 16;
-            let mut a: Vec<Vec<Vec3>> = vec![vec![Vec3::ZERO; n]; 7];
+            let mut a: [Vec<Vec3>; 7] = std::array::from_fn(|_| vec![Vec3::ZERO; n]);
             a[0][at].y = f64::NAN;
             let ones = vec![1.0; n];
             for isa in Isa::available() {
                 let mut b = a.clone();
-                let [vel, omega, pos, force, torque, built, pruned] = &mut b[..] else {
-                    unreachable!()
-                };
-                let mut c = Chunk {
-                    vel,
-                    omega,
-                    pos,
-                    force,
-                    torque,
-                    inv_mass: &ones,
-                    inv_inertia: &ones,
-                    pos_built: built,
-                    pos_pruned: pruned,
-                };
+                let mut c = chunk(&mut b, &ones, &ones);
                 assert_eq!(open_step(isa, &mut c, 0.5, 1.0, false), [f64::INFINITY; 2]);
             }
         }
