@@ -41,8 +41,9 @@ pub struct Simulation {
     /// Verlet skin, m: the list holds pairs within a_i + a_j + skin.
     pub skin: f64,
     /// Gap below which a listed pair stays in the force loop's list, m (dynamic pruning: the
-    /// list is pruned anew when a particle has moved half of it); 0: a quarter of the skin;
-    /// at least the skin: no pruning. Pruning never changes a result, only what it costs.
+    /// list is pruned anew when a particle has moved half of it); 0: automatic, from an eighth
+    /// to a half of the skin (`adapt_prune_fraction`); at least the skin: no pruning. Pruning
+    /// never changes a result, only what it costs.
     pub prune_skin: f64,
     /// Prunes of the list (each rebuild prunes once).
     pub prunes: u64,
