@@ -334,15 +334,12 @@ impl PairList {
                     continue;
                 }
                 let e = cand.entry[k];
-                while o < o1 && old_e[o].j < e.j {
-                    o += 1;
-                }
                 // SAFETY: entries row_start[i].. belong to row i alone
                 unsafe {
                     *ent.get().add(m) = e;
                     *pi.get().add(m) = i as u32;
-                    if o < o1 && old_e[o].j == e.j {
-                        his.set(m, &old_h.get(o));
+                    if let Some(q) = seek(old_e, &mut o, o1, e.j) {
+                        his.set(m, &old_h.get(q));
                     }
                 }
                 m += 1;
@@ -362,12 +359,8 @@ impl PairList {
             let mut o = self.row_start[i] as usize;
             let o1 = self.row_start[i + 1] as usize;
             for k in cand.row_start[i] as usize..cand.row_start[i + 1] as usize {
-                let j = cand.entry[k].j;
-                while o < o1 && self.entry[o].j < j {
-                    o += 1;
-                }
-                if o < o1 && self.entry[o].j == j {
-                    out[k] = self.hist.get(o);
+                if let Some(q) = seek(&self.entry, &mut o, o1, cand.entry[k].j) {
+                    out[k] = self.hist.get(q);
                 }
             }
         }
@@ -399,6 +392,16 @@ impl PairList {
         list.count_slab_pairs();
         list
     }
+}
+
+/// The entry for partner j in entries o..o1 of a row sorted by partner, walking `o` forward:
+/// called with rising j, it merges a row with one of its sub-rows in one pass.
+#[inline(always)]
+fn seek(entry: &[PairEntry], o: &mut usize, o1: usize, j: u32) -> Option<usize> {
+    while *o < o1 && entry[*o].j < j {
+        *o += 1;
+    }
+    (*o < o1 && entry[*o].j == j).then_some(*o)
 }
 
 /// Whether a pair at r_ij is nearer than `range` (centre to centre): the one test by which a
