@@ -59,6 +59,10 @@ fn main() {
     if let Ok(v) = std::env::var("SINTERDEM_PRUNE_SKIN") {
         sim.prune_skin = v.parse().expect("SINTERDEM_PRUNE_SKIN: a number");
     }
+    // SINTERDEM_PARALLEL_MIN: Simulation::parallel_min_particles, for probes
+    if let Ok(v) = std::env::var("SINTERDEM_PARALLEL_MIN") {
+        sim.parallel_min_particles = v.parse().expect("SINTERDEM_PARALLEL_MIN: an integer");
+    }
     sim.set_threads(threads).unwrap();
     sim.prepare().unwrap();
     let t0 = Instant::now();

@@ -1,6 +1,13 @@
 //! Parallel helpers whose results do not depend on the number of threads: work is split into
 //! disjoint index ranges, and reductions sum fixed-size chunks in a fixed order.
+//!
+//! Inside `Simulation::run` the helpers run on the simulation's [`Team`] (see there); elsewhere
+//! (computes between runs) on rayon's pool.
 use rayon::prelude::*;
+use std::cell::{Cell, UnsafeCell};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 /// A raw pointer that may be shared across threads, for writes to disjoint indices.
 #[derive(Clone, Copy)]
@@ -17,6 +24,9 @@ impl<T> SyncPtr<T> {
 /// Calls `f(i)` for i in 0..n, in parallel blocks of at least `min_len` when `parallel`.
 #[inline]
 pub fn for_each_index<F: Fn(usize) + Sync + Send>(n: usize, parallel: bool, min_len: usize, f: F) {
+    if parallel && Team::with_current(|t| t.for_each_range(n, min_len, &f)) {
+        return;
+    }
     if parallel {
         (0..n).into_par_iter().with_min_len(min_len).for_each(f);
     } else {
@@ -41,7 +51,14 @@ where
         }
         s
     };
-    if parallel && nchunk > 1 {
+    if parallel && nchunk > 1 && Team::current_is_set() {
+        // every chunk's sum kept apart, then added in order: the serial fold's bits
+        let mut parts = vec![zero; nchunk];
+        let out = SyncPtr(parts.as_mut_ptr());
+        // SAFETY: one chunk index per call
+        for_each_index(nchunk, true, 1, |c| unsafe { *out.get().add(c) = chunk(c) });
+        parts.into_iter().fold(zero, |a, b| a + b)
+    } else if parallel && nchunk > 1 {
         let parts: Vec<T> = (0..nchunk).into_par_iter().map(chunk).collect();
         parts.into_iter().fold(zero, |a, b| a + b)
     } else {
@@ -51,6 +68,9 @@ where
 
 /// Maximum of `f(i)` over 0..n (exact, so independent of the order).
 pub fn max<F: Fn(usize) -> f64 + Sync + Send>(n: usize, parallel: bool, f: F) -> f64 {
+    if parallel && Team::current_is_set() {
+        return max_by_chunks(n, true, |r| [r.map(&f).fold(0.0, f64::max)])[0];
+    }
     if parallel {
         (0..n)
             .into_par_iter()
@@ -72,6 +92,19 @@ pub fn max_by_chunks<const K: usize, F: Fn(std::ops::Range<usize>) -> [f64; K] +
     let chunk = |c: usize| f(c * REDUCE_CHUNK..((c + 1) * REDUCE_CHUNK).min(n));
     let max = |a: [f64; K], b: [f64; K]| std::array::from_fn(|k| a[k].max(b[k]));
     let nchunk = n.div_ceil(REDUCE_CHUNK);
+    if parallel && nchunk > 1 && Team::current_is_set() {
+        // each block of chunks keeps its maxima in its own slot (the maximum is exact, so any
+        // grouping gives the same bits)
+        let blocks = nchunk.min(MAX_BLOCKS);
+        let mut slot = [[0.0; K]; MAX_BLOCKS];
+        let out = SyncPtr(slot.as_mut_ptr());
+        for_each_index(blocks, true, 1, |b| {
+            let cs = b * nchunk / blocks..(b + 1) * nchunk / blocks;
+            // SAFETY: one block index per call
+            unsafe { *out.get().add(b) = cs.map(chunk).fold([0.0; K], max) };
+        });
+        return slot[..blocks].iter().copied().fold([0.0; K], max);
+    }
     if parallel && nchunk > 1 {
         (0..nchunk)
             .into_par_iter()
@@ -79,5 +112,339 @@ pub fn max_by_chunks<const K: usize, F: Fn(std::ops::Range<usize>) -> [f64; K] +
             .reduce(|| [0.0; K], max)
     } else {
         (0..nchunk).map(chunk).fold([0.0; K], max)
+    }
+}
+
+/// The most blocks one parallel loop is cut into on a [`Team`].
+const MAX_BLOCKS: usize = 64;
+
+/// A fixed set of threads for the time step: `threads - 1` workers plus the calling thread.
+///
+/// A time step has four or more parallel loops of some 100 microseconds each (the opening pass,
+/// the three colours of the force loop). Rayon's idle workers go to sleep on a futex and waking
+/// them costs tens of microseconds on a virtual machine (the kernel's scheduler took 12 % of a
+/// two-thread profile), so between the loops of a run the team's workers spin (and then yield)
+/// on a counter instead, as OpenMP runtimes do, and sleep only after `SLEEP_AFTER` without work.
+/// A loop's index range is cut into at most `threads` contiguous blocks per thread's share;
+/// thread t starts on its own share (the same z-range of the packing every step, so its
+/// particles stay in its cache) and then takes what is left of the others', so a thread the
+/// host has descheduled delays nobody for long. Which thread runs an index never changes the
+/// result: the helpers above write disjoint indices or keep per-chunk results.
+pub struct Team {
+    shared: Arc<Shared>,
+    workers: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for Team {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Team({} threads)", self.threads())
+    }
+}
+
+/// Spin this long for the next loop (the serial parts of a step between two loops take a few
+/// microseconds), then yield the core until `SLEEP_AFTER`, then sleep until woken.
+const SPIN_FOR: Duration = Duration::from_micros(200);
+const SLEEP_AFTER: Duration = Duration::from_millis(20);
+
+#[repr(align(128))]
+struct Padded<T>(T);
+
+static NOTHING: fn(usize) = |_| {};
+
+/// A posted loop: `blocks` indices, each a call of `run`.
+#[derive(Clone, Copy)]
+struct Job {
+    run: *const (dyn Fn(usize) + Sync),
+    blocks: usize,
+}
+
+struct Shared {
+    threads: usize,
+    /// Bumped (Release) after `job` and the cursors are written: a worker that sees a new value
+    /// (Acquire) reads them.
+    epoch: Padded<AtomicU64>,
+    done: Padded<AtomicUsize>,
+    quit: AtomicBool,
+    panicked: AtomicBool,
+    job: UnsafeCell<Job>,
+    /// Next unclaimed block of each thread's share.
+    cursor: Vec<Padded<AtomicUsize>>,
+    sleeping: Vec<Padded<AtomicBool>>,
+}
+
+// SAFETY: `job` is written only by the posting thread while no worker reads it (all workers
+// have reported the previous job done), and published by the Release store of `epoch`.
+unsafe impl Sync for Shared {}
+unsafe impl Send for Shared {}
+
+thread_local! {
+    /// The team the helpers on this thread use (set by `Team::enter`), null when none.
+    static CURRENT: Cell<*const Team> = const { Cell::new(std::ptr::null()) };
+    /// Inside a team's loop: nested helper calls run serially on the thread that makes them.
+    static IN_LOOP: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Resets the current team when dropped (also on an early return or a panic); borrows the team,
+/// so the team outlives it.
+pub struct Entered<'a>(*const Team, std::marker::PhantomData<&'a Team>);
+
+impl Drop for Entered<'_> {
+    fn drop(&mut self) {
+        CURRENT.with(|c| c.set(self.0));
+    }
+}
+
+fn wait_until(mut ready: impl FnMut() -> bool, mut sleep: impl FnMut(&mut dyn FnMut() -> bool)) {
+    let start = Instant::now();
+    let mut spins = 0u32;
+    while !ready() {
+        spins = spins.wrapping_add(1);
+        if !spins.is_multiple_of(64) {
+            std::hint::spin_loop();
+            continue;
+        }
+        let waited = start.elapsed();
+        if waited < SPIN_FOR {
+            std::hint::spin_loop();
+        } else if waited < SLEEP_AFTER {
+            std::thread::yield_now();
+        } else {
+            sleep(&mut ready);
+        }
+    }
+}
+
+impl Team {
+    /// A team of `threads` (>= 2) threads: `threads - 1` are started here.
+    pub fn new(threads: usize) -> std::io::Result<Team> {
+        let threads = threads.max(1);
+        let shared = Arc::new(Shared {
+            threads,
+            epoch: Padded(AtomicU64::new(0)),
+            done: Padded(AtomicUsize::new(0)),
+            quit: AtomicBool::new(false),
+            panicked: AtomicBool::new(false),
+            job: UnsafeCell::new(Job {
+                run: &NOTHING as &(dyn Fn(usize) + Sync) as *const _,
+                blocks: 0,
+            }),
+            cursor: (0..threads).map(|_| Padded(AtomicUsize::new(0))).collect(),
+            sleeping: (0..threads)
+                .map(|_| Padded(AtomicBool::new(false)))
+                .collect(),
+        });
+        let mut workers = Vec::with_capacity(threads - 1);
+        for w in 1..threads {
+            let sh = Arc::clone(&shared);
+            let h = std::thread::Builder::new()
+                .name(format!("sinterdem-{w}"))
+                .spawn(move || worker(&sh, w));
+            match h {
+                Ok(h) => workers.push(h),
+                Err(e) => {
+                    // stop the ones already started
+                    drop(Team { shared, workers });
+                    return Err(e);
+                }
+            }
+        }
+        Ok(Team { shared, workers })
+    }
+
+    pub fn threads(&self) -> usize {
+        self.shared.threads
+    }
+
+    /// Makes this team the one the helpers use on the calling thread until the guard drops.
+    pub fn enter(&self) -> Entered<'_> {
+        Entered(
+            CURRENT.with(|c| c.replace(self as *const Team)),
+            std::marker::PhantomData,
+        )
+    }
+
+    fn current_is_set() -> bool {
+        !CURRENT.with(|c| c.get()).is_null() && !IN_LOOP.with(|l| l.get())
+    }
+
+    /// Runs `f` on the current team, if there is one and this is not already inside its loop.
+    fn with_current(f: impl FnOnce(&Team)) -> bool {
+        if !Self::current_is_set() {
+            return false;
+        }
+        // SAFETY: `enter`'s guard clears the pointer before the team can be dropped
+        let t = unsafe { &*CURRENT.with(|c| c.get()) };
+        f(t);
+        true
+    }
+
+    /// Calls `f(i)` for i in 0..n, cut into contiguous blocks of at least `min_len`.
+    fn for_each_range(&self, n: usize, min_len: usize, f: &(dyn Fn(usize) + Sync)) {
+        let blocks = n.div_ceil(min_len.max(1)).min(MAX_BLOCKS);
+        let block = |b: usize| {
+            for i in b * n / blocks..(b + 1) * n / blocks {
+                f(i);
+            }
+        };
+        self.run(blocks, &block);
+    }
+
+    /// Runs `run(b)` for every b in 0..blocks across the team and waits for all of them.
+    fn run(&self, blocks: usize, run: &(dyn Fn(usize) + Sync)) {
+        let sh = &*self.shared;
+        let t = sh.threads;
+        if t == 1 || blocks <= 1 {
+            (0..blocks).for_each(run);
+            return;
+        }
+        for (u, c) in sh.cursor.iter().enumerate() {
+            c.0.store(u * blocks / t, Ordering::Relaxed);
+        }
+        // SAFETY: every worker has finished the previous job (see `done` below), so none reads
+        // `job` now; the lifetime is erased because this call waits until the job is done.
+        unsafe {
+            *sh.job.get() = Job {
+                run: std::mem::transmute::<
+                    *const (dyn Fn(usize) + Sync + '_),
+                    *const (dyn Fn(usize) + Sync + 'static),
+                >(run as *const _),
+                blocks,
+            };
+        }
+        sh.done.0.store(0, Ordering::Relaxed);
+        sh.epoch.0.fetch_add(1, Ordering::SeqCst);
+        for w in 1..t {
+            if sh.sleeping[w].0.load(Ordering::SeqCst) {
+                self.workers[w - 1].thread().unpark();
+            }
+        }
+        let own = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            take_blocks(sh, 0, run, blocks)
+        }));
+        IN_LOOP.with(|l| l.set(false));
+        wait_until(
+            || sh.done.0.load(Ordering::Acquire) == t - 1,
+            |_| std::thread::yield_now(),
+        );
+        if let Err(p) = own {
+            std::panic::resume_unwind(p);
+        }
+        if sh.panicked.swap(false, Ordering::Relaxed) {
+            panic!("a worker thread panicked in a parallel loop");
+        }
+    }
+}
+
+/// Thread `me` runs the blocks of its own share, then those left in the others'.
+fn take_blocks(sh: &Shared, me: usize, run: &(dyn Fn(usize) + Sync), blocks: usize) {
+    let t = sh.threads;
+    IN_LOOP.with(|l| l.set(true));
+    for k in 0..t {
+        let u = (me + k) % t;
+        let end = (u + 1) * blocks / t;
+        loop {
+            let b = sh.cursor[u].0.fetch_add(1, Ordering::Relaxed);
+            if b >= end {
+                break;
+            }
+            run(b);
+        }
+    }
+    IN_LOOP.with(|l| l.set(false));
+}
+
+fn worker(sh: &Shared, me: usize) {
+    let mut seen = 0u64;
+    loop {
+        wait_until(
+            || sh.epoch.0.load(Ordering::Acquire) != seen || sh.quit.load(Ordering::Acquire),
+            |ready| {
+                sh.sleeping[me].0.store(true, Ordering::SeqCst);
+                if !ready() {
+                    std::thread::park();
+                }
+                sh.sleeping[me].0.store(false, Ordering::SeqCst);
+            },
+        );
+        if sh.quit.load(Ordering::Acquire) {
+            return;
+        }
+        seen = sh.epoch.0.load(Ordering::Acquire);
+        // SAFETY: published by the epoch's Release store; the poster waits for `done`
+        let job = unsafe { *sh.job.get() };
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            take_blocks(sh, me, unsafe { &*job.run }, job.blocks)
+        }));
+        if r.is_err() {
+            IN_LOOP.with(|l| l.set(false));
+            sh.panicked.store(true, Ordering::Relaxed);
+        }
+        sh.done.0.fetch_add(1, Ordering::Release);
+    }
+}
+
+impl Drop for Team {
+    fn drop(&mut self) {
+        self.shared.quit.store(true, Ordering::SeqCst);
+        for h in &self.workers {
+            h.thread().unpark();
+        }
+        for h in self.workers.drain(..) {
+            let _ = h.join();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_team_runs_every_index_once_and_reduces_like_one_thread() {
+        let team = Team::new(3).unwrap();
+        let n = 10_000;
+        let serial_sum = sum(n, false, 0.0, |i| (i as f64).sqrt());
+        let serial_max = max_by_chunks(n, false, |r| {
+            [r.map(|i| (i % 977) as f64).fold(0.0, f64::max)]
+        });
+        let _in = team.enter();
+        for _ in 0..50 {
+            let hits: Vec<AtomicUsize> = (0..n).map(|_| AtomicUsize::new(0)).collect();
+            for_each_index(n, true, 7, |i| {
+                hits[i].fetch_add(1, Ordering::Relaxed);
+            });
+            assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 1));
+            assert_eq!(
+                sum(n, true, 0.0, |i| (i as f64).sqrt()).to_bits(),
+                serial_sum.to_bits()
+            );
+            let m = max_by_chunks(n, true, |r| {
+                [r.map(|i| (i % 977) as f64).fold(0.0, f64::max)]
+            });
+            assert_eq!(m, serial_max);
+        }
+        // nested helpers inside a loop run serially on their thread
+        let total = AtomicUsize::new(0);
+        for_each_index(8, true, 1, |_| {
+            for_each_index(100, true, 1, |_| {
+                total.fetch_add(1, Ordering::Relaxed);
+            })
+        });
+        assert_eq!(total.load(Ordering::Relaxed), 800);
+    }
+
+    #[test]
+    fn a_panic_in_a_loop_reaches_the_caller_and_the_team_goes_on() {
+        let team = Team::new(2).unwrap();
+        let _in = team.enter();
+        let r = std::panic::catch_unwind(|| {
+            for_each_index(64, true, 1, |i| assert!(i != 40, "index 40"));
+        });
+        assert!(r.is_err());
+        let c = AtomicUsize::new(0);
+        for_each_index(64, true, 1, |_| {
+            c.fetch_add(1, Ordering::Relaxed);
+        });
+        assert_eq!(c.load(Ordering::Relaxed), 64);
     }
 }

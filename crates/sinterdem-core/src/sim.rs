@@ -76,7 +76,7 @@ pub struct Simulation {
     /// Below this many particles the loops run serially even with several threads (each
     /// parallel loop costs a hand-over of some microseconds; see `parallel`).
     pub parallel_min_particles: usize,
-    pool: Option<rayon::ThreadPool>,
+    team: Option<par::Team>,
     /// The instruction set of the force loop (the best this CPU has; all give the same bits).
     isa: Isa,
 }
@@ -136,7 +136,7 @@ impl Simulation {
             gravity_work: 0.0,
             threads: 1,
             parallel_min_particles: 4096,
-            pool: None,
+            team: None,
             isa: Isa::detect(),
         })
     }
@@ -448,11 +448,10 @@ impl Simulation {
             return Err(param("threads", 0.0, "an integer >= 1"));
         }
         self.threads = threads;
-        self.pool = if threads > 1 {
+        self.team = None;
+        self.team = if threads > 1 {
             Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()
+                par::Team::new(threads)
                     .map_err(|e| Error::State(format!("could not start {threads} threads: {e}")))?,
             )
         } else {
@@ -563,13 +562,24 @@ impl Simulation {
             self.step += steps;
             return Ok(());
         }
-        let pool = self.pool.take();
-        let res = match &pool {
-            Some(p) => p.install(|| self.run_inner(steps, &mut keep_going, fuse_kicks)),
-            None => self.run_inner(steps, &mut keep_going, fuse_kicks),
-        };
-        self.pool = pool;
-        res
+        self.with_team(|s| s.run_inner(steps, &mut keep_going, fuse_kicks))
+    }
+
+    /// Runs `f` with the parallel helpers on this simulation's team (a nested call keeps the
+    /// team already entered).
+    fn with_team<R>(&mut self, f: impl FnOnce(&mut Self) -> R) -> R {
+        let team = self.team.take();
+        let entered = team.as_ref().map(par::Team::enter);
+        let r = f(self);
+        drop(entered);
+        self.team = team;
+        r
+    }
+
+    /// Puts the parallel helpers on this simulation's team until the guard drops (for computes,
+    /// which take `&Simulation`).
+    pub fn enter_team(&self) -> Option<par::Entered<'_>> {
+        self.team.as_ref().map(par::Team::enter)
     }
 
     fn run_inner(
@@ -601,6 +611,10 @@ impl Simulation {
     /// Brings list and forces up to date without advancing time (before a first step, after
     /// edits, for measurements).
     pub fn prepare(&mut self) -> Result<()> {
+        self.with_team(Self::prepare_here)
+    }
+
+    fn prepare_here(&mut self) -> Result<()> {
         if !self.list_valid {
             self.rebuild()?;
         }

@@ -84,6 +84,7 @@ pub fn volume(sim: &Simulation) -> f64 {
 
 /// Translational and rotational kinetic energy, J.
 pub fn kinetic_energy(sim: &Simulation) -> (f64, f64) {
+    let _team = sim.enter_team();
     let p = &sim.particles;
     let t = par::sum(p.len(), sim.threads() > 1, 0.0, |i| {
         0.5 * p.mass[i] * p.vel[i].norm2()
@@ -96,6 +97,7 @@ pub fn kinetic_energy(sim: &Simulation) -> (f64, f64) {
 
 /// Elastic energy stored in all contacts (normal un-/reloading line and springs), J.
 pub fn elastic_energy_total(sim: &Simulation) -> f64 {
+    let _team = sim.enter_team();
     let p = &sim.particles;
     let pl = &sim.pairs;
     let shifts = shift_table(&sim.domain);
@@ -136,6 +138,7 @@ pub fn elastic_energy_total(sim: &Simulation) -> f64 {
 
 /// Potential energy in the gravity field, J (relative to the origin).
 pub fn gravity_energy(sim: &Simulation) -> f64 {
+    let _team = sim.enter_team();
     let p = &sim.particles;
     let g = sim.gravity;
     par::sum(p.len(), sim.threads() > 1, 0.0, |i| {
@@ -152,6 +155,7 @@ pub fn wall_work(sim: &Simulation) -> f64 {
 /// sigma = (1/V) [sum_p m v' (x) v' + sum_c l_c (x) f_c], l = r_i - r_j for pairs and the
 /// centre-to-wall branch for wall contacts.
 pub fn stress(sim: &Simulation) -> (Tensor, Tensor) {
+    let _team = sim.enter_team();
     let p = &sim.particles;
     let pl = &sim.pairs;
     let shifts = shift_table(&sim.domain);
