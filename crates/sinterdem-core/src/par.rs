@@ -115,6 +115,27 @@ pub fn max_by_chunks<const K: usize, F: Fn(std::ops::Range<usize>) -> [f64; K] +
     }
 }
 
+/// The number of threads of the team the helpers use here, if there is one (and this is not
+/// inside one of its loops).
+pub fn team_threads() -> Option<usize> {
+    let mut t = None;
+    Team::with_current(|team| t = Some(team.threads()));
+    t
+}
+
+/// Runs `f(k)` for k in 0..`team_threads()` on the current team, one call per thread, all at
+/// once: a call may wait for another's progress (a call is run by the thread it belongs to or,
+/// when that one has not claimed it, by a thread that has finished its own, so a call never
+/// waits for one that nobody will start). False, and nothing run, without a team.
+pub fn for_each_thread(f: &(dyn Fn(usize) + Sync)) -> bool {
+    Team::with_current(|team| team.run(team.threads(), f))
+}
+
+/// Spins (then yields) until `ready()`; for waits of a few microseconds between threads.
+pub fn spin_until(ready: impl FnMut() -> bool) {
+    wait_until(ready, |_| std::thread::yield_now());
+}
+
 /// The most blocks one parallel loop is cut into on a [`Team`].
 const MAX_BLOCKS: usize = 64;
 

@@ -15,6 +15,7 @@ use crate::rng::Rng;
 use crate::simd::Isa;
 use crate::state::Particles;
 use crate::vec3::Vec3;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 #[derive(Debug)]
 pub struct Simulation {
@@ -77,6 +78,10 @@ pub struct Simulation {
     /// parallel loop costs a hand-over of some microseconds; see `parallel`).
     pub parallel_min_particles: usize,
     team: Option<par::Team>,
+    /// Per slab, the force evaluation (`slab_epoch`) in which its pairs were last summed: the
+    /// threads' hand-over in the force loop (`compute_forces`).
+    slab_done: Vec<AtomicU64>,
+    slab_epoch: u64,
     /// The instruction set of the force loop (the best this CPU has; all give the same bits).
     isa: Isa,
 }
@@ -137,6 +142,8 @@ impl Simulation {
             threads: 1,
             parallel_min_particles: 4096,
             team: None,
+            slab_done: Vec::new(),
+            slab_epoch: 0,
             isa: Isa::detect(),
         })
     }
@@ -1105,28 +1112,88 @@ impl Simulation {
                 kb += m;
             }
         };
-        // each thread takes a run of neighbouring slabs with about its share of the colour's
-        // pairs: the same z-range in every colour and step, so its particles stay in its cache
-        // (results do not depend on the split: a colour's slabs touch disjoint particles)
         let pairs = &pl.slab_pairs;
-        for c in 0..3 {
-            let parts = if parallel {
-                self.threads.min(pl.colour(c).len())
-            } else {
-                1
-            } as u64;
-            let total = 2 * pl.colour(c).map(|s| pairs[s] as u64).sum::<u64>();
-            par::for_each_index(parts as usize, parts > 1, 1, |t| {
-                let mut before = 0u64;
-                for s in pl.colour(c) {
-                    let own = pairs[s] as u64;
-                    // the part in which the slab's middle pair falls
-                    if (2 * before + own) * parts / total.max(1) == t as u64 {
-                        slab(s);
+        let ns = pairs.len();
+        let team = par::team_threads().filter(|&t| parallel && ns >= 6 && ns >= 3 * t);
+        if let Some(threads) = team {
+            // Each thread takes a run of neighbouring slabs with about its share of all pairs
+            // and sums them colour by colour. Slabs up to two apart share particles (each
+            // touches its own and the adjacent slabs' particles), so before a slab of colour c
+            // a thread waits until those of lower colour within two slabs are done: only at
+            // the edges of its run, on slabs the neighbouring thread does early. Every particle
+            // thus gets its pairs in colour order, as with one thread, without a barrier
+            // between colours (the three barriers had idle threads whenever one colour's split
+            // was uneven).
+            self.slab_epoch += 1;
+            let epoch = self.slab_epoch;
+            if self.slab_done.len() != ns {
+                self.slab_done = (0..ns).map(|_| AtomicU64::new(0)).collect();
+            }
+            let done = &self.slab_done;
+            let failed = AtomicBool::new(false);
+            let total = 2 * pairs.iter().map(|&p| p as u64).sum::<u64>();
+            let own = |s: usize| {
+                let before: u64 = pairs[..s].iter().map(|&p| p as u64).sum();
+                // the part in which the slab's middle pair falls (every slab has an owner,
+                // one without pairs too: the others wait for it)
+                let part = (2 * before + pairs[s] as u64) * threads as u64 / total.max(1);
+                (part as usize).min(threads - 1)
+            };
+            par::for_each_thread(&|t| {
+                // a panic here must not leave the other threads waiting
+                struct Flag<'a>(&'a AtomicBool);
+                impl Drop for Flag<'_> {
+                    fn drop(&mut self) {
+                        if std::thread::panicking() {
+                            self.0.store(true, Ordering::Release);
+                        }
                     }
-                    before += own;
+                }
+                let _flag = Flag(&failed);
+                let first = (0..ns).find(|&s| own(s) >= t).unwrap_or(ns);
+                let end = (first..ns).find(|&s| own(s) > t).unwrap_or(ns);
+                for c in 0..3 {
+                    for s in (first..end).filter(|s| s % 3 == c) {
+                        for d in [ns - 2, ns - 1, 1, 2] {
+                            let q = (s + d) % ns;
+                            if q % 3 < c {
+                                par::spin_until(|| {
+                                    done[q].load(Ordering::Acquire) == epoch
+                                        || failed.load(Ordering::Acquire)
+                                });
+                            }
+                        }
+                        if failed.load(Ordering::Acquire) {
+                            return;
+                        }
+                        slab(s);
+                        done[s].store(epoch, Ordering::Release);
+                    }
                 }
             });
+        } else {
+            // the colours one after another, each colour's slabs in parallel: each thread takes
+            // a run of neighbouring slabs with about its share of the colour's pairs (results
+            // do not depend on the split: a colour's slabs touch disjoint particles)
+            for c in 0..3 {
+                let parts = if parallel {
+                    self.threads.min(pl.colour(c).len())
+                } else {
+                    1
+                } as u64;
+                let total = 2 * pl.colour(c).map(|s| pairs[s] as u64).sum::<u64>();
+                par::for_each_index(parts as usize, parts > 1, 1, |t| {
+                    let mut before = 0u64;
+                    for s in pl.colour(c) {
+                        let own = pairs[s] as u64;
+                        // the part in which the slab's middle pair falls
+                        if (2 * before + own) * parts / total.max(1) == t as u64 {
+                            slab(s);
+                        }
+                        before += own;
+                    }
+                });
+            }
         }
         // background damping and gravity (a pass only when there is any)
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);

@@ -344,6 +344,11 @@ fn instruction_set_and_threads_do_not_change_a_bit_in_a_periodic_box() {
             assert_bits_equal(&a, &run(isa, threads));
         }
     }
+    // three threads on nine slabs, three each: every slab but the colour-0 ones waits for
+    // slabs of a neighbouring thread (the wrap-around included)
+    let slabs = a.pairs.slab_start.len() - 1;
+    assert_eq!(slabs, 9);
+    assert_bits_equal(&a, &run(Isa::detect(), 3));
 }
 
 #[test]
