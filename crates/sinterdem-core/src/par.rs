@@ -136,6 +136,41 @@ pub fn spin_until(ready: impl FnMut() -> bool) {
     wait_until(ready, |_| std::thread::yield_now());
 }
 
+/// Cuts a ring of weighted items (the slabs of a periodic axis, or a row of them) into
+/// `parts` runs of neighbours with about equal weight: `owner[i]` is the run of item i. Each
+/// item goes to the run in which its middle falls, counted from the start that gives the
+/// lightest heaviest run (a run may wrap past the last item). Depends on the weights only.
+pub fn balanced_runs(weight: &[u32], parts: usize, owner: &mut Vec<u32>) {
+    let n = weight.len();
+    let parts = parts.max(1);
+    let total = 2 * weight.iter().map(|&w| w as u64).sum::<u64>();
+    let part_of = |before: u64, w: u32| {
+        (((2 * before + w as u64) * parts as u64 / total.max(1)) as usize).min(parts - 1)
+    };
+    let mut best = (u64::MAX, 0);
+    for start in 0..n {
+        let mut load = [0u64; MAX_BLOCKS];
+        let mut before = 0u64;
+        for k in 0..n {
+            let w = weight[(start + k) % n];
+            load[part_of(before, w).min(MAX_BLOCKS - 1)] += w as u64;
+            before += w as u64;
+        }
+        let heaviest = load.iter().copied().max().unwrap_or(0);
+        if heaviest < best.0 {
+            best = (heaviest, start);
+        }
+    }
+    owner.clear();
+    owner.resize(n, 0);
+    let mut before = 0u64;
+    for k in 0..n {
+        let i = (best.1 + k) % n;
+        owner[i] = part_of(before, weight[i]) as u32;
+        before += weight[i] as u64;
+    }
+}
+
 /// The most blocks one parallel loop is cut into on a [`Team`].
 const MAX_BLOCKS: usize = 64;
 
@@ -452,6 +487,31 @@ mod tests {
             })
         });
         assert_eq!(total.load(Ordering::Relaxed), 800);
+    }
+
+    #[test]
+    fn balanced_runs_may_wrap_around() {
+        // the 18 slabs of the 13 824-particle benchmark: cut at slab 9 the halves hold 26 520
+        // and 24 440 pairs; slabs 1..10 hold exactly half
+        let w = [
+            3342, 2806, 2742, 2880, 3014, 2870, 2548, 3052, 3266, 2302, 2806, 2742, 2880, 3014,
+            2870, 2548, 3052, 2226,
+        ];
+        let mut owner = Vec::new();
+        balanced_runs(&w, 2, &mut owner);
+        let load = |p: u32| {
+            (0..18)
+                .filter(|&i| owner[i] == p)
+                .map(|i| w[i])
+                .sum::<u32>()
+        };
+        assert_eq!((load(0), load(1)), (25480, 25480));
+        // each part is one run of neighbours on the ring
+        let changes = (0..18).filter(|&i| owner[i] != owner[(i + 1) % 18]).count();
+        assert_eq!(changes, 2);
+        // no weight: every item still has a part
+        balanced_runs(&[0, 0, 0], 2, &mut owner);
+        assert!(owner.iter().all(|&o| o < 2));
     }
 
     #[test]

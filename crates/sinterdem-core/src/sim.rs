@@ -82,6 +82,8 @@ pub struct Simulation {
     /// threads' hand-over in the force loop (`compute_forces`).
     slab_done: Vec<AtomicU64>,
     slab_epoch: u64,
+    /// The thread whose run of slabs holds each slab (`par::balanced_runs`).
+    slab_owner: Vec<u32>,
     /// The instruction set of the force loop (the best this CPU has; all give the same bits).
     isa: Isa,
 }
@@ -144,6 +146,7 @@ impl Simulation {
             team: None,
             slab_done: Vec::new(),
             slab_epoch: 0,
+            slab_owner: Vec::new(),
             isa: Isa::detect(),
         })
     }
@@ -1117,7 +1120,7 @@ impl Simulation {
         let team = par::team_threads().filter(|&t| parallel && ns >= 6 && ns >= 3 * t);
         if let Some(threads) = team {
             // Each thread takes a run of neighbouring slabs with about its share of all pairs
-            // and sums them colour by colour. Slabs up to two apart share particles (each
+            // (a run may wrap around the axis) and sums them colour by colour. Slabs up to two apart share particles (each
             // touches its own and the adjacent slabs' particles), so before a slab of colour c
             // a thread waits until those of lower colour within two slabs are done: only at
             // the edges of its run, on slabs the neighbouring thread does early. Every particle
@@ -1129,16 +1132,10 @@ impl Simulation {
             if self.slab_done.len() != ns {
                 self.slab_done = (0..ns).map(|_| AtomicU64::new(0)).collect();
             }
-            let done = &self.slab_done;
+            // every slab has an owner, one without pairs too (the others may wait for it)
+            par::balanced_runs(pairs, threads, &mut self.slab_owner);
+            let (done, owner) = (&self.slab_done, &self.slab_owner);
             let failed = AtomicBool::new(false);
-            let total = 2 * pairs.iter().map(|&p| p as u64).sum::<u64>();
-            let own = |s: usize| {
-                let before: u64 = pairs[..s].iter().map(|&p| p as u64).sum();
-                // the part in which the slab's middle pair falls (every slab has an owner,
-                // one without pairs too: the others wait for it)
-                let part = (2 * before + pairs[s] as u64) * threads as u64 / total.max(1);
-                (part as usize).min(threads - 1)
-            };
             par::for_each_thread(&|t| {
                 // a panic here must not leave the other threads waiting
                 struct Flag<'a>(&'a AtomicBool);
@@ -1150,10 +1147,8 @@ impl Simulation {
                     }
                 }
                 let _flag = Flag(&failed);
-                let first = (0..ns).find(|&s| own(s) >= t).unwrap_or(ns);
-                let end = (first..ns).find(|&s| own(s) > t).unwrap_or(ns);
                 for c in 0..3 {
-                    for s in (first..end).filter(|s| s % 3 == c) {
+                    for s in (0..ns).filter(|&s| s % 3 == c && owner[s] as usize == t) {
                         for d in [ns - 2, ns - 1, 1, 2] {
                             let q = (s + d) % ns;
                             if q % 3 < c {
