@@ -1067,11 +1067,12 @@ impl Simulation {
             let (r0, r1) = (pl.slab_start[s] as usize, pl.slab_start[s + 1] as usize);
             let (k0, k1) = (row_start[r0] as usize, row_start[r1] as usize);
             let mut b = Batch::default();
+            let mut ix = lanes::PairIndex::default();
             let mut kb = k0;
             while kb < k1 {
                 let m = LANES.min(k1 - kb);
                 let param = entry[kb].param;
-                let (ix, uniform) = lanes::index(isa, &entry[kb..kb + m], &pair_i[kb..kb + m]);
+                let uniform = lanes::index(isa, &entry[kb..kb + m], &pair_i[kb..kb + m], &mut ix);
                 // SAFETY: the list was built for these arrays: i, j < n, image < 27
                 unsafe { lanes::fill(isa, &src, &ix, &mut b) };
                 let p = &params[param as usize];

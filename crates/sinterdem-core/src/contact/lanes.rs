@@ -443,7 +443,7 @@ pub struct PairSource<'a> {
 /// unused and must hold valid indices). `i` must not decrease from lane to lane (the list's
 /// rows in order; unused lanes repeat the last i), and `same_image` says that every lane has
 /// the image of lane 0.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct PairIndex {
     pub i: [i32; LANES],
     pub j: [i32; LANES],
@@ -454,29 +454,27 @@ pub struct PairIndex {
 
 /// A batch's indices (`PairIndex`) from its 1..=LANES list entries and their rows, and whether
 /// its pairs share one species pair; AVX-512 reads a full batch eight entries per vector.
+/// Written in place: returned by value, the 400 bytes were copied once more per batch (a
+/// `memcpy` call, 2 % of the time step).
 #[inline]
-pub fn index(isa: Isa, entry: &[PairEntry], pair_i: &[u32]) -> (PairIndex, bool) {
+pub fn index(isa: Isa, entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) -> bool {
     assert!(entry.len() == pair_i.len() && (1..=LANES).contains(&entry.len()));
     match isa {
         // SAFETY: `Isa::Avx512` comes from run-time detection; the lengths are checked
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { index_avx512(entry, pair_i) },
-        _ => index_with(entry, pair_i),
+        Isa::Avx512 => unsafe { index_avx512(entry, pair_i, ix) },
+        _ => index_with(entry, pair_i, ix),
     }
 }
 
 #[inline(always)]
-fn index_with(entry: &[PairEntry], pair_i: &[u32]) -> (PairIndex, bool) {
+fn index_with(entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) -> bool {
     let m = entry.len();
     let (param, image) = (entry[0].param, entry[0].image);
     let (mut uniform, mut same_image) = (true, true);
-    let mut ix = PairIndex {
-        i: [0; LANES],
-        j: [0; LANES],
-        image: [image as i32; LANES],
-        m,
-        same_image: true,
-    };
+    ix.m = m;
+    ix.j = [0; LANES];
+    ix.image = [image as i32; LANES];
     for (l, (e, &i)) in entry.iter().zip(pair_i).enumerate() {
         uniform &= e.param == param;
         same_image &= e.image == image;
@@ -489,23 +487,17 @@ fn index_with(entry: &[PairEntry], pair_i: &[u32]) -> (PairIndex, bool) {
     for l in m..LANES {
         ix.i[l] = ix.i[m - 1];
     }
-    (ix, uniform)
+    uniform
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn index_avx512(entry: &[PairEntry], pair_i: &[u32]) -> (PairIndex, bool) {
+unsafe fn index_avx512(entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) -> bool {
     use std::arch::x86_64::*;
     if entry.len() != LANES {
-        return index_with(entry, pair_i);
+        return index_with(entry, pair_i, ix);
     }
-    let mut ix = PairIndex {
-        i: [0; LANES],
-        j: [0; LANES],
-        image: [0; LANES],
-        m: LANES,
-        same_image: true,
-    };
+    ix.m = LANES;
     let first = _mm512_set1_epi64(*(entry.as_ptr() as *const i64));
     let (mut param_diff, mut image_diff) = (0u8, 0u8);
     for q in 0..LANES / 8 {
@@ -530,7 +522,7 @@ unsafe fn index_avx512(entry: &[PairEntry], pair_i: &[u32]) -> (PairIndex, bool)
         _mm512_storeu_si512(ix.i.as_mut_ptr().add(16 * q) as *mut _, i);
     }
     ix.same_image = image_diff == 0;
-    (ix, param_diff == 0)
+    param_diff == 0
 }
 
 /// Fills a batch's inputs (r_ij = r_i - r_j + shift, v_i - v_j, spins, radii) with vector
@@ -886,9 +878,18 @@ mod tests {
                     i0
                 })
                 .collect();
-            let (a, ua) = index_with(&entry, &pair_i);
+            let mut a = PairIndex::default();
+            let ua = index_with(&entry, &pair_i, &mut a);
             for isa in Isa::available() {
-                let (b, ub) = index(isa, &entry, &pair_i);
+                // a batch index left from another batch must not matter
+                let mut b = PairIndex {
+                    i: [7; LANES],
+                    j: [9; LANES],
+                    image: [3; LANES],
+                    m: 1,
+                    same_image: false,
+                };
+                let ub = index(isa, &entry, &pair_i, &mut b);
                 assert_eq!(
                     (a.i, a.j, a.image, a.m),
                     (b.i, b.j, b.image, b.m),
