@@ -416,6 +416,9 @@ fn worker(sh: &Shared, me: usize) {
             || sh.epoch.0.load(Ordering::Acquire) != seen || sh.quit.load(Ordering::Acquire),
             |ready| {
                 sh.sleeping[me].0.store(true, Ordering::SeqCst);
+                // with the poster's SeqCst epoch bump before it reads `sleeping`: either it sees
+                // this worker asleep and unparks it, or this check sees the new job
+                std::sync::atomic::fence(Ordering::SeqCst);
                 if !ready() {
                     std::thread::park();
                 }
@@ -478,6 +481,15 @@ mod tests {
                 [r.map(|i| (i % 977) as f64).fold(0.0, f64::max)]
             });
             assert_eq!(m, serial_max);
+        }
+        // workers that went to sleep (no work for longer than SLEEP_AFTER) wake for the next
+        for _ in 0..3 {
+            std::thread::sleep(SLEEP_AFTER * 2);
+            let c = AtomicUsize::new(0);
+            for_each_index(300, true, 1, |_| {
+                c.fetch_add(1, Ordering::Relaxed);
+            });
+            assert_eq!(c.load(Ordering::Relaxed), 300);
         }
         // nested helpers inside a loop run serially on their thread
         let total = AtomicUsize::new(0);
