@@ -199,7 +199,7 @@ impl std::fmt::Debug for Team {
 
 /// Spin this long for the next loop (the serial parts of a step between two loops take a few
 /// microseconds), then yield the core until `SLEEP_AFTER`, then sleep until woken.
-const SPIN_FOR: Duration = Duration::from_micros(200);
+const SPIN_FOR: Duration = Duration::from_micros(10);
 const SLEEP_AFTER: Duration = Duration::from_millis(20);
 
 #[repr(align(128))]
