@@ -176,13 +176,13 @@ const MAX_BLOCKS: usize = 64;
 
 /// A fixed set of threads for the time step: `threads - 1` workers plus the calling thread.
 ///
-/// A time step has four or more parallel loops of some 100 microseconds each (the opening pass,
-/// the three colours of the force loop). Rayon's idle workers go to sleep on a futex and waking
+/// A time step has two or more parallel loops of some 100 microseconds each (the opening pass,
+/// the force loop, the list's prunes and rebuilds). Rayon's idle workers go to sleep on a futex and waking
 /// them costs tens of microseconds on a virtual machine (the kernel's scheduler took 12 % of a
 /// two-thread profile), so between the loops of a run the team's workers spin (and then yield)
 /// on a counter instead, as OpenMP runtimes do, and sleep only after `SLEEP_AFTER` without work.
-/// A loop's index range is cut into at most `threads` contiguous blocks per thread's share;
-/// thread t starts on its own share (the same z-range of the packing every step, so its
+/// A loop's index range is cut into at most `MAX_BLOCKS` contiguous blocks, and the blocks
+/// into one contiguous share per thread; thread t starts on its own share (the same z-range of the packing every step, so its
 /// particles stay in its cache) and then takes what is left of the others', so a thread the
 /// host has descheduled delays nobody for long. Which thread runs an index never changes the
 /// result: the helpers above write disjoint indices or keep per-chunk results.
@@ -198,7 +198,9 @@ impl std::fmt::Debug for Team {
 }
 
 /// Spin this long for the next loop (the serial parts of a step between two loops take a few
-/// microseconds), then yield the core until `SLEEP_AFTER`, then sleep until woken.
+/// microseconds), then yield the core until `SLEEP_AFTER`, then sleep until woken. Short, for
+/// when threads outnumber cores: two two-thread runs on two cores took 86 ns per
+/// particle-step with 200 microseconds of spinning and 63-78 with 10 (alone, the same).
 const SPIN_FOR: Duration = Duration::from_micros(10);
 const SLEEP_AFTER: Duration = Duration::from_millis(20);
 
