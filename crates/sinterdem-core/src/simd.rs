@@ -295,9 +295,13 @@ mod x86 {
     use std::arch::x86_64::*;
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
-    /// Registers per value of AVX2: 16 lanes (AVX-512 has twice the registers, and its
-    /// register count per value is a parameter: `Avx512<R>` has 8 R lanes).
-    const R256: usize = 4;
+    /// Registers per value of AVX2: one, 4 lanes (a batch's 16 lanes in four passes). AVX2
+    /// has 16 registers; with 4 per value (16 lanes at once) the law's vectors lived on the
+    /// stack and a time step took about twice as long (AMD Zen 3, 13 824 particles: 334-405
+    /// against 153-176 ns per particle-step linear, 497-544 against 277-331 the full law; two
+    /// per value 199-235 and 409-511). AVX-512 has twice the registers, and its register count
+    /// per value is a parameter: `Avx512<R>` has 8 R lanes.
+    const R256: usize = 1;
 
     /// Applies an intrinsic to each register (or pair of registers). Plain loops, not
     /// closures: a closure is not inlined into the `#[target_feature]` caller, and an
@@ -630,8 +634,16 @@ mod x86 {
             let idx = &idx[..4 * R256];
             let mut out = std::mem::zeroed::<[__m256d; R256]>();
             for r in 0..R256 {
-                let vi = _mm_loadu_si128(idx.as_ptr().add(4 * r) as *const __m128i);
-                out[r] = _mm256_i32gather_pd::<8>(base, vi);
+                let k = &idx[4 * r..4 * r + 4];
+                let lo = _mm_loadh_pd(
+                    _mm_load_sd(base.add(k[0] as usize)),
+                    base.add(k[1] as usize),
+                );
+                let hi = _mm_loadh_pd(
+                    _mm_load_sd(base.add(k[2] as usize)),
+                    base.add(k[3] as usize),
+                );
+                out[r] = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(lo), hi);
             }
             Avx2(out)
         }
