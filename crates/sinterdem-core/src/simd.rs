@@ -295,7 +295,7 @@ mod x86 {
     use std::arch::x86_64::*;
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
-    /// Registers per value of AVX2: one, 4 lanes (a batch's 16 lanes in four passes). AVX2
+    /// Registers per value of AVX2: one, 4 lanes (a batch's 32 lanes in eight passes). AVX2
     /// has 16 registers; with 4 per value (16 lanes at once) the law's vectors lived on the
     /// stack and a time step took about twice as long (AMD Zen 3, 13 824 particles: 334-405
     /// against 153-176 ns per particle-step linear, 497-544 against 277-331 the full law; two
