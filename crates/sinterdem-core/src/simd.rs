@@ -633,6 +633,8 @@ mod x86 {
         unsafe fn gather(base: *const f64, idx: &[i32]) -> Self {
             let idx = &idx[..4 * R256];
             let mut out = std::mem::zeroed::<[__m256d; R256]>();
+            // four scalar loads, not `vgatherdpd`, which AMD's Zen cores run as microcode
+            // (Zen 3, 13 824 particles: 0.76 of the wall time, alternating runs)
             for r in 0..R256 {
                 let k = &idx[4 * r..4 * r + 4];
                 let lo = _mm_loadh_pd(
