@@ -1068,10 +1068,19 @@ impl Simulation {
             let (k0, k1) = (row_start[r0] as usize, row_start[r1] as usize);
             let mut b = Batch::default();
             let mut ix = lanes::PairIndex::default();
+            lanes::prefetch_partners(
+                &src,
+                force.get(),
+                torque.get(),
+                &entry[k0..k1.min(k0 + LANES)],
+            );
             let mut kb = k0;
             while kb < k1 {
                 let m = LANES.min(k1 - kb);
                 let param = entry[kb].param;
+                // the next batch's partners, while this one is summed
+                let ahead = (kb + LANES).min(k1)..(kb + 2 * LANES).min(k1);
+                lanes::prefetch_partners(&src, force.get(), torque.get(), &entry[ahead]);
                 let uniform = lanes::index(isa, &entry[kb..kb + m], &pair_i[kb..kb + m], &mut ix);
                 // SAFETY: the list was built for these arrays: i, j < n, image < 27
                 unsafe { lanes::fill(isa, &src, &ix, &mut b) };
@@ -1167,6 +1176,10 @@ impl Simulation {
                     }
                 }
             });
+        } else if !parallel {
+            for s in pl.wavefront() {
+                slab(s);
+            }
         } else {
             // the colours one after another, each colour's slabs in parallel: each thread takes
             // a run of neighbouring slabs with about its share of the colour's pairs (results

@@ -439,6 +439,41 @@ pub struct PairSource<'a> {
     pub shifts: &'a [Vec3; 27],
 }
 
+/// Asks the caches for the lines of partner j that the force loop will read and add to, for
+/// each of `entry` (the batch after the one being summed). The rows' particles i come in order
+/// and the hardware prefetcher follows them, but the partners are scattered over three cell
+/// layers: once those outgrow the L2 cache each partner waited on memory (110 592 particles on
+/// Zen 3: 340-370 ns per particle-step without, 220-230 with). A prefetch never faults, and
+/// `wrapping_add` keeps even a stray index free of undefined behaviour.
+#[inline(always)]
+pub fn prefetch_partners(
+    src: &PairSource,
+    force: *const Vec3,
+    torque: *const Vec3,
+    entry: &[PairEntry],
+) {
+    #[cfg(target_arch = "x86_64")]
+    for e in entry {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let j = e.j as usize;
+        // SAFETY: prefetching is a hint, valid for any address (SSE is part of x86_64)
+        unsafe {
+            _mm_prefetch(src.pos.as_ptr().wrapping_add(j) as *const i8, _MM_HINT_T0);
+            _mm_prefetch(src.vel.as_ptr().wrapping_add(j) as *const i8, _MM_HINT_T0);
+            _mm_prefetch(src.omega.as_ptr().wrapping_add(j) as *const i8, _MM_HINT_T0);
+            _mm_prefetch(
+                src.radius.as_ptr().wrapping_add(j) as *const i8,
+                _MM_HINT_T0,
+            );
+            _mm_prefetch(force.wrapping_add(j) as *const i8, _MM_HINT_T0);
+            _mm_prefetch(torque.wrapping_add(j) as *const i8, _MM_HINT_T0);
+        }
+    }
+    // other targets: no stable prefetch intrinsic; the loop runs without
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (src, force, torque, entry);
+}
+
 /// The pairs of a batch: particles i and j and the image code of j, lanes 0..m (the rest are
 /// unused and must hold valid indices). `i` must not decrease from lane to lane (the list's
 /// rows in order; unused lanes repeat the last i), and `same_image` says that every lane has

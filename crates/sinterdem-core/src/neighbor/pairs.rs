@@ -147,6 +147,27 @@ impl PairList {
         (from..ns).step_by(colours)
     }
 
+    /// The slabs in an order that sums every particle's pairs in colour order, as `colour`
+    /// 0, 1, 2 one after another do, but along z: step k takes the slabs 3k (colour 0),
+    /// 3k - 2 (colour 1) and 3k - 4 (colour 2). A colour-1 slab s needs the colour-0 slabs
+    /// s - 1 and s + 2 done before it, a colour-2 slab s all four of s - 2 ..= s + 2 (those of
+    /// them sharing a layer), and both are by then; the wrap of a periodic axis (a multiple of
+    /// 3 slabs) starts with colour 0 and ends with colour 2 as well. What three colour passes
+    /// read from memory three times, this reads while the seven layers around the front are
+    /// still in cache.
+    pub fn wavefront(&self) -> impl Iterator<Item = usize> {
+        let ns = self.slab_start.len().saturating_sub(1);
+        // below three slabs there is one colour, in slab order
+        let few = if ns < 3 { ns } else { 0 };
+        let steps = if ns < 3 { 0 } else { ns / 3 + 3 };
+        (0..few).chain((0..steps).flat_map(move |k| {
+            (0..3).filter_map(move |c| {
+                let s = (3 * k).checked_sub(2 * c)?;
+                (s < ns).then_some(s)
+            })
+        }))
+    }
+
     /// `slab_pairs` from the slabs and rows.
     pub fn count_slab_pairs(&mut self) {
         let ns = self.slab_start.len().saturating_sub(1);
@@ -483,6 +504,49 @@ impl WallList {
                         self.branch.push(Vec3::ZERO);
                     }
                 }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The wavefront visits every slab once and gives every layer its three slabs (itself and
+    /// its neighbours, across the wrap of a periodic axis) in colour order, the order three
+    /// colour passes give: the sums then agree bit for bit.
+    #[test]
+    fn wavefront_sums_every_layer_in_colour_order() {
+        let cases = (1..=40)
+            .map(|ns| (ns, false))
+            .chain((3..=42).step_by(3).map(|ns| (ns, true)));
+        for (ns, periodic) in cases {
+            let list = PairList {
+                slab_start: (0..=ns as u32).collect(),
+                ..Default::default()
+            };
+            let order: Vec<usize> = list.wavefront().collect();
+            let mut sorted = order.clone();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..ns).collect::<Vec<_>>(), "ns {ns}: {order:?}");
+            let at = |s: usize| order.iter().position(|&q| q == s).unwrap();
+            let colour = |s: usize| if ns >= 3 { s % 3 } else { 0 };
+            for layer in 0..ns {
+                let mut touching = vec![layer];
+                if layer > 0 || periodic {
+                    touching.push((layer + ns - 1) % ns);
+                }
+                if layer + 1 < ns || periodic {
+                    touching.push((layer + 1) % ns);
+                }
+                touching.sort_unstable();
+                touching.dedup();
+                let mut by_visit = touching.clone();
+                by_visit.sort_by_key(|&s| at(s));
+                let mut by_colour = touching;
+                by_colour.sort_by_key(|&s| (colour(s), s));
+                assert_eq!(by_visit, by_colour, "ns {ns} periodic {periodic} layer {layer}");
             }
         }
     }
