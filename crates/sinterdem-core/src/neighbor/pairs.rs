@@ -546,7 +546,10 @@ mod tests {
                 by_visit.sort_by_key(|&s| at(s));
                 let mut by_colour = touching;
                 by_colour.sort_by_key(|&s| (colour(s), s));
-                assert_eq!(by_visit, by_colour, "ns {ns} periodic {periodic} layer {layer}");
+                assert_eq!(
+                    by_visit, by_colour,
+                    "ns {ns} periodic {periodic} layer {layer}"
+                );
             }
         }
     }
