@@ -1177,6 +1177,7 @@ impl Simulation {
                 }
             });
         } else if !parallel {
+            // one thread: the colour passes' order for every particle, in one sweep along z
             for s in pl.wavefront() {
                 slab(s);
             }

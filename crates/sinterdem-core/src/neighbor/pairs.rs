@@ -152,9 +152,9 @@ impl PairList {
     /// 3k - 2 (colour 1) and 3k - 4 (colour 2). A colour-1 slab s needs the colour-0 slabs
     /// s - 1 and s + 2 done before it, a colour-2 slab s all four of s - 2 ..= s + 2 (those of
     /// them sharing a layer), and both are by then; the wrap of a periodic axis (a multiple of
-    /// 3 slabs) starts with colour 0 and ends with colour 2 as well. What three colour passes
-    /// read from memory three times, this reads while the seven layers around the front are
-    /// still in cache.
+    /// 3 slabs) starts with colour 0 and ends with colour 2 as well. Three colour passes read
+    /// every particle three times a step; this sweep keeps about seven layers in use (a small
+    /// gain on Zen 3, inside its noise: docs/engine.md).
     pub fn wavefront(&self) -> impl Iterator<Item = usize> {
         let ns = self.slab_start.len().saturating_sub(1);
         // below three slabs there is one colour, in slab order
