@@ -171,6 +171,37 @@ pub fn balanced_runs(weight: &[u32], parts: usize, owner: &mut Vec<u32>) {
     }
 }
 
+/// Calls `f` for the items of run `t` of a ring cut by `balanced_runs` (slabs coloured by
+/// parity) in the order the force loop sums them: along the run, each colour-1 item after the
+/// colour-0 item above it, so that about three layers are in use at a time. A colour-1 item
+/// waits for both neighbours; the first of a run waits for the previous run's last, which that
+/// thread does late, so it comes last.
+pub fn run_wavefront(owner: &[u32], t: u32, mut f: impl FnMut(usize)) {
+    let n = owner.len();
+    let first = (0..n).find(|&s| owner[s] == t && owner[(s + n - 1) % n] != t);
+    let Some(start) = first.or_else(|| (n > 0 && owner.iter().all(|&o| o == t)).then_some(0))
+    else {
+        return;
+    };
+    let len = (0..n).take_while(|&k| owner[(start + k) % n] == t).count();
+    let at = |k: usize| (start + k) % n;
+    let odd = |k: usize| at(k) % 2 == 1;
+    for k in 0..len {
+        if !odd(k) {
+            f(at(k));
+            if k >= 2 && odd(k - 1) {
+                f(at(k - 1));
+            }
+        }
+    }
+    if len >= 2 && odd(len - 1) {
+        f(at(len - 1));
+    }
+    if odd(0) {
+        f(at(0));
+    }
+}
+
 /// The most blocks one parallel loop is cut into on a [`Team`].
 const MAX_BLOCKS: usize = 64;
 
@@ -501,6 +532,42 @@ mod tests {
             })
         });
         assert_eq!(total.load(Ordering::Relaxed), 800);
+    }
+
+    #[test]
+    fn run_wavefront_visits_each_slab_of_a_run_once_colour_0_below_colour_1() {
+        for (ns, parts) in [
+            (10, 2),
+            (10, 3),
+            (11, 2),
+            (7, 3),
+            (4, 2),
+            (1, 1),
+            (6, 1),
+            (3, 5),
+        ] {
+            let w: Vec<u32> = (0..ns).map(|s| 100 + (s * 37 % 11) as u32).collect();
+            let mut owner = Vec::new();
+            balanced_runs(&w, parts, &mut owner);
+            let mut seen = vec![0; ns];
+            for t in 0..parts as u32 {
+                let mut order = Vec::new();
+                run_wavefront(&owner, t, |s| order.push(s));
+                for (k, &s) in order.iter().enumerate() {
+                    assert_eq!(owner[s], t);
+                    seen[s] += 1;
+                    // a colour-1 slab comes after its run's colour-0 neighbours
+                    if s % 2 == 1 {
+                        for q in [(s + ns - 1) % ns, (s + 1) % ns] {
+                            if owner[q] == t && q % 2 == 0 {
+                                assert!(order[..k].contains(&q), "{ns} {parts}: {order:?}");
+                            }
+                        }
+                    }
+                }
+            }
+            assert!(seen.iter().all(|&c| c == 1), "{ns} {parts}: {seen:?}");
+        }
     }
 
     #[test]

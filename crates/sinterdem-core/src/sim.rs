@@ -925,7 +925,6 @@ impl Simulation {
                 domain: &self.domain,
                 pos: &p.pos,
                 radius: &p.radius,
-                id: &p.id,
                 species: &p.species,
                 n_species: self.species.len(),
                 skin: self.skin,
@@ -933,8 +932,9 @@ impl Simulation {
                 perm: if had_list { Some(&perm) } else { None },
                 parallel: self.parallel(),
             };
-            self.pairs.rebuild(&inp, &mut self.candidates);
+            // the slabs first: the rebuild orients the pairs by them
             self.pairs.set_slabs(&self.grid, self.domain.periodic[2]);
+            self.pairs.rebuild(&inp, &mut self.candidates);
             for (w, list) in self.walls.iter().zip(self.wall_lists.iter_mut()) {
                 list.rebuild(
                     &p.pos,
@@ -1074,6 +1074,18 @@ impl Simulation {
                 torque.get(),
                 &entry[k0..k1.min(k0 + LANES)],
             );
+            // i's share is summed over its row here and added once (rows are consecutive
+            // entries); j's goes straight to j, whose pairs lie in many rows
+            let mut row = -1i32;
+            let (mut f_row, mut t_row) = (Vec3::ZERO, Vec3::ZERO);
+            // SAFETY (both adds to i): i lies in this slab, which no other slab running now
+            // touches
+            let add_row = |i: i32, f: Vec3, t: Vec3| unsafe {
+                if i >= 0 {
+                    *force.get().add(i as usize) += f;
+                    *torque.get().add(i as usize) += t;
+                }
+            };
             let mut kb = k0;
             while kb < k1 {
                 let m = LANES.min(k1 - kb);
@@ -1109,34 +1121,40 @@ impl Simulation {
                 while touching != 0 {
                     let l = touching.trailing_zeros() as usize;
                     touching &= touching - 1;
-                    let (i, j) = (ix.i[l] as usize, ix.j[l] as usize);
+                    let (i, j) = (ix.i[l], ix.j[l] as usize);
                     let f = Vec3::new(b.force[0][l], b.force[1][l], b.force[2][l]);
                     let t_i = Vec3::new(b.torque_i[0][l], b.torque_i[1][l], b.torque_i[2][l]);
                     let t_j = Vec3::new(b.torque_j[0][l], b.torque_j[1][l], b.torque_j[2][l]);
-                    // SAFETY: i and j lie in this slab or its neighbours, which no other slab
-                    // running now touches
+                    if i != row {
+                        add_row(row, f_row, t_row);
+                        (row, f_row, t_row) = (i, f, t_i);
+                    } else {
+                        f_row += f;
+                        t_row += t_i;
+                    }
+                    // SAFETY: j lies in this slab or its neighbours, which no other slab running
+                    // now touches
                     unsafe {
-                        *force.get().add(i) += f;
-                        *torque.get().add(i) += t_i;
                         *force.get().add(j) -= f;
                         *torque.get().add(j) += t_j;
                     }
                 }
                 kb += m;
             }
+            add_row(row, f_row, t_row);
         };
         let pairs = &pl.slab_pairs;
         let ns = pairs.len();
-        let team = par::team_threads().filter(|&t| parallel && ns >= 6 && ns >= 3 * t);
+        let team = par::team_threads().filter(|&t| parallel && ns >= 4 && ns >= 2 * t);
         if let Some(threads) = team {
             // Each thread takes a run of neighbouring slabs with about its share of all pairs
-            // (a run may wrap around the axis) and sums them colour by colour. Slabs up to two apart share particles (each
-            // touches its own and the adjacent slabs' particles), so before a slab of colour c
-            // a thread waits until those of lower colour within two slabs are done: only at
-            // the edges of its run, on slabs the neighbouring thread does early. Every particle
+            // (a run may wrap around the axis) and sums them along z (`par::run_wavefront`).
+            // Adjacent slabs share particles (slab s touches its own and slab s + 1's), so
+            // before a slab of colour 1 a thread waits until its two neighbours (colour 0, which
+            // never wait) are done: in practice only at the edges of its run. Every particle
             // thus gets its pairs in colour order, as with one thread, without a barrier
-            // between colours (the three barriers had idle threads whenever one colour's split
-            // was uneven).
+            // between colours (barriers had idle threads whenever one colour's split was
+            // uneven).
             self.slab_epoch += 1;
             let epoch = self.slab_epoch;
             if self.slab_done.len() != ns {
@@ -1157,24 +1175,21 @@ impl Simulation {
                     }
                 }
                 let _flag = Flag(&failed);
-                for c in 0..3 {
-                    for s in (0..ns).filter(|&s| s % 3 == c && owner[s] as usize == t) {
-                        for d in [ns - 2, ns - 1, 1, 2] {
-                            let q = (s + d) % ns;
-                            if q % 3 < c {
-                                par::spin_until(|| {
-                                    done[q].load(Ordering::Acquire) == epoch
-                                        || failed.load(Ordering::Acquire)
-                                });
-                            }
+                par::run_wavefront(owner, t as u32, |s| {
+                    if s % 2 == 1 {
+                        for q in [(s + ns - 1) % ns, (s + 1) % ns] {
+                            par::spin_until(|| {
+                                done[q].load(Ordering::Acquire) == epoch
+                                    || failed.load(Ordering::Acquire)
+                            });
                         }
-                        if failed.load(Ordering::Acquire) {
-                            return;
-                        }
-                        slab(s);
-                        done[s].store(epoch, Ordering::Release);
                     }
-                }
+                    if failed.load(Ordering::Acquire) {
+                        return;
+                    }
+                    slab(s);
+                    done[s].store(epoch, Ordering::Release);
+                });
             });
         } else if !parallel {
             // one thread: the colour passes' order for every particle, in one sweep along z
@@ -1185,7 +1200,7 @@ impl Simulation {
             // the colours one after another, each colour's slabs in parallel: each thread takes
             // a run of neighbouring slabs with about its share of the colour's pairs (results
             // do not depend on the split: a colour's slabs touch disjoint particles)
-            for c in 0..3 {
+            for c in 0..2 {
                 let parts = if parallel {
                     self.threads.min(pl.colour(c).len())
                 } else {

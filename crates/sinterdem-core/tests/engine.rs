@@ -312,7 +312,7 @@ fn run_equals_single_steps_bit_for_bit() {
 
 #[test]
 fn instruction_set_and_threads_do_not_change_a_bit_in_a_periodic_box() {
-    // fully periodic: the slab colouring wraps around (a multiple of three slabs); every
+    // fully periodic: the slab colouring wraps around (an even number of slabs); every
     // instruction set the CPU has (SINTERDEM_SIMD aside) must give the portable code's bits
     let run = |isa: Isa, threads: usize| {
         let mut sim = gas(
@@ -344,10 +344,10 @@ fn instruction_set_and_threads_do_not_change_a_bit_in_a_periodic_box() {
             assert_bits_equal(&a, &run(isa, threads));
         }
     }
-    // three threads on nine slabs, three each: every slab but the colour-0 ones waits for
-    // slabs of a neighbouring thread (the wrap-around included)
+    // three threads on ten slabs, runs of three or four: the colour-1 slabs at the ends of a
+    // run wait for slabs of a neighbouring thread (the wrap-around included)
     let slabs = a.pairs.slab_start.len() - 1;
-    assert_eq!(slabs, 9);
+    assert_eq!(slabs, 10);
     assert_bits_equal(&a, &run(Isa::detect(), 3));
 }
 

@@ -36,11 +36,11 @@ impl CellGrid {
         }
         for k in 0..3 {
             let mut n = ((l.get(k) / size).floor() as usize).clamp(1, 1 << 20);
-            if k == 2 && domain.periodic[2] && n >= 3 {
-                // the force loop's slabs are z-layers coloured mod 3 (PairList::set_slabs): a
-                // multiple of 3 layers gives slabs of one layer each, so the colours carry
+            if k == 2 && domain.periodic[2] && n >= 4 {
+                // the force loop's slabs are z-layers coloured mod 2 (PairList::set_slabs): an
+                // even number of layers gives slabs of one layer each, so the colours carry
                 // equal work (cells only grow, so they still cover the search range)
-                n -= n % 3;
+                n -= n % 2;
             }
             self.dims[k] = n;
             self.size.set(k, l.get(k) / n as f64);

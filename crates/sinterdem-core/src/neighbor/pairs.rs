@@ -26,12 +26,15 @@ pub struct PairList {
     pub pair_i: Vec<u32>,
     pub hist: HistoryStore,
     /// Rows grouped into slabs of whole z-layers of cells: slab s is rows
-    /// slab_start[s]..slab_start[s+1]. A pair joins particles of the same or adjacent layers,
-    /// so slabs three apart never touch the same particle; the force loop runs the slabs of
-    /// one colour (s mod 3) in parallel and the colours one after another.
+    /// slab_start[s]..slab_start[s+1]. A pair joins particles of the same or adjacent slabs and
+    /// is held by the row of the one behind in z (`SlabMap::holds`), so slab s touches only
+    /// slabs s and s + 1, and slabs two apart never the same particle: the force loop runs the
+    /// slabs of one colour (s mod 2) in parallel and the colours one after another.
     pub slab_start: Vec<u32>,
     /// The pair count of each slab, by which the force loop shares a colour out among threads.
     pub slab_pairs: Vec<u32>,
+    /// The slab of each z-layer of the grid, set with `slab_start` (a rebuild orients by it).
+    slabs: SlabMap,
     // previous list, kept to carry the history over a rebuild or a prune
     old_row_start: Vec<u32>,
     old_entry: Vec<PairEntry>,
@@ -97,7 +100,6 @@ pub struct RebuildInput<'a> {
     pub domain: &'a Domain,
     pub pos: &'a [Vec3],
     pub radius: &'a [f64],
-    pub id: &'a [u64],
     pub species: &'a [u32],
     pub n_species: usize,
     pub skin: f64,
@@ -115,32 +117,44 @@ impl PairList {
     pub fn is_empty(&self) -> bool {
         self.entry.is_empty()
     }
-    /// Slab boundaries from the cell grid the particles are sorted by (z-major cells).
+    /// Slab boundaries from the cell grid the particles are sorted by (z-major cells), set
+    /// before a rebuild, which orients the pairs by them.
     pub fn set_slabs(&mut self, grid: &CellGrid, periodic_z: bool) {
         let [nx, ny, nz] = grid.dims;
-        // a periodic axis wraps: the slab count must be a multiple of 3 for the colours to
-        // alternate across the boundary; below 3 layers everything is one slab
-        let ns = if nz < 3 {
-            1
-        } else if periodic_z {
-            3 * (nz / 3)
+        // a periodic axis wraps: the slab count must be even for the colours to alternate
+        // across the boundary, and at least 4 for slab ns - 1 (touching ns - 1 and 0) to share
+        // no particle with slab 1; with fewer layers everything is one slab
+        let ns = if periodic_z {
+            if nz >= 4 {
+                2 * (nz / 2)
+            } else {
+                1
+            }
         } else {
-            nz
+            nz.max(1)
         };
         self.slab_start.clear();
+        self.slabs.layer_slab.clear();
         for s in 0..=ns {
             let layer = s * nz / ns;
             self.slab_start.push(grid.cell_start[layer * nx * ny]);
+            if s < ns {
+                let next = (s + 1) * nz / ns;
+                self.slabs
+                    .layer_slab
+                    .extend(std::iter::repeat_n(s as u32, next - layer));
+            }
         }
-        self.count_slab_pairs();
+        self.slabs.cells_per_layer = nx * ny;
+        self.slabs.wraps = periodic_z && ns > 1;
     }
 
-    /// The slabs of colour c (0, 1, 2): c, c + 3, c + 6, ... when there are at least three
-    /// slabs; with fewer, colour 0 holds them all and the others none.
+    /// The slabs of colour c (0, 1): c, c + 2, c + 4, ... when there are at least two slabs;
+    /// with one, colour 0 holds it and colour 1 none.
     pub fn colour(&self, c: usize) -> std::iter::StepBy<std::ops::Range<usize>> {
         let ns = self.slab_start.len().saturating_sub(1);
-        let (colours, from) = if ns >= 3 {
-            (3, c)
+        let (colours, from) = if ns >= 2 {
+            (2, c)
         } else {
             (1, if c == 0 { 0 } else { ns })
         };
@@ -148,24 +162,17 @@ impl PairList {
     }
 
     /// The slabs in an order that sums every particle's pairs in colour order, as `colour`
-    /// 0, 1, 2 one after another do, but along z: step k takes the slabs 3k (colour 0),
-    /// 3k - 2 (colour 1) and 3k - 4 (colour 2). A colour-1 slab s needs the colour-0 slabs
-    /// s - 1 and s + 2 done before it, a colour-2 slab s all four of s - 2 ..= s + 2 (those of
-    /// them sharing a layer), and both are by then; the wrap of a periodic axis (a multiple of
-    /// 3 slabs) starts with colour 0 and ends with colour 2 as well. Three colour passes read
-    /// every particle three times a step; this sweep keeps about seven layers in use (a small
-    /// gain on Zen 3, inside its noise: docs/engine.md).
+    /// 0 and 1 one after another do, but along z: 0, then 2k (colour 0) and 2k - 1 (colour 1)
+    /// for k = 1, 2, ... A colour-1 slab s touches slabs s and s + 1, which slabs s - 1 and
+    /// s + 1 (colour 0) touch as well, and both are done by then; the wrap of a periodic axis
+    /// (an even number of slabs) ends with colour 1, after slab 0. Two colour passes read every
+    /// particle twice a step; this sweep keeps about three layers in use.
     pub fn wavefront(&self) -> impl Iterator<Item = usize> {
         let ns = self.slab_start.len().saturating_sub(1);
-        // below three slabs there is one colour, in slab order
-        let few = if ns < 3 { ns } else { 0 };
-        let steps = if ns < 3 { 0 } else { ns / 3 + 3 };
-        (0..few).chain((0..steps).flat_map(move |k| {
-            (0..3).filter_map(move |c| {
-                let s = (3 * k).checked_sub(2 * c)?;
-                (s < ns).then_some(s)
-            })
-        }))
+        (0..ns.min(1)).chain(
+            (1..ns / 2 + 1)
+                .flat_map(move |k| [2 * k, 2 * k - 1].into_iter().filter(move |&s| s < ns)),
+        )
     }
 
     /// `slab_pairs` from the slabs and rows.
@@ -196,6 +203,11 @@ impl PairList {
         std::mem::swap(&mut self.hist, &mut self.old_hist);
         let had_old = self.old_row_start.len() == n + 1;
         let shifts = shift_table(inp.domain);
+        let slabs = &self.slabs;
+        debug_assert!(
+            n == 0 || slabs.cells_per_layer > 0,
+            "set_slabs before a rebuild"
+        );
 
         // pass 1: count each row's candidates and listed pairs
         self.count.clear();
@@ -204,7 +216,7 @@ impl PairList {
         par::for_each_index(n, inp.parallel, 64, |i| {
             let (pi, ai) = (inp.pos[i], inp.radius[i]);
             let mut listed = 0;
-            let c = visit_row(inp, i, |j, image| {
+            let c = visit_row(inp, slabs, i, |j, image| {
                 let r = pi - inp.pos[j] + shifts[image as usize];
                 listed += within(r, ai + inp.radius[j] + inp.reach) as u32;
             });
@@ -249,7 +261,7 @@ impl PairList {
             // SAFETY: rows are disjoint ranges of the entry and history arrays
             let row = unsafe { std::slice::from_raw_parts_mut(cent.get().add(a), b - a) };
             let mut m = 0;
-            visit_row(inp, i, |j, image| {
+            visit_row(inp, slabs, i, |j, image| {
                 let param =
                     (inp.species[i] as usize * inp.n_species + inp.species[j] as usize) as u16;
                 row[m] = PairEntry {
@@ -281,11 +293,29 @@ impl PairList {
                     let oj = map(e.j as usize);
                     if let Ok(q) = orow.binary_search_by_key(&oj, |o| o.j) {
                         his.set(k, &old_h.get(o0 + q));
+                    } else if had_old {
+                        // held by the other particle's row before (the pair crossed a slab
+                        // boundary, or the order changed): seen from i the tangential spring
+                        // points the other way; the rolling and torsion springs do not change
+                        // (n x (w_i - w_j) and (w_i - w_j) . n keep their sign)
+                        let (p0, p1) = (
+                            old_rs[oj as usize] as usize,
+                            old_rs[oj as usize + 1] as usize,
+                        );
+                        let back = &old_e[p0..p1];
+                        if let Ok(q) = back.binary_search_by_key(&(oi as u32), |o| o.j) {
+                            let mut h = old_h.get(p0 + q);
+                            if h.is_active() {
+                                h.xi_t = -h.xi_t;
+                                his.set(k, &h);
+                            }
+                        }
                     }
                 }
                 k += 1;
             }
         });
+        self.count_slab_pairs();
     }
 
     /// Keeps the candidates whose gap |r_ij| - a_i - a_j is below `reach` now, carrying their
@@ -432,18 +462,55 @@ fn within(r: Vec3, range: f64) -> bool {
     r.norm2() < range * range
 }
 
-/// Calls `f(j, image)` for each partner of i within range; returns their count.
+/// Which slab each z-layer of cells belongs to, and so which particle of a pair holds it.
+#[derive(Clone, Debug, Default)]
+struct SlabMap {
+    layer_slab: Vec<u32>,
+    cells_per_layer: usize,
+    /// Slab ns - 1 neighbours slab 0 (a periodic z axis with more than one slab).
+    wraps: bool,
+}
+
+impl SlabMap {
+    #[inline(always)]
+    fn of(&self, cell: u32) -> u32 {
+        self.layer_slab[cell as usize / self.cells_per_layer]
+    }
+
+    /// Whether the row of i (in slab si) holds the pair with j (in slab sj): the particle behind
+    /// in z holds it, the lower index within a slab. Particles in range lie in the same or
+    /// adjacent slabs (cells are at least the range); the lower index holds any other pair, so
+    /// that every pair has one holder whatever happens.
+    #[inline(always)]
+    fn holds(&self, si: u32, i: usize, sj: u32, j: usize) -> bool {
+        let last = self.layer_slab.last().map_or(0, |&s| s);
+        if sj == si + 1 || (self.wraps && si == last && sj == 0) {
+            true
+        } else if si == sj + 1 || (self.wraps && sj == last && si == 0) {
+            false
+        } else {
+            debug_assert!(si == sj, "a pair across slabs {si} and {sj}");
+            j > i
+        }
+    }
+}
+
+/// Calls `f(j, image)` for each partner of i within range that row i holds; returns their
+/// count.
 #[inline]
-fn visit_row(inp: &RebuildInput, i: usize, mut f: impl FnMut(usize, u8)) -> u32 {
+fn visit_row(inp: &RebuildInput, slabs: &SlabMap, i: usize, mut f: impl FnMut(usize, u8)) -> u32 {
     let g = inp.grid;
     let mut cells = [0usize; 27];
     let nc = g.stencil(g.coords(inp.pos[i]), inp.domain.periodic, &mut cells);
-    let (pi, ai, idi) = (inp.pos[i], inp.radius[i], inp.id[i]);
+    let (pi, ai) = (inp.pos[i], inp.radius[i]);
+    let si = slabs.of(g.cell_of[i]);
     let mut count = 0;
     for &c in &cells[..nc] {
+        // every particle of a cell is in one slab
+        let sj = slabs.of(c as u32);
         for &j in &g.order[g.cell_start[c] as usize..g.cell_start[c + 1] as usize] {
             let j = j as usize;
-            if inp.id[j] <= idi {
+            if !slabs.holds(si, i, sj, j) {
                 continue;
             }
             let d = pi - inp.pos[j];
@@ -513,14 +580,14 @@ impl WallList {
 mod tests {
     use super::*;
 
-    /// The wavefront visits every slab once and gives every layer its three slabs (itself and
-    /// its neighbours, across the wrap of a periodic axis) in colour order, the order three
+    /// The wavefront visits every slab once and gives every layer its two slabs (itself and
+    /// the one behind, across the wrap of a periodic axis) in colour order, the order two
     /// colour passes give: the sums then agree bit for bit.
     #[test]
     fn wavefront_sums_every_layer_in_colour_order() {
         let cases = (1..=40)
             .map(|ns| (ns, false))
-            .chain((3..=42).step_by(3).map(|ns| (ns, true)));
+            .chain((4..=42).step_by(2).map(|ns| (ns, true)));
         for (ns, periodic) in cases {
             let list = PairList {
                 slab_start: (0..=ns as u32).collect(),
@@ -531,14 +598,11 @@ mod tests {
             sorted.sort_unstable();
             assert_eq!(sorted, (0..ns).collect::<Vec<_>>(), "ns {ns}: {order:?}");
             let at = |s: usize| order.iter().position(|&q| q == s).unwrap();
-            let colour = |s: usize| if ns >= 3 { s % 3 } else { 0 };
+            let colour = |s: usize| if ns >= 2 { s % 2 } else { 0 };
             for layer in 0..ns {
                 let mut touching = vec![layer];
                 if layer > 0 || periodic {
                     touching.push((layer + ns - 1) % ns);
-                }
-                if layer + 1 < ns || periodic {
-                    touching.push((layer + 1) % ns);
                 }
                 touching.sort_unstable();
                 touching.dedup();
