@@ -1,9 +1,11 @@
 //! Integration tests of the core's public API: the contact set against a brute-force search,
-//! bit-identical results for any thread count, exact restarts, and the Coulomb limit in tension.
+//! bit-identical results for any thread count, exact restarts, contact history carried over
+//! when the pair list changes which particle holds a pair, and the Coulomb limit in tension.
 //!
 //! References: an O(N^2) minimum-image overlap check written here (spec "Geometry": a contact
 //! exists while a_i + a_j - |r_ij| > 0; a wall: a_i - distance > 0), the straight-through run
-//! (restart and thread contracts), and the spec's f_C = max(0, f_n + kc delta) (Luding 2008).
+//! (restart and thread contracts), Galilean invariance (a translated pair against one at rest),
+//! and the spec's f_C = max(0, f_n + kc delta) (Luding 2008).
 use sinterdem_core::boundary::{Displacement, Servo, WallMotion};
 use sinterdem_core::contact::{
     luding, ContactGeometry, ContactHistory, NormalState, RelativeMotion,
@@ -11,6 +13,8 @@ use sinterdem_core::contact::{
 use sinterdem_core::io::restart;
 use sinterdem_core::material::{ContactParams, CoulombLimit, Material};
 use sinterdem_core::measure;
+use sinterdem_core::neighbor::pairs::PairEntry;
+use sinterdem_core::neighbor::PairList;
 use sinterdem_core::rng::Rng;
 use sinterdem_core::simd::Isa;
 use sinterdem_core::{Simulation, Vec3};
@@ -525,4 +529,157 @@ fn invalidate_is_a_no_op_for_the_trajectory() {
     assert!(measure::contacts(&a).len() > 1000);
     // (the rebuild reorders the particles: summation order, hence round-off, may change)
     assert!(max_dv < 1e-10, "{max_dv}");
+}
+
+#[test]
+fn a_spring_keeps_its_force_when_the_other_particle_takes_the_pair_over() {
+    // Galilean invariance: an adhesive pair with a loaded tangential spring, at rest and
+    // translated along z. The pair's normal leans in x-z, so on its way through the z-layers
+    // the list's holder changes (the particle behind in z across a slab boundary, the lower
+    // cell index within a slab), and each change reverses the spring's sign in the list.
+    // Reference: the resting pair, whose holder never changes; a spring carried over with the
+    // wrong sign would reverse the friction force.
+    let run = |vz: f64| {
+        let l = Vec3::new(6.0, 6.0, 12.0);
+        let mut sim = Simulation::new(Vec3::ZERO, l, [true; 3], 1.0e-4, 1).unwrap();
+        // damped enough (about half the critical) that the pair settles instead of leaving
+        let m = Material {
+            gamma_n: 100.0,
+            ..material()
+        };
+        sim.add_species(m).unwrap();
+        // two particles make a grid of 3 x 3 x 6 cells (edge 2): in one layer the partner at
+        // lower x comes first and holds the pair
+        let a = Vec3::new(4.1, 3.0, 3.0);
+        let n = Vec3::new(-0.8, 0.0, 0.6);
+        let pos = [a, a + n * 0.98];
+        let vel = [Vec3::new(0.0, 0.1, vz), Vec3::new(0.0, -0.1, vz)];
+        sim.add_particles(&pos, &[0.5, 0.5], &[0, 0], Some(&vel))
+            .unwrap();
+        sim.skin = 0.03;
+        let (mut holders, mut rel, mut f_t) = (Vec::new(), Vec::new(), 0.0f64);
+        for _ in 0..400 {
+            sim.run(50).unwrap();
+            let c = measure::contacts(&sim);
+            assert_eq!(c.len(), 1, "the pair stays in contact");
+            holders.push(sim.particles.id[c[0].i as usize]);
+            f_t = f_t.max(c[0].f_t);
+            let p = &sim.particles;
+            let (ia, ib) = if p.id[0] == 0 { (0, 1) } else { (1, 0) };
+            let d = p.pos[ib] - p.pos[ia];
+            let r = Vec3::new(
+                d.x - l.x * (d.x / l.x).round(),
+                d.y - l.y * (d.y / l.y).round(),
+                d.z - l.z * (d.z / l.z).round(),
+            );
+            rel.push(r);
+        }
+        holders.dedup();
+        (holders.len() - 1, rel, f_t, sim.rebuilds)
+    };
+    let (still_changes, rest, f_t, _) = run(0.0);
+    let (changes, moving, _, rebuilds) = run(6.0);
+    assert_eq!(still_changes, 0);
+    assert!(changes >= 6, "holder changes {changes}");
+    assert!(rebuilds > 100, "{rebuilds}");
+    // the spring is loaded (the pair spins up as a dumbbell)
+    assert!(f_t > 1.0, "largest tangential force {f_t}");
+    for (k, (a, b)) in rest.iter().zip(&moving).enumerate() {
+        assert!((*a - *b).norm() < 1.0e-9, "sample {k}: {a:?} against {b:?}");
+    }
+}
+
+/// The list of `sim` oriented by id as format version 2 had it (row i holds the partners with a
+/// larger id): a pair moved to the other row gets the inverse image and its tangential spring
+/// reversed.
+fn oriented_by_id(sim: &Simulation) -> PairList {
+    let (pl, id) = (&sim.pairs, &sim.particles.id);
+    let n = sim.particles.len();
+    let mut rows: Vec<Vec<(PairEntry, ContactHistory)>> = vec![Vec::new(); n];
+    for i in 0..n {
+        for k in pl.row(i) {
+            let (e, mut h) = (pl.entry[k], pl.hist.get(k));
+            let j = e.j as usize;
+            if id[i] < id[j] {
+                rows[i].push((e, h));
+            } else {
+                h.xi_t = -h.xi_t;
+                let back = PairEntry {
+                    j: i as u32,
+                    image: 26 - e.image,
+                    param: e.param,
+                };
+                rows[j].push((back, h));
+            }
+        }
+    }
+    let (mut row_start, mut entry, mut hist) = (vec![0u32], Vec::new(), Vec::new());
+    for mut r in rows {
+        r.sort_by_key(|x| x.0.j);
+        for (e, h) in r {
+            entry.push(e);
+            hist.push(h);
+        }
+        row_start.push(entry.len() as u32);
+    }
+    PairList::from_parts(row_start, entry, hist, pl.slab_start.clone())
+}
+
+#[test]
+fn a_version_2_restart_rebuilds_its_list_and_keeps_the_history() {
+    // version 2 oriented the list by id; such a file loads with its list stale, and the rebuild
+    // at the next step must carry every spring over (reversed where the holder changes). One
+    // step from it must match one step from the same state, list oriented forward, up to
+    // rounding: a lost spring would change a velocity by dt k_s xi / m, some 1e-5 here.
+    let mut a = gas(
+        [true, true, false],
+        [12.0, 12.0, 12.5],
+        0.98,
+        (0.48, 0.52),
+        0.3,
+        4,
+        true,
+    );
+    a.skin = 0.03;
+    a.run(600).unwrap();
+    let mut c = restart::from_bytes(&restart::to_bytes(&a, b"")).unwrap().0;
+    c.pairs = oriented_by_id(&c);
+    c.candidates.copy_from(&c.pairs);
+    let mut old = restart::to_bytes(&c, b"");
+    // as version 3 it is refused: the parallel force loop relies on the orientation
+    let err = restart::from_bytes(&old).err();
+    let err = err.map(|e| e.to_string()).unwrap_or_default();
+    assert!(err.contains("oriented"), "{err}");
+    old[8..12].copy_from_slice(&2u32.to_le_bytes());
+    let (mut b, _) = restart::from_bytes(&old).unwrap();
+    let rebuilds = b.rebuilds;
+    a.run(1).unwrap();
+    b.run(1).unwrap();
+    assert_eq!(b.rebuilds, rebuilds + 1, "the stale list is rebuilt");
+    let by_id = |s: &Simulation| {
+        let mut v: Vec<(u64, Vec3, Vec3)> = (0..s.particles.len())
+            .map(|i| (s.particles.id[i], s.particles.vel[i], s.particles.omega[i]))
+            .collect();
+        v.sort_by_key(|x| x.0);
+        v
+    };
+    let springs = measure::contacts(&a).iter().filter(|c| c.f_t > 0.0).count();
+    assert!(springs > 100, "{springs}");
+    for (x, y) in by_id(&a).iter().zip(by_id(&b)) {
+        assert_eq!(x.0, y.0);
+        assert!(
+            (x.1 - y.1).norm() < 1e-12,
+            "particle {}: {:?} {:?}",
+            x.0,
+            x.1,
+            y.1
+        );
+        assert!(
+            (x.2 - y.2).norm() < 1e-10,
+            "particle {}: {:?} {:?}",
+            x.0,
+            x.2,
+            y.2
+        );
+    }
 }

@@ -441,10 +441,10 @@ pub struct PairSource<'a> {
 
 /// Asks the caches for the lines of partner j that the force loop will read and add to, for
 /// each of `entry` (a slab's first batch before it starts, then each next batch while one is
-/// summed). The rows' particles i come in order
-/// and the hardware prefetcher follows them, but the partners are scattered over three cell
-/// layers: once those outgrow the L2 cache each partner waited on memory (110 592 particles on
-/// Zen 3: 340-370 ns per particle-step without, 220-230 with). A prefetch never faults, and
+/// summed). The rows' particles i come in order and the hardware prefetcher follows them, but
+/// the partners are scattered over two cell layers: once those outgrow the L2 cache each
+/// partner waited on memory (110 592 particles on Zen 3, the list oriented by id: 340-370 ns
+/// per particle-step without, 220-230 with; oriented forward in z: 176 without, 143 with). A prefetch never faults, and
 /// `wrapping_add` keeps even a stray index free of undefined behaviour.
 #[inline(always)]
 pub fn prefetch_partners(

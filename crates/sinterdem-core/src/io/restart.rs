@@ -16,7 +16,9 @@ use crate::vec3::Vec3;
 pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// 2: pair forces are no longer stored (computes recompute them); a flag says whether the last
 /// forces were computed at the half-step velocities.
-pub const VERSION: u32 = 2;
+/// 3: the pair list is oriented forward in z (`neighbor`); a version-2 file still loads, its
+/// list (oriented by id) marked stale, so the next step rebuilds it and carries the history over.
+pub const VERSION: u32 = 3;
 
 #[derive(Default)]
 struct W(Vec<u8>);
@@ -333,9 +335,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
         ));
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
-    if version != VERSION {
+    if version != VERSION && version != 2 {
         return Err(Error::Restart(format!(
-            "format version {version}; this build reads version {VERSION}"
+            "format version {version}; this build reads versions 2 and {VERSION}"
         )));
     }
     let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize;
@@ -494,7 +496,15 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
         if !ok || hist.len() != ne || !slabs_ok {
             return Err(Error::Restart("inconsistent pair list".into()));
         }
-        sim.pairs = PairList::from_parts(row_start, entry, hist, slab_start);
+        let list = PairList::from_parts(row_start, entry, hist, slab_start);
+        // the parallel force loop relies on the orientation (a slab touches itself and the
+        // next one only), so a list that breaks it is refused
+        if version > 2 && !list.oriented_forward(periodic[2]) {
+            return Err(Error::Restart(
+                "pair list not oriented forward in z (a pair outside its slab and the next)".into(),
+            ));
+        }
+        sim.pairs = list;
         sim.candidates.copy_from(&sim.pairs);
     }
     for l in &sim.wall_lists {
@@ -507,7 +517,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     sim.pos_ref = r.v3s()?;
     sim.radius_ref = r.f64s()?;
     sim.wall_ref = r.f64s()?;
-    sim.list_valid = r.u8()? != 0;
+    // a version-2 list is oriented by id: rebuilt at the next step
+    sim.list_valid = r.u8()? != 0 && version > 2;
     sim.forces_valid = r.u8()? != 0;
     sim.forces_at_half_step = r.u8()? != 0;
     let meta = r.bytes()?;

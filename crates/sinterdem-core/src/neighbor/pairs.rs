@@ -189,6 +189,27 @@ impl PairList {
         }
     }
 
+    /// Whether every entry lies in its row's slab (with j > i) or the next one (across the wrap
+    /// of a periodic z axis with more than one slab), as a rebuild orients them.
+    pub fn oriented_forward(&self, periodic_z: bool) -> bool {
+        let ns = self.slab_start.len().saturating_sub(1);
+        let slab_of = |p: u32| self.slab_start[1..].partition_point(|&e| e <= p);
+        let mut s = 0;
+        for i in 0..self.row_start.len().saturating_sub(1) {
+            while s + 1 < ns && self.slab_start[s + 1] as usize <= i {
+                s += 1;
+            }
+            for e in &self.entry[self.row(i)] {
+                let sj = slab_of(e.j);
+                let next = sj == s + 1 || (periodic_z && ns > 1 && s == ns - 1 && sj == 0);
+                if !(next || (sj == s && e.j as usize > i)) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
     pub fn row(&self, i: usize) -> std::ops::Range<usize> {
         self.row_start[i] as usize..self.row_start[i + 1] as usize
     }
