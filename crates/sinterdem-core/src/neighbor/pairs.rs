@@ -201,7 +201,7 @@ impl PairList {
             }
             for e in &self.entry[self.row(i)] {
                 let sj = slab_of(e.j);
-                let next = sj == s + 1 || (periodic_z && ns > 1 && s == ns - 1 && sj == 0);
+                let next = is_next(s as u32, sj as u32, ns as u32, periodic_z && ns > 1);
                 if !(next || (sj == s && e.j as usize > i)) {
                     return false;
                 }
@@ -504,16 +504,23 @@ impl SlabMap {
     /// that every pair has one holder whatever happens.
     #[inline(always)]
     fn holds(&self, si: u32, i: usize, sj: u32, j: usize) -> bool {
-        let last = self.layer_slab.last().map_or(0, |&s| s);
-        if sj == si + 1 || (self.wraps && si == last && sj == 0) {
+        let ns = self.layer_slab.last().map_or(0, |&s| s + 1);
+        if is_next(si, sj, ns, self.wraps) {
             true
-        } else if si == sj + 1 || (self.wraps && sj == last && si == 0) {
+        } else if is_next(sj, si, ns, self.wraps) {
             false
         } else {
             debug_assert!(si == sj, "a pair across slabs {si} and {sj}");
             j > i
         }
     }
+}
+
+/// Whether slab b follows slab a along z (of ns slabs; slab 0 follows slab ns - 1 where the
+/// axis wraps).
+#[inline(always)]
+fn is_next(a: u32, b: u32, ns: u32, wraps: bool) -> bool {
+    b == a + 1 || (wraps && a + 1 == ns && b == 0)
 }
 
 /// Calls `f(j, image)` for each partner of i within range that row i holds; returns their
