@@ -397,8 +397,9 @@ fn pair_forces_of_the_computes_are_the_time_steps() {
     }
 }
 
-#[test]
-fn restart_bytes_round_trip_and_continue_bit_identically() {
+/// A walled gas with a servo, 600 steps in: springs loaded, pairs across every slab boundary
+/// (the restart tests' state).
+fn settled_servo_gas() -> Simulation {
     let mut a = gas(
         [true, true, false],
         [12.0, 12.0, 12.5],
@@ -410,6 +411,12 @@ fn restart_bytes_round_trip_and_continue_bit_identically() {
     );
     a.skin = 0.03;
     a.run(600).unwrap();
+    a
+}
+
+#[test]
+fn restart_bytes_round_trip_and_continue_bit_identically() {
+    let mut a = settled_servo_gas();
     let bytes = restart::to_bytes(&a, b"stage 2");
     let (mut b, meta) = restart::from_bytes(&bytes).unwrap();
     assert_eq!(meta, b"stage 2");
@@ -631,17 +638,7 @@ fn a_version_2_restart_rebuilds_its_list_and_keeps_the_history() {
     // at the next step must carry every spring over (reversed where the holder changes). One
     // step from it must match one step from the same state, list oriented forward, up to
     // rounding: a lost spring would change a velocity by dt k_s xi / m, some 1e-5 here.
-    let mut a = gas(
-        [true, true, false],
-        [12.0, 12.0, 12.5],
-        0.98,
-        (0.48, 0.52),
-        0.3,
-        4,
-        true,
-    );
-    a.skin = 0.03;
-    a.run(600).unwrap();
+    let mut a = settled_servo_gas();
     let mut c = restart::from_bytes(&restart::to_bytes(&a, b"")).unwrap().0;
     c.pairs = oriented_by_id(&c);
     c.candidates.copy_from(&c.pairs);
@@ -667,19 +664,9 @@ fn a_version_2_restart_rebuilds_its_list_and_keeps_the_history() {
     assert!(springs > 100, "{springs}");
     for (x, y) in by_id(&a).iter().zip(by_id(&b)) {
         assert_eq!(x.0, y.0);
-        assert!(
-            (x.1 - y.1).norm() < 1e-12,
-            "particle {}: {:?} {:?}",
-            x.0,
-            x.1,
-            y.1
-        );
-        assert!(
-            (x.2 - y.2).norm() < 1e-10,
-            "particle {}: {:?} {:?}",
-            x.0,
-            x.2,
-            y.2
-        );
+        // velocities, then spins
+        for (u, v, tol) in [(x.1, y.1, 1e-12), (x.2, y.2, 1e-10)] {
+            assert!((u - v).norm() < tol, "particle {}: {u:?} {v:?}", x.0);
+        }
     }
 }
