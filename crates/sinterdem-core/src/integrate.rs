@@ -3,9 +3,9 @@
 //! torque for the force loop, and the largest displacements since the neighbour list was built
 //! and since it was pruned.
 //!
-//! The pass streams thirteen arrays and does little arithmetic on each element, so on AVX-512
-//! it runs eight particles at a time over the arrays of `Vec3` read as flat f64 arrays (three
-//! registers per array and eight particles). Every element gets the scalar code's operations in
+//! The pass streams thirteen arrays and does little arithmetic on each element, so it runs
+//! over the arrays of `Vec3` read as flat f64 arrays, three registers per array: eight
+//! particles at a time on AVX-512, four on AVX2. Every element gets the scalar code's operations in
 //! the scalar code's order (v + f (h / m), x + v dt, (dx^2 + dy^2) + dz^2), so both give the
 //! same bits (tested); only the maxima's order differs, and a maximum is exact.
 use crate::simd::Isa;
@@ -49,6 +49,9 @@ pub fn open_step(isa: Isa, c: &mut Chunk, h: f64, dt: f64, pending: bool) -> [f6
         // SAFETY: `Isa::Avx512` comes from run-time detection; the lengths are checked
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => unsafe { open_avx512(c, h, dt, pending) },
+        // SAFETY: as above
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { open_avx2(c, h, dt, pending) },
         _ => (0, [0.0, 0.0, 0.0]),
     };
     for k in done..n {
@@ -177,6 +180,99 @@ unsafe fn open_avx512(c: &mut Chunk, h: f64, dt: f64, pending: bool) -> (usize, 
             if nan != 0 { 1.0 } else { 0.0 },
         ],
     )
+}
+
+/// `open_avx512` four particles at a time (twelve elements, three AVX2 registers per array):
+/// the scalar pass took about a tenth of the time step on Zen 3.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn open_avx2(c: &mut Chunk, h: f64, dt: f64, pending: bool) -> (usize, [f64; 3]) {
+    use std::arch::x86_64::*;
+    let n4 = c.vel.len() / 4 * 4;
+    let flat = |a: &mut [Vec3]| a.as_mut_ptr() as *mut f64;
+    let (v, w, x) = (flat(c.vel), flat(c.omega), flat(c.pos));
+    let (f, t) = (flat(c.force), flat(c.torque));
+    let (x_b, x_p) = (
+        c.pos_built.as_ptr() as *const f64,
+        c.pos_pruned.as_ptr() as *const f64,
+    );
+    // lane l of register q holds element 4 q + l, of particle (4 q + l) / 3: four per-particle
+    // values spread over the three registers as particles 0001, 1122, 2333
+    let spread = |s: __m256d| {
+        [
+            _mm256_permute4x64_pd::<0b01_00_00_00>(s),
+            _mm256_permute4x64_pd::<0b10_10_01_01>(s),
+            _mm256_permute4x64_pd::<0b11_11_11_10>(s),
+        ]
+    };
+    // and back: the squares' x, y and z of particles 0, 3, 2, 1 (the order does not matter for
+    // a maximum, only that it is the same for the three components)
+    let norm2 = |s: [__m256d; 3]| {
+        // x: elements 0, 9, 6, 3; y: 1, 10, 7, 4; z: 2, 11, 8, 5
+        let cx = _mm256_blend_pd::<0b0010>(_mm256_blend_pd::<0b0100>(s[0], s[1]), s[2]);
+        let cy = _mm256_blend_pd::<0b1100>(
+            _mm256_blend_pd::<0b0010>(
+                _mm256_permute4x64_pd::<0b00_00_00_01>(s[0]),
+                _mm256_permute4x64_pd::<0b00_00_10_00>(s[2]),
+            ),
+            _mm256_permute4x64_pd::<0b00_11_00_00>(s[1]),
+        );
+        let cz = _mm256_blend_pd::<0b1000>(
+            _mm256_blend_pd::<0b0110>(
+                _mm256_permute4x64_pd::<0b00_00_00_10>(s[0]),
+                _mm256_permute4x64_pd::<0b00_00_11_00>(s[2]),
+            ),
+            _mm256_permute4x64_pd::<0b01_00_00_00>(s[1]),
+        );
+        _mm256_add_pd(_mm256_add_pd(cx, cy), cz)
+    };
+    let (hv, dtv, zero) = (_mm256_set1_pd(h), _mm256_set1_pd(dt), _mm256_setzero_pd());
+    let (mut m_b, mut m_p, mut nan) = (zero, zero, zero);
+    for k in (0..n4).step_by(4) {
+        let sm = spread(_mm256_mul_pd(
+            hv,
+            _mm256_loadu_pd(c.inv_mass.as_ptr().add(k)),
+        ));
+        let si = spread(_mm256_mul_pd(
+            hv,
+            _mm256_loadu_pd(c.inv_inertia.as_ptr().add(k)),
+        ));
+        let mut sq_b = [zero; 3];
+        let mut sq_p = [zero; 3];
+        for q in 0..3 {
+            let o = 3 * k + 4 * q;
+            let kick_v = _mm256_mul_pd(_mm256_loadu_pd(f.add(o)), sm[q]);
+            let kick_w = _mm256_mul_pd(_mm256_loadu_pd(t.add(o)), si[q]);
+            let (mut vv, mut wv) = (_mm256_loadu_pd(v.add(o)), _mm256_loadu_pd(w.add(o)));
+            if pending {
+                vv = _mm256_add_pd(vv, kick_v);
+                wv = _mm256_add_pd(wv, kick_w);
+            }
+            vv = _mm256_add_pd(vv, kick_v);
+            wv = _mm256_add_pd(wv, kick_w);
+            _mm256_storeu_pd(v.add(o), vv);
+            _mm256_storeu_pd(w.add(o), wv);
+            _mm256_storeu_pd(f.add(o), zero);
+            _mm256_storeu_pd(t.add(o), zero);
+            let xv = _mm256_add_pd(_mm256_loadu_pd(x.add(o)), _mm256_mul_pd(vv, dtv));
+            _mm256_storeu_pd(x.add(o), xv);
+            let d_b = _mm256_sub_pd(xv, _mm256_loadu_pd(x_b.add(o)));
+            let d_p = _mm256_sub_pd(xv, _mm256_loadu_pd(x_p.add(o)));
+            sq_b[q] = _mm256_mul_pd(d_b, d_b);
+            sq_p[q] = _mm256_mul_pd(d_p, d_p);
+        }
+        let d2_b = norm2(sq_b);
+        nan = _mm256_or_pd(nan, _mm256_cmp_pd::<_CMP_UNORD_Q>(d2_b, d2_b));
+        m_b = _mm256_max_pd(m_b, d2_b);
+        m_p = _mm256_max_pd(m_p, norm2(sq_p));
+    }
+    let max4 = |m: __m256d| {
+        let mut a = [0.0; 4];
+        _mm256_storeu_pd(a.as_mut_ptr(), m);
+        a.into_iter().fold(0.0, f64::max)
+    };
+    let nan = _mm256_movemask_pd(nan) != 0;
+    (n4, [max4(m_b), max4(m_p), if nan { 1.0 } else { 0.0 }])
 }
 
 #[cfg(test)]

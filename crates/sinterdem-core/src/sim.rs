@@ -1063,17 +1063,20 @@ impl Simulation {
         // lane-parallel); each pair adds its force to i and j at once (Newton's third law).
         // Slabs of one colour touch disjoint particles and run in parallel; the colours run in
         // a fixed order, so every particle sums its pairs in the same order for any thread count.
+        let prefetch = n >= lanes::PREFETCH_FROM;
         let slab = |s: usize| {
             let (r0, r1) = (pl.slab_start[s] as usize, pl.slab_start[s + 1] as usize);
             let (k0, k1) = (row_start[r0] as usize, row_start[r1] as usize);
             let mut b = Batch::default();
             let mut ix = lanes::PairIndex::default();
-            lanes::prefetch_partners(
-                &src,
-                force.get(),
-                torque.get(),
-                &entry[k0..k1.min(k0 + LANES)],
-            );
+            if prefetch {
+                lanes::prefetch_partners(
+                    &src,
+                    force.get(),
+                    torque.get(),
+                    &entry[k0..k1.min(k0 + LANES)],
+                );
+            }
             // i's share is summed over its row here and added once (rows are consecutive
             // entries); j's goes straight to j, whose pairs lie in many rows
             let mut row = -1i32;
@@ -1092,20 +1095,26 @@ impl Simulation {
                 let param = entry[kb].param;
                 // the next batch's partners, while this one is summed
                 let ahead = (kb + LANES).min(k1)..(kb + 2 * LANES).min(k1);
-                lanes::prefetch_partners(&src, force.get(), torque.get(), &entry[ahead]);
+                if prefetch {
+                    lanes::prefetch_partners(&src, force.get(), torque.get(), &entry[ahead]);
+                }
                 let uniform = lanes::index(isa, &entry[kb..kb + m], &pair_i[kb..kb + m], &mut ix);
-                // SAFETY: the list was built for these arrays: i, j < n, image < 27
-                unsafe { lanes::fill(isa, &src, &ix, &mut b) };
                 let p = &params[param as usize];
                 let parts = Parts::of(p);
                 if uniform && m == LANES {
-                    // SAFETY: the entries of rows r0..r1 belong to this slab alone
-                    unsafe { lanes::run_in_store(isa, parts, &mut b, p, dt, hist.at(kb)) };
+                    // SAFETY: the entries of rows r0..r1 belong to this slab alone; the list was
+                    // built for these arrays: i, j < n, image < 27
+                    unsafe {
+                        lanes::run_in_store(isa, parts, &mut b, p, dt, hist.at(kb), &src, &ix)
+                    };
                 } else {
                     // a slab's last batch and mixed materials go through the batch's copy
                     let fields = if uniform { parts.history_fields() } else { 9 };
                     // SAFETY: as above
-                    unsafe { hist.load(kb, m, fields, &mut b) };
+                    unsafe {
+                        lanes::fill(isa, &src, &ix, &mut b);
+                        hist.load(kb, m, fields, &mut b);
+                    }
                     if uniform {
                         lanes::run(isa, parts, &mut b, p, dt);
                     } else {

@@ -76,14 +76,15 @@ impl HistLanes {
     }
 }
 
-/// Where `evaluate` reads and writes the history: the batch's `hist` and `hist_out`, or the
-/// list's store in place (its nine field arrays, each pointer at the batch's first entry), which
-/// spares copying it through the batch. In place, a lane flagged for the scalar law first saves
-/// its history to `hist`, from which `fix_up` recomputes it.
-#[derive(Clone, Copy, Debug)]
-pub enum HistAt {
+/// Where `evaluate` reads its inputs and reads and writes the history: the batch (inputs from
+/// `fill`, history in `hist` and `hist_out`), or the particle arrays and the list's store in
+/// place (the nine field arrays, each pointer at the batch's first entry), which spares copying
+/// either through the batch. In place, a lane flagged for the scalar law first saves its history
+/// to `hist`, and `run_in_store` fills the batch's inputs, from which `fix_up` recomputes it.
+#[derive(Clone, Copy)]
+pub enum HistAt<'a> {
     Batch,
-    Store([*mut f64; 9]),
+    Store([*mut f64; 9], &'a Gather<'a>),
 }
 
 /// Which optional parts of the law run (the scalar law's `sliding`, `rolling`, `torsion` flags).
@@ -212,7 +213,7 @@ fn hload<S: Lanes>(at: HistAt, b: &Batch, o: usize, f: usize) -> S {
     match at {
         HistAt::Batch => S::load(&b.hist.field(f)[o..]),
         // SAFETY: `run_in_store`'s caller owns entries 0..LANES of every used field
-        HistAt::Store(h) => S::load(unsafe { std::slice::from_raw_parts(h[f].add(o), S::W) }),
+        HistAt::Store(h, _) => S::load(unsafe { std::slice::from_raw_parts(h[f].add(o), S::W) }),
     }
 }
 
@@ -221,7 +222,9 @@ fn hstore<S: Lanes>(at: HistAt, b: &mut Batch, o: usize, f: usize, x: S) {
     match at {
         HistAt::Batch => x.store(&mut b.hist_out.field_mut(f)[o..]),
         // SAFETY: as for hload
-        HistAt::Store(h) => x.store(unsafe { std::slice::from_raw_parts_mut(h[f].add(o), S::W) }),
+        HistAt::Store(h, _) => {
+            x.store(unsafe { std::slice::from_raw_parts_mut(h[f].add(o), S::W) })
+        }
     }
 }
 
@@ -246,8 +249,15 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     let zero = S::splat(0.0);
     let half = S::splat(0.5);
     let one = S::splat(1.0);
-    let r = load3::<S>(&b.r, o);
-    let (a_i, a_j) = (S::load(&b.a_i[o..]), S::load(&b.a_j[o..]));
+    let (r, a_i, a_j) = match at {
+        HistAt::Batch => (
+            load3::<S>(&b.r, o),
+            S::load(&b.a_i[o..]),
+            S::load(&b.a_j[o..]),
+        ),
+        // SAFETY: `run_in_store`'s caller built the gather for in-range indices
+        HistAt::Store(_, g) => unsafe { g.geometry::<S>(o) },
+    };
     // geometry (contact::sphere_sphere)
     let sum = a_i + a_j;
     let d2 = dot(r, r);
@@ -320,8 +330,15 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
         zero
     };
     // relative velocity at the contact point
-    let dv = load3::<S>(&b.dv, o);
-    let (w_i, w_j) = (load3::<S>(&b.w_i, o), load3::<S>(&b.w_j, o));
+    let [dv, w_i, w_j] = match at {
+        HistAt::Batch => [
+            load3::<S>(&b.dv, o),
+            load3::<S>(&b.w_i, o),
+            load3::<S>(&b.w_j, o),
+        ],
+        // SAFETY: as above
+        HistAt::Store(_, g) => unsafe { g.motion::<S>(o) },
+    };
     let s = [
         w_j[0].mul_add(l_j, w_i[0] * l_i),
         w_j[1].mul_add(l_j, w_i[1] * l_i),
@@ -405,7 +422,7 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
         }
     }
     let flagged = touching.and(rare);
-    if let (HistAt::Store(_), true) = (at, flagged.any()) {
+    if let (HistAt::Store(..), true) = (at, flagged.any()) {
         // in place: keep the history before the step for the scalar law (fix_up)
         for f in (0..9).filter(|&f| used(f)) {
             let x = hload::<S>(at, b, o, f);
@@ -438,6 +455,13 @@ pub struct PairSource<'a> {
     pub radius: &'a [f64],
     pub shifts: &'a [Vec3; 27],
 }
+
+/// The particle count from which the force loop prefetches partners (`prefetch_partners`): 128
+/// bytes per particle are read or added to, and below about 4 MB of them the caches hold them
+/// and the six prefetches per pair only cost instructions (Zen 3, alternating runs of
+/// `examples/dense`: 13 824 particles 82.6 ns per particle-step without, 87.5 with; 46 656:
+/// 105.5 without, 95.8 with; 110 592: 113.6 without, 106 with).
+pub const PREFETCH_FROM: usize = 32 * 1024;
 
 /// Asks the caches for the lines of partner j that the force loop will read and add to, for
 /// each of `entry` (a slab's first batch before it starts, then each next batch while one is
@@ -584,38 +608,91 @@ pub unsafe fn fill(isa: Isa, src: &PairSource, ix: &PairIndex, b: &mut Batch) {
 
 #[inline(always)]
 unsafe fn fill_with<S: Lanes>(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
-    let (i3, j3, s3) = (
-        ix.i.map(|x| 3 * x),
-        ix.j.map(|x| 3 * x),
-        ix.image.map(|x| 3 * x),
-    );
-    let (pos, vel, omega) = (
-        src.pos.as_ptr() as *const f64,
-        src.vel.as_ptr() as *const f64,
-        src.omega.as_ptr() as *const f64,
-    );
-    let shifts = src.shifts.as_ptr() as *const f64;
-    let n = src.radius.len();
+    let g = Gather::new(src, ix);
     for o in (0..LANES).step_by(S::W) {
-        let (i3, j3, s3) = (&i3[o..], &j3[o..], &s3[o..]);
+        let (r, a_i, a_j) = g.geometry::<S>(o);
+        let [dv, w_i, w_j] = g.motion::<S>(o);
         for c in 0..3 {
+            r[c].store(&mut b.r[c][o..]);
+            dv[c].store(&mut b.dv[c][o..]);
+            w_i[c].store(&mut b.w_i[c][o..]);
+            w_j[c].store(&mut b.w_j[c][o..]);
+        }
+        a_i.store(&mut b.a_i[o..]);
+        a_j.store(&mut b.a_j[o..]);
+    }
+}
+
+/// A batch's inputs read from the particle arrays a register of lanes at a time: for `fill`,
+/// and for `evaluate` in place, which takes each straight into registers where it is used
+/// (the batch's round trip of 14 stores and loads per pair was about a tenth of the law's
+/// time).
+pub struct Gather<'a> {
+    src: &'a PairSource<'a>,
+    ix: &'a PairIndex,
+    /// i, j and the image code times three: element offsets in the Vec3 arrays.
+    i3: [i32; LANES],
+    j3: [i32; LANES],
+    s3: [i32; LANES],
+}
+
+impl<'a> Gather<'a> {
+    #[inline(always)]
+    pub fn new(src: &'a PairSource<'a>, ix: &'a PairIndex) -> Self {
+        Gather {
+            src,
+            ix,
+            i3: ix.i.map(|x| 3 * x),
+            j3: ix.j.map(|x| 3 * x),
+            s3: ix.image.map(|x| 3 * x),
+        }
+    }
+
+    /// r_ij = (r_i - r_j) + shift (the scalar order) and both radii, lanes o..o + W.
+    ///
+    /// # Safety
+    /// Every index of the batch must be in range of the source's arrays (i, j < n, image < 27).
+    #[inline(always)]
+    unsafe fn geometry<S: Lanes>(&self, o: usize) -> (V3<S>, S, S) {
+        let (src, ix) = (self.src, self.ix);
+        let n = src.radius.len();
+        let pos = src.pos.as_ptr() as *const f64;
+        let shifts = src.shifts.as_ptr() as *const f64;
+        let (i3, j3, s3) = (&self.i3[o..], &self.j3[o..], &self.s3[o..]);
+        // (closures, as in `array::from_fn`, are not inlined into the callers' instruction set)
+        let mut r = [S::splat(0.0); 3];
+        for (c, r) in r.iter_mut().enumerate() {
             // the i side reads a few consecutive particles: near loads, not gathers
-            let len = 3 * n - c;
             let shift = if ix.same_image {
                 S::splat(*shifts.add(s3[0] as usize + c))
             } else {
                 S::gather(shifts.add(c), s3)
             };
-            // the scalar order: (r_i - r_j) + shift
-            let r = (S::gather_near(pos.add(c), i3, len) - S::gather(pos.add(c), j3)) + shift;
-            r.store(&mut b.r[c][o..]);
-            let dv = S::gather_near(vel.add(c), i3, len) - S::gather(vel.add(c), j3);
-            dv.store(&mut b.dv[c][o..]);
-            S::gather_near(omega.add(c), i3, len).store(&mut b.w_i[c][o..]);
-            S::gather(omega.add(c), j3).store(&mut b.w_j[c][o..]);
+            *r = (S::gather_near(pos.add(c), i3, 3 * n - c) - S::gather(pos.add(c), j3)) + shift;
         }
-        S::gather_near(src.radius.as_ptr(), &ix.i[o..], n).store(&mut b.a_i[o..]);
-        S::gather(src.radius.as_ptr(), &ix.j[o..]).store(&mut b.a_j[o..]);
+        let a_i = S::gather_near(src.radius.as_ptr(), &ix.i[o..], n);
+        (r, a_i, S::gather(src.radius.as_ptr(), &ix.j[o..]))
+    }
+
+    /// v_i - v_j, w_i and w_j, lanes o..o + W.
+    ///
+    /// # Safety
+    /// As for `geometry`.
+    #[inline(always)]
+    unsafe fn motion<S: Lanes>(&self, o: usize) -> [V3<S>; 3] {
+        let n = self.src.radius.len();
+        let (vel, omega) = (
+            self.src.vel.as_ptr() as *const f64,
+            self.src.omega.as_ptr() as *const f64,
+        );
+        let (i3, j3) = (&self.i3[o..], &self.j3[o..]);
+        let mut out = [[S::splat(0.0); 3]; 3];
+        for c in 0..3 {
+            out[0][c] = S::gather_near(vel.add(c), i3, 3 * n - c) - S::gather(vel.add(c), j3);
+            out[1][c] = S::gather_near(omega.add(c), i3, 3 * n - c);
+            out[2][c] = S::gather(omega.add(c), j3);
+        }
+        out
     }
 }
 
@@ -642,12 +719,16 @@ pub fn run(isa: Isa, parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) {
     }
 }
 
-/// `run` on a full batch whose history stays in the list's store: `hist` holds the nine field
-/// pointers at the batch's first entry. Only the fields the law uses are read and written
-/// (`Parts::history_fields`); `b.hist` and `b.hist_out` serve lanes for the scalar law.
+/// `fill` and `run` on a full batch whose inputs are read straight from the particle arrays and
+/// whose history stays in the list's store: `hist` holds the nine field pointers at the batch's
+/// first entry. Only the fields the law uses are read and written (`Parts::history_fields`);
+/// the batch's inputs, `hist` and `hist_out` serve lanes for the scalar law, and its outputs
+/// and `touching` come out as from `run`.
 ///
 /// # Safety
-/// Entries 0..LANES behind every pointer of a used field must be valid and owned by the caller.
+/// Entries 0..LANES behind every pointer of a used field must be valid and owned by the caller,
+/// and every index of `ix` in range of `src`'s arrays (i, j < n, image < 27).
+#[allow(clippy::too_many_arguments)]
 #[inline]
 pub unsafe fn run_in_store(
     isa: Isa,
@@ -656,9 +737,15 @@ pub unsafe fn run_in_store(
     p: &ContactParams,
     dt: f64,
     hist: [*mut f64; 9],
+    src: &PairSource,
+    ix: &PairIndex,
 ) {
-    let mask = dispatch(isa, parts, b, p, dt, HistAt::Store(hist));
+    assert_eq!(ix.m, LANES, "run_in_store takes full batches");
+    let g = Gather::new(src, ix);
+    let mask = dispatch(isa, parts, b, p, dt, HistAt::Store(hist, &g));
     if mask != 0 {
+        // rare: the scalar law reads its inputs from the batch
+        fill(isa, src, ix, b);
         fix_up(b, mask, p, dt);
         let mut m = mask;
         while m != 0 {
@@ -958,10 +1045,16 @@ mod tests {
                     let mut store: Vec<Vec<f64>> =
                         (0..9).map(|f| before.hist.field(f).to_vec()).collect();
                     let ptrs: [*mut f64; 9] = std::array::from_fn(|f| store[f].as_mut_ptr());
-                    let mut b = before;
+                    // the batch's inputs as particles: i = l at r, v and w_i; j = 32 + l at
+                    // rest at the origin with w_j (both sides exact: x - 0 = x, x + 0 = x)
+                    let parts_of = Particles::of(&before);
+                    let src = parts_of.source();
+                    let ix = Particles::index();
+                    let mut b = Batch::default();
                     // a stale copy in the batch must not matter
                     b.hist = HistLanes::default();
-                    unsafe { run_in_store(isa, parts, &mut b, &p, 1e-3, ptrs) };
+                    b.hist_out.xi_t[0] = [7.0; LANES];
+                    unsafe { run_in_store(isa, parts, &mut b, &p, 1e-3, ptrs, &src, &ix) };
                     assert_eq!(a.touching, b.touching);
                     for c in 0..3 {
                         assert_eq!(a.force[c].map(f64::to_bits), b.force[c].map(f64::to_bits));
@@ -990,6 +1083,142 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Particle arrays that give a batch's inputs (`in_place_history_equals_the_batch_copy`).
+    struct Particles {
+        pos: Vec<Vec3>,
+        vel: Vec<Vec3>,
+        omega: Vec<Vec3>,
+        radius: Vec<f64>,
+        shifts: [Vec3; 27],
+    }
+
+    impl Particles {
+        fn of(b: &Batch) -> Self {
+            let mut p = Particles {
+                pos: vec![Vec3::ZERO; 2 * LANES],
+                vel: vec![Vec3::ZERO; 2 * LANES],
+                omega: vec![Vec3::ZERO; 2 * LANES],
+                radius: vec![0.0; 2 * LANES],
+                shifts: [Vec3::ZERO; 27],
+            };
+            for l in 0..LANES {
+                p.pos[l] = v3(&b.r, l);
+                p.vel[l] = v3(&b.dv, l);
+                p.omega[l] = v3(&b.w_i, l);
+                p.omega[LANES + l] = v3(&b.w_j, l);
+                p.radius[l] = b.a_i[l];
+                p.radius[LANES + l] = b.a_j[l];
+            }
+            p
+        }
+        fn source(&self) -> PairSource<'_> {
+            PairSource {
+                pos: &self.pos,
+                vel: &self.vel,
+                omega: &self.omega,
+                radius: &self.radius,
+                shifts: &self.shifts,
+            }
+        }
+        fn index() -> PairIndex {
+            PairIndex {
+                i: std::array::from_fn(|l| l as i32),
+                j: std::array::from_fn(|l| (LANES + l) as i32),
+                image: [13; LANES],
+                m: LANES,
+                same_image: true,
+            }
+        }
+    }
+
+    #[test]
+    fn gathered_inputs_equal_the_filled_batch() {
+        // run_in_store reads its inputs from the particles: scattered partners and periodic
+        // images, some pairs in contact; the same bits as fill and run
+        let (full, linear) = materials();
+        let mut rng = Rng::new(8);
+        let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
+        let n = 300;
+        let mut shifts = [Vec3::ZERO; 27];
+        for (k, s) in shifts.iter_mut().enumerate() {
+            let d = [k % 3, k / 3 % 3, k / 9];
+            *s = Vec3::new(d[0] as f64 - 1.0, d[1] as f64 - 1.0, d[2] as f64 - 1.0) * 7.0;
+        }
+        let mut touching = 0;
+        for m in [full, linear] {
+            let p = ContactParams::from(&m);
+            let parts = Parts::of(&p);
+            for case in 0..200 {
+                let rnd = |u: &mut dyn FnMut(f64, f64) -> f64, a: f64| {
+                    Vec3::new(u(-a, a), u(-a, a), u(-a, a))
+                };
+                let mut pos: Vec<Vec3> = (0..n).map(|_| rnd(&mut u, 3.0)).collect();
+                let vel: Vec<Vec3> = (0..n).map(|_| rnd(&mut u, 1.0)).collect();
+                let omega: Vec<Vec3> = (0..n).map(|_| rnd(&mut u, 2.0)).collect();
+                let radius: Vec<f64> = (0..n).map(|_| u(0.4, 0.6)).collect();
+                let mut ix = PairIndex {
+                    m: LANES,
+                    same_image: case % 2 == 0,
+                    ..Default::default()
+                };
+                let mut i = (u(0.0, 100.0)) as i32;
+                for l in 0..LANES {
+                    i += (u(0.0, 1.0) < 0.3) as i32;
+                    let j = u(150.0, n as f64) as usize;
+                    let image = if ix.same_image { 4 } else { u(0.0, 27.0) as usize };
+                    // j near i's image in half the pairs
+                    if u(0.0, 1.0) < 0.5 {
+                        pos[j] = pos[i as usize] + shifts[image] + rnd(&mut u, 0.6);
+                    }
+                    (ix.i[l], ix.j[l], ix.image[l]) = (i, j as i32, image as i32);
+                }
+                let src = PairSource {
+                    pos: &pos,
+                    vel: &vel,
+                    omega: &omega,
+                    radius: &radius,
+                    shifts: &shifts,
+                };
+                let hist = random_batch(&mut rng_of(case), &p).hist;
+                for isa in Isa::available() {
+                    let mut a = Batch {
+                        hist,
+                        ..Default::default()
+                    };
+                    unsafe { fill(isa, &src, &ix, &mut a) };
+                    run(isa, parts, &mut a, &p, 1e-3);
+                    touching += a.touching.count_ones();
+                    let mut store: Vec<Vec<f64>> = (0..9).map(|f| hist.field(f).to_vec()).collect();
+                    let ptrs: [*mut f64; 9] = std::array::from_fn(|f| store[f].as_mut_ptr());
+                    let mut b = Batch::default();
+                    unsafe { run_in_store(isa, parts, &mut b, &p, 1e-3, ptrs, &src, &ix) };
+                    assert_eq!(a.touching, b.touching, "{isa:?}");
+                    for c in 0..3 {
+                        for (x, y) in [
+                            (a.force[c], b.force[c]),
+                            (a.torque_i[c], b.torque_i[c]),
+                            (a.torque_j[c], b.torque_j[c]),
+                        ] {
+                            assert_eq!(x.map(f64::to_bits), y.map(f64::to_bits), "{isa:?}");
+                        }
+                    }
+                    for (f, field) in store.iter().enumerate().take(parts.history_fields()) {
+                        assert_eq!(
+                            field.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                            a.hist_out.field(f).map(f64::to_bits).to_vec(),
+                            "field {f}, {isa:?}"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(touching > 1000, "{touching}");
+    }
+
+    fn rng_of(case: usize) -> Rng {
+        Rng::new(100 + case as u64)
     }
 
     #[test]
