@@ -1050,10 +1050,15 @@ mod tests {
                     let parts_of = Particles::of(&before);
                     let src = parts_of.source();
                     let ix = Particles::index();
-                    let mut b = Batch::default();
-                    // a stale copy in the batch must not matter
-                    b.hist = HistLanes::default();
-                    b.hist_out.xi_t[0] = [7.0; LANES];
+                    // stale inputs and history in the batch must not matter
+                    let mut b = Batch {
+                        r: [[9.0; LANES]; 3],
+                        hist_out: HistLanes {
+                            xi_t: [[7.0; LANES]; 3],
+                            ..Default::default()
+                        },
+                        ..Default::default()
+                    };
                     unsafe { run_in_store(isa, parts, &mut b, &p, 1e-3, ptrs, &src, &ix) };
                     assert_eq!(a.touching, b.touching);
                     for c in 0..3 {
@@ -1167,7 +1172,11 @@ mod tests {
                 for l in 0..LANES {
                     i += (u(0.0, 1.0) < 0.3) as i32;
                     let j = u(150.0, n as f64) as usize;
-                    let image = if ix.same_image { 4 } else { u(0.0, 27.0) as usize };
+                    let image = if ix.same_image {
+                        4
+                    } else {
+                        u(0.0, 27.0) as usize
+                    };
                     // j near i's image in half the pairs
                     if u(0.0, 1.0) < 0.5 {
                         pos[j] = pos[i as usize] + shifts[image] + rnd(&mut u, 0.6);
