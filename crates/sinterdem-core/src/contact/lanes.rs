@@ -625,8 +625,8 @@ unsafe fn fill_with<S: Lanes>(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
 
 /// A batch's inputs read from the particle arrays a register of lanes at a time: for `fill`,
 /// and for `evaluate` in place, which takes each straight into registers where it is used
-/// (the batch's round trip of 14 stores and loads per pair was about a tenth of the law's
-/// time).
+/// (without the batch's round trip of 14 stores and loads per pair the time step took 0.90 of
+/// the time, Zen 3, 13 824 particles).
 pub struct Gather<'a> {
     src: &'a PairSource<'a>,
     ix: &'a PairIndex,
