@@ -80,6 +80,127 @@ pub fn open_step(isa: Isa, c: &mut Chunk, h: f64, dt: f64, pending: bool) -> [f6
     }
 }
 
+/// A chunk's `Vec3` arrays as flat f64 arrays, for the vector passes.
+#[cfg(target_arch = "x86_64")]
+struct Flat {
+    v: *mut f64,
+    w: *mut f64,
+    x: *mut f64,
+    f: *mut f64,
+    t: *mut f64,
+    x_b: *const f64,
+    x_p: *const f64,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Flat {
+    fn of(c: &mut Chunk) -> Self {
+        let flat = |a: &mut [Vec3]| a.as_mut_ptr() as *mut f64;
+        Flat {
+            v: flat(c.vel),
+            w: flat(c.omega),
+            x: flat(c.pos),
+            f: flat(c.force),
+            t: flat(c.torque),
+            x_b: c.pos_built.as_ptr() as *const f64,
+            x_p: c.pos_pruned.as_ptr() as *const f64,
+        }
+    }
+}
+
+/// The operations the vector passes do on one register (AVX2 and AVX-512 alike).
+#[cfg(target_arch = "x86_64")]
+trait Reg: Copy {
+    unsafe fn load(p: *const f64) -> Self;
+    unsafe fn store(self, p: *mut f64);
+    unsafe fn zero() -> Self;
+    unsafe fn add(self, b: Self) -> Self;
+    unsafe fn sub(self, b: Self) -> Self;
+    unsafe fn mul(self, b: Self) -> Self;
+}
+
+#[cfg(target_arch = "x86_64")]
+macro_rules! reg {
+    ($t:ty, $load:ident, $store:ident, $zero:ident, $add:ident, $sub:ident, $mul:ident) => {
+        impl Reg for $t {
+            #[inline(always)]
+            unsafe fn load(p: *const f64) -> Self {
+                std::arch::x86_64::$load(p)
+            }
+            #[inline(always)]
+            unsafe fn store(self, p: *mut f64) {
+                std::arch::x86_64::$store(p, self)
+            }
+            #[inline(always)]
+            unsafe fn zero() -> Self {
+                std::arch::x86_64::$zero()
+            }
+            #[inline(always)]
+            unsafe fn add(self, b: Self) -> Self {
+                std::arch::x86_64::$add(self, b)
+            }
+            #[inline(always)]
+            unsafe fn sub(self, b: Self) -> Self {
+                std::arch::x86_64::$sub(self, b)
+            }
+            #[inline(always)]
+            unsafe fn mul(self, b: Self) -> Self {
+                std::arch::x86_64::$mul(self, b)
+            }
+        }
+    };
+}
+#[cfg(target_arch = "x86_64")]
+reg!(
+    std::arch::x86_64::__m256d,
+    _mm256_loadu_pd,
+    _mm256_storeu_pd,
+    _mm256_setzero_pd,
+    _mm256_add_pd,
+    _mm256_sub_pd,
+    _mm256_mul_pd
+);
+#[cfg(target_arch = "x86_64")]
+reg!(
+    std::arch::x86_64::__m512d,
+    _mm512_loadu_pd,
+    _mm512_storeu_pd,
+    _mm512_setzero_pd,
+    _mm512_add_pd,
+    _mm512_sub_pd,
+    _mm512_mul_pd
+);
+
+/// One register of elements o.. of every array: the half kick (two if `pending`) with the
+/// factors h / m (`sm`) and h / I (`si`) spread over the elements, the drift, the forces
+/// cleared. Returns the squared components of the displacements since the list was built and
+/// since it was pruned.
+///
+/// # Safety
+/// Elements o..o + the register's width must lie in every array; the caller's instruction set
+/// must have the register's.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn kick_drift<R: Reg>(a: &Flat, o: usize, sm: R, si: R, dt: R, pending: bool) -> [R; 2] {
+    let kick_v = R::load(a.f.add(o)).mul(sm);
+    let kick_w = R::load(a.t.add(o)).mul(si);
+    let (mut v, mut w) = (R::load(a.v.add(o)), R::load(a.w.add(o)));
+    if pending {
+        v = v.add(kick_v);
+        w = w.add(kick_w);
+    }
+    v = v.add(kick_v);
+    w = w.add(kick_w);
+    v.store(a.v.add(o));
+    w.store(a.w.add(o));
+    R::zero().store(a.f.add(o));
+    R::zero().store(a.t.add(o));
+    let x = R::load(a.x.add(o)).add(v.mul(dt));
+    x.store(a.x.add(o));
+    let (d_b, d_p) = (x.sub(R::load(a.x_b.add(o))), x.sub(R::load(a.x_p.add(o))));
+    [d_b.mul(d_b), d_p.mul(d_p)]
+}
+
 /// Particles 0..8 floor(n / 8) of the chunk; returns how many it did and the maxima so far
 /// (built, pruned, and 1.0 if a NaN was seen).
 #[cfg(target_arch = "x86_64")]
@@ -87,13 +208,7 @@ pub fn open_step(isa: Isa, c: &mut Chunk, h: f64, dt: f64, pending: bool) -> [f6
 unsafe fn open_avx512(c: &mut Chunk, h: f64, dt: f64, pending: bool) -> (usize, [f64; 3]) {
     use std::arch::x86_64::*;
     let n8 = c.vel.len() / 8 * 8;
-    let flat = |a: &mut [Vec3]| a.as_mut_ptr() as *mut f64;
-    let (v, w, x) = (flat(c.vel), flat(c.omega), flat(c.pos));
-    let (f, t) = (flat(c.force), flat(c.torque));
-    let (x_b, x_p) = (
-        c.pos_built.as_ptr() as *const f64,
-        c.pos_pruned.as_ptr() as *const f64,
-    );
+    let a = Flat::of(c);
     // lane l of register q holds element 8 q + l of the flat array, component (8 q + l) mod 3
     // of particle (8 q + l) / 3: these spread eight per-particle values over the three registers
     let spread = [
@@ -140,32 +255,11 @@ unsafe fn open_avx512(c: &mut Chunk, h: f64, dt: f64, pending: bool) -> (usize, 
         let mut sq_b = [zero; 3];
         let mut sq_p = [zero; 3];
         for q in 0..3 {
-            let o = 3 * k + 8 * q;
-            let kick_v = _mm512_mul_pd(
-                _mm512_loadu_pd(f.add(o)),
+            let (sm, si) = (
                 _mm512_permutexvar_pd(spread[q], sm),
-            );
-            let kick_w = _mm512_mul_pd(
-                _mm512_loadu_pd(t.add(o)),
                 _mm512_permutexvar_pd(spread[q], si),
             );
-            let (mut vv, mut wv) = (_mm512_loadu_pd(v.add(o)), _mm512_loadu_pd(w.add(o)));
-            if pending {
-                vv = _mm512_add_pd(vv, kick_v);
-                wv = _mm512_add_pd(wv, kick_w);
-            }
-            vv = _mm512_add_pd(vv, kick_v);
-            wv = _mm512_add_pd(wv, kick_w);
-            _mm512_storeu_pd(v.add(o), vv);
-            _mm512_storeu_pd(w.add(o), wv);
-            _mm512_storeu_pd(f.add(o), zero);
-            _mm512_storeu_pd(t.add(o), zero);
-            let xv = _mm512_add_pd(_mm512_loadu_pd(x.add(o)), _mm512_mul_pd(vv, dtv));
-            _mm512_storeu_pd(x.add(o), xv);
-            let d_b = _mm512_sub_pd(xv, _mm512_loadu_pd(x_b.add(o)));
-            let d_p = _mm512_sub_pd(xv, _mm512_loadu_pd(x_p.add(o)));
-            sq_b[q] = _mm512_mul_pd(d_b, d_b);
-            sq_p[q] = _mm512_mul_pd(d_p, d_p);
+            [sq_b[q], sq_p[q]] = kick_drift(&a, 3 * k + 8 * q, sm, si, dtv, pending);
         }
         let d2_b = norm2(sq_b);
         nan |= _mm512_cmp_pd_mask::<_CMP_UNORD_Q>(d2_b, d2_b);
@@ -189,13 +283,7 @@ unsafe fn open_avx512(c: &mut Chunk, h: f64, dt: f64, pending: bool) -> (usize, 
 unsafe fn open_avx2(c: &mut Chunk, h: f64, dt: f64, pending: bool) -> (usize, [f64; 3]) {
     use std::arch::x86_64::*;
     let n4 = c.vel.len() / 4 * 4;
-    let flat = |a: &mut [Vec3]| a.as_mut_ptr() as *mut f64;
-    let (v, w, x) = (flat(c.vel), flat(c.omega), flat(c.pos));
-    let (f, t) = (flat(c.force), flat(c.torque));
-    let (x_b, x_p) = (
-        c.pos_built.as_ptr() as *const f64,
-        c.pos_pruned.as_ptr() as *const f64,
-    );
+    let a = Flat::of(c);
     // lane l of register q holds element 4 q + l, of particle (4 q + l) / 3: four per-particle
     // values spread over the three registers as particles 0001, 1122, 2333
     let spread = |s: __m256d| {
@@ -240,26 +328,7 @@ unsafe fn open_avx2(c: &mut Chunk, h: f64, dt: f64, pending: bool) -> (usize, [f
         let mut sq_b = [zero; 3];
         let mut sq_p = [zero; 3];
         for q in 0..3 {
-            let o = 3 * k + 4 * q;
-            let kick_v = _mm256_mul_pd(_mm256_loadu_pd(f.add(o)), sm[q]);
-            let kick_w = _mm256_mul_pd(_mm256_loadu_pd(t.add(o)), si[q]);
-            let (mut vv, mut wv) = (_mm256_loadu_pd(v.add(o)), _mm256_loadu_pd(w.add(o)));
-            if pending {
-                vv = _mm256_add_pd(vv, kick_v);
-                wv = _mm256_add_pd(wv, kick_w);
-            }
-            vv = _mm256_add_pd(vv, kick_v);
-            wv = _mm256_add_pd(wv, kick_w);
-            _mm256_storeu_pd(v.add(o), vv);
-            _mm256_storeu_pd(w.add(o), wv);
-            _mm256_storeu_pd(f.add(o), zero);
-            _mm256_storeu_pd(t.add(o), zero);
-            let xv = _mm256_add_pd(_mm256_loadu_pd(x.add(o)), _mm256_mul_pd(vv, dtv));
-            _mm256_storeu_pd(x.add(o), xv);
-            let d_b = _mm256_sub_pd(xv, _mm256_loadu_pd(x_b.add(o)));
-            let d_p = _mm256_sub_pd(xv, _mm256_loadu_pd(x_p.add(o)));
-            sq_b[q] = _mm256_mul_pd(d_b, d_b);
-            sq_p[q] = _mm256_mul_pd(d_p, d_p);
+            [sq_b[q], sq_p[q]] = kick_drift(&a, 3 * k + 4 * q, sm[q], si[q], dtv, pending);
         }
         let d2_b = norm2(sq_b);
         nan = _mm256_or_pd(nan, _mm256_cmp_pd::<_CMP_UNORD_Q>(d2_b, d2_b));
