@@ -1064,11 +1064,12 @@ impl Simulation {
         // Slabs of one colour touch disjoint particles and run in parallel; the colours run in
         // a fixed order, so every particle sums its pairs in the same order for any thread count.
         let prefetch = n >= lanes::PREFETCH_FROM;
-        let slab = |s: usize| {
+        // `b` and `ix`: one per thread, reused from slab to slab (each batch overwrites what it
+        // reads; zeroing the 11 KB for every slab cost 6 % of the instructions at 1728
+        // particles)
+        let slab = |s: usize, b: &mut Batch, ix: &mut lanes::PairIndex| {
             let (r0, r1) = (pl.slab_start[s] as usize, pl.slab_start[s + 1] as usize);
             let (k0, k1) = (row_start[r0] as usize, row_start[r1] as usize);
-            let mut b = Batch::default();
-            let mut ix = lanes::PairIndex::default();
             if prefetch {
                 lanes::prefetch_partners(
                     &src,
@@ -1077,18 +1078,8 @@ impl Simulation {
                     &entry[k0..k1.min(k0 + LANES)],
                 );
             }
-            // i's share is summed over its row here and added once (rows are consecutive
-            // entries); j's goes straight to j, whose pairs lie in many rows
-            let mut row = -1i32;
-            let (mut f_row, mut t_row) = (Vec3::ZERO, Vec3::ZERO);
-            // SAFETY (both adds to i): i lies in this slab, which no other slab running now
-            // touches
-            let add_row = |i: i32, f: Vec3, t: Vec3| unsafe {
-                if i >= 0 {
-                    *force.get().add(i as usize) += f;
-                    *torque.get().add(i as usize) += t;
-                }
-            };
+            // i's share is summed over its row and added once, j's goes straight to j
+            let mut row = lanes::RowSum::default();
             let mut kb = k0;
             while kb < k1 {
                 let m = LANES.min(k1 - kb);
@@ -1098,59 +1089,42 @@ impl Simulation {
                 if prefetch {
                     lanes::prefetch_partners(&src, force.get(), torque.get(), &entry[ahead]);
                 }
-                let uniform = lanes::index(isa, &entry[kb..kb + m], &pair_i[kb..kb + m], &mut ix);
+                let uniform = lanes::index(isa, &entry[kb..kb + m], &pair_i[kb..kb + m], ix);
                 let p = &params[param as usize];
                 let parts = Parts::of(p);
                 if uniform && m == LANES {
                     // SAFETY: the entries of rows r0..r1 belong to this slab alone; the list was
                     // built for these arrays: i, j < n, image < 27
-                    unsafe {
-                        lanes::run_in_store(isa, parts, &mut b, p, dt, hist.at(kb), &src, &ix)
-                    };
+                    unsafe { lanes::run_in_store(isa, parts, b, p, dt, hist.at(kb), &src, ix) };
                 } else {
                     // a slab's last batch and mixed materials go through the batch's copy
                     let fields = if uniform { parts.history_fields() } else { 9 };
                     // SAFETY: as above
                     unsafe {
-                        lanes::fill(isa, &src, &ix, &mut b);
-                        hist.load(kb, m, fields, &mut b);
+                        lanes::fill(isa, &src, ix, b);
+                        hist.load(kb, m, fields, b);
                     }
                     if uniform {
-                        lanes::run(isa, parts, &mut b, p, dt);
+                        lanes::run(isa, parts, b, p, dt);
                     } else {
                         for l in 0..m {
                             let q = &params[entry[kb + l].param as usize];
-                            lanes::run_lane(&mut b, l, q, dt);
+                            lanes::run_lane(b, l, q, dt);
                         }
                     }
-                    unsafe { hist.store(kb, m, fields, &b) };
+                    unsafe { hist.store(kb, m, fields, b) };
                 }
                 // pairs out of contact add nothing
-                let mut touching = b.touching & (u32::MAX >> (32 - m));
-                while touching != 0 {
-                    let l = touching.trailing_zeros() as usize;
-                    touching &= touching - 1;
-                    let (i, j) = (ix.i[l], ix.j[l] as usize);
-                    let f = Vec3::new(b.force[0][l], b.force[1][l], b.force[2][l]);
-                    let t_i = Vec3::new(b.torque_i[0][l], b.torque_i[1][l], b.torque_i[2][l]);
-                    let t_j = Vec3::new(b.torque_j[0][l], b.torque_j[1][l], b.torque_j[2][l]);
-                    if i != row {
-                        add_row(row, f_row, t_row);
-                        (row, f_row, t_row) = (i, f, t_i);
-                    } else {
-                        f_row += f;
-                        t_row += t_i;
-                    }
-                    // SAFETY: j lies in this slab or its neighbours, which no other slab running
-                    // now touches
-                    unsafe {
-                        *force.get().add(j) -= f;
-                        *torque.get().add(j) += t_j;
-                    }
-                }
+                let touching = b.touching & (u32::MAX >> (32 - m));
+                // SAFETY: i lies in this slab, j in this slab or its neighbours, which no other
+                // slab running now touches
+                unsafe {
+                    lanes::scatter(isa, b, ix, touching, force.get(), torque.get(), &mut row)
+                };
                 kb += m;
             }
-            add_row(row, f_row, t_row);
+            // SAFETY: as above
+            unsafe { row.flush(force.get(), torque.get()) };
         };
         let pairs = &pl.slab_pairs;
         let ns = pairs.len();
@@ -1184,6 +1158,7 @@ impl Simulation {
                     }
                 }
                 let _flag = Flag(&failed);
+                let (mut b, mut ix) = (Batch::default(), lanes::PairIndex::default());
                 par::run_wavefront(owner, t as u32, |s| {
                     if s % 2 == 1 {
                         for q in [(s + ns - 1) % ns, (s + 1) % ns] {
@@ -1196,14 +1171,15 @@ impl Simulation {
                     if failed.load(Ordering::Acquire) {
                         return;
                     }
-                    slab(s);
+                    slab(s, &mut b, &mut ix);
                     done[s].store(epoch, Ordering::Release);
                 });
             });
         } else if !parallel {
             // one thread: the colour passes' order for every particle, in one sweep along z
+            let (mut b, mut ix) = (Batch::default(), lanes::PairIndex::default());
             for s in pl.wavefront() {
-                slab(s);
+                slab(s, &mut b, &mut ix);
             }
         } else {
             // the colours one after another, each colour's slabs in parallel: each thread takes
@@ -1217,12 +1193,13 @@ impl Simulation {
                 } as u64;
                 let total = 2 * pl.colour(c).map(|s| pairs[s] as u64).sum::<u64>();
                 par::for_each_index(parts as usize, parts > 1, 1, |t| {
+                    let (mut b, mut ix) = (Batch::default(), lanes::PairIndex::default());
                     let mut before = 0u64;
                     for s in pl.colour(c) {
                         let own = pairs[s] as u64;
                         // the part in which the slab's middle pair falls
                         if (2 * before + own) * parts / total.max(1) == t as u64 {
-                            slab(s);
+                            slab(s, &mut b, &mut ix);
                         }
                         before += own;
                     }

@@ -111,6 +111,31 @@ pub trait Lanes:
         let _ = len;
         Self::gather(base, idx)
     }
+    /// The three components of the vectors stored at base + idx[l] (x, y, z consecutive):
+    /// `gather` of each, where the instruction set has nothing shorter.
+    ///
+    /// # Safety
+    /// Every base + idx[l] + c, c < 3, must be a readable f64.
+    #[inline(always)]
+    unsafe fn gather3(base: *const f64, idx: &[i32]) -> [Self; 3] {
+        [
+            Self::gather(base, idx),
+            Self::gather(base.add(1), idx),
+            Self::gather(base.add(2), idx),
+        ]
+    }
+    /// `gather3` for the i side (`gather_near`'s indices).
+    ///
+    /// # Safety
+    /// As `gather3`, and base + k must be readable for every k < `len`.
+    #[inline(always)]
+    unsafe fn gather3_near(base: *const f64, idx: &[i32], len: usize) -> [Self; 3] {
+        [
+            Self::gather_near(base, idx, len),
+            Self::gather_near(base.add(1), idx, len - 1),
+            Self::gather_near(base.add(2), idx, len - 2),
+        ]
+    }
 }
 
 pub trait Mask: Copy {
@@ -648,6 +673,35 @@ mod x86 {
                 out[r] = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(lo), hi);
             }
             Avx2(out)
+        }
+        #[inline(always)]
+        unsafe fn gather3(base: *const f64, idx: &[i32]) -> [Self; 3] {
+            let idx = &idx[..4 * R256];
+            let mut out = std::mem::zeroed::<[[__m256d; R256]; 3]>();
+            // x and y of lanes 0 and 2, and of 1 and 3, as two 16-byte loads each, then
+            // unpacked: 8 instructions for what two gathers did in 10
+            for r in 0..R256 {
+                let k = &idx[4 * r..4 * r + 4];
+                let (p0, p1) = (base.add(k[0] as usize), base.add(k[1] as usize));
+                let (p2, p3) = (base.add(k[2] as usize), base.add(k[3] as usize));
+                let a = _mm256_insertf128_pd::<1>(
+                    _mm256_castpd128_pd256(_mm_loadu_pd(p0)),
+                    _mm_loadu_pd(p2),
+                );
+                let b = _mm256_insertf128_pd::<1>(
+                    _mm256_castpd128_pd256(_mm_loadu_pd(p1)),
+                    _mm_loadu_pd(p3),
+                );
+                out[0][r] = _mm256_unpacklo_pd(a, b);
+                out[1][r] = _mm256_unpackhi_pd(a, b);
+            }
+            let z = Self::gather(base.add(2), idx);
+            [Avx2(out[0]), Avx2(out[1]), z]
+        }
+        #[inline(always)]
+        unsafe fn gather3_near(base: *const f64, idx: &[i32], len: usize) -> [Self; 3] {
+            let _ = len;
+            Self::gather3(base, idx)
         }
     }
 }

@@ -209,29 +209,48 @@ fn rotate<S: Lanes>(xi: &mut V3<S>, n: V3<S>) -> S::Mask {
 
 /// History field f of a register's lanes o.. from where `at` says (`evaluate`).
 #[inline(always)]
-fn hload<S: Lanes>(at: HistAt, b: &Batch, o: usize, f: usize) -> S {
-    match at {
-        HistAt::Batch => S::load(&b.hist.field(f)[o..]),
+fn hload<S: Lanes, const STORE: bool>(at: HistAt, b: &Batch, o: usize, f: usize) -> S {
+    if STORE {
+        let (h, _) = in_store::<STORE>(at);
         // SAFETY: `run_in_store`'s caller owns entries 0..LANES of every used field
-        HistAt::Store(h, _) => S::load(unsafe { std::slice::from_raw_parts(h[f].add(o), S::W) }),
+        S::load(unsafe { std::slice::from_raw_parts(h[f].add(o), S::W) })
+    } else {
+        S::load(&b.hist.field(f)[o..])
+    }
+}
+
+/// The store and gather of `at` where `STORE` says it is in place (`by_parts` picks `STORE`
+/// from `at`, so that the law's code has no branch on where its data are).
+#[inline(always)]
+fn in_store<'a, const STORE: bool>(at: HistAt<'a>) -> ([*mut f64; 9], &'a Gather<'a>) {
+    match at {
+        HistAt::Store(h, g) => (h, g),
+        // SAFETY: called only where STORE is true, which `by_parts` sets for `Store` alone
+        HistAt::Batch => unsafe { std::hint::unreachable_unchecked() },
     }
 }
 
 #[inline(always)]
-fn hstore<S: Lanes>(at: HistAt, b: &mut Batch, o: usize, f: usize, x: S) {
-    match at {
-        HistAt::Batch => x.store(&mut b.hist_out.field_mut(f)[o..]),
+fn hstore<S: Lanes, const STORE: bool>(at: HistAt, b: &mut Batch, o: usize, f: usize, x: S) {
+    if STORE {
+        let (h, _) = in_store::<STORE>(at);
         // SAFETY: as for hload
-        HistAt::Store(h, _) => {
-            x.store(unsafe { std::slice::from_raw_parts_mut(h[f].add(o), S::W) })
-        }
+        x.store(unsafe { std::slice::from_raw_parts_mut(h[f].add(o), S::W) })
+    } else {
+        x.store(&mut b.hist_out.field_mut(f)[o..])
     }
 }
 
 /// Evaluates the law for every lane. Pairs out of contact get a cleared history and zero
 /// output. Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
 #[inline(always)]
-pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSION: bool>(
+pub fn evaluate<
+    S: Lanes,
+    const SLIDING: bool,
+    const ROLLING: bool,
+    const TORSION: bool,
+    const STORE: bool,
+>(
     b: &mut Batch,
     p: &ContactParams,
     dt: f64,
@@ -249,14 +268,15 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     let zero = S::splat(0.0);
     let half = S::splat(0.5);
     let one = S::splat(1.0);
-    let (r, a_i, a_j) = match at {
-        HistAt::Batch => (
+    let (r, a_i, a_j) = if STORE {
+        // SAFETY: `run_in_store`'s caller built the gather for in-range indices
+        unsafe { in_store::<STORE>(at).1.geometry::<S>(o) }
+    } else {
+        (
             load3::<S>(&b.r, o),
             S::load(&b.a_i[o..]),
             S::load(&b.a_j[o..]),
-        ),
-        // SAFETY: `run_in_store`'s caller built the gather for in-range indices
-        HistAt::Store(_, g) => unsafe { g.geometry::<S>(o) },
+        )
     };
     // geometry (contact::sphere_sphere)
     let sum = a_i + a_j;
@@ -266,8 +286,8 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     if !touching.any() {
         let w = o..o + S::W;
         for f in 0..9 {
-            if used(f) || matches!(at, HistAt::Batch) {
-                hstore(at, b, o, f, zero);
+            if used(f) || !STORE {
+                hstore::<S, STORE>(at, b, o, f, zero);
             }
         }
         for c in 0..3 {
@@ -297,16 +317,16 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
     let l_i = (-half).mul_add(delta, a_i);
     let l_j = (-half).mul_add(delta, a_j);
     // a fresh contact starts from the material's adhesion and relaxed springs
-    let dmax0 = hload::<S>(at, b, o, 0);
+    let dmax0 = hload::<S, STORE>(at, b, o, 0);
     let active = dmax0.gt(zero);
     let mut dmax = S::select(active, dmax0, zero);
-    let kc = S::select(active, hload::<S>(at, b, o, 1), S::splat(p.kc));
+    let kc = S::select(active, hload::<S, STORE>(at, b, o, 1), S::splat(p.kc));
     let mut xi_t = sel3(
         active,
         [
-            hload::<S>(at, b, o, 2),
-            hload::<S>(at, b, o, 3),
-            hload::<S>(at, b, o, 4),
+            hload::<S, STORE>(at, b, o, 2),
+            hload::<S, STORE>(at, b, o, 3),
+            hload::<S, STORE>(at, b, o, 4),
         ],
         [zero; 3],
     );
@@ -315,9 +335,9 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
         sel3(
             active,
             [
-                hload::<S>(at, b, o, 5),
-                hload::<S>(at, b, o, 6),
-                hload::<S>(at, b, o, 7),
+                hload::<S, STORE>(at, b, o, 5),
+                hload::<S, STORE>(at, b, o, 6),
+                hload::<S, STORE>(at, b, o, 7),
             ],
             [zero; 3],
         )
@@ -325,19 +345,20 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
         [zero; 3]
     };
     let mut xi_o = if TORSION {
-        S::select(active, hload::<S>(at, b, o, 8), zero)
+        S::select(active, hload::<S, STORE>(at, b, o, 8), zero)
     } else {
         zero
     };
     // relative velocity at the contact point
-    let [dv, w_i, w_j] = match at {
-        HistAt::Batch => [
+    let [dv, w_i, w_j] = if STORE {
+        // SAFETY: as above
+        unsafe { in_store::<STORE>(at).1.motion::<S>(o) }
+    } else {
+        [
             load3::<S>(&b.dv, o),
             load3::<S>(&b.w_i, o),
             load3::<S>(&b.w_j, o),
-        ],
-        // SAFETY: as above
-        HistAt::Store(_, g) => unsafe { g.motion::<S>(o) },
+        ]
     };
     let s = [
         w_j[0].mul_add(l_j, w_i[0] * l_i),
@@ -422,23 +443,23 @@ pub fn evaluate<S: Lanes, const SLIDING: bool, const ROLLING: bool, const TORSIO
         }
     }
     let flagged = touching.and(rare);
-    if let (HistAt::Store(..), true) = (at, flagged.any()) {
+    if STORE && flagged.any() {
         // in place: keep the history before the step for the scalar law (fix_up)
         for f in (0..9).filter(|&f| used(f)) {
-            let x = hload::<S>(at, b, o, f);
+            let x = hload::<S, STORE>(at, b, o, f);
             x.store(&mut b.hist.field_mut(f)[o..]);
         }
     }
     // write back: a pair out of contact forgets its history and carries no force
-    hstore(at, b, o, 0, S::select(touching, dmax, zero));
-    hstore(at, b, o, 1, S::select(touching, kc, zero));
+    hstore::<S, STORE>(at, b, o, 0, S::select(touching, dmax, zero));
+    hstore::<S, STORE>(at, b, o, 1, S::select(touching, kc, zero));
     if TORSION {
-        hstore(at, b, o, 8, S::select(touching, xi_o, zero));
+        hstore::<S, STORE>(at, b, o, 8, S::select(touching, xi_o, zero));
     }
     for c in 0..3 {
-        hstore(at, b, o, 2 + c, S::select(touching, xi_t[c], zero));
+        hstore::<S, STORE>(at, b, o, 2 + c, S::select(touching, xi_t[c], zero));
         if ROLLING || TORSION {
-            hstore(at, b, o, 5 + c, S::select(touching, xi_r[c], zero));
+            hstore::<S, STORE>(at, b, o, 5 + c, S::select(touching, xi_r[c], zero));
         }
         S::select(touching, n[c].mul_add(f_n, f_t[c]), zero).store(&mut b.force[c][o..]);
         S::select(touching, ti[c], zero).store(&mut b.torque_i[c][o..]);
@@ -454,6 +475,127 @@ pub struct PairSource<'a> {
     pub omega: &'a [Vec3],
     pub radius: &'a [f64],
     pub shifts: &'a [Vec3; 27],
+}
+
+/// A slab's running sum over the current row: particle i's share of its pairs is summed here
+/// and added to i once, when the row ends (a row's pairs are consecutive entries); j's share
+/// goes straight to j, whose pairs lie in many rows.
+#[derive(Clone, Copy, Debug)]
+pub struct RowSum {
+    pub row: i32,
+    pub force: Vec3,
+    pub torque: Vec3,
+}
+
+impl Default for RowSum {
+    fn default() -> Self {
+        RowSum {
+            row: -1,
+            force: Vec3::ZERO,
+            torque: Vec3::ZERO,
+        }
+    }
+}
+
+impl RowSum {
+    /// Adds the row's sums to its particle (none before the first row).
+    ///
+    /// # Safety
+    /// The row's particle must index `force` and `torque`, and no other thread may access it.
+    #[inline(always)]
+    pub unsafe fn flush(&self, force: *mut Vec3, torque: *mut Vec3) {
+        if self.row >= 0 {
+            *force.add(self.row as usize) += self.force;
+            *torque.add(self.row as usize) += self.torque;
+        }
+    }
+}
+
+/// Adds the forces and torques of a batch's lanes in contact (bits of `touching`) to their
+/// partners, lane by lane in order: i through `row`, j at once (Newton's third law). The same
+/// sums as plain code; the AVX2 build spares the SSE2 code's register copies and reloads.
+///
+/// # Safety
+/// The i and j of every lane in `touching` must index `force` and `torque`, and no other
+/// thread may access those particles.
+#[inline]
+pub unsafe fn scatter(
+    isa: Isa,
+    b: &Batch,
+    ix: &PairIndex,
+    touching: u32,
+    force: *mut Vec3,
+    torque: *mut Vec3,
+    row: &mut RowSum,
+) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => scatter_avx2(b, ix, touching, force, torque, row),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => scatter_avx512(b, ix, touching, force, torque, row),
+        _ => scatter_with(b, ix, touching, force, torque, row),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn scatter_avx2(
+    b: &Batch,
+    ix: &PairIndex,
+    touching: u32,
+    force: *mut Vec3,
+    torque: *mut Vec3,
+    row: &mut RowSum,
+) {
+    scatter_with(b, ix, touching, force, torque, row)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn scatter_avx512(
+    b: &Batch,
+    ix: &PairIndex,
+    touching: u32,
+    force: *mut Vec3,
+    torque: *mut Vec3,
+    row: &mut RowSum,
+) {
+    scatter_with(b, ix, touching, force, torque, row)
+}
+
+#[inline(always)]
+unsafe fn scatter_with(
+    b: &Batch,
+    ix: &PairIndex,
+    touching: u32,
+    force: *mut Vec3,
+    torque: *mut Vec3,
+    row: &mut RowSum,
+) {
+    let mut acc = *row;
+    let mut left = touching;
+    while left != 0 {
+        let l = left.trailing_zeros() as usize;
+        left &= left - 1;
+        let (i, j) = (ix.i[l], ix.j[l] as usize);
+        let f = Vec3::new(b.force[0][l], b.force[1][l], b.force[2][l]);
+        let t_i = Vec3::new(b.torque_i[0][l], b.torque_i[1][l], b.torque_i[2][l]);
+        let t_j = Vec3::new(b.torque_j[0][l], b.torque_j[1][l], b.torque_j[2][l]);
+        if i != acc.row {
+            acc.flush(force, torque);
+            acc = RowSum {
+                row: i,
+                force: f,
+                torque: t_i,
+            };
+        } else {
+            acc.force += f;
+            acc.torque += t_i;
+        }
+        *force.add(j) -= f;
+        *torque.add(j) += t_j;
+    }
+    *row = acc;
 }
 
 /// The particle count from which the force loop prefetches partners (`prefetch_partners`): 128
@@ -508,8 +650,24 @@ pub struct PairIndex {
     pub i: [i32; LANES],
     pub j: [i32; LANES],
     pub image: [i32; LANES],
+    /// 3 i, 3 j, 3 image: where the Vec3 arrays' (and the shift table's) lanes start, in f64s.
+    pub i3: [i32; LANES],
+    pub j3: [i32; LANES],
+    pub s3: [i32; LANES],
     pub m: usize,
     pub same_image: bool,
+}
+
+impl PairIndex {
+    /// i3, j3 and s3 from i, j and image.
+    #[inline(always)]
+    fn scale(&mut self) {
+        for l in 0..LANES {
+            self.i3[l] = 3 * self.i[l];
+            self.j3[l] = 3 * self.j[l];
+            self.s3[l] = 3 * self.image[l];
+        }
+    }
 }
 
 /// A batch's indices (`PairIndex`) from its 1..=LANES list entries and their rows, and whether
@@ -522,9 +680,73 @@ pub fn index(isa: Isa, entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) 
     match isa {
         // SAFETY: `Isa::Avx512` comes from run-time detection; the lengths are checked
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { index_avx512(entry, pair_i, ix) },
-        _ => index_with(entry, pair_i, ix),
+        Isa::Avx512 => unsafe {
+            let uniform = index_avx512(entry, pair_i, ix);
+            ix.scale();
+            uniform
+        },
+        // SAFETY: as above
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 if entry.len() == LANES => unsafe { index_avx2(entry, pair_i, ix) },
+        _ => {
+            let uniform = index_with(entry, pair_i, ix);
+            ix.scale();
+            uniform
+        }
     }
+}
+
+/// `index` of a full batch, eight entries per step.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn index_avx2(entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) -> bool {
+    use std::arch::x86_64::*;
+    let (e, pi) = (entry[..LANES].as_ptr(), pair_i[..LANES].as_ptr());
+    ix.m = LANES;
+    // an entry is j in its low 32 bits, image in bits 32-39 and param in bits 48-63
+    let first = _mm256_set1_epi32(*(e as *const i32).add(1));
+    let evens_odds = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
+    let (mut param_same, mut image_same) = (_mm256_set1_epi32(-1), _mm256_set1_epi32(-1));
+    let (low8, high16) = (_mm256_set1_epi32(0xff), _mm256_set1_epi32(-0x1_0000));
+    for q in 0..LANES / 8 {
+        let a =
+            _mm256_permutevar8x32_epi32(_mm256_loadu_si256(e.add(8 * q) as *const _), evens_odds);
+        let b = _mm256_permutevar8x32_epi32(
+            _mm256_loadu_si256(e.add(8 * q + 4) as *const _),
+            evens_odds,
+        );
+        let j = _mm256_permute2x128_si256::<0x20>(a, b);
+        let rest = _mm256_permute2x128_si256::<0x31>(a, b);
+        let diff = _mm256_xor_si256(rest, first);
+        param_same = _mm256_and_si256(
+            param_same,
+            _mm256_cmpeq_epi32(_mm256_and_si256(diff, high16), _mm256_setzero_si256()),
+        );
+        image_same = _mm256_and_si256(
+            image_same,
+            _mm256_cmpeq_epi32(_mm256_and_si256(diff, low8), _mm256_setzero_si256()),
+        );
+        let image = _mm256_and_si256(rest, low8);
+        let i = _mm256_loadu_si256(pi.add(8 * q) as *const _);
+        // (a closure here would not be inlined into this instruction set's code)
+        macro_rules! three {
+            ($x:expr) => {
+                _mm256_add_epi32($x, _mm256_add_epi32($x, $x))
+            };
+        }
+        for (dst, v) in [
+            (&mut ix.i, i),
+            (&mut ix.j, j),
+            (&mut ix.image, image),
+            (&mut ix.i3, three!(i)),
+            (&mut ix.j3, three!(j)),
+            (&mut ix.s3, three!(image)),
+        ] {
+            _mm256_storeu_si256(dst.as_mut_ptr().add(8 * q) as *mut _, v);
+        }
+    }
+    ix.same_image = _mm256_movemask_epi8(image_same) == -1;
+    _mm256_movemask_epi8(param_same) == -1
 }
 
 #[inline(always)]
@@ -630,22 +852,12 @@ unsafe fn fill_with<S: Lanes>(src: &PairSource, ix: &PairIndex, b: &mut Batch) {
 pub struct Gather<'a> {
     src: &'a PairSource<'a>,
     ix: &'a PairIndex,
-    /// i, j and the image code times three: element offsets in the Vec3 arrays.
-    i3: [i32; LANES],
-    j3: [i32; LANES],
-    s3: [i32; LANES],
 }
 
 impl<'a> Gather<'a> {
     #[inline(always)]
     pub fn new(src: &'a PairSource<'a>, ix: &'a PairIndex) -> Self {
-        Gather {
-            src,
-            ix,
-            i3: ix.i.map(|x| 3 * x),
-            j3: ix.j.map(|x| 3 * x),
-            s3: ix.image.map(|x| 3 * x),
-        }
+        Gather { src, ix }
     }
 
     /// r_ij = (r_i - r_j) + shift (the scalar order) and both radii, lanes o..o + W.
@@ -658,17 +870,19 @@ impl<'a> Gather<'a> {
         let n = src.radius.len();
         let pos = src.pos.as_ptr() as *const f64;
         let shifts = src.shifts.as_ptr() as *const f64;
-        let (i3, j3, s3) = (&self.i3[o..], &self.j3[o..], &self.s3[o..]);
+        let (i3, j3, s3) = (&ix.i3[o..], &ix.j3[o..], &ix.s3[o..]);
         // (closures, as in `array::from_fn`, are not inlined into the callers' instruction set)
         let mut r = [S::splat(0.0); 3];
-        for (c, r) in r.iter_mut().enumerate() {
-            // the i side reads a few consecutive particles: near loads, not gathers
-            let shift = if ix.same_image {
-                S::splat(*shifts.add(s3[0] as usize + c))
-            } else {
-                S::gather(shifts.add(c), s3)
-            };
-            *r = (S::gather_near(pos.add(c), i3, 3 * n - c) - S::gather(pos.add(c), j3)) + shift;
+        // the i side reads a few consecutive particles: near loads, not gathers
+        let (p_i, p_j) = (S::gather3_near(pos, i3, 3 * n), S::gather3(pos, j3));
+        let shift = if ix.same_image {
+            let s = shifts.add(s3[0] as usize);
+            [S::splat(*s), S::splat(*s.add(1)), S::splat(*s.add(2))]
+        } else {
+            S::gather3(shifts, s3)
+        };
+        for c in 0..3 {
+            r[c] = (p_i[c] - p_j[c]) + shift[c];
         }
         let a_i = S::gather_near(src.radius.as_ptr(), &ix.i[o..], n);
         (r, a_i, S::gather(src.radius.as_ptr(), &ix.j[o..]))
@@ -685,13 +899,14 @@ impl<'a> Gather<'a> {
             self.src.vel.as_ptr() as *const f64,
             self.src.omega.as_ptr() as *const f64,
         );
-        let (i3, j3) = (&self.i3[o..], &self.j3[o..]);
+        let (i3, j3) = (&self.ix.i3[o..], &self.ix.j3[o..]);
         let mut out = [[S::splat(0.0); 3]; 3];
+        let (v_i, v_j) = (S::gather3_near(vel, i3, 3 * n), S::gather3(vel, j3));
         for c in 0..3 {
-            out[0][c] = S::gather_near(vel.add(c), i3, 3 * n - c) - S::gather(vel.add(c), j3);
-            out[1][c] = S::gather_near(omega.add(c), i3, 3 * n - c);
-            out[2][c] = S::gather(omega.add(c), j3);
+            out[0][c] = v_i[c] - v_j[c];
         }
+        out[1] = S::gather3_near(omega, i3, 3 * n);
+        out[2] = S::gather3(omega, j3);
         out
     }
 }
@@ -782,20 +997,41 @@ unsafe fn dispatch(
 #[inline(always)]
 fn by_parts<S: Lanes>(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64, at: HistAt) -> u32 {
     b.touching = 0;
-    let mut rare = 0;
-    for o in (0..LANES).step_by(S::W) {
-        rare |= match (parts.sliding, parts.rolling, parts.torsion) {
-            (true, false, false) => evaluate::<S, true, false, false>(b, p, dt, o, at),
-            (true, true, true) => evaluate::<S, true, true, true>(b, p, dt, o, at),
-            (false, false, false) => evaluate::<S, false, false, false>(b, p, dt, o, at),
-            (true, true, false) => evaluate::<S, true, true, false>(b, p, dt, o, at),
-            (true, false, true) => evaluate::<S, true, false, true>(b, p, dt, o, at),
-            (false, true, true) => evaluate::<S, false, true, true>(b, p, dt, o, at),
-            (false, true, false) => evaluate::<S, false, true, false>(b, p, dt, o, at),
-            (false, false, true) => evaluate::<S, false, false, true>(b, p, dt, o, at),
-        };
+    match at {
+        HistAt::Batch => by_parts_at::<S, false>(parts, b, p, dt, at),
+        HistAt::Store(..) => by_parts_at::<S, true>(parts, b, p, dt, at),
     }
-    rare
+}
+
+/// One loop over the batch's registers for each combination of parts and of where the data
+/// are: the law's code holds no branch on either.
+#[inline(always)]
+fn by_parts_at<S: Lanes, const STORE: bool>(
+    parts: Parts,
+    b: &mut Batch,
+    p: &ContactParams,
+    dt: f64,
+    at: HistAt,
+) -> u32 {
+    macro_rules! each_register {
+        ($sl:literal, $ro:literal, $to:literal) => {{
+            let mut rare = 0;
+            for o in (0..LANES).step_by(S::W) {
+                rare |= evaluate::<S, $sl, $ro, $to, STORE>(b, p, dt, o, at);
+            }
+            rare
+        }};
+    }
+    match (parts.sliding, parts.rolling, parts.torsion) {
+        (true, false, false) => each_register!(true, false, false),
+        (true, true, true) => each_register!(true, true, true),
+        (false, false, false) => each_register!(false, false, false),
+        (true, true, false) => each_register!(true, true, false),
+        (true, false, true) => each_register!(true, false, true),
+        (false, true, true) => each_register!(false, true, true),
+        (false, true, false) => each_register!(false, true, false),
+        (false, false, true) => each_register!(false, false, true),
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1009,6 +1245,9 @@ mod tests {
                     i: [7; LANES],
                     j: [9; LANES],
                     image: [3; LANES],
+                    i3: [1; LANES],
+                    j3: [2; LANES],
+                    s3: [4; LANES],
                     m: 1,
                     same_image: false,
                 };
@@ -1018,6 +1257,10 @@ mod tests {
                     (b.i, b.j, b.image, b.m),
                     "{isa:?}"
                 );
+                for l in 0..m {
+                    let scaled = (3 * a.i[l], 3 * a.j[l], 3 * a.image[l]);
+                    assert_eq!(scaled, (b.i3[l], b.j3[l], b.s3[l]), "{isa:?} lane {l}");
+                }
                 assert_eq!((a.same_image, ua), (b.same_image, ub), "{isa:?}");
             }
         }
@@ -1128,13 +1371,16 @@ mod tests {
             }
         }
         fn index() -> PairIndex {
-            PairIndex {
+            let mut ix = PairIndex {
                 i: std::array::from_fn(|l| l as i32),
                 j: std::array::from_fn(|l| (LANES + l) as i32),
                 image: [13; LANES],
                 m: LANES,
                 same_image: true,
-            }
+                ..Default::default()
+            };
+            ix.scale();
+            ix
         }
     }
 
@@ -1183,6 +1429,7 @@ mod tests {
                     }
                     (ix.i[l], ix.j[l], ix.image[l]) = (i, j as i32, image as i32);
                 }
+                ix.scale();
                 let src = PairSource {
                     pos: &pos,
                     vel: &vel,
