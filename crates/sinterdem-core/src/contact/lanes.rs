@@ -537,6 +537,8 @@ pub unsafe fn scatter(
     }
 }
 
+/// `scatter_with` with each Vec3 as an (x, y) pair and z: the row's sums as two additions per
+/// vector where the compiler's code took four and two shuffles; j's place from `j3`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn scatter_avx2(
@@ -547,7 +549,60 @@ unsafe fn scatter_avx2(
     torque: *mut Vec3,
     row: &mut RowSum,
 ) {
-    scatter_with(b, ix, touching, force, torque, row)
+    use std::arch::x86_64::*;
+    let (fp, tp) = (force as *mut f64, torque as *mut f64);
+    // (x, y) and z of a Vec3 at p, and back
+    macro_rules! get {
+        ($p:expr) => {
+            (_mm_loadu_pd($p), _mm_load_sd($p.add(2)))
+        };
+    }
+    macro_rules! put {
+        ($p:expr, $xy:expr, $z:expr) => {{
+            _mm_storeu_pd($p, $xy);
+            _mm_store_sd($p.add(2), $z);
+        }};
+    }
+    // lane l of a batch output
+    macro_rules! lane {
+        ($a:expr, $l:expr) => {
+            (
+                _mm_unpacklo_pd(_mm_load_sd(&$a[0][$l]), _mm_load_sd(&$a[1][$l])),
+                _mm_load_sd(&$a[2][$l]),
+            )
+        };
+    }
+    let mut r = row.row;
+    let (mut f_xy, mut f_z) = get!(&row.force as *const Vec3 as *const f64);
+    let (mut t_xy, mut t_z) = get!(&row.torque as *const Vec3 as *const f64);
+    let mut left = touching;
+    while left != 0 {
+        let l = left.trailing_zeros() as usize;
+        left &= left - 1;
+        let (i, j3) = (ix.i[l], ix.j3[l] as usize);
+        let (fxy, fz) = lane!(b.force, l);
+        let (ixy, iz) = lane!(b.torque_i, l);
+        let (jxy, jz) = lane!(b.torque_j, l);
+        if i != r {
+            if r >= 0 {
+                let (p, q) = (fp.add(3 * r as usize), tp.add(3 * r as usize));
+                let ((pxy, pz), (qxy, qz)) = (get!(p), get!(q));
+                put!(p, _mm_add_pd(pxy, f_xy), _mm_add_sd(pz, f_z));
+                put!(q, _mm_add_pd(qxy, t_xy), _mm_add_sd(qz, t_z));
+            }
+            (r, f_xy, f_z, t_xy, t_z) = (i, fxy, fz, ixy, iz);
+        } else {
+            (f_xy, f_z) = (_mm_add_pd(f_xy, fxy), _mm_add_sd(f_z, fz));
+            (t_xy, t_z) = (_mm_add_pd(t_xy, ixy), _mm_add_sd(t_z, iz));
+        }
+        let (p, q) = (fp.add(j3), tp.add(j3));
+        let ((pxy, pz), (qxy, qz)) = (get!(p), get!(q));
+        put!(p, _mm_sub_pd(pxy, fxy), _mm_sub_sd(pz, fz));
+        put!(q, _mm_add_pd(qxy, jxy), _mm_add_sd(qz, jz));
+    }
+    row.row = r;
+    put!(&mut row.force as *mut Vec3 as *mut f64, f_xy, f_z);
+    put!(&mut row.torque as *mut Vec3 as *mut f64, t_xy, t_z);
 }
 
 #[cfg(target_arch = "x86_64")]
