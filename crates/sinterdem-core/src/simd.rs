@@ -737,7 +737,11 @@ impl Isa {
             if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
                 v.push(Isa::Avx2);
             }
-            if std::is_x86_feature_detected!("avx512f") {
+            // (every AVX-512 CPU has AVX2 and FMA; code for AVX-512 may call the AVX2 code)
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx2")
+                && std::is_x86_feature_detected!("fma")
+            {
                 v.push(Isa::Avx512);
             }
         }

@@ -529,10 +529,9 @@ pub unsafe fn scatter(
     row: &mut RowSum,
 ) {
     match isa {
+        // (`Isa::available` offers AVX-512 only with AVX2 and FMA)
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => scatter_avx2(b, ix, touching, force, torque, row),
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => scatter_avx512(b, ix, touching, force, torque, row),
+        Isa::Avx2 | Isa::Avx512 => scatter_avx2(b, ix, touching, force, torque, row),
         _ => scatter_with(b, ix, touching, force, torque, row),
     }
 }
@@ -603,19 +602,6 @@ unsafe fn scatter_avx2(
     row.row = r;
     put!(&mut row.force as *mut Vec3 as *mut f64, f_xy, f_z);
     put!(&mut row.torque as *mut Vec3 as *mut f64, t_xy, t_z);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn scatter_avx512(
-    b: &Batch,
-    ix: &PairIndex,
-    touching: u32,
-    force: *mut Vec3,
-    torque: *mut Vec3,
-    row: &mut RowSum,
-) {
-    scatter_with(b, ix, touching, force, torque, row)
 }
 
 #[inline(always)]
