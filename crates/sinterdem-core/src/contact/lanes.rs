@@ -211,9 +211,9 @@ fn rotate<S: Lanes>(xi: &mut V3<S>, n: V3<S>) -> S::Mask {
 #[inline(always)]
 fn hload<S: Lanes, const STORE: bool>(at: HistAt, b: &Batch, o: usize, f: usize) -> S {
     if STORE {
-        let (h, _) = in_store::<STORE>(at);
-        // SAFETY: `run_in_store`'s caller owns entries 0..LANES of every used field
-        S::load(unsafe { std::slice::from_raw_parts(h[f].add(o), S::W) })
+        // SAFETY: STORE comes with a store (`in_store`); `run_in_store`'s caller owns entries
+        // 0..LANES of every used field
+        S::load(unsafe { std::slice::from_raw_parts(in_store::<STORE>(at).0[f].add(o), S::W) })
     } else {
         S::load(&b.hist.field(f)[o..])
     }
@@ -221,11 +221,15 @@ fn hload<S: Lanes, const STORE: bool>(at: HistAt, b: &Batch, o: usize, f: usize)
 
 /// The store and gather of `at` where `STORE` says it is in place (`by_parts` picks `STORE`
 /// from `at`, so that the law's code has no branch on where its data are).
+///
+/// # Safety
+/// `at` must be `HistAt::Store`: only `evaluate::<.., STORE = true>` calls it, which only
+/// `by_parts_at` calls, with `STORE` true for a store alone.
 #[inline(always)]
-fn in_store<'a, const STORE: bool>(at: HistAt<'a>) -> ([*mut f64; 9], &'a Gather<'a>) {
+unsafe fn in_store<'a, const STORE: bool>(at: HistAt<'a>) -> ([*mut f64; 9], &'a Gather<'a>) {
     match at {
         HistAt::Store(h, g) => (h, g),
-        // SAFETY: called only where STORE is true, which `by_parts` sets for `Store` alone
+        // SAFETY: the caller's promise
         HistAt::Batch => unsafe { std::hint::unreachable_unchecked() },
     }
 }
@@ -233,9 +237,8 @@ fn in_store<'a, const STORE: bool>(at: HistAt<'a>) -> ([*mut f64; 9], &'a Gather
 #[inline(always)]
 fn hstore<S: Lanes, const STORE: bool>(at: HistAt, b: &mut Batch, o: usize, f: usize, x: S) {
     if STORE {
-        let (h, _) = in_store::<STORE>(at);
         // SAFETY: as for hload
-        x.store(unsafe { std::slice::from_raw_parts_mut(h[f].add(o), S::W) })
+        x.store(unsafe { std::slice::from_raw_parts_mut(in_store::<STORE>(at).0[f].add(o), S::W) })
     } else {
         x.store(&mut b.hist_out.field_mut(f)[o..])
     }
@@ -243,8 +246,10 @@ fn hstore<S: Lanes, const STORE: bool>(at: HistAt, b: &mut Batch, o: usize, f: u
 
 /// Evaluates the law for every lane. Pairs out of contact get a cleared history and zero
 /// output. Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
+///
+/// Private: `STORE` must say whether `at` is a store (`by_parts_at` sees to it).
 #[inline(always)]
-pub fn evaluate<
+fn evaluate<
     S: Lanes,
     const SLIDING: bool,
     const ROLLING: bool,
@@ -269,7 +274,8 @@ pub fn evaluate<
     let half = S::splat(0.5);
     let one = S::splat(1.0);
     let (r, a_i, a_j) = if STORE {
-        // SAFETY: `run_in_store`'s caller built the gather for in-range indices
+        // SAFETY: STORE comes with a store (`in_store`), whose gather `run_in_store`'s caller
+        // built for in-range indices
         unsafe { in_store::<STORE>(at).1.geometry::<S>(o) }
     } else {
         (
