@@ -33,11 +33,11 @@ pub struct Batch {
     /// The history before the step, and after it.
     pub hist: HistLanes,
     pub hist_out: HistLanes,
-    /// Force on i, torques on i and on j (zero for pairs out of contact).
+    /// Force on i, torques on i and on j: defined for the lanes in `touching` only.
     pub force: [F; 3],
     pub torque_i: [F; 3],
     pub torque_j: [F; 3],
-    /// Lanes in contact (bit l): the others have zero force and torques.
+    /// Lanes in contact (bit l): the others carry no force, and their outputs are not set.
     pub touching: u32,
 }
 
@@ -244,8 +244,8 @@ fn hstore<S: Lanes, const STORE: bool>(at: HistAt, b: &mut Batch, o: usize, f: u
     }
 }
 
-/// Evaluates the law for every lane. Pairs out of contact get a cleared history and zero
-/// output. Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
+/// Evaluates the law for every lane. Pairs out of contact get a cleared history; their
+/// outputs are left as they are (only `touching` lanes are summed). Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
 ///
 /// Private: `STORE` must say whether `at` is a store (`by_parts_at` sees to it).
 #[inline(always)]
@@ -290,15 +290,9 @@ fn evaluate<
     let touching = d2.ge(sum * sum).not();
     b.touching |= touching.bits() << o;
     if !touching.any() {
-        let w = o..o + S::W;
         for f in 0..9 {
             if used(f) || !STORE {
                 hstore::<S, STORE>(at, b, o, f, zero);
-            }
-        }
-        for c in 0..3 {
-            for x in [&mut b.force[c], &mut b.torque_i[c], &mut b.torque_j[c]] {
-                x[w.clone()].fill(0.0);
             }
         }
         return 0;
@@ -373,7 +367,8 @@ fn evaluate<
     ];
     let sxn = cross(s, n);
     let v_ij = [dv[0] - sxn[0], dv[1] - sxn[1], dv[2] - sxn[2]];
-    let v_n = dot(v_ij, n);
+    // (v_i - v_j) . n: the spins' part is normal to n (as in `contact::luding`)
+    let v_n = dot(dv, n);
     let v_t = [
         n[0].mul_add(-v_n, v_ij[0]),
         n[1].mul_add(-v_n, v_ij[1]),
@@ -456,7 +451,8 @@ fn evaluate<
             x.store(&mut b.hist.field_mut(f)[o..]);
         }
     }
-    // write back: a pair out of contact forgets its history and carries no force
+    // write back: a pair out of contact forgets its history; its outputs are not selected to
+    // zero, as the sums read the lanes in `touching` only (nine selects per register fewer)
     hstore::<S, STORE>(at, b, o, 0, S::select(touching, dmax, zero));
     hstore::<S, STORE>(at, b, o, 1, S::select(touching, kc, zero));
     if TORSION {
@@ -467,9 +463,9 @@ fn evaluate<
         if ROLLING || TORSION {
             hstore::<S, STORE>(at, b, o, 5 + c, S::select(touching, xi_r[c], zero));
         }
-        S::select(touching, n[c].mul_add(f_n, f_t[c]), zero).store(&mut b.force[c][o..]);
-        S::select(touching, ti[c], zero).store(&mut b.torque_i[c][o..]);
-        S::select(touching, tj[c], zero).store(&mut b.torque_j[c][o..]);
+        n[c].mul_add(f_n, f_t[c]).store(&mut b.force[c][o..]);
+        ti[c].store(&mut b.torque_i[c][o..]);
+        tj[c].store(&mut b.torque_j[c][o..]);
     }
     flagged.bits() << o
 }
@@ -1569,7 +1565,13 @@ mod tests {
                             b.torque_j[1][l],
                             b.torque_j[2][l],
                         ];
-                        for (g, w) in got.iter().zip(out) {
+                        // outputs are defined for the lanes in contact only (the sums read
+                        // no others); the scalar law gives zero for the others
+                        let touching = b.touching >> l & 1 == 1;
+                        let in_contact =
+                            sphere_sphere(v3(&before.r, l), before.a_i[l], before.a_j[l]).is_some();
+                        assert_eq!(touching, in_contact, "lane {l}, {isa:?}: touching");
+                        for (g, w) in got.iter().zip(out).filter(|_| touching) {
                             assert_eq!(
                                 g.to_bits(),
                                 w.to_bits(),

@@ -136,8 +136,11 @@ fn luding_in_line(
     }
     // relative velocity at the contact point, of i with respect to j
     // (fused multiply-adds where lanes.rs has them: Vec3::mul_add)
-    let v_ij = (m.v_i - m.v_j) - m.w_j.mul_add(g.l_j, m.w_i * g.l_i).cross_fused(n);
-    let v_n = v_ij.dot_fused(n);
+    let dv = m.v_i - m.v_j;
+    let v_ij = dv - m.w_j.mul_add(g.l_j, m.w_i * g.l_i).cross_fused(n);
+    // the spins' part of v_ij is normal to n, so v_n = (v_i - v_j) . n, which is ready as soon
+    // as n is (off the chain through the branch lengths and the cross product)
+    let v_n = dv.dot_fused(n);
     let v_t = n.mul_add(-v_n, v_ij);
 
     let nf = normal_force(p, g.delta, g.inv_d_star, &mut h.normal);
