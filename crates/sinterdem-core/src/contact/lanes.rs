@@ -392,8 +392,8 @@ fn evaluate<
         CoulombLimit::AbsNormalForce => f_n.abs(),
         CoulombLimit::FromAdhesiveLimit => kc.mul_add(delta, f_n).max0(),
     };
-    let mut ti = [zero; 3];
-    let mut tj = [zero; 3];
+    // the rolling and torsion torques, +b on i and -b on j (`contact::luding`)
+    let mut b_t = [zero; 3];
     let mut f_t = [zero; 3];
     if SLIDING {
         rare = rare.or(rotate(&mut xi_t, n));
@@ -407,11 +407,6 @@ fn evaluate<
             slide,
             dt,
         );
-        let nxf = cross(n, f_t);
-        for c in 0..3 {
-            ti[c] = nxf[c].mul_add(-l_i, ti[c]);
-            tj[c] = nxf[c].mul_add(-l_j, tj[c]);
-        }
     }
     if ROLLING {
         rare = rare.or(rotate(&mut xi_r, n));
@@ -421,8 +416,7 @@ fn evaluate<
         let f_r = spring(&mut xi_r, v_r, [p.k_r, p.inv_k_r], p.gamma_r, lim, lim, dt);
         let nxf = cross(n, f_r);
         for c in 0..3 {
-            ti[c] = nxf[c].mul_add(d_star, ti[c]);
-            tj[c] = nxf[c].mul_add(-d_star, tj[c]);
+            b_t[c] = nxf[c] * d_star;
         }
     }
     if TORSION {
@@ -439,10 +433,14 @@ fn evaluate<
         xi_o = S::select(stick, xi_o, xs);
         let t = d_star * f_o;
         for c in 0..3 {
-            ti[c] = n[c].mul_add(t, ti[c]);
-            tj[c] = n[c].mul_add(-t, tj[c]);
+            b_t[c] = n[c].mul_add(t, b_t[c]);
         }
     }
+    // the torques of the forces at the contact point (f_t is zero without sliding, as in the
+    // scalar law) and of rolling and torsion
+    let nxf = cross(n, f_t);
+    let ti: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_i, b_t[c]));
+    let tj: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_j, -b_t[c]));
     let flagged = touching.and(rare);
     if STORE && flagged.any() {
         // in place: keep the history before the step for the scalar law (fix_up)

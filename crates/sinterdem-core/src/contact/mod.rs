@@ -156,8 +156,9 @@ fn luding_in_line(
         normal: nf,
         ..Default::default()
     };
-    let mut torque_i = Vec3::ZERO;
-    let mut torque_j = Vec3::ZERO;
+    // the rolling and torsion torques: +b_t on i, -b_t on j (the sliding torque is added at the
+    // end, from n x f_t, so that only f_t and b_t are carried through the law)
+    let mut b_t = Vec3::ZERO;
 
     if p.sliding {
         h.xi_t = rotate_into_plane(h.xi_t, n);
@@ -168,11 +169,7 @@ fn luding_in_line(
             static_limit: p.mu_s * f_c,
             sliding_force: p.mu_d * f_c,
         };
-        let f_t = spring_force(&mut h.xi_t, v_t, s, dt);
-        let nxf = n.cross_fused(f_t);
-        torque_i = nxf.mul_add(-g.l_i, torque_i);
-        torque_j = nxf.mul_add(-g.l_j, torque_j);
-        out.f_t = f_t;
+        out.f_t = spring_force(&mut h.xi_t, v_t, s, dt);
     }
     if p.rolling {
         h.xi_r = rotate_into_plane(h.xi_r, n);
@@ -186,9 +183,7 @@ fn luding_in_line(
             sliding_force: lim,
         };
         let f_r = spring_force(&mut h.xi_r, v_r, s, dt);
-        let nxf = n.cross_fused(f_r);
-        torque_i = nxf.mul_add(g.d_star, torque_i);
-        torque_j = nxf.mul_add(-g.d_star, torque_j);
+        b_t = n.cross_fused(f_r) * g.d_star;
         out.f_r = f_r;
     }
     if p.torsion {
@@ -204,13 +199,14 @@ fn luding_in_line(
         };
         let f_o = spring_force_scalar(&mut h.xi_o, v_o, s, dt);
         let t = g.d_star * f_o;
-        torque_i = n.mul_add(t, torque_i);
-        torque_j = n.mul_add(-t, torque_j);
+        b_t = n.mul_add(t, b_t);
         out.f_o = f_o;
     }
     out.force = n.mul_add(f_n, out.f_t);
-    out.torque_i = torque_i;
-    out.torque_j = torque_j;
+    // torques of the forces at the contact point (branch lengths l) and of rolling and torsion
+    let nxf = n.cross_fused(out.f_t);
+    out.torque_i = nxf.mul_add(-g.l_i, b_t);
+    out.torque_j = nxf.mul_add(-g.l_j, -b_t);
     out
 }
 
