@@ -6,6 +6,10 @@ use crate::vec3::Vec3;
 pub struct ContactGeometry {
     /// Unit normal from j to i (wall: the wall normal, towards i).
     pub n: Vec3,
+    /// r_ij and 1/|r_ij|, n = r_ij / |r_ij| (wall: n and 1): the law takes a spring's component
+    /// along n as (xi . r_ij) / |r_ij|, which is ready when 1/|r_ij| is, before n.
+    pub r: Vec3,
+    pub inv_d: f64,
     /// Overlap, m (> 0 in contact).
     pub delta: f64,
     /// d* = 2 a_i a_j / (a_i + a_j) (wall: 2 a_i), and its inverse (the normal law needs only
@@ -33,6 +37,8 @@ pub fn sphere_sphere(r_ij: Vec3, a_i: f64, a_j: f64) -> Option<ContactGeometry> 
     let q = 1.0 / (prod * sum);
     Some(ContactGeometry {
         n: r_ij * inv_d,
+        r: r_ij,
+        inv_d,
         delta,
         d_star: 2.0 * prod * (prod * q),
         inv_d_star: 0.5 * sum * (sum * q),
@@ -51,6 +57,8 @@ pub fn sphere_wall(r_i: Vec3, a_i: f64, point: Vec3, normal: Vec3) -> Option<Con
     }
     Some(ContactGeometry {
         n: normal,
+        r: normal,
+        inv_d: 1.0,
         delta,
         d_star: 2.0 * a_i,
         inv_d_star: 0.5 / a_i,
@@ -64,6 +72,8 @@ impl ContactGeometry {
     pub fn new(n: Vec3, delta: f64, d_star: f64, l_i: f64, l_j: f64) -> Self {
         ContactGeometry {
             n,
+            r: n,
+            inv_d: 1.0,
             delta,
             d_star,
             inv_d_star: 1.0 / d_star,

@@ -190,16 +190,19 @@ fn spring<S: Lanes>(
 }
 
 /// Projects a spring onto the plane normal to n and restores its length by the series the scalar
-/// law uses; the mask marks lanes where the scalar law takes another branch (a large turn).
+/// law uses (`spring::rotate_into_plane`: xi . n as (xi . r) / |r|, and 1/|xi|^2, both off the
+/// chain through n); the mask marks lanes where the scalar law takes another branch (a large
+/// turn).
 #[inline(always)]
-fn rotate<S: Lanes>(xi: &mut V3<S>, n: V3<S>) -> S::Mask {
+fn rotate<S: Lanes>(xi: &mut V3<S>, n: V3<S>, r: V3<S>, inv_d: S) -> S::Mask {
     let len2 = dot(*xi, *xi);
     let zero = len2.eq(S::splat(0.0));
     if zero.all() {
         return zero.not();
     }
-    let xn = dot(*xi, n);
-    let e = xn * xn / len2;
+    let inv_len2 = S::splat(1.0) / len2;
+    let xn = dot(*xi, r) * inv_d;
+    let e = (xn * xn) * inv_len2;
     let s = e.mul_add(S::splat(0.375).mul_add(e, S::splat(0.5)), S::splat(1.0));
     for c in 0..3 {
         xi[c] = S::select(zero, xi[c], n[c].mul_add(-xn, xi[c]) * s);
@@ -396,7 +399,7 @@ fn evaluate<
     let mut b_t = [zero; 3];
     let mut f_t = [zero; 3];
     if SLIDING {
-        rare = rare.or(rotate(&mut xi_t, n));
+        rare = rare.or(rotate(&mut xi_t, n, r, inv_d));
         let (stat, slide) = (S::splat(p.mu_s) * f_c, S::splat(p.mu_d) * f_c);
         f_t = spring(
             &mut xi_t,
@@ -409,7 +412,7 @@ fn evaluate<
         );
     }
     if ROLLING {
-        rare = rare.or(rotate(&mut xi_r, n));
+        rare = rare.or(rotate(&mut xi_r, n, r, inv_d));
         let wd = [w_i[0] - w_j[0], w_i[1] - w_j[1], w_i[2] - w_j[2]];
         let v_r = scale(cross(n, wd), -d_star);
         let lim = S::splat(p.mu_r) * f_c;

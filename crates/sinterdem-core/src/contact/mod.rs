@@ -161,7 +161,7 @@ fn luding_in_line(
     let mut b_t = Vec3::ZERO;
 
     if p.sliding {
-        h.xi_t = rotate_into_plane(h.xi_t, n);
+        h.xi_t = rotate_into_plane(h.xi_t, n, g.r, g.inv_d);
         let s = SpringLimit {
             k: p.k_s,
             inv_k: p.inv_k_s,
@@ -172,7 +172,7 @@ fn luding_in_line(
         out.f_t = spring_force(&mut h.xi_t, v_t, s, dt);
     }
     if p.rolling {
-        h.xi_r = rotate_into_plane(h.xi_r, n);
+        h.xi_r = rotate_into_plane(h.xi_r, n, g.r, g.inv_d);
         let v_r = n.cross_fused(m.w_i - m.w_j) * -g.d_star;
         let lim = p.mu_r * f_c;
         let s = SpringLimit {

@@ -51,18 +51,22 @@ pub fn spring_force_scalar(xi: &mut f64, v: f64, s: SpringLimit, dt: f64) -> f64
 
 /// Rotates a tangential spring with the contact: projects it onto the plane normal to `n` and
 /// restores its length, so a rigid co-rotation of the pair produces no force (objectivity).
+/// `r` and `inv_d` give n = r inv_d (`ContactGeometry`): xi . n is taken as (xi . r) inv_d.
 #[inline(always)]
-pub fn rotate_into_plane(xi: Vec3, n: Vec3) -> Vec3 {
+pub fn rotate_into_plane(xi: Vec3, n: Vec3, r: Vec3, inv_d: f64) -> Vec3 {
     let len2 = xi.dot_fused(xi);
     if len2 == 0.0 {
         return xi;
     }
-    let xn = xi.dot_fused(n);
+    // both from inputs the law has before n and 1/|xi|^2 (the spring's own length), so that
+    // neither the dot product after n nor a division wait on the chain through 1/|r|
+    let inv_len2 = 1.0 / len2;
+    let xn = xi.dot_fused(r) * inv_d;
     let proj = n.mul_add(-xn, xi);
     // rescale by (1 - e)^(-1/2), e = (xi.n)^2/|xi|^2: the normal turns little in one step, so
     // e is tiny and the series 1 + e/2 + 3e^2/8 is exact to round-off there (no square root;
-    // one division, exact on every instruction set)
-    let e = xn * xn / len2;
+    // one correctly rounded division, the same on every instruction set)
+    let e = (xn * xn) * inv_len2;
     if e < 1e-4 {
         proj * e.mul_add(0.375f64.mul_add(e, 0.5), 1.0)
     } else if e < 1.0 {
