@@ -247,6 +247,30 @@ fn hstore<S: Lanes, const STORE: bool>(at: HistAt, b: &mut Batch, o: usize, f: u
     }
 }
 
+/// Saves the history before the step where a lane is flagged for the scalar law (in place, the
+/// store is about to be overwritten; `fix_up` reads the batch's copy), then writes delta_max and
+/// kc back: a pair out of contact forgets its history.
+#[inline(always)]
+fn save_and_write_normal<S: Lanes, const STORE: bool>(
+    at: HistAt,
+    b: &mut Batch,
+    o: usize,
+    flagged: S::Mask,
+    touching: S::Mask,
+    normal: [S; 2],
+    fields: usize,
+) {
+    if STORE && flagged.any() {
+        for f in 0..fields {
+            let x = hload::<S, STORE>(at, b, o, f);
+            x.store(&mut b.hist.field_mut(f)[o..]);
+        }
+    }
+    for (f, x) in normal.into_iter().enumerate() {
+        hstore::<S, STORE>(at, b, o, f, S::select(touching, x, S::splat(0.0)));
+    }
+}
+
 /// Evaluates the law for every lane. Pairs out of contact get a cleared history; their
 /// outputs are left as they are (only `touching` lanes are summed). Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
 ///
@@ -395,11 +419,27 @@ fn evaluate<
         CoulombLimit::AbsNormalForce => f_n.abs(),
         CoulombLimit::FromAdhesiveLimit => kc.mul_add(delta, f_n).max0(),
     };
-    // the rolling and torsion torques, +b on i and -b on j (`contact::luding`)
-    let mut b_t = [zero; 3];
-    let mut f_t = [zero; 3];
+    // The rotations flag the last rare lanes, so the history before the step can be saved (for
+    // the scalar law, `fix_up`) before anything is written back. With rolling or torsion each
+    // part of the history and the force are then written as soon as they are final, freeing
+    // their registers for the rest of the law (the full law: 101.9-106.1 against 105.8-107.6
+    // ns per particle-step at 13 824 particles, one thread); with sliding alone the law is
+    // short and the early writes were slower (71.0-72.6 against 69.2-70.7), so it writes at
+    // the end. A pair out of contact forgets its history; its outputs are not selected to
+    // zero, as the sums read the lanes in `touching` only.
     if SLIDING {
         rare = rare.or(rotate(&mut xi_t, n, r, inv_d));
+    }
+    if ROLLING {
+        rare = rare.or(rotate(&mut xi_r, n, r, inv_d));
+    }
+    let flagged = touching.and(rare);
+    let early = ROLLING || TORSION;
+    if early {
+        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, [dmax, kc], fields);
+    }
+    let mut f_t = [zero; 3];
+    if SLIDING {
         let (stat, slide) = (S::splat(p.mu_s) * f_c, S::splat(p.mu_d) * f_c);
         f_t = spring(
             &mut xi_t,
@@ -411,8 +451,15 @@ fn evaluate<
             dt,
         );
     }
+    if early {
+        for c in 0..3 {
+            hstore::<S, STORE>(at, b, o, 2 + c, S::select(touching, xi_t[c], zero));
+            n[c].mul_add(f_n, f_t[c]).store(&mut b.force[c][o..]);
+        }
+    }
+    // the rolling and torsion torques, +b on i and -b on j (`contact::luding`)
+    let mut b_t = [zero; 3];
     if ROLLING {
-        rare = rare.or(rotate(&mut xi_r, n, r, inv_d));
         let wd = [w_i[0] - w_j[0], w_i[1] - w_j[1], w_i[2] - w_j[2]];
         let v_r = scale(cross(n, wd), -d_star);
         let lim = S::splat(p.mu_r) * f_c;
@@ -420,6 +467,11 @@ fn evaluate<
         let nxf = cross(n, f_r);
         for c in 0..3 {
             b_t[c] = nxf[c] * d_star;
+        }
+    }
+    if ROLLING || TORSION {
+        for c in 0..3 {
+            hstore::<S, STORE>(at, b, o, 5 + c, S::select(touching, xi_r[c], zero));
         }
     }
     if TORSION {
@@ -434,6 +486,7 @@ fn evaluate<
         let xs = -(v_o.mul_add(g, f)) * S::splat(p.inv_k_o);
         let f_o = S::select(stick, trial, f);
         xi_o = S::select(stick, xi_o, xs);
+        hstore::<S, STORE>(at, b, o, 8, S::select(touching, xi_o, zero));
         let t = d_star * f_o;
         for c in 0..3 {
             b_t[c] = n[c].mul_add(t, b_t[c]);
@@ -442,31 +495,21 @@ fn evaluate<
     // the torques of the forces at the contact point (f_t is zero without sliding, as in the
     // scalar law) and of rolling and torsion
     let nxf = cross(n, f_t);
-    let ti: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_i, b_t[c]));
-    let tj: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_j, -b_t[c]));
-    let flagged = touching.and(rare);
-    if STORE && flagged.any() {
-        // in place: keep the history before the step for the scalar law (fix_up)
-        for f in (0..9).filter(|&f| used(f)) {
-            let x = hload::<S, STORE>(at, b, o, f);
-            x.store(&mut b.hist.field_mut(f)[o..]);
+    if early {
+        for c in 0..3 {
+            nxf[c].mul_add(-l_i, b_t[c]).store(&mut b.torque_i[c][o..]);
+            nxf[c].mul_add(-l_j, -b_t[c]).store(&mut b.torque_j[c][o..]);
         }
-    }
-    // write back: a pair out of contact forgets its history; its outputs are not selected to
-    // zero, as the sums read the lanes in `touching` only (nine selects per register fewer)
-    hstore::<S, STORE>(at, b, o, 0, S::select(touching, dmax, zero));
-    hstore::<S, STORE>(at, b, o, 1, S::select(touching, kc, zero));
-    if TORSION {
-        hstore::<S, STORE>(at, b, o, 8, S::select(touching, xi_o, zero));
-    }
-    for c in 0..3 {
-        hstore::<S, STORE>(at, b, o, 2 + c, S::select(touching, xi_t[c], zero));
-        if ROLLING || TORSION {
-            hstore::<S, STORE>(at, b, o, 5 + c, S::select(touching, xi_r[c], zero));
+    } else {
+        let ti: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_i, b_t[c]));
+        let tj: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_j, -b_t[c]));
+        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, [dmax, kc], fields);
+        for c in 0..3 {
+            hstore::<S, STORE>(at, b, o, 2 + c, S::select(touching, xi_t[c], zero));
+            n[c].mul_add(f_n, f_t[c]).store(&mut b.force[c][o..]);
+            ti[c].store(&mut b.torque_i[c][o..]);
+            tj[c].store(&mut b.torque_j[c][o..]);
         }
-        n[c].mul_add(f_n, f_t[c]).store(&mut b.force[c][o..]);
-        ti[c].store(&mut b.torque_i[c][o..]);
-        tj[c].store(&mut b.torque_j[c][o..]);
     }
     flagged.bits() << o
 }
