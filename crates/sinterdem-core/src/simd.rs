@@ -14,8 +14,8 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// Pairs per batch. An instruction set evaluates a batch `Lanes::W` lanes at a time: AVX-512
 /// 16 in two registers, AVX2 and plain code 16 (four AVX2 registers), twice each. The law is a
-/// chain of dependent operations (two 1/sqrt in a row, more when a spring slips), so it runs
-/// faster with several independent registers in flight, up to what the register file holds
+/// chain of dependent operations (1/sqrt, a division, a square root when a spring slips), so it
+/// runs faster with several independent registers in flight, up to what the register file holds
 /// without spilling.
 pub const N: usize = 32;
 
@@ -88,6 +88,8 @@ pub trait Lanes:
     fn sign_one(self) -> Self;
     /// The bit-level first guess of 1/sqrt(x) (`rsqrt_seed` below, lane-wise).
     fn rsqrt_seed(self) -> Self;
+    /// The correctly rounded square root (IEEE 754: the same bits on every instruction set).
+    fn sqrt(self) -> Self;
     fn lt(self, b: Self) -> Self::Mask;
     fn le(self, b: Self) -> Self::Mask;
     fn gt(self, b: Self) -> Self::Mask;
@@ -241,6 +243,11 @@ impl Lanes for Portable {
     fn rsqrt_seed(self) -> Self {
         let a = self;
         lanewise!(Portable; a; rsqrt_seed(a))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        let a = self;
+        lanewise!(Portable; a; a.sqrt())
     }
     #[inline(always)]
     fn lt(self, b: Self) -> PortableMask {
@@ -469,6 +476,10 @@ mod x86 {
             })
         }
         #[inline(always)]
+        fn sqrt(self) -> Self {
+            each!(Avx512, R; self.0; |x| unsafe { _mm512_sqrt_pd(x) })
+        }
+        #[inline(always)]
         fn rsqrt_seed(self) -> Self {
             each!(Avx512, R; self.0; |x| unsafe {
                 let half = _mm512_srli_epi64::<1>(_mm512_castpd_si512(x));
@@ -629,6 +640,10 @@ mod x86 {
             each!(Avx2, R256; self.0; |x| unsafe {
                 _mm256_or_pd(_mm256_and_pd(x, _mm256_set1_pd(-0.0)), _mm256_set1_pd(1.0))
             })
+        }
+        #[inline(always)]
+        fn sqrt(self) -> Self {
+            each!(Avx2, R256; self.0; |x| unsafe { _mm256_sqrt_pd(x) })
         }
         #[inline(always)]
         fn rsqrt_seed(self) -> Self {

@@ -178,7 +178,7 @@ fn spring<S: Lanes>(
     if stick.all() {
         return t;
     }
-    let s = slide * rsqrt_lanes(t2);
+    let s = slide / t2.sqrt();
     let mut f = t;
     for c in 0..3 {
         let fs = t[c] * s;

@@ -1,5 +1,4 @@
 //! Linear springs with a Coulomb limit (Cundall-Strack): sliding, rolling, torsion.
-use crate::simd::rsqrt;
 use crate::vec3::Vec3;
 
 /// Spring stiffness, viscosity and the static/dynamic limits (already times f_C).
@@ -29,7 +28,12 @@ pub fn spring_force(xi: &mut Vec3, v: Vec3, s: SpringLimit, dt: f64) -> Vec3 {
     if t2 <= s.static_limit * s.static_limit {
         trial
     } else {
-        let f = trial * (s.sliding_force * rsqrt(t2));
+        // the hardware square root and a division (correctly rounded: the same bits on every
+        // instruction set), not `simd::rsqrt`: only slipping springs come here, so the divider
+        // does not limit the loop, and it is 2 operations where the series takes 16 (the full
+        // law, where 45 % of the rolling springs' registers slip in the benchmark: 0.96 of the
+        // time on Zen 3)
+        let f = trial * (s.sliding_force / t2.sqrt());
         *xi = -v.mul_add(s.gamma, f) * s.inv_k;
         f
     }
