@@ -272,7 +272,8 @@ fn save_and_write_normal<S: Lanes, const STORE: bool>(
 }
 
 /// Evaluates the law for every lane. Pairs out of contact get a cleared history; their
-/// outputs are left as they are (only `touching` lanes are summed). Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
+/// outputs are left as they are (only `touching` lanes are summed). Returns a bit mask of the
+/// lanes that need the scalar law (`fix_up` does that).
 ///
 /// Private: `STORE` must say whether `at` is a store (`by_parts_at` sees to it).
 #[inline(always)]
