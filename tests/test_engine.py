@@ -97,13 +97,23 @@ NEIGHBOUR_CASES = {
 }
 
 
+NEIGHBOUR_LAWS = {
+    "plastic": dict(k1=1e4, k2=3e4, kc=2e3, phi_f=0.05, gamma_n=0.5, density=1.0),
+    # k1 = k2 with the |f_n| Coulomb limit: no normal history, the contact flag alone marks a
+    # contact (docs/contact-law.md)
+    "linear": dict(k1=1e4, k2=1e4, k_s=2e3, mu_s=0.5, mu_d=0.5, gamma_n=0.5, density=1.0,
+                   coulomb="abs_normal_force"),
+}
+
+
+@pytest.mark.parametrize("law", sorted(NEIGHBOUR_LAWS))
 @pytest.mark.parametrize("case", sorted(NEIGHBOUR_CASES))
-def test_contacts_equal_brute_force_over_many_rebuilds(case):
+def test_contacts_equal_brute_force_over_many_rebuilds(case, law):
     per, L = NEIGHBOUR_CASES[case]
     L = np.array(L)
     rng = np.random.default_rng(sorted(NEIGHBOUR_CASES).index(case) + 1)
     steps, grow = 3000, 0.3
-    mat = sd.Material(k1=1e4, k2=3e4, kc=2e3, phi_f=0.05, gamma_n=0.5, density=1.0)
+    mat = sd.Material(**NEIGHBOUR_LAWS[law])
     sim = sd.Simulation(box=((0, 0, 0), tuple(L)), dt=1e-4, periodic=per, seed=1)
     sim.add_species("g", mat)
     x = jittered_lattice(L, per, 0.91, 400, rng)
@@ -123,6 +133,7 @@ def test_contacts_equal_brute_force_over_many_rebuilds(case):
         ep, ew = engine_contacts(sim)
         assert ep == bp, f"step {sim.step}: missing {sorted(bp - ep)[:5]}, extra {sorted(ep - bp)[:5]}"
         assert ew == bw, f"step {sim.step}: missing {sorted(bw - ew)[:5]}, extra {sorted(ew - bw)[:5]}"
+        assert sim._core.n_contacts() == len(ep)  # the benchmark's contacts_end
         n_pairs += len(bp)
         n_walls += len(bw)
     assert sim._core.rebuilds > 40

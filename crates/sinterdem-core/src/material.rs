@@ -150,6 +150,11 @@ pub struct ContactParams {
     pub rolling: bool,
     pub torsion: bool,
     pub sliding: bool,
+    /// Whether the normal force has a history: false with no plastic limit (k2 <= k1, so
+    /// f = k1 delta bit for bit whatever delta_max is) and the Coulomb limit from |f_n| (so kc
+    /// acts nowhere). Such a law neither reads nor updates delta_max and kc: a contact gets
+    /// delta_max = 0 and the material's kc when it forms, and keeps them.
+    pub normal_history: bool,
 }
 
 impl From<&Material> for ContactParams {
@@ -183,6 +188,7 @@ impl From<&Material> for ContactParams {
             rolling: m.k_r > 0.0 || m.gamma_r > 0.0,
             torsion: m.k_o > 0.0 || m.gamma_o > 0.0,
             sliding: m.k_s > 0.0 || m.gamma_t > 0.0,
+            normal_history: lim.is_finite() || m.coulomb != CoulombLimit::AbsNormalForce,
         }
     }
 }

@@ -1095,7 +1095,19 @@ impl Simulation {
                 if uniform && m == LANES {
                     // SAFETY: the entries of rows r0..r1 belong to this slab alone; the list was
                     // built for these arrays: i, j < n, image < 27
-                    unsafe { lanes::run_in_store(isa, parts, b, p, dt, hist.at(kb), &src, ix) };
+                    unsafe {
+                        lanes::run_in_store(
+                            isa,
+                            parts,
+                            b,
+                            p,
+                            dt,
+                            hist.at(kb),
+                            hist.flags(kb),
+                            &src,
+                            ix,
+                        )
+                    };
                 } else {
                     // a slab's last batch and mixed materials go through the batch's copy
                     let fields = if uniform { parts.history_fields() } else { 9 };

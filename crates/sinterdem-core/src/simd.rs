@@ -147,6 +147,8 @@ pub trait Mask: Copy {
     fn not(self) -> Self;
     /// Lane l sets bit l.
     fn bits(self) -> u32;
+    /// Lane l set where bit l is (bits from W on are ignored).
+    fn from_bits(bits: u32) -> Self;
     #[inline(always)]
     fn all(self) -> bool {
         self.bits() == u32::MAX >> (32 - Self::W)
@@ -302,6 +304,10 @@ impl Mask for PortableMask {
         lanewise!(PortableMask; a; !a)
     }
     #[inline(always)]
+    fn from_bits(bits: u32) -> Self {
+        PortableMask(std::array::from_fn(|i| (bits >> i) & 1 != 0))
+    }
+    #[inline(always)]
     fn bits(self) -> u32 {
         let mut m = 0;
         for i in 0..PW {
@@ -412,6 +418,10 @@ mod x86 {
                 m |= (self.0[r] as u32) << (8 * r);
             }
             m
+        }
+        #[inline(always)]
+        fn from_bits(bits: u32) -> Self {
+            Mask512(std::array::from_fn(|r| (bits >> (8 * r)) as __mmask8))
         }
     }
 
@@ -584,6 +594,15 @@ mod x86 {
                 m |= (unsafe { _mm256_movemask_pd(self.0[r]) } as u32) << (4 * r);
             }
             m
+        }
+        #[inline(always)]
+        fn from_bits(bits: u32) -> Self {
+            // lane l: all ones where bit l is set, as a compare gives it
+            Mask256(std::array::from_fn(|r| unsafe {
+                let lane = _mm256_setr_epi64x(1, 2, 4, 8);
+                let b = _mm256_set1_epi64x(((bits >> (4 * r)) & 0xf) as i64);
+                _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(b, lane), lane))
+            }))
         }
     }
 

@@ -10,6 +10,7 @@ use sinterdem_core::boundary::{Displacement, Servo, WallMotion};
 use sinterdem_core::contact::{
     luding, ContactGeometry, ContactHistory, NormalState, RelativeMotion,
 };
+use sinterdem_core::healing::{heal, HealSelector};
 use sinterdem_core::io::restart;
 use sinterdem_core::material::{ContactParams, CoulombLimit, Material};
 use sinterdem_core::measure;
@@ -42,6 +43,28 @@ fn material() -> Material {
     }
 }
 
+/// `material` without plastic limit and with the |f_n| Coulomb limit: a normal force without
+/// history (kc acts nowhere; contacts get it when they form); with rolling and torsion, or
+/// with sliding alone (the shared benchmark's linear contact).
+fn elastic(sliding_only: bool) -> Material {
+    let m = Material {
+        k2: 1.0e4,
+        coulomb: CoulombLimit::AbsNormalForce,
+        ..material()
+    };
+    if sliding_only {
+        Material {
+            k_r: 0.0,
+            gamma_r: 0.0,
+            k_o: 0.0,
+            gamma_o: 0.0,
+            ..m
+        }
+    } else {
+        m
+    }
+}
+
 /// A jittered lattice of polydisperse spheres with random velocities and spins; walls (the
 /// upper one moving in, or a servo) on the bounded axes.
 fn gas(
@@ -53,6 +76,21 @@ fn gas(
     seed: u64,
     servo: bool,
 ) -> Simulation {
+    gas_of(material(), periodic, l, spacing, r, v, seed, servo)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn gas_of(
+    material: Material,
+    periodic: [bool; 3],
+    l: [f64; 3],
+    spacing: f64,
+    r: (f64, f64),
+    v: f64,
+    seed: u64,
+    servo: bool,
+) -> Simulation {
+    let material = || material;
     let mut rng = Rng::new(seed);
     let mut sim = Simulation::new(Vec3::ZERO, Vec3::from_array(l), periodic, 1.0e-4, seed).unwrap();
     sim.add_species(material()).unwrap();
@@ -476,6 +514,7 @@ fn sliding_limit_in_tension_uses_the_adhesive_limit() {
             a - delta / 2.0,
         );
         let mut h = ContactHistory {
+            active: true,
             normal: NormalState { delta_max: dm, kc },
             ..Default::default()
         };
@@ -642,7 +681,8 @@ fn a_version_2_restart_rebuilds_its_list_and_keeps_the_history() {
     let mut c = restart::from_bytes(&restart::to_bytes(&a, b"")).unwrap().0;
     c.pairs = oriented_by_id(&c);
     c.candidates.copy_from(&c.pairs);
-    let mut old = restart::to_bytes(&c, b"");
+    // (the history as versions 2 and 3 wrote it: the contact flag is delta_max > 0)
+    let mut old = restart::to_bytes_in(&c, b"", 3);
     // as version 3 it is refused: the parallel force loop relies on the orientation
     let err = restart::from_bytes(&old).err();
     let err = err.map(|e| e.to_string()).unwrap_or_default();
@@ -669,4 +709,91 @@ fn a_version_2_restart_rebuilds_its_list_and_keeps_the_history() {
             assert!((u - v).norm() < tol, "particle {}: {u:?} {v:?}", x.0);
         }
     }
+}
+
+#[test]
+fn a_normal_force_without_history_keeps_every_invariant() {
+    // k1 = k2 with the |f_n| Coulomb limit: the force loop moves the springs and the contact
+    // flag only. Instruction sets, threads and pruning still change no bit, and a restart
+    // continues bit for bit.
+    for sliding_only in [false, true] {
+        let make = |isa: Isa, threads: usize, prune_skin: f64| {
+            let mut sim = gas_of(
+                elastic(sliding_only),
+                [true; 3],
+                [11.0, 10.0, 13.0],
+                0.97,
+                (0.47, 0.53),
+                0.4,
+                21,
+                false,
+            );
+            sim.skin = 0.03;
+            sim.prune_skin = prune_skin;
+            sim.set_isa(isa).unwrap();
+            sim.set_threads(threads).unwrap();
+            sim.parallel_min_particles = 0;
+            sim
+        };
+        let mut a = make(Isa::Portable, 1, 0.03);
+        a.run(800).unwrap();
+        assert!(a.rebuilds > 3);
+        assert!(!measure::contacts(&a).is_empty());
+        for isa in Isa::available() {
+            for threads in [1, 2] {
+                for prune_skin in [0.03, 1e-4] {
+                    let mut b = make(isa, threads, prune_skin);
+                    b.run(800).unwrap();
+                    assert_bits_equal(&a, &b);
+                }
+            }
+        }
+        let mut c = restart::from_bytes(&restart::to_bytes(&a, b"")).unwrap().0;
+        a.run(200).unwrap();
+        c.run(200).unwrap();
+        assert_bits_equal(&a, &c);
+    }
+}
+
+#[test]
+fn a_normal_force_without_history_keeps_the_adhesion_its_contacts_formed_with() {
+    // such a law neither reads nor writes delta_max and kc: a contact gets delta_max = 0 and
+    // the material's kc when it forms and keeps them while it lasts (a healed kc too); a
+    // plastic law that takes over later starts each contact's delta_max from there
+    let mut sim = walled_lattice(9.0, 5);
+    sim.set_pair_material(0, 0, elastic(true)).unwrap();
+    sim.run(300).unwrap();
+    let rows = measure::contacts(&sim);
+    let pairs: Vec<_> = rows.iter().filter(|c| !c.is_wall).collect();
+    assert!(pairs.len() > 200, "{}", pairs.len());
+    for c in &pairs {
+        assert!(c.overlap > 0.0);
+        assert_eq!((c.delta_max, c.kc, c.healed), (0.0, 2.0e3, false), "{c:?}");
+    }
+    let healed = heal(&mut sim, 5.0e3, HealSelector::All, false).unwrap();
+    assert_eq!(healed, pairs.len());
+    sim.run(100).unwrap();
+    let kept = |sim: &Simulation, kc: f64| {
+        measure::contacts(sim)
+            .iter()
+            .filter(|c| !c.is_wall && c.kc == kc)
+            .count()
+    };
+    assert!(kept(&sim, 5.0e3) > pairs.len() / 2);
+    assert_eq!(
+        kept(&sim, 5.0e3) + kept(&sim, 2.0e3),
+        measure::contacts(&sim)
+            .iter()
+            .filter(|c| !c.is_wall)
+            .count()
+    );
+    sim.set_pair_material(0, 0, material()).unwrap();
+    sim.run(1).unwrap();
+    // (delta_max is the overlap, or the plastic limit where the overlap lies beyond it)
+    let rows = measure::contacts(&sim);
+    assert!(rows
+        .iter()
+        .filter(|c| !c.is_wall)
+        .all(|c| c.delta_max > 0.0));
+    assert!(rows.iter().any(|c| !c.is_wall && c.delta_max == c.overlap));
 }

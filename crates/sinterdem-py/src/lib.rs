@@ -999,14 +999,7 @@ impl PySim {
     /// Active particle-particle contacts.
     fn n_contacts(&mut self, py: Python<'_>) -> PyResult<usize> {
         self.ready(py)?;
-        Ok(self
-            .sim
-            .pairs
-            .hist
-            .delta_max
-            .iter()
-            .filter(|&&d| d > 0.0)
-            .count())
+        Ok(self.sim.pairs.hist.contacts())
     }
 
     // ----- computes (never change the state; they first build the neighbour list and forces

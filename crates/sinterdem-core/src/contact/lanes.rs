@@ -45,6 +45,8 @@ pub struct Batch {
 #[derive(Clone, Copy, Debug, Default)]
 #[repr(C, align(64))]
 pub struct HistLanes {
+    /// The contact flags (`ContactHistory::active`), lane l in bit l.
+    pub active: u32,
     pub delta_max: F,
     pub kc: F,
     pub xi_t: [F; 3],
@@ -93,6 +95,9 @@ pub struct Parts {
     pub sliding: bool,
     pub rolling: bool,
     pub torsion: bool,
+    /// `ContactParams::normal_history`: without it the vector law neither reads nor writes
+    /// delta_max and kc (a contact that forms goes to the scalar law, which sets them).
+    pub normal: bool,
 }
 
 impl Parts {
@@ -101,12 +106,15 @@ impl Parts {
             sliding: p.sliding,
             rolling: p.rolling,
             torsion: p.torsion,
+            normal: p.normal_history,
         }
     }
 
     /// How many of the nine history fields (normal 2, tangential 3, rolling 3, torsion 1, in
     /// that order) a law with these parts reads and writes; the others stay untouched in the
     /// store (a law without rolling never reads its spring, and a new contact starts it at 0).
+    /// Without `normal` the vector law skips the first two too; the scalar law, for the lanes
+    /// it takes over, writes them all.
     pub fn history_fields(self) -> usize {
         if self.torsion {
             9
@@ -119,6 +127,60 @@ impl Parts {
 }
 
 type V3<S> = [S; 3];
+
+/// Byte k of entry b is bit k of b (0 or 1): flags from a batch's bits, eight at a time.
+const SPREAD: [u64; 256] = {
+    let mut t = [0u64; 256];
+    let mut b = 0;
+    while b < 256 {
+        let mut k = 0;
+        while k < 8 {
+            t[b] |= ((b as u64 >> k) & 1) << (8 * k);
+            k += 1;
+        }
+        b += 1;
+    }
+    t
+};
+
+/// The contact flags of entries 0..m (bytes, 0 or 1) as the bits of a batch.
+///
+/// # Safety
+/// `p` must be valid for m bytes.
+#[inline(always)]
+pub unsafe fn read_flags(p: *const u8, m: usize) -> u32 {
+    let mut bits = 0u32;
+    if m == LANES {
+        for c in 0..LANES / 8 {
+            // the low bit of each byte, gathered into the top byte by one multiplication
+            let x = std::ptr::read_unaligned(p.add(8 * c) as *const u64) & 0x0101_0101_0101_0101;
+            bits |= ((x.wrapping_mul(0x0102_0408_1020_4080) >> 56) as u32) << (8 * c);
+        }
+    } else {
+        for l in 0..m {
+            bits |= ((*p.add(l) != 0) as u32) << l;
+        }
+    }
+    bits
+}
+
+/// Writes bits 0..m of a batch as the contact flags of entries 0..m.
+///
+/// # Safety
+/// `p` must be valid for m bytes.
+#[inline(always)]
+pub unsafe fn write_flags(bits: u32, p: *mut u8, m: usize) {
+    if m == LANES {
+        for c in 0..LANES / 8 {
+            let x = SPREAD[((bits >> (8 * c)) & 0xff) as usize];
+            std::ptr::write_unaligned(p.add(8 * c) as *mut u64, x);
+        }
+    } else {
+        for l in 0..m {
+            *p.add(l) = ((bits >> l) & 1) as u8;
+        }
+    }
+}
 
 #[inline(always)]
 fn load3<S: Lanes>(a: &[F; 3], o: usize) -> V3<S> {
@@ -146,15 +208,6 @@ fn cross<S: Lanes>(a: V3<S>, o: V3<S>) -> V3<S> {
 fn scale<S: Lanes>(a: V3<S>, s: S) -> V3<S> {
     [a[0] * s, a[1] * s, a[2] * s]
 }
-#[inline(always)]
-fn sel3<S: Lanes>(m: S::Mask, a: V3<S>, b: V3<S>) -> V3<S> {
-    [
-        S::select(m, a[0], b[0]),
-        S::select(m, a[1], b[1]),
-        S::select(m, a[2], b[2]),
-    ]
-}
-
 /// A spring's force and update (`spring::spring_force`); the square root and division of slip
 /// only run when a lane slips.
 #[inline(always)]
@@ -249,9 +302,10 @@ fn hstore<S: Lanes, const STORE: bool>(at: HistAt, b: &mut Batch, o: usize, f: u
 
 /// Saves the history before the step where a lane is flagged for the scalar law (in place, the
 /// store is about to be overwritten; `fix_up` reads the batch's copy), then writes delta_max and
-/// kc back: a pair out of contact forgets its history.
+/// kc back: a pair out of contact forgets its history. Without normal history they stay as
+/// they are (in the batch, copied through).
 #[inline(always)]
-fn save_and_write_normal<S: Lanes, const STORE: bool>(
+fn save_and_write_normal<S: Lanes, const NORMAL: bool, const STORE: bool>(
     at: HistAt,
     b: &mut Batch,
     o: usize,
@@ -267,13 +321,19 @@ fn save_and_write_normal<S: Lanes, const STORE: bool>(
         }
     }
     for (f, x) in normal.into_iter().enumerate() {
-        hstore::<S, STORE>(at, b, o, f, S::select(touching, x, S::splat(0.0)));
+        if NORMAL {
+            hstore::<S, STORE>(at, b, o, f, S::select(touching, x, S::splat(0.0)));
+        } else if !STORE {
+            let x = hload::<S, STORE>(at, b, o, f);
+            hstore::<S, STORE>(at, b, o, f, x);
+        }
     }
 }
 
-/// Evaluates the law for every lane. Pairs out of contact get a cleared history; their
-/// outputs are left as they are (only `touching` lanes are summed). Returns a bit mask of the
-/// lanes that need the scalar law (`fix_up` does that).
+/// Evaluates the law for every lane. Pairs out of contact get a cleared history (without
+/// normal history, `NORMAL` false, delta_max and kc stay: a contact that forms goes to the
+/// scalar law, which sets them); their outputs are left as they are (only `touching` lanes are
+/// summed). Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
 ///
 /// Private: `STORE` must say whether `at` is a store (`by_parts_at` sees to it).
 #[inline(always)]
@@ -282,6 +342,7 @@ fn evaluate<
     const SLIDING: bool,
     const ROLLING: bool,
     const TORSION: bool,
+    const NORMAL: bool,
     const STORE: bool,
 >(
     b: &mut Batch,
@@ -295,6 +356,7 @@ fn evaluate<
         sliding: SLIDING,
         rolling: ROLLING,
         torsion: TORSION,
+        normal: NORMAL,
     }
     .history_fields();
     let used = |f: usize| f < fields;
@@ -319,7 +381,13 @@ fn evaluate<
     b.touching |= touching.bits() << o;
     if !touching.any() {
         for f in 0..9 {
-            if used(f) || !STORE {
+            if f < 2 && !NORMAL {
+                // delta_max and kc stay as they are
+                if !STORE {
+                    let x = hload::<S, STORE>(at, b, o, f);
+                    hstore::<S, STORE>(at, b, o, f, x);
+                }
+            } else if used(f) || !STORE {
                 hstore::<S, STORE>(at, b, o, f, zero);
             }
         }
@@ -331,7 +399,7 @@ fn evaluate<
     let n = scale(r, inv_d);
     // d* and 1/d* need a division; a linear spring without rolling and torsion needs neither
     // (its 1/delta_lim is 0, and 0 times 1/d* is 0 bit for bit)
-    let plastic = p.inv_lim_per_dstar != 0.0;
+    let plastic = NORMAL && p.inv_lim_per_dstar != 0.0;
     let q = if ROLLING || TORSION || plastic {
         one / (prod * sum)
     } else {
@@ -344,36 +412,42 @@ fn evaluate<
     };
     let l_i = (-half).mul_add(delta, a_i);
     let l_j = (-half).mul_add(delta, a_j);
-    // a fresh contact starts from the material's adhesion and relaxed springs
-    let dmax0 = hload::<S, STORE>(at, b, o, 0);
-    let active = dmax0.gt(zero);
-    let mut dmax = S::select(active, dmax0, zero);
-    let kc = S::select(active, hload::<S, STORE>(at, b, o, 1), S::splat(p.kc));
-    let mut xi_t = sel3(
-        active,
-        [
-            hload::<S, STORE>(at, b, o, 2),
-            hload::<S, STORE>(at, b, o, 3),
-            hload::<S, STORE>(at, b, o, 4),
-        ],
-        [zero; 3],
-    );
+    // A fresh contact starts from the material's adhesion and relaxed springs. Without normal
+    // history a contact that forms goes to the scalar law (which sets delta_max and kc), so
+    // the springs need no select: a pair out of contact has them cleared.
+    let active = S::Mask::from_bits(b.hist.active >> o);
+    let fresh = |x: S| {
+        if NORMAL {
+            S::select(active, x, zero)
+        } else {
+            x
+        }
+    };
+    let (mut dmax, kc) = if NORMAL {
+        (
+            fresh(hload::<S, STORE>(at, b, o, 0)),
+            S::select(active, hload::<S, STORE>(at, b, o, 1), S::splat(p.kc)),
+        )
+    } else {
+        (zero, S::splat(p.kc))
+    };
+    let mut xi_t = [
+        fresh(hload::<S, STORE>(at, b, o, 2)),
+        fresh(hload::<S, STORE>(at, b, o, 3)),
+        fresh(hload::<S, STORE>(at, b, o, 4)),
+    ];
     // the springs a law without them neither reads nor stores (Parts::history_fields)
     let mut xi_r = if ROLLING || TORSION {
-        sel3(
-            active,
-            [
-                hload::<S, STORE>(at, b, o, 5),
-                hload::<S, STORE>(at, b, o, 6),
-                hload::<S, STORE>(at, b, o, 7),
-            ],
-            [zero; 3],
-        )
+        [
+            fresh(hload::<S, STORE>(at, b, o, 5)),
+            fresh(hload::<S, STORE>(at, b, o, 6)),
+            fresh(hload::<S, STORE>(at, b, o, 7)),
+        ]
     } else {
         [zero; 3]
     };
     let mut xi_o = if TORSION {
-        S::select(active, hload::<S, STORE>(at, b, o, 8), zero)
+        fresh(hload::<S, STORE>(at, b, o, 8))
     } else {
         zero
     };
@@ -408,13 +482,18 @@ fn evaluate<
     } else {
         zero
     };
-    let loading = delta.gt(dmax);
-    let mut rare = loading.and((delta * inv_lim).lt(one).not());
-    dmax = S::select(loading, delta, dmax);
-    let frac = dmax * inv_lim;
-    let k = S::splat(p.k2 - p.k1).mul_add(S::select(frac.lt(one), frac, one), S::splat(p.k1));
-    let f_hys = k.mul_add(delta, -((k - S::splat(p.k1)) * dmax));
-    rare = rare.or(f_hys.lt(-kc * delta));
+    let (f_hys, mut rare) = if NORMAL {
+        let loading = delta.gt(dmax);
+        let rare = loading.and((delta * inv_lim).lt(one).not());
+        dmax = S::select(loading, delta, dmax);
+        let frac = dmax * inv_lim;
+        let k = S::splat(p.k2 - p.k1).mul_add(S::select(frac.lt(one), frac, one), S::splat(p.k1));
+        let f_hys = k.mul_add(delta, -((k - S::splat(p.k1)) * dmax));
+        (f_hys, rare.or(f_hys.lt(-kc * delta)))
+    } else {
+        // k1 delta: the general branch's bits where there is no plastic limit
+        (S::splat(p.k1) * delta, active.not())
+    };
     let f_n = S::splat(-p.gamma_n).mul_add(v_n, f_hys);
     let f_c = match p.coulomb {
         CoulombLimit::AbsNormalForce => f_n.abs(),
@@ -437,7 +516,7 @@ fn evaluate<
     let flagged = touching.and(rare);
     let early = ROLLING || TORSION;
     if early {
-        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, [dmax, kc], fields);
+        save_and_write_normal::<S, NORMAL, STORE>(at, b, o, flagged, touching, [dmax, kc], fields);
     }
     let mut f_t = [zero; 3];
     if SLIDING {
@@ -504,7 +583,7 @@ fn evaluate<
     } else {
         let ti: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_i, b_t[c]));
         let tj: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_j, -b_t[c]));
-        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, [dmax, kc], fields);
+        save_and_write_normal::<S, NORMAL, STORE>(at, b, o, flagged, touching, [dmax, kc], fields);
         for c in 0..3 {
             hstore::<S, STORE>(at, b, o, 2 + c, S::select(touching, xi_t[c], zero));
             n[c].mul_add(f_n, f_t[c]).store(&mut b.force[c][o..]);
@@ -1029,7 +1108,8 @@ pub fn run(isa: Isa, parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64) {
 /// and `touching` come out as from `run`.
 ///
 /// # Safety
-/// Entries 0..LANES behind every pointer of a used field must be valid and owned by the caller,
+/// Entries 0..LANES behind every pointer of a used field and behind `flags` (the contact flags,
+/// read and written here) must be valid and owned by the caller,
 /// and every index of `ix` in range of `src`'s arrays (i, j < n, image < 27).
 #[allow(clippy::too_many_arguments)]
 #[inline]
@@ -1040,12 +1120,15 @@ pub unsafe fn run_in_store(
     p: &ContactParams,
     dt: f64,
     hist: [*mut f64; 9],
+    flags: *mut u8,
     src: &PairSource,
     ix: &PairIndex,
 ) {
     assert_eq!(ix.m, LANES, "run_in_store takes full batches");
     let g = Gather::new(src, ix);
+    b.hist.active = read_flags(flags, LANES);
     let mask = dispatch(isa, parts, b, p, dt, HistAt::Store(hist, &g));
+    write_flags(b.touching, flags, LANES);
     if mask != 0 {
         // rare: the scalar law reads its inputs from the batch
         fill(isa, src, ix, b);
@@ -1102,23 +1185,33 @@ fn by_parts_at<S: Lanes, const STORE: bool>(
     at: HistAt,
 ) -> u32 {
     macro_rules! each_register {
-        ($sl:literal, $ro:literal, $to:literal) => {{
+        ($sl:literal, $ro:literal, $to:literal, $no:literal) => {{
             let mut rare = 0;
             for o in (0..LANES).step_by(S::W) {
-                rare |= evaluate::<S, $sl, $ro, $to, STORE>(b, p, dt, o, at);
+                rare |= evaluate::<S, $sl, $ro, $to, $no, STORE>(b, p, dt, o, at);
             }
+            b.hist_out.active = b.touching;
             rare
         }};
     }
+    macro_rules! by_normal {
+        ($sl:literal, $ro:literal, $to:literal) => {
+            if parts.normal {
+                each_register!($sl, $ro, $to, true)
+            } else {
+                each_register!($sl, $ro, $to, false)
+            }
+        };
+    }
     match (parts.sliding, parts.rolling, parts.torsion) {
-        (true, false, false) => each_register!(true, false, false),
-        (true, true, true) => each_register!(true, true, true),
-        (false, false, false) => each_register!(false, false, false),
-        (true, true, false) => each_register!(true, true, false),
-        (true, false, true) => each_register!(true, false, true),
-        (false, true, true) => each_register!(false, true, true),
-        (false, true, false) => each_register!(false, true, false),
-        (false, false, true) => each_register!(false, false, true),
+        (true, false, false) => by_normal!(true, false, false),
+        (true, true, true) => by_normal!(true, true, true),
+        (false, false, false) => by_normal!(false, false, false),
+        (true, true, false) => by_normal!(true, true, false),
+        (true, false, true) => by_normal!(true, false, true),
+        (false, true, true) => by_normal!(false, true, true),
+        (false, true, false) => by_normal!(false, true, false),
+        (false, false, true) => by_normal!(false, false, true),
     }
 }
 
@@ -1145,6 +1238,7 @@ pub fn run_lane(b: &mut Batch, l: usize, p: &ContactParams, dt: f64) {
     } else {
         b.touching &= !(1 << l);
         let h = &mut b.hist_out;
+        h.active &= !(1 << l);
         h.delta_max[l] = 0.0;
         h.kc[l] = 0.0;
         h.xi_o[l] = 0.0;
@@ -1166,6 +1260,7 @@ fn v3(a: &[F; 3], l: usize) -> Vec3 {
 /// The history of lane l as the scalar law keeps it.
 pub fn lane_history(h: &HistLanes, l: usize) -> ContactHistory {
     ContactHistory {
+        active: (h.active >> l) & 1 != 0,
         normal: NormalState {
             delta_max: h.delta_max[l],
             kc: h.kc[l],
@@ -1196,6 +1291,7 @@ pub fn fix_up(b: &mut Batch, mut mask: u32, p: &ContactParams, dt: f64) {
         let mut h = lane_history(&b.hist, l);
         let c = luding(&g, &m, p, &mut h, dt);
         let o = &mut b.hist_out;
+        o.active = (o.active & !(1 << l)) | ((h.active as u32) << l);
         o.delta_max[l] = h.normal.delta_max;
         o.kc[l] = h.normal.kc;
         o.xi_o[l] = h.xi_o;
@@ -1255,6 +1351,7 @@ mod tests {
                 b.hist.xi_r[c][l] = u(-1.0, 1.0) * 10f64.powf(u(-6.0, -2.0));
             }
             let fresh = u(0.0, 1.0) < 0.2;
+            b.hist.active |= (!fresh as u32) << l;
             b.hist.delta_max[l] = if fresh { 0.0 } else { sum * u(0.0, 0.1) };
             b.hist.kc[l] = p.kc * u(0.5, 3.0);
             b.hist.xi_o[l] = u(-1e-3, 1e-3);
@@ -1390,8 +1487,13 @@ mod tests {
                         },
                         ..Default::default()
                     };
-                    unsafe { run_in_store(isa, parts, &mut b, &p, 1e-3, ptrs, &src, &ix) };
+                    let mut flags = [0u8; LANES];
+                    unsafe { write_flags(before.hist.active, flags.as_mut_ptr(), LANES) };
+                    let fp = flags.as_mut_ptr();
+                    unsafe { run_in_store(isa, parts, &mut b, &p, 1e-3, ptrs, fp, &src, &ix) };
                     assert_eq!(a.touching, b.touching);
+                    assert_eq!(a.hist_out.active, unsafe { read_flags(fp, LANES) });
+                    assert_eq!(flags.map(|x| x <= 1), [true; LANES]);
                     for c in 0..3 {
                         assert_eq!(a.force[c].map(f64::to_bits), b.force[c].map(f64::to_bits));
                         assert_eq!(
@@ -1537,8 +1639,16 @@ mod tests {
                     let mut store: Vec<Vec<f64>> = (0..9).map(|f| hist.field(f).to_vec()).collect();
                     let ptrs: [*mut f64; 9] = std::array::from_fn(|f| store[f].as_mut_ptr());
                     let mut b = Batch::default();
-                    unsafe { run_in_store(isa, parts, &mut b, &p, 1e-3, ptrs, &src, &ix) };
+                    let mut flags = [0u8; LANES];
+                    unsafe { write_flags(hist.active, flags.as_mut_ptr(), LANES) };
+                    let fp = flags.as_mut_ptr();
+                    unsafe { run_in_store(isa, parts, &mut b, &p, 1e-3, ptrs, fp, &src, &ix) };
                     assert_eq!(a.touching, b.touching, "{isa:?}");
+                    assert_eq!(
+                        a.hist_out.active,
+                        unsafe { read_flags(fp, LANES) },
+                        "{isa:?}"
+                    );
                     for c in 0..3 {
                         for (x, y) in [
                             (a.force[c], b.force[c]),
@@ -1559,6 +1669,29 @@ mod tests {
             }
         }
         assert!(touching > 1000, "{touching}");
+    }
+
+    #[test]
+    fn contact_flags_round_trip_as_bytes() {
+        // every pattern of eight lanes in each quarter of a full batch, and shorter batches
+        for v in 0..256u32 {
+            for bits in [v * 0x0101_0101, v | (!v & 0xff) << 8 | v << 24, v << 16] {
+                let mut f = [7u8; LANES];
+                unsafe { write_flags(bits, f.as_mut_ptr(), LANES) };
+                assert!(f
+                    .iter()
+                    .enumerate()
+                    .all(|(l, &x)| x as u32 == (bits >> l) & 1));
+                assert_eq!(unsafe { read_flags(f.as_ptr(), LANES) }, bits);
+                for m in [1, 7, 31] {
+                    let mut g = [7u8; LANES];
+                    unsafe { write_flags(bits, g.as_mut_ptr(), m) };
+                    assert_eq!(g[m..], [7u8; LANES][m..], "bytes past m untouched");
+                    let want = bits & (u32::MAX >> (32 - m));
+                    assert_eq!(unsafe { read_flags(g.as_ptr(), m) }, want);
+                }
+            }
+        }
     }
 
     fn rng_of(case: usize) -> Rng {
@@ -1624,7 +1757,12 @@ mod tests {
                             );
                         }
                         let o = lane_history(&b.hist_out, l);
-                        let (hb, hs) = (o.fields(), h.fields());
+                        assert_eq!(o.active, h.active, "flag, lane {l}, {isa:?}");
+                        let (hb, mut hs) = (o.fields(), h.fields());
+                        if !p.normal_history && !in_contact {
+                            // a law without normal history leaves delta_max and kc as they were
+                            (hs[0], hs[1]) = (before.hist.delta_max[l], before.hist.kc[l]);
+                        }
                         let nf = Parts::of(&p).history_fields();
                         for (g, w) in hb.iter().zip(hs).take(nf) {
                             assert_eq!(g.to_bits(), w.to_bits(), "history, lane {l}, {isa:?}");

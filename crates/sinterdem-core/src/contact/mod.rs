@@ -16,9 +16,11 @@ use crate::vec3::Vec3;
 use spring::{rotate_into_plane, spring_force, spring_force_scalar, SpringLimit};
 
 /// Everything a contact remembers between steps. Stored next to the neighbour list entry.
-/// `normal.delta_max > 0` marks an active contact; all zero is "no contact yet".
+/// `active` marks a contact that was in touch at its last evaluation; the default (all zero,
+/// inactive) is "no contact yet".
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ContactHistory {
+    pub active: bool,
     pub normal: NormalState,
     /// Tangential spring (displacement of i relative to j at the contact point), m.
     pub xi_t: Vec3,
@@ -31,7 +33,7 @@ pub struct ContactHistory {
 impl ContactHistory {
     #[inline(always)]
     pub fn is_active(&self) -> bool {
-        self.normal.delta_max > 0.0
+        self.active
     }
     /// The nine numbers of the history in the contact store's field order: delta_max, kc,
     /// xi_t (3), xi_r (3), xi_o.
@@ -49,10 +51,11 @@ impl ContactHistory {
             self.xi_o,
         ]
     }
-    /// A fresh contact with the pair's adhesion stiffness.
+    /// A contact that forms now, with the pair's adhesion stiffness.
     #[inline(always)]
     pub fn fresh(kc: f64) -> Self {
         ContactHistory {
+            active: true,
             normal: NormalState { delta_max: 0.0, kc },
             ..Default::default()
         }
@@ -143,7 +146,18 @@ fn luding_in_line(
     let v_n = dv.dot_fused(n);
     let v_t = n.mul_add(-v_n, v_ij);
 
-    let nf = normal_force(p, g.delta, g.inv_d_star, &mut h.normal);
+    // without a plastic limit f_hys = k1 delta whatever delta_max is, and with the Coulomb
+    // limit from |f_n| kc acts nowhere: such a law keeps no normal history (the lanes skip
+    // its loads and stores; k1 delta is the general branch's result bit for bit)
+    let nf = if p.normal_history {
+        normal_force(p, g.delta, g.inv_d_star, &mut h.normal)
+    } else {
+        NormalOut {
+            f_hys: p.k1 * g.delta,
+            k: p.k1,
+            delta_0: 0.0,
+        }
+    };
     // d(delta)/dt = -v_n
     let f_n = (-p.gamma_n).mul_add(v_n, nf.f_hys);
     let f_c = match p.coulomb {

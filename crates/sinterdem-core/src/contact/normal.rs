@@ -2,7 +2,7 @@
 use crate::material::ContactParams;
 
 /// The normal part of a contact's history: the largest overlap reached (after the tensile
-/// adjustment). `delta_max > 0` also marks the contact as active.
+/// adjustment).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct NormalState {
     pub delta_max: f64,

@@ -18,10 +18,11 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// forces were computed at the half-step velocities.
 /// 3: the pair list is oriented forward in z (`neighbor`); a version-2 file still loads, its
 /// list (oriented by id) marked stale, so the next step rebuilds it and carries the history over.
-pub const VERSION: u32 = 3;
+/// 4: each contact's history starts with its flag (`ContactHistory::active`); in versions 2 and 3
+/// the flag was delta_max > 0, and is read so.
+pub const VERSION: u32 = 4;
 
-#[derive(Default)]
-struct W(Vec<u8>);
+struct W(Vec<u8>, u32);
 impl W {
     fn u8(&mut self, v: u8) {
         self.0.push(v);
@@ -72,6 +73,9 @@ impl W {
         });
     }
     fn hist(&mut self, h: &ContactHistory) {
+        if self.1 >= 4 {
+            self.u8(h.active as u8);
+        }
         self.f64(h.normal.delta_max);
         self.f64(h.normal.kc);
         self.v3(h.xi_t);
@@ -87,6 +91,7 @@ impl W {
 struct R<'a> {
     b: &'a [u8],
     at: usize,
+    version: u32,
 }
 impl<'a> R<'a> {
     fn take(&mut self, n: usize) -> Result<&'a [u8]> {
@@ -177,18 +182,34 @@ impl<'a> R<'a> {
         Ok(m)
     }
     fn hist(&mut self) -> Result<ContactHistory> {
+        let flag = if self.version >= 4 {
+            match self.u8()? {
+                0 => Some(false),
+                1 => Some(true),
+                x => {
+                    return Err(Error::Restart(format!(
+                        "contact flag {x} at byte {} (0 or 1)",
+                        self.at - 1
+                    )))
+                }
+            }
+        } else {
+            None
+        };
+        let normal = NormalState {
+            delta_max: self.f64()?,
+            kc: self.f64()?,
+        };
         Ok(ContactHistory {
-            normal: NormalState {
-                delta_max: self.f64()?,
-                kc: self.f64()?,
-            },
+            active: flag.unwrap_or(normal.delta_max > 0.0),
+            normal,
             xi_t: self.v3()?,
             xi_r: self.v3()?,
             xi_o: self.f64()?,
         })
     }
     fn hists(&mut self) -> Result<Vec<ContactHistory>> {
-        let n = self.len(72)?;
+        let n = self.len(if self.version >= 4 { 73 } else { 72 })?;
         (0..n).map(|_| self.hist()).collect()
     }
 }
@@ -236,7 +257,16 @@ fn read_motion(r: &mut R) -> Result<WallMotion> {
 /// Serialises the whole state; `meta` is stored verbatim (the Python layer keeps the protocol
 /// stage and its own RNG state there).
 pub fn to_bytes(sim: &Simulation, meta: &[u8]) -> Vec<u8> {
-    let mut w = W::default();
+    to_bytes_in(sim, meta, VERSION)
+}
+
+/// `to_bytes` with the history laid out as in format `version` (3: without the contact flags),
+/// so that tests can read files as older builds wrote them. Only the layout changes, not what
+/// older versions meant otherwise (version 2's list orientation is the caller's to make).
+#[doc(hidden)]
+pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
+    assert!((2..=VERSION).contains(&version), "format version {version}");
+    let mut w = W(Vec::new(), version);
     let d = &sim.domain;
     w.v3(d.lo);
     w.v3(d.hi);
@@ -320,7 +350,7 @@ pub fn to_bytes(sim: &Simulation, meta: &[u8]) -> Vec<u8> {
     let payload = w.0;
     let mut out = Vec::with_capacity(payload.len() + 24);
     out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&VERSION.to_le_bytes());
+    out.extend_from_slice(&version.to_le_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
     out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
     out.extend_from_slice(&payload);
@@ -335,9 +365,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
         ));
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
-    if version != VERSION && version != 2 {
+    if !(2..=VERSION).contains(&version) {
         return Err(Error::Restart(format!(
-            "format version {version}; this build reads versions 2 and {VERSION}"
+            "format version {version}; this build reads versions 2 to {VERSION}"
         )));
     }
     let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize;
@@ -354,7 +384,11 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
             "checksum mismatch: the file is corrupt".into(),
         ));
     }
-    let mut r = R { b: payload, at: 0 };
+    let mut r = R {
+        b: payload,
+        at: 0,
+        version,
+    };
     let lo = r.v3()?;
     let hi = r.v3()?;
     let periodic = [r.u8()? != 0, r.u8()? != 0, r.u8()? != 0];

@@ -7,6 +7,9 @@ use crate::vec3::Vec3;
 
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct HistoryStore {
+    /// 1 where the pair was in contact at its last evaluation (`ContactHistory::active`): a
+    /// byte, so that a law without normal history moves one byte per pair for it.
+    pub active: Vec<u8>,
     pub delta_max: Vec<f64>,
     pub kc: Vec<f64>,
     pub xi_t: [Vec<f64>; 3],
@@ -44,16 +47,24 @@ impl HistoryStore {
             f.clear();
             f.resize(n, 0.0);
         }
+        self.active.clear();
+        self.active.resize(n, 0);
+    }
+
+    /// How many entries are active contacts.
+    pub fn contacts(&self) -> usize {
+        self.active.iter().filter(|&&a| a != 0).count()
     }
 
     #[inline]
     pub fn is_active(&self, k: usize) -> bool {
-        self.delta_max[k] > 0.0
+        self.active[k] != 0
     }
 
     #[inline]
     pub fn get(&self, k: usize) -> ContactHistory {
         ContactHistory {
+            active: self.active[k] != 0,
             normal: NormalState {
                 delta_max: self.delta_max[k],
                 kc: self.kc[k],
@@ -69,6 +80,7 @@ impl HistoryStore {
         for (f, x) in self.fields_mut().into_iter().zip(h.fields()) {
             f[k] = x;
         }
+        self.active[k] = h.active as u8;
     }
 
     pub fn from_slice(h: &[ContactHistory]) -> Self {
@@ -90,6 +102,7 @@ impl HistoryStore {
 #[derive(Clone, Copy)]
 pub struct HistoryPtr {
     f: [*mut f64; 9],
+    active: *mut u8,
 }
 unsafe impl Send for HistoryPtr {}
 unsafe impl Sync for HistoryPtr {}
@@ -97,7 +110,19 @@ unsafe impl Sync for HistoryPtr {}
 impl HistoryPtr {
     pub fn new(h: &mut HistoryStore) -> Self {
         let f = h.fields_mut().map(|v| v.as_mut_ptr());
-        HistoryPtr { f }
+        HistoryPtr {
+            f,
+            active: h.active.as_mut_ptr(),
+        }
+    }
+
+    /// The contact flags from entry k (for `lanes::run_in_store`).
+    ///
+    /// # Safety
+    /// k must not exceed the store's length.
+    #[inline(always)]
+    pub unsafe fn flags(self, k: usize) -> *mut u8 {
+        self.active.add(k)
     }
 
     /// The nine field pointers at entry k (for `lanes::run_in_store`).
@@ -115,6 +140,7 @@ impl HistoryPtr {
     /// k0 + m must not exceed the store's length, and no other thread may access those entries.
     #[inline(always)]
     pub unsafe fn store(self, k0: usize, m: usize, fields: usize, b: &Batch) {
+        crate::contact::lanes::write_flags(b.hist_out.active, self.active.add(k0), m);
         for (f, dst) in self.f.iter().enumerate().take(fields) {
             let s = b.hist_out.field(f);
             // a full batch copies a fixed size: whole vectors, no call
@@ -135,12 +161,14 @@ impl HistoryPtr {
         for (dst, x) in self.f.iter().zip(h.fields()) {
             *dst.add(k) = x;
         }
+        *self.active.add(k) = h.active as u8;
     }
 
     /// # Safety
     /// As for `store`: k0 + m within the store, the entries owned by the caller.
     #[inline(always)]
     pub unsafe fn load(self, k0: usize, m: usize, fields: usize, b: &mut Batch) {
+        b.hist.active = crate::contact::lanes::read_flags(self.active.add(k0), m);
         for (f, src) in self.f.iter().enumerate().take(fields) {
             let d = b.hist.field_mut(f);
             if m == LANES {
