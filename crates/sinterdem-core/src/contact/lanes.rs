@@ -305,23 +305,23 @@ fn hstore<S: Lanes, const STORE: bool>(at: HistAt, b: &mut Batch, o: usize, f: u
 /// kc back: a pair out of contact forgets its history. Without normal history they stay as
 /// they are (in the batch, copied through).
 #[inline(always)]
-fn save_and_write_normal<S: Lanes, const NORMAL: bool, const STORE: bool>(
+fn save_and_write_normal<S: Lanes, const STORE: bool>(
     at: HistAt,
     b: &mut Batch,
     o: usize,
     flagged: S::Mask,
     touching: S::Mask,
     normal: [S; 2],
-    fields: usize,
+    parts: Parts,
 ) {
     if STORE && flagged.any() {
-        for f in 0..fields {
+        for f in 0..parts.history_fields() {
             let x = hload::<S, STORE>(at, b, o, f);
             x.store(&mut b.hist.field_mut(f)[o..]);
         }
     }
     for (f, x) in normal.into_iter().enumerate() {
-        if NORMAL {
+        if parts.normal {
             hstore::<S, STORE>(at, b, o, f, S::select(touching, x, S::splat(0.0)));
         } else if !STORE {
             let x = hload::<S, STORE>(at, b, o, f);
@@ -331,9 +331,13 @@ fn save_and_write_normal<S: Lanes, const NORMAL: bool, const STORE: bool>(
 }
 
 /// Evaluates the law for every lane. Pairs out of contact get a cleared history (without
-/// normal history, `NORMAL` false, delta_max and kc stay: a contact that forms goes to the
-/// scalar law, which sets them); their outputs are left as they are (only `touching` lanes are
-/// summed). Returns a bit mask of the lanes that need the scalar law (`fix_up` does that).
+/// normal history delta_max and kc stay: a contact that forms goes to the scalar law, which
+/// sets them); their outputs are left as they are (only `touching` lanes are summed). Returns
+/// a bit mask of the lanes that need the scalar law (`fix_up` does that).
+///
+/// `NORMAL`: 0 or 1, the law without or with normal history (`Parts::normal`) compiled for it;
+/// 2, decided at run time (fewer copies of the law for the combinations the benchmarks do not
+/// time, and for a slab's last batch).
 ///
 /// Private: `STORE` must say whether `at` is a store (`by_parts_at` sees to it).
 #[inline(always)]
@@ -342,7 +346,7 @@ fn evaluate<
     const SLIDING: bool,
     const ROLLING: bool,
     const TORSION: bool,
-    const NORMAL: bool,
+    const NORMAL: u8,
     const STORE: bool,
 >(
     b: &mut Batch,
@@ -352,13 +356,18 @@ fn evaluate<
     at: HistAt,
 ) -> u32 {
     // the history fields this law reads and writes
-    let fields = Parts {
+    let normal = match NORMAL {
+        0 => false,
+        1 => true,
+        _ => p.normal_history,
+    };
+    let parts = Parts {
         sliding: SLIDING,
         rolling: ROLLING,
         torsion: TORSION,
-        normal: NORMAL,
-    }
-    .history_fields();
+        normal,
+    };
+    let fields = parts.history_fields();
     let used = |f: usize| f < fields;
     let zero = S::splat(0.0);
     let half = S::splat(0.5);
@@ -381,7 +390,7 @@ fn evaluate<
     b.touching |= touching.bits() << o;
     if !touching.any() {
         for f in 0..9 {
-            if f < 2 && !NORMAL {
+            if f < 2 && !normal {
                 // delta_max and kc stay as they are
                 if !STORE {
                     let x = hload::<S, STORE>(at, b, o, f);
@@ -399,7 +408,7 @@ fn evaluate<
     let n = scale(r, inv_d);
     // d* and 1/d* need a division; a linear spring without rolling and torsion needs neither
     // (its 1/delta_lim is 0, and 0 times 1/d* is 0 bit for bit)
-    let plastic = NORMAL && p.inv_lim_per_dstar != 0.0;
+    let plastic = normal && p.inv_lim_per_dstar != 0.0;
     let q = if ROLLING || TORSION || plastic {
         one / (prod * sum)
     } else {
@@ -417,13 +426,13 @@ fn evaluate<
     // the springs need no select: a pair out of contact has them cleared.
     let active = S::Mask::from_bits(b.hist.active >> o);
     let fresh = |x: S| {
-        if NORMAL {
+        if normal {
             S::select(active, x, zero)
         } else {
             x
         }
     };
-    let (mut dmax, kc) = if NORMAL {
+    let (mut dmax, kc) = if normal {
         (
             fresh(hload::<S, STORE>(at, b, o, 0)),
             S::select(active, hload::<S, STORE>(at, b, o, 1), S::splat(p.kc)),
@@ -482,7 +491,7 @@ fn evaluate<
     } else {
         zero
     };
-    let (f_hys, mut rare) = if NORMAL {
+    let (f_hys, mut rare) = if normal {
         let loading = delta.gt(dmax);
         let rare = loading.and((delta * inv_lim).lt(one).not());
         dmax = S::select(loading, delta, dmax);
@@ -516,7 +525,7 @@ fn evaluate<
     let flagged = touching.and(rare);
     let early = ROLLING || TORSION;
     if early {
-        save_and_write_normal::<S, NORMAL, STORE>(at, b, o, flagged, touching, [dmax, kc], fields);
+        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, [dmax, kc], parts);
     }
     let mut f_t = [zero; 3];
     if SLIDING {
@@ -583,7 +592,7 @@ fn evaluate<
     } else {
         let ti: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_i, b_t[c]));
         let tj: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_j, -b_t[c]));
-        save_and_write_normal::<S, NORMAL, STORE>(at, b, o, flagged, touching, [dmax, kc], fields);
+        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, [dmax, kc], parts);
         for c in 0..3 {
             hstore::<S, STORE>(at, b, o, 2 + c, S::select(touching, xi_t[c], zero));
             n[c].mul_add(f_n, f_t[c]).store(&mut b.force[c][o..]);
@@ -1194,24 +1203,28 @@ fn by_parts_at<S: Lanes, const STORE: bool>(
             rare
         }};
     }
+    // the law compiled for each kind of normal force where the benchmarks time it (in place:
+    // sliding alone, and all parts); elsewhere one copy decides at run time
     macro_rules! by_normal {
         ($sl:literal, $ro:literal, $to:literal) => {
-            if parts.normal {
-                each_register!($sl, $ro, $to, true)
+            if !STORE {
+                each_register!($sl, $ro, $to, 2)
+            } else if parts.normal {
+                each_register!($sl, $ro, $to, 1)
             } else {
-                each_register!($sl, $ro, $to, false)
+                each_register!($sl, $ro, $to, 0)
             }
         };
     }
     match (parts.sliding, parts.rolling, parts.torsion) {
         (true, false, false) => by_normal!(true, false, false),
         (true, true, true) => by_normal!(true, true, true),
-        (false, false, false) => by_normal!(false, false, false),
-        (true, true, false) => by_normal!(true, true, false),
-        (true, false, true) => by_normal!(true, false, true),
-        (false, true, true) => by_normal!(false, true, true),
-        (false, true, false) => by_normal!(false, true, false),
-        (false, false, true) => by_normal!(false, false, true),
+        (false, false, false) => each_register!(false, false, false, 2),
+        (true, true, false) => each_register!(true, true, false, 2),
+        (true, false, true) => each_register!(true, false, true, 2),
+        (false, true, true) => each_register!(false, true, true, 2),
+        (false, true, false) => each_register!(false, true, false, 2),
+        (false, false, true) => each_register!(false, false, true, 2),
     }
 }
 
