@@ -76,21 +76,6 @@ fn gas(
     seed: u64,
     servo: bool,
 ) -> Simulation {
-    gas_of(material(), periodic, l, spacing, r, v, seed, servo)
-}
-
-#[allow(clippy::too_many_arguments)]
-fn gas_of(
-    material: Material,
-    periodic: [bool; 3],
-    l: [f64; 3],
-    spacing: f64,
-    r: (f64, f64),
-    v: f64,
-    seed: u64,
-    servo: bool,
-) -> Simulation {
-    let material = || material;
     let mut rng = Rng::new(seed);
     let mut sim = Simulation::new(Vec3::ZERO, Vec3::from_array(l), periodic, 1.0e-4, seed).unwrap();
     sim.add_species(material()).unwrap();
@@ -352,25 +337,33 @@ fn run_equals_single_steps_bit_for_bit() {
     assert_bits_equal(&a, &b);
 }
 
+/// A fully periodic gas of pair material `m` (ten slabs along z) on an instruction set and
+/// threads.
+fn periodic_box(m: Material, isa: Isa, threads: usize) -> Simulation {
+    let mut sim = gas(
+        [true; 3],
+        [11.0, 10.0, 13.0],
+        0.97,
+        (0.47, 0.53),
+        0.4,
+        21,
+        false,
+    );
+    sim.set_pair_material(0, 0, m).unwrap();
+    sim.skin = 0.03;
+    sim.set_isa(isa).unwrap();
+    sim.set_threads(threads).unwrap();
+    // the parallel loops themselves, not the serial path of small systems
+    sim.parallel_min_particles = 0;
+    sim
+}
+
 #[test]
 fn instruction_set_and_threads_do_not_change_a_bit_in_a_periodic_box() {
     // fully periodic: the slab colouring wraps around (an even number of slabs); every
     // instruction set the CPU has (SINTERDEM_SIMD aside) must give the portable code's bits
     let run = |isa: Isa, threads: usize| {
-        let mut sim = gas(
-            [true; 3],
-            [11.0, 10.0, 13.0],
-            0.97,
-            (0.47, 0.53),
-            0.4,
-            21,
-            false,
-        );
-        sim.skin = 0.03;
-        sim.set_isa(isa).unwrap();
-        sim.set_threads(threads).unwrap();
-        // the parallel loops themselves, not the serial path of small systems
-        sim.parallel_min_particles = 0;
+        let mut sim = periodic_box(material(), isa, threads);
         sim.run(800).unwrap();
         sim
     };
@@ -718,21 +711,8 @@ fn a_normal_force_without_history_keeps_every_invariant() {
     // continues bit for bit.
     for sliding_only in [false, true] {
         let make = |isa: Isa, threads: usize, prune_skin: f64| {
-            let mut sim = gas_of(
-                elastic(sliding_only),
-                [true; 3],
-                [11.0, 10.0, 13.0],
-                0.97,
-                (0.47, 0.53),
-                0.4,
-                21,
-                false,
-            );
-            sim.skin = 0.03;
+            let mut sim = periodic_box(elastic(sliding_only), isa, threads);
             sim.prune_skin = prune_skin;
-            sim.set_isa(isa).unwrap();
-            sim.set_threads(threads).unwrap();
-            sim.parallel_min_particles = 0;
             sim
         };
         let mut a = make(Isa::Portable, 1, 0.03);
