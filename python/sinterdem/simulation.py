@@ -614,7 +614,9 @@ class Simulation:
         """Active contacts: i, j (particle indices; walls have is_wall = 1 and j = 2^32-1-w),
         overlap [m], f_n [N] (normal force on i, positive = repulsion), f_t [N], f_hys, f_min
         (tensile limit of the current line), delta_max, delta_0 [m], kc [N/m], healed, and
-        force/normal vectors (M, 3)."""
+        force/normal vectors (M, 3). A law without normal history (k1 = k2 with
+        coulomb="abs_normal_force") keeps delta_max at 0 and kc at its value when the contact
+        formed (docs/contact-law.md)."""
         d = self._core.contacts()
         out: Dict[str, np.ndarray] = {}
         for k, v in d.items():
