@@ -116,7 +116,7 @@ def main(argv=None):
     for tile in a.tiles:
         for t in a.threads:
             grp = [r for r in rows if r["tile"] == tile and r["ranks"] == t]
-            ref = next((r["ns"] for r in grp if r["code"] == "lammps-hooke-history" and r.get("ns")), None)
+            ref = next((r["ns"] for r in grp if r["code"] == REFERENCE and r.get("ns")), None)
             for r in grp:
                 ns = f"{r['ns']:.1f}" if r.get("ns") else f"failed: {r.get('error')}"
                 ratio = f"{ref / r['ns']:.2f}x" if (ref and r.get("ns")) else ""
