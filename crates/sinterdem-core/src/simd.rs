@@ -522,6 +522,37 @@ mod x86 {
             Avx512(out)
         }
         #[inline(always)]
+        unsafe fn gather3(base: *const f64, idx: &[i32]) -> [Self; 3] {
+            let idx = &idx[..8 * R];
+            let mut out = std::mem::zeroed::<[[__m512d; R]; 3]>();
+            for r in 0..R {
+                let k = &idx[8 * r..8 * r + 8];
+                macro_rules! q {
+                    ($l:expr) => {
+                        _mm_loadu_pd(base.add(k[$l] as usize))
+                    };
+                }
+                // x and y of lanes 0 2 4 6 and of 1 3 5 7 as 16-byte loads, then unpacked, as
+                // on AVX2: the hardware gather is microcoded on Zen 4/5 (13 824 linear, Zen 5:
+                // 35-43 ns against 37-69 with three gathers). insertf64x4 is AVX512F;
+                // insertf64x2 would need DQ, and macros, not closures, keep it all inline.
+                macro_rules! two {
+                    ($a:expr, $b:expr) => {
+                        _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(q!($a)), q!($b))
+                    };
+                }
+                let a = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(two!(0, 2)), two!(4, 6));
+                let b = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(two!(1, 3)), two!(5, 7));
+                out[0][r] = _mm512_unpacklo_pd(a, b);
+                out[1][r] = _mm512_unpackhi_pd(a, b);
+            }
+            [
+                Avx512(out[0]),
+                Avx512(out[1]),
+                Self::gather_scalar(base.add(2), idx),
+            ]
+        }
+        #[inline(always)]
         unsafe fn gather_near(base: *const f64, idx: &[i32], len: usize) -> Self {
             let mut out = std::mem::zeroed::<[__m512d; R]>();
             for r in 0..R {
@@ -536,6 +567,34 @@ mod x86 {
                 } else {
                     _mm512_i32gather_pd::<8>(vi, base)
                 };
+            }
+            Avx512(out)
+        }
+    }
+
+    impl<const R: usize> Avx512<R> {
+        /// `gather` by eight scalar loads: z in `gather3`, faster there than the instruction.
+        #[inline(always)]
+        unsafe fn gather_scalar(base: *const f64, idx: &[i32]) -> Self {
+            let idx = &idx[..8 * R];
+            let mut out = std::mem::zeroed::<[__m512d; R]>();
+            for r in 0..R {
+                let k = &idx[8 * r..8 * r + 8];
+                macro_rules! h {
+                    ($o:expr) => {{
+                        let o = $o;
+                        let lo = _mm_loadh_pd(
+                            _mm_load_sd(base.add(k[o] as usize)),
+                            base.add(k[o + 1] as usize),
+                        );
+                        let hi = _mm_loadh_pd(
+                            _mm_load_sd(base.add(k[o + 2] as usize)),
+                            base.add(k[o + 3] as usize),
+                        );
+                        _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(lo), hi)
+                    }};
+                }
+                out[r] = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(h!(0)), h!(4));
             }
             Avx512(out)
         }
@@ -874,6 +933,58 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn gather3_gives_the_three_components() {
+        // vectors of three stored as x y z, indices in any order, the last vector included
+        let data: Vec<f64> = (0..3 * 50).map(|k| 1.0 + k as f64 * 0.25).collect();
+        let mut rng = crate::rng::Rng::new(5);
+        for case in 0..500 {
+            let idx: [i32; N] = std::array::from_fn(|l| {
+                if l == case % N {
+                    3 * 49
+                } else {
+                    3 * (rng.uniform() * 50.0) as i32
+                }
+            });
+            for isa in Isa::available() {
+                let mut out = [[0.0; N]; 3];
+                match isa {
+                    Isa::Portable => unsafe { gather3_lanes::<Portable>(&data, &idx, &mut out) },
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx2 => unsafe { avx2_gather3(&data, &idx, &mut out) },
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx512 => unsafe { avx512_gather3(&data, &idx, &mut out) },
+                }
+                for c in 0..3 {
+                    for l in 0..N {
+                        let want = data[idx[l] as usize + c];
+                        assert_eq!(out[c][l], want, "{isa:?} component {c} lane {l}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn gather3_lanes<V: Lanes>(d: &[f64], idx: &[i32; N], out: &mut [[f64; N]; 3]) {
+        for o in (0..N).step_by(V::W) {
+            let v = V::gather3(d.as_ptr(), &idx[o..]);
+            for c in 0..3 {
+                v[c].store(&mut out[c][o..]);
+            }
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2_gather3(d: &[f64], idx: &[i32; N], out: &mut [[f64; N]; 3]) {
+        gather3_lanes::<Avx2>(d, idx, out)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn avx512_gather3(d: &[f64], idx: &[i32; N], out: &mut [[f64; N]; 3]) {
+        gather3_lanes::<Avx512<4>>(d, idx, out)
     }
 
     #[cfg(target_arch = "x86_64")]
