@@ -12,8 +12,8 @@
 //! crates we looked at vary their lane count with the instruction set.
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
-/// Pairs per batch. An instruction set evaluates a batch `Lanes::W` lanes at a time: AVX-512
-/// 16 in two registers, AVX2 and plain code 16 (four AVX2 registers), twice each. The law is a
+/// Pairs per batch. An instruction set evaluates a batch `Lanes::W` lanes at a time: the law
+/// on AVX-512 8 in one register and on AVX2 4 in one, plain code 16 (twice). The law is a
 /// chain of dependent operations (1/sqrt, a division, a square root when a spring slips), so it
 /// runs faster with several independent registers in flight, up to what the register file holds
 /// without spilling.

@@ -1237,10 +1237,11 @@ unsafe fn avx2(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64, at: Hist
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn avx512(parts: Parts, b: &mut Batch, p: &ContactParams, dt: f64, at: HistAt) -> u32 {
-    // two registers per value, 16 lanes at a time: with 1/sqrt's shorter chain of dependent
-    // steps, four (all 32 lanes at once) spill more than they hide (linear law 0.87-0.96 of the
-    // time of four, alternating runs); one is no faster for the full law
-    by_parts::<crate::simd::Avx512<2>>(parts, b, p, dt, at)
+    // one register per value, 8 lanes at a time: with the gathers as loads and unpacks
+    // (`Avx512::gather3`) their temporaries share the register file, and on Zen 5 one beat two
+    // (13 824 particles, medians of 10 alternating runs: linear 37.0 against 39.1 ns per
+    // particle-step, the full law 47.7 against 51.5; four spilled, 47-60 and 61-90)
+    by_parts::<crate::simd::Avx512<1>>(parts, b, p, dt, at)
 }
 
 /// Evaluates one lane with the scalar law (batches whose pairs have different materials).
