@@ -579,25 +579,28 @@ mod x86 {
             let idx = &idx[..8 * R];
             let mut out = std::mem::zeroed::<[__m512d; R]>();
             for r in 0..R {
-                let k = &idx[8 * r..8 * r + 8];
-                macro_rules! h {
-                    ($o:expr) => {{
-                        let o = $o;
-                        let lo = _mm_loadh_pd(
-                            _mm_load_sd(base.add(k[o] as usize)),
-                            base.add(k[o + 1] as usize),
-                        );
-                        let hi = _mm_loadh_pd(
-                            _mm_load_sd(base.add(k[o + 2] as usize)),
-                            base.add(k[o + 3] as usize),
-                        );
-                        _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(lo), hi)
-                    }};
-                }
-                out[r] = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(h!(0)), h!(4));
+                let (lo, hi) = (load4(base, &idx[8 * r..]), load4(base, &idx[8 * r + 4..]));
+                out[r] = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(lo), hi);
             }
             Avx512(out)
         }
+    }
+
+    /// base[k[0]], .., base[k[3]] by four scalar loads, not `vgatherdpd`, which AMD's Zen cores
+    /// run as microcode (Zen 3, 13 824 particles: 0.76 of the wall time, alternating runs).
+    /// Called only from code compiled for AVX, into which it is inlined.
+    #[inline(always)]
+    unsafe fn load4(base: *const f64, k: &[i32]) -> __m256d {
+        let k = &k[..4];
+        let lo = _mm_loadh_pd(
+            _mm_load_sd(base.add(k[0] as usize)),
+            base.add(k[1] as usize),
+        );
+        let hi = _mm_loadh_pd(
+            _mm_load_sd(base.add(k[2] as usize)),
+            base.add(k[3] as usize),
+        );
+        _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(lo), hi)
     }
 
     /// AVX2 registers of 4 lanes.
@@ -751,19 +754,8 @@ mod x86 {
         unsafe fn gather(base: *const f64, idx: &[i32]) -> Self {
             let idx = &idx[..4 * R256];
             let mut out = std::mem::zeroed::<[__m256d; R256]>();
-            // four scalar loads, not `vgatherdpd`, which AMD's Zen cores run as microcode
-            // (Zen 3, 13 824 particles: 0.76 of the wall time, alternating runs)
             for r in 0..R256 {
-                let k = &idx[4 * r..4 * r + 4];
-                let lo = _mm_loadh_pd(
-                    _mm_load_sd(base.add(k[0] as usize)),
-                    base.add(k[1] as usize),
-                );
-                let hi = _mm_loadh_pd(
-                    _mm_load_sd(base.add(k[2] as usize)),
-                    base.add(k[3] as usize),
-                );
-                out[r] = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(lo), hi);
+                out[r] = load4(base, &idx[4 * r..]);
             }
             Avx2(out)
         }
