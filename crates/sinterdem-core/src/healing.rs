@@ -91,5 +91,7 @@ pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) 
             }
         }
     }
+    // healed contacts hold their own kc: the vector law must read it
+    sim.refresh_kc_source();
     Ok(healed)
 }

@@ -155,6 +155,14 @@ pub struct ContactParams {
     /// acts nowhere). Such a law neither reads nor updates delta_max and kc: a contact gets
     /// delta_max = 0 and the material's kc when it forms, and keeps them.
     pub normal_history: bool,
+    /// Whether a contact may hold a kc other than this material's (a healed contact, one that
+    /// formed under another material, a restart's): the vector law then reads each contact's
+    /// kc. Otherwise every contact holds the material's kc and every pair out of contact a
+    /// zero delta_max and kc (`Simulation` checks the list at every rebuild and prune,
+    /// material change and heal), so the law in place takes kc from here and writes it only
+    /// where a contact forms or breaks: one load and one store fewer per register, the same
+    /// bits. True from a material; the simulation clears it where the list allows.
+    pub kc_per_contact: bool,
 }
 
 impl From<&Material> for ContactParams {
@@ -189,6 +197,7 @@ impl From<&Material> for ContactParams {
             torsion: m.k_o > 0.0 || m.gamma_o > 0.0,
             sliding: m.k_s > 0.0 || m.gamma_t > 0.0,
             normal_history: lim.is_finite() || m.coulomb != CoulombLimit::AbsNormalForce,
+            kc_per_contact: true,
         }
     }
 }

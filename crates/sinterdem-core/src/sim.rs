@@ -81,6 +81,9 @@ pub struct Simulation {
     /// Per slab, the force evaluation (`slab_epoch`) in which its pairs were last summed: the
     /// threads' hand-over in the force loop (`compute_forces`).
     slab_done: Vec<AtomicU64>,
+    /// Tests: the vector law reads every contact's kc (`refresh_kc_source`).
+    #[doc(hidden)]
+    pub kc_per_contact_always: bool,
     slab_epoch: u64,
     /// The thread whose run of slabs holds each slab (`par::balanced_runs`).
     slab_owner: Vec<u32>,
@@ -145,6 +148,7 @@ impl Simulation {
             parallel_min_particles: 4096,
             team: None,
             slab_done: Vec::new(),
+            kc_per_contact_always: false,
             slab_epoch: 0,
             slab_owner: Vec::new(),
             isa: Isa::detect(),
@@ -228,6 +232,7 @@ impl Simulation {
 
     fn refresh_params(&mut self) {
         self.pair_params = self.pair_material.iter().map(ContactParams::from).collect();
+        self.refresh_kc_source();
         self.wall_params = self
             .wall_material
             .iter()
@@ -1016,8 +1021,34 @@ impl Simulation {
         }
     }
 
+    /// Whether the vector law may take kc from the material (`ContactParams::kc_per_contact`):
+    /// every contact of the list holds its material's kc and every pair out of contact 0 (as a
+    /// law with normal history leaves them). Checked where that can change other than by the
+    /// time step: a rebuild or prune (new pairs, a restart's history), a material change, a
+    /// heal; a time step keeps it (contacts form with the material's kc, break to 0).
+    pub(crate) fn refresh_kc_source(&mut self) {
+        let (pl, params) = (&self.pairs, &self.pair_params);
+        let holds = |k: usize| match params.get(pl.entry[k].param as usize) {
+            Some(p) if pl.hist.is_active(k) => pl.hist.kc[k] == p.kc,
+            Some(p) => !p.normal_history || pl.hist.kc[k] == 0.0,
+            None => false,
+        };
+        let per_contact =
+            self.kc_per_contact_always || pl.hist.len() != pl.len() || !(0..pl.len()).all(holds);
+        for p in &mut self.pair_params {
+            p.kc_per_contact = per_contact;
+        }
+    }
+
+    /// Whether the vector law reads each contact's kc (`refresh_kc_source`); otherwise it takes
+    /// the material's.
+    pub fn kc_per_contact(&self) -> bool {
+        self.pair_params.first().is_some_and(|p| p.kc_per_contact)
+    }
+
     /// Books a prune with this reach at the current state.
     fn pruned_at(&mut self, reach: f64) {
+        self.refresh_kc_source();
         self.pruned_reach = reach;
         self.last_prune_step = self.step;
         self.pos_prune.clone_from(&self.particles.pos);

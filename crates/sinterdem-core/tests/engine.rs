@@ -387,6 +387,34 @@ fn instruction_set_and_threads_do_not_change_a_bit_in_a_periodic_box() {
 }
 
 #[test]
+fn kc_from_the_material_gives_the_bits_of_each_contacts_kc() {
+    // Without healing every contact holds its material's kc and the vector law takes it from
+    // the material (fewer loads and stores); reading each contact's kc, as after a heal, must
+    // give the same bits, with contacts forming and breaking, before and after a heal (which
+    // switches the law to each contact's kc), for every instruction set
+    let run = |isa: Isa, always: bool| {
+        let mut sim = periodic_box(material(), isa, 1);
+        sim.kc_per_contact_always = always;
+        sim.run(400).unwrap();
+        let before = sim.kc_per_contact();
+        let healed = heal(&mut sim, 3.0e3, HealSelector::NearTensileLimit(0.0), false).unwrap();
+        assert!(healed > 0);
+        assert!(sim.kc_per_contact());
+        sim.run(400).unwrap();
+        (sim, before)
+    };
+    for isa in Isa::available() {
+        let (a, a_before) = run(isa, true);
+        let (b, b_before) = run(isa, false);
+        assert!(a_before && !b_before, "{isa:?}");
+        assert!(a.rebuilds > 3);
+        assert_bits_equal(&a, &b);
+        let (ha, hb) = (&a.pairs.hist, &b.pairs.hist);
+        assert!(ha == hb, "{isa:?}: the contact history differs");
+    }
+}
+
+#[test]
 fn pair_forces_of_the_computes_are_the_time_steps() {
     // computes recompute a pair's force from the state after the step (the step stores none);
     // the sum over a particle's pairs and walls must give the force the integrator used

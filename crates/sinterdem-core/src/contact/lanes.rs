@@ -302,8 +302,8 @@ fn hstore<S: Lanes, const STORE: bool>(at: HistAt, b: &mut Batch, o: usize, f: u
 
 /// Saves the history before the step where a lane is flagged for the scalar law (in place, the
 /// store is about to be overwritten; `fix_up` reads the batch's copy), then writes delta_max and
-/// kc back: a pair out of contact forgets its history. Without normal history they stay as
-/// they are (in the batch, copied through).
+/// kc back (those given): a pair out of contact forgets its history. Without normal history
+/// they stay as they are (in the batch, copied through).
 #[inline(always)]
 fn save_and_write_normal<S: Lanes, const STORE: bool>(
     at: HistAt,
@@ -311,7 +311,7 @@ fn save_and_write_normal<S: Lanes, const STORE: bool>(
     o: usize,
     flagged: S::Mask,
     touching: S::Mask,
-    normal: [S; 2],
+    normal: [Option<S>; 2],
     parts: Parts,
 ) {
     if STORE && flagged.any() {
@@ -320,7 +320,9 @@ fn save_and_write_normal<S: Lanes, const STORE: bool>(
             x.store(&mut b.hist.field_mut(f)[o..]);
         }
     }
+    // (None: the store holds the value already)
     for (f, x) in normal.into_iter().enumerate() {
+        let Some(x) = x else { continue };
         if parts.normal {
             hstore::<S, STORE>(at, b, o, f, S::select(touching, x, S::splat(0.0)));
         } else if !STORE {
@@ -388,9 +390,14 @@ fn evaluate<
     let d2 = dot(r, r);
     let touching = d2.ge(sum * sum).not();
     b.touching |= touching.bits() << o;
+    // kc from the material, not from each contact (`ContactParams::kc_per_contact`)
+    let kc_of_material = STORE && normal && !p.kc_per_contact;
     if !touching.any() {
+        // (with kc from the material, a register whose pairs all stay apart holds kc = 0)
+        let kc_stays = kc_of_material && b.hist.active >> o & (u32::MAX >> (32 - S::W)) == 0;
         for f in 0..9 {
-            if f < 2 && !normal {
+            if f == 1 && kc_stays {
+            } else if f < 2 && !normal {
                 // delta_max and kc stay as they are
                 if !STORE {
                     let x = hload::<S, STORE>(at, b, o, f);
@@ -435,7 +442,11 @@ fn evaluate<
     let (mut dmax, kc) = if normal {
         (
             fresh(hload::<S, STORE>(at, b, o, 0)),
-            S::select(active, hload::<S, STORE>(at, b, o, 1), S::splat(p.kc)),
+            if kc_of_material {
+                S::splat(p.kc)
+            } else {
+                S::select(active, hload::<S, STORE>(at, b, o, 1), S::splat(p.kc))
+            },
         )
     } else {
         (zero, S::splat(p.kc))
@@ -523,9 +534,13 @@ fn evaluate<
         rare = rare.or(rotate(&mut xi_r, n, r, inv_d));
     }
     let flagged = touching.and(rare);
+    // with kc from the material, kc is written where a contact forms (p.kc) or breaks (0)
+    // (delta_max likewise, also where it grows, was slower: the branch is hard to predict)
+    let write_kc = !kc_of_material || touching.bits() != active.bits();
     let early = ROLLING || TORSION;
     if early {
-        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, [dmax, kc], parts);
+        let normal = [Some(dmax), write_kc.then_some(kc)];
+        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, normal, parts);
     }
     let mut f_t = [zero; 3];
     if SLIDING {
@@ -592,7 +607,8 @@ fn evaluate<
     } else {
         let ti: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_i, b_t[c]));
         let tj: V3<S> = std::array::from_fn(|c| nxf[c].mul_add(-l_j, -b_t[c]));
-        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, [dmax, kc], parts);
+        let normal = [Some(dmax), write_kc.then_some(kc)];
+        save_and_write_normal::<S, STORE>(at, b, o, flagged, touching, normal, parts);
         for c in 0..3 {
             hstore::<S, STORE>(at, b, o, 2 + c, S::select(touching, xi_t[c], zero));
             n[c].mul_add(f_n, f_t[c]).store(&mut b.force[c][o..]);
