@@ -872,11 +872,7 @@ pub fn index(isa: Isa, entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) 
     match isa {
         // SAFETY: `Isa::Avx512` comes from run-time detection; the lengths are checked
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe {
-            let uniform = index_avx512(entry, pair_i, ix);
-            ix.scale();
-            uniform
-        },
+        Isa::Avx512 if entry.len() == LANES => unsafe { index_avx512(entry, pair_i, ix) },
         // SAFETY: as above
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 if entry.len() == LANES => unsafe { index_avx2(entry, pair_i, ix) },
@@ -968,32 +964,35 @@ fn index_with(entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) -> bool {
 #[target_feature(enable = "avx512f")]
 unsafe fn index_avx512(entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) -> bool {
     use std::arch::x86_64::*;
-    if entry.len() != LANES {
-        return index_with(entry, pair_i, ix);
-    }
     ix.m = LANES;
     let first = _mm512_set1_epi64(*(entry.as_ptr() as *const i64));
     let (mut param_diff, mut image_diff) = (0u8, 0u8);
+    // with the offsets 3 j, 3 image and 3 i made here (in the caller's plain code they took
+    // three instructions per pair)
+    let three = |x| _mm256_add_epi32(x, _mm256_add_epi32(x, x));
     for q in 0..LANES / 8 {
         // eight entries: j in the low 32 bits, image in bits 32-39, param in bits 48-63
         let v = _mm512_loadu_si512(entry.as_ptr().add(8 * q) as *const _);
-        _mm256_storeu_si256(
-            ix.j.as_mut_ptr().add(8 * q) as *mut _,
-            _mm512_cvtepi64_epi32(v),
-        );
-        let image = _mm512_and_si512(_mm512_srli_epi64::<32>(v), _mm512_set1_epi64(0xff));
-        _mm256_storeu_si256(
-            ix.image.as_mut_ptr().add(8 * q) as *mut _,
-            _mm512_cvtepi64_epi32(image),
-        );
+        let j = _mm512_cvtepi64_epi32(v);
+        let image = _mm512_cvtepi64_epi32(_mm512_and_si512(
+            _mm512_srli_epi64::<32>(v),
+            _mm512_set1_epi64(0xff),
+        ));
+        let i = _mm256_loadu_si256(pair_i.as_ptr().add(8 * q) as *const _);
+        for (dst, x) in [
+            (&mut ix.j, j),
+            (&mut ix.image, image),
+            (&mut ix.i, i),
+            (&mut ix.j3, three(j)),
+            (&mut ix.s3, three(image)),
+            (&mut ix.i3, three(i)),
+        ] {
+            _mm256_storeu_si256(dst.as_mut_ptr().add(8 * q) as *mut _, x);
+        }
         let hi = _mm512_set1_epi64(0xffff_0000_0000_0000u64 as i64);
         let im = _mm512_set1_epi64(0x0000_00ff_0000_0000);
         param_diff |= _mm512_test_epi64_mask(_mm512_xor_si512(v, first), hi);
         image_diff |= _mm512_test_epi64_mask(_mm512_xor_si512(v, first), im);
-    }
-    for q in 0..LANES / 16 {
-        let i = _mm512_loadu_si512(pair_i.as_ptr().add(16 * q) as *const _);
-        _mm512_storeu_si512(ix.i.as_mut_ptr().add(16 * q) as *mut _, i);
     }
     ix.same_image = image_diff == 0;
     param_diff == 0
