@@ -174,8 +174,11 @@ pub fn balanced_runs(weight: &[u32], parts: usize, owner: &mut Vec<u32>) {
 /// Calls `f` for the items of run `t` of a ring cut by `balanced_runs` (slabs coloured by
 /// parity) in the order the force loop sums them: along the run, each colour-1 item after the
 /// colour-0 item above it, so that about three layers are in use at a time. A colour-1 item
-/// waits for both neighbours; the first of a run waits for the previous run's last, which that
-/// thread does late, so it comes last.
+/// waits for both neighbours, so where the next run starts with one, this run's last item
+/// (colour 0, which never waits) comes first: the next run's first item then waits for a
+/// moment at its start, not for the end of this run (done late, the second thread of a team
+/// of two spun 34 of the 283 ms of its force loops, 13 824 particles, 1000 steps; now 5-10;
+/// the wall time was within this host's noise).
 pub fn run_wavefront(owner: &[u32], t: u32, mut f: impl FnMut(usize)) {
     let n = owner.len();
     let first = (0..n).find(|&s| owner[s] == t && owner[(s + n - 1) % n] != t);
@@ -186,19 +189,22 @@ pub fn run_wavefront(owner: &[u32], t: u32, mut f: impl FnMut(usize)) {
     let len = (0..n).take_while(|&k| owner[(start + k) % n] == t).count();
     let at = |k: usize| (start + k) % n;
     let odd = |k: usize| at(k) % 2 == 1;
+    let last_first = len < n && !odd(len - 1) && odd(len);
+    if last_first {
+        f(at(len - 1));
+    }
     for k in 0..len {
         if !odd(k) {
-            f(at(k));
-            if k >= 2 && odd(k - 1) {
+            if !(last_first && k == len - 1) {
+                f(at(k));
+            }
+            if k >= 1 && odd(k - 1) {
                 f(at(k - 1));
             }
         }
     }
-    if len >= 2 && odd(len - 1) {
+    if odd(len - 1) {
         f(at(len - 1));
-    }
-    if odd(0) {
-        f(at(0));
     }
 }
 
