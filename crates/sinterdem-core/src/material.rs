@@ -157,9 +157,9 @@ pub struct ContactParams {
     pub normal_history: bool,
     /// Whether a contact may hold a kc other than this material's (a healed contact, one that
     /// formed under another material, a restart's): the vector law then reads each contact's
-    /// kc. Otherwise every contact holds the material's kc and every pair out of contact a
-    /// zero delta_max and kc (`Simulation` checks the list at every rebuild and prune,
-    /// material change and heal), so the law in place takes kc from here and writes it only
+    /// kc. Otherwise every contact holds the material's kc and every pair out of contact
+    /// kc = 0 (`Simulation` checks the list at every rebuild and prune, material change and
+    /// heal), so the law in place takes kc from here and writes it only
     /// where a contact forms or breaks: one load and one store fewer per register, the same
     /// bits. True from a material; the simulation clears it where the list allows.
     pub kc_per_contact: bool,

@@ -393,11 +393,13 @@ fn evaluate<
     // kc from the material, not from each contact (`ContactParams::kc_per_contact`)
     let kc_of_material = STORE && normal && !p.kc_per_contact;
     if !touching.any() {
-        // (with kc from the material, a register whose pairs all stay apart holds kc = 0)
-        let kc_stays = kc_of_material && b.hist.active >> o & (u32::MAX >> (32 - S::W)) == 0;
+        let was_active = (b.hist.active >> o) & (u32::MAX >> (32 - S::W)) != 0;
         for f in 0..9 {
-            if f == 1 && kc_stays {
-            } else if f < 2 && !normal {
+            if f == 1 && kc_of_material && !was_active {
+                // with kc from the material, pairs that stay apart hold kc = 0 already
+                continue;
+            }
+            if f < 2 && !normal {
                 // delta_max and kc stay as they are
                 if !STORE {
                     let x = hload::<S, STORE>(at, b, o, f);
