@@ -76,6 +76,10 @@ mod lanes_bench {
             for _ in 0..reps {
                 for b in bs.iter_mut() {
                     run(isa, parts, b, p, 2e-4);
+                    // the history carries to the next step, as in a run: without it every lane
+                    // was a contact that forms, which the law without normal history leaves to
+                    // the scalar law (the linear batches timed the scalar path)
+                    b.hist = b.hist_out;
                 }
             }
             let dt = t0.elapsed().as_secs_f64();
