@@ -2,9 +2,8 @@
 //! `cargo run --release -p sinterdem-core --example clock`.
 //!
 //! Some Intel CPUs (Skylake-SP among them) lower a core's clock while it runs 512-bit
-//! floating-point work and for a while after, so everything around the AVX-512 contact law
-//! (the sums into both partners, the integrator) runs slower too, while a scalar peer such as
-//! LAMMPS keeps the full clock. A chain of dependent scalar additions runs at one addition per
+//! floating-point work and for a while after, so the AVX-512 contact law (and possibly the code
+//! around it) runs at a lower clock than a scalar peer such as LAMMPS. A chain of dependent scalar additions runs at one addition per
 //! add latency, so its rate measures the clock; the ratios between the three states need no
 //! knowledge of that latency. Not a test: a diagnostic for reading benchmark ratios.
 
@@ -54,15 +53,13 @@ mod wide {
                 *v = _mm256_fmadd_pd(*v, a, b);
             }
         }
-        let mut s = [0.0; 4];
+        let mut w = [0.0; 4];
+        let mut s = 0.0;
         for v in c {
-            let mut w = [0.0; 4];
             _mm256_storeu_pd(w.as_mut_ptr(), v);
-            for k in 0..4 {
-                s[k] += w[k];
-            }
+            s += w.iter().sum::<f64>();
         }
-        s.iter().sum()
+        s
     }
 }
 
