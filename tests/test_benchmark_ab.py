@@ -1,21 +1,9 @@
 """The A/B timing script's bookkeeping (benchmarks/ab.py): synthetic timings, and two tiny
 commands run for real (nothing of sinterdem is timed here)."""
-import importlib.util
 import shlex
 import sys
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def ab():
-    spec = importlib.util.spec_from_file_location("ab", ROOT / "benchmarks" / "ab.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_paired_ratio_is_the_median_of_each_rounds_own_ratio(ab):

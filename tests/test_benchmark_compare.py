@@ -1,19 +1,6 @@
 """The side-by-side benchmark's bookkeeping (benchmarks/compare.py), with stand-in cases: no
 code is timed here."""
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def compare():
-    spec = importlib.util.spec_from_file_location("compare", ROOT / "benchmarks" / "compare.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_rounds_interleave_the_cases_and_pair_each_round(compare):
