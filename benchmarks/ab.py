@@ -35,7 +35,10 @@ def quartiles(xs):
 def run_once(argv):
     """CPU seconds of one run of argv, and its standard output."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    out = subprocess.run(argv, capture_output=True, text=True)
+    try:
+        out = subprocess.run(argv, capture_output=True, text=True)
+    except OSError as e:
+        sys.exit(f"ab.py: cannot run {shlex.join(argv)}: {e}")
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if out.returncode != 0:
         sys.exit(f"ab.py: {shlex.join(argv)} failed (exit {out.returncode}):\n{out.stderr}")

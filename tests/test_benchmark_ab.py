@@ -41,5 +41,7 @@ def test_bad_arguments_are_refused(ab):
         ab.main(["--rounds", "2", "no-command-here"])
     with pytest.raises(SystemExit):
         ab.main(["--rounds", "0", "a=true"])
+    with pytest.raises(SystemExit, match="cannot run"):
+        ab.main(["--rounds", "1", "a=/nonexistent/dense 1 2"])
     with pytest.raises(SystemExit, match="failed"):
         ab.main(["--rounds", "1", f"a={shlex.join([sys.executable, '-c', 'raise SystemExit(3)'])}"])
