@@ -9,14 +9,14 @@ per point, resumably, and gathers a ``results.csv`` table.
 
 Spec (TOML file or dict)::
 
-    [base]                  # the run config, opaque except for the swept keys
+    [base]                  # the config the runner gets, opaque except for the swept keys
     phi = 0.6
     [base.material]
     k1_k2 = 0.5
     kc_k2 = 0.1
 
     [sweep]
-    runner = "sinterdem.config:run_case"   # "module:function" or "file.py:function"
+    runner = "sinterdem._sweep_testing:analytic"  # "module:function" or "file.py:function"
     seed = 0
     mode = "cross"                          # or "zip"
 
@@ -30,9 +30,14 @@ Spec (TOML file or dict)::
 
 Runner contract: ``runner(config: dict, outdir: str) -> dict`` of JSON
 serialisable summary numbers; it may write further files into ``outdir``.
+``[base]`` is whatever config the runner takes: the analytic stand-in above
+reads ``phi`` and ``material.*``; the default runner, ``sinterdem.config:run_case``,
+takes a complete run config (docs/config.md), e.g. ``base_file = "case.toml"``.
 
-This module imports nothing from :mod:`sinterdem` at import time (the runner is
-imported lazily on the worker), and imports Dask only inside :func:`run_sweep`.
+This module needs nothing of :mod:`sinterdem` at import time but its error base
+class (the runner is imported lazily on the worker; loaded by path without the
+compiled package, a stand-in base is used), and imports Dask only inside
+:func:`run_sweep`.
 """
 
 from __future__ import annotations
@@ -64,7 +69,9 @@ __all__ = [
     "SweepSpec",
     "SweepResult",
     "SweepSpecError",
+    "MissingDependencyError",
     "DEFAULT_RUNNER",
+    "is_sweep_spec",
     "load_spec",
     "expand",
     "run_sweep",
@@ -88,8 +95,64 @@ _AXIS_KEYS = {"key", "values", "range", "group", "name"}
 _RANGE_KEYS = {"start", "stop", "num", "spacing"}
 
 
-class SweepSpecError(ValueError):
-    """The sweep spec is invalid (bad axis, unknown key, mismatched zip lengths...)."""
+def _sinterdem_error_base() -> type:
+    """``sinterdem.errors.SinterdemError``; a stand-in when this file is loaded by path
+    and the package cannot be imported (e.g. the compiled core is not built)."""
+    try:
+        if __package__:
+            from .errors import SinterdemError
+        else:
+            from sinterdem.errors import SinterdemError  # type: ignore[no-redef]
+        return SinterdemError
+    except ImportError:
+        return type("SinterdemError", (Exception,), {"__module__": __name__,
+                                                       "__doc__": "stand-in for sinterdem.errors.SinterdemError"})
+
+
+_SinterdemError = _sinterdem_error_base()
+
+
+class SweepSpecError(_SinterdemError, ValueError):  # type: ignore[misc, valid-type]
+    """The sweep spec is invalid (bad axis, unknown key, mismatched zip lengths, not TOML...).
+
+    A ValueError, and a SinterdemError (the ``sinterdem`` command prints it on one line)."""
+
+
+class MissingDependencyError(_SinterdemError, ModuleNotFoundError):  # type: ignore[misc, valid-type]
+    """An optional dependency is not installed; the message names the extra to install.
+
+    A :class:`sinterdem.errors.SinterdemError` (so the ``sinterdem`` command prints it
+    on one line and exits with status 2) and a :class:`ModuleNotFoundError` (so
+    ``except ImportError`` still catches it); ``name`` is the missing module."""
+
+
+def _require_distributed() -> None:
+    try:
+        import distributed  # noqa: F401
+    except ModuleNotFoundError as exc:
+        raise MissingDependencyError(
+            f"running a sweep on Dask needs Dask distributed (module {exc.name or 'distributed'!r} "
+            "is not installed): pip install 'sinterdem[sweep]'; or run the points one after "
+            "another in this process with --scheduler sync (Python: scheduler='sync')",
+            name=exc.name or "distributed",
+        ) from exc
+
+
+def is_sweep_spec(data: Union[Mapping[str, Any], str, os.PathLike]) -> bool:
+    """Whether ``data`` (a dict as read from TOML, or a TOML file's path) is a sweep spec
+    rather than a run config: it has a ``[sweep]`` table, or nothing but a ``[base]``
+    table (a one-point sweep). No run config has a top-level ``sweep`` or ``base`` key.
+
+    Meant for telling the two apart, e.g. ``sinterdem validate`` on a sweep file. Says
+    nothing about the spec's validity (:func:`load_spec` checks that). A path that
+    cannot be read or parsed raises as :func:`load_spec` would."""
+    if isinstance(data, (str, os.PathLike)):
+        data = _load_toml(data)
+    if not isinstance(data, Mapping):
+        return False
+    if isinstance(data.get("sweep"), Mapping):
+        return True
+    return set(data) == {"base"} and isinstance(data["base"], Mapping)
 
 
 # --------------------------------------------------------------------------- spec
@@ -141,7 +204,10 @@ def _load_toml(path: Union[str, Path]) -> Dict[str, Any]:
                 "reading TOML needs Python >= 3.11 or the 'tomli' package"
             ) from exc
     with open(path, "rb") as fh:
-        return tomllib.load(fh)
+        try:
+            return tomllib.load(fh)
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise SweepSpecError(f"{path}: not valid TOML: {exc}") from None
 
 
 def _check_keys(table: Mapping[str, Any], allowed: set, where: str) -> None:
@@ -694,7 +760,14 @@ def _dumps_by_value(fn: Callable) -> bytes:
     the rest of its module's code, so workers need not import that module."""
     import inspect
 
-    import cloudpickle
+    try:
+        import cloudpickle
+    except ModuleNotFoundError as exc:
+        raise MissingDependencyError(
+            "shipping a Python callable runner to Dask workers needs cloudpickle (part of "
+            "Dask): pip install 'sinterdem[sweep]'; or use scheduler='sync'",
+            name=exc.name or "cloudpickle",
+        ) from exc
 
     mod = sys.modules.get(getattr(fn, "__module__", None) or "") if inspect.isfunction(fn) else None
     register = (mod is not None and mod.__name__ != "__main__"
@@ -735,26 +808,53 @@ class _ByValue:
 # --------------------------------------------------------------------------- client side
 
 
+NOT_RUN = "not run"
+
+
 @dataclass
 class SweepResult:
+    """The state of a sweep directory, and what the call that made this object did.
+
+    ``table``, ``failed``, ``ok`` and ``not_run`` describe the points **as they are on
+    disk** (each point's ``result.json``/``error.json``), read after the call: they
+    include points computed by earlier calls. ``failed`` lists ``(name, message)`` for
+    every point without a valid result, the ``not_run`` ones (message ``"not run"``)
+    included.
+
+    ``computed`` and ``skipped`` count what **this** :func:`run_sweep` call did (points
+    run now; points skipped because a valid result was already there). They are
+    ``None`` for a result from :func:`load_result`, which runs nothing.
+    """
+
     outdir: Path
     points: List[Point]
     table: List[Dict[str, Any]]
     failed: List[Tuple[str, str]]
-    computed: int = 0
-    skipped: int = 0
+    computed: Optional[int] = None
+    skipped: Optional[int] = None
 
     @property
     def ok(self) -> int:
+        """Points with a valid result on disk."""
         return len(self.points) - len(self.failed)
+
+    @property
+    def not_run(self) -> int:
+        """Points with neither a valid result nor an error record of their config (e.g. an
+        interrupted sweep's remaining points); they are counted in ``failed`` too."""
+        return sum(1 for _, msg in self.failed if msg == NOT_RUN)
 
     @property
     def csv_path(self) -> Path:
         return self.outdir / TABLE_FILE
 
     def __repr__(self) -> str:
-        return (f"SweepResult({len(self.points)} points: {self.computed} computed, "
-                f"{self.skipped} skipped, {len(self.failed)} failed; outdir={str(self.outdir)!r})")
+        nr = self.not_run
+        text = (f"SweepResult({len(self.points)} points: {self.ok} ok, {len(self.failed)} failed"
+                + (f" ({nr} not run)" if nr else ""))
+        if self.computed is not None or self.skipped is not None:
+            text += f"; this call: {self.computed or 0} computed, {self.skipped or 0} skipped"
+        return text + f"; outdir={str(self.outdir)!r})"
 
 
 def _read_valid_result(pdir: Path, chash: str) -> Optional[Dict[str, Any]]:
@@ -808,7 +908,7 @@ def _gather(points: Sequence[Point], outdir: Path) -> Tuple[List[Dict[str, Any]]
             if err is not None and err.get("config_hash") == p.config_hash:
                 msg = f"{err.get('error_type', 'Error')}: {err.get('message', '')}"
             else:
-                msg = "not run"
+                msg = NOT_RUN
             row["status"] = "failed"
             row["error"] = msg
             failed.append((p.name, msg))
@@ -848,13 +948,8 @@ def _log(progress: bool, msg: str) -> None:
 
 @contextlib.contextmanager
 def _dask_client(scheduler: Any, workers: Optional[int], threads_per_run: int, dashboard: bool):
-    try:
-        from distributed import Client, LocalCluster
-    except ModuleNotFoundError as exc:  # pragma: no cover - depends on env
-        raise ModuleNotFoundError(
-            "run_sweep needs Dask distributed: pip install 'sinterdem[sweep]' "
-            "(or use scheduler='sync' to run in this process)"
-        ) from exc
+    _require_distributed()
+    from distributed import Client, LocalCluster
     if scheduler is None:
         n = workers or max(1, (os.cpu_count() or 1) // max(1, threads_per_run))
         if dashboard:
@@ -902,6 +997,13 @@ def run_sweep(
     ``"sync"`` runs the points one after the other in this process (debugging).
     ``runner`` overrides the spec's runner (a ``"module:function"`` string or a
     callable, shipped to the workers by value).
+
+    The returned :class:`SweepResult` counts the points ok/failed on disk and, in
+    ``computed``/``skipped``, what this call ran. Dask is needed only when points are
+    left to run and ``scheduler`` is not ``"sync"``; without it this raises
+    :class:`MissingDependencyError`. In a script, call this under
+    ``if __name__ == "__main__":``: the local cluster's worker processes are spawned,
+    and each re-imports the script's main module (docs/sweeps.md).
     """
     spec = load_spec(spec_or_path)
     if threads_per_run < 1:
@@ -915,15 +1017,16 @@ def run_sweep(
         runner_name = _resolve_runner(runner, Path.cwd())
     points = expand(spec)
     out = Path(outdir).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    _write_manifest(out, spec, points)
-
     todo, skipped = [], 0
     for p in points:
         if resume and _read_valid_result(out / p.name, p.config_hash) is not None:
             skipped += 1
         else:
             todo.append(p)
+    if todo and scheduler != "sync":
+        _require_distributed()  # before anything is written, pickled or submitted
+    out.mkdir(parents=True, exist_ok=True)
+    _write_manifest(out, spec, points)
     _log(progress, f"sweep: {len(points)} points, {skipped} already done, {len(todo)} to run -> {out}")
 
     def payload(p: Point) -> str:
@@ -1002,7 +1105,11 @@ def run_sweep(
 
 
 def load_result(outdir: Union[str, os.PathLike]) -> SweepResult:
-    """Re-read a finished (or partial) sweep directory into a SweepResult."""
+    """Re-read a finished (or partial) sweep directory into a SweepResult.
+
+    Its table and ok/failed/not-run counts are what is on disk; ``computed`` and
+    ``skipped`` are ``None`` (nothing is run), and the points' ``config`` is ``{}``
+    (the manifest stores only their hashes; each point's ``config.toml`` has it)."""
     out = Path(outdir).resolve()
     with open(out / MANIFEST_FILE, encoding="utf-8") as fh:
         man = json.load(fh)
@@ -1140,12 +1247,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         res = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
                         threads_per_run=args.threads_per_run, resume=not args.no_resume,
                         progress=not args.quiet)
-    except (SweepSpecError, FileNotFoundError) as exc:
+    except (SweepSpecError, FileNotFoundError, MissingDependencyError) as exc:
         print(f"sinterdem sweep: error: {exc}", file=sys.stderr)
         return 2
     if not args.quiet:
-        print(f"{len(res.points)} points: {res.computed} computed, {res.skipped} skipped, "
-              f"{len(res.failed)} failed; table: {res.csv_path}")
+        print(f"{len(res.points)} points: {res.ok} ok, {len(res.failed)} failed; this run: "
+              f"{res.computed} computed, {res.skipped} skipped; table: {res.csv_path}")
         for name, msg in res.failed:
             print(f"  failed: {name}: {msg}")
     return 1 if res.failed else 0

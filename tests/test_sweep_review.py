@@ -1,0 +1,322 @@
+"""Review fixes of sinterdem.sweep: docs/sweeps.md runs as written, SweepResult counts,
+a missing Dask is a SinterdemError, sweep specs are told apart from run configs.
+
+Like tests/test_sweep.py, the sweep module is loaded by file path (the same module
+object, if that file was loaded first); the tests that need the compiled package
+(sinterdem.config, sinterdem.cli) skip without it. Everything runs in process
+(scheduler="sync") or never reaches Dask: a few seconds in all.
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+import importlib.util
+import re
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / "python" / "sinterdem"
+DOC = ROOT / "docs" / "sweeps.md"
+EXAMPLES = ROOT / "examples"
+TESTING_PY = PKG / "_sweep_testing.py"
+ANALYTIC = f"{TESTING_PY}:analytic"
+FAIL_IF = f"{TESTING_PY}:fail_if"
+
+
+def _load(name: str, path: Path):
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+sw = _load("sinterdem_sweep_under_test", PKG / "sweep.py")
+st = _load("sinterdem_sweep_testing_under_test", TESTING_PY)
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib  # type: ignore[no-redef]
+
+
+def doc_blocks(lang: str):
+    return re.findall(rf"^```{lang}\n(.*?)^```", DOC.read_text(encoding="utf-8"), re.S | re.M)
+
+
+def doc_block(lang: str, *needles: str) -> str:
+    hits = [b for b in doc_blocks(lang) if all(n in b for n in needles)]
+    assert len(hits) == 1, f"expected one ```{lang} block in {DOC.name} with {needles}, found {len(hits)}"
+    return hits[0]
+
+
+def main_example() -> str:
+    """The main sweep file of docs/sweeps.md ("Writing a sweep file")."""
+    return doc_block("toml", "[base]", "[sweep]", "runner =")
+
+
+def simulation_example() -> str:
+    """The sweep of real runs of docs/sweeps.md ("Sweeping simulations")."""
+    return doc_block("toml", "[sweep]", "base_file =")
+
+
+# ----------------------------------------------------------------- 1: the docs' TOML runs
+
+
+def test_every_toml_block_of_the_docs_parses():
+    blocks = doc_blocks("toml")
+    assert len(blocks) >= 3
+    for b in blocks:
+        tomllib.loads(b)
+
+
+def test_doc_main_example_dry_run_and_every_point_runs(tmp_path, capsys):
+    path = tmp_path / "sweep.toml"
+    path.write_text(main_example(), encoding="utf-8")
+    spec = sw.load_spec(path)
+    # a stand-in runner that exists, with the keys [base] has
+    assert spec.runner == "sinterdem._sweep_testing:analytic"
+    assert callable(st.analytic)
+    assert sw.main([str(path), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 20  # "This gives 4 x 5 = 20 points"
+    assert lines[0].startswith("p0000-kc_k2=0.05_phi=0.5\t")  # the name in "Output layout"
+    assert lines[1].startswith("p0001-kc_k2=0.05_phi=0.6\t")
+    # every point's config is one the runner accepts: run them all (microseconds each),
+    # with the runner loaded by path so this does not need the compiled package
+    res = sw.run_sweep(path, tmp_path / "out", scheduler="sync", runner=ANALYTIC, progress=False)
+    assert (res.computed, res.ok, res.failed) == (20, 20, [])
+    # the Python snippet's plot: metric and axis names of this example
+    png = sw.plot_sweep(res, x="kc_k2", y="healing_potential", path=tmp_path / "h.png")
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_doc_main_example_as_written_through_the_cli(tmp_path, capsys):
+    """What the reviewer ran: `sinterdem sweep sweep.toml --out ... --scheduler sync`."""
+    cli = pytest.importorskip("sinterdem.cli")
+    path = tmp_path / "sweep.toml"
+    path.write_text(main_example(), encoding="utf-8")
+    rc = cli.main(["sweep", str(path), "--out", str(tmp_path / "runs"), "--scheduler", "sync", "-q"])
+    assert rc == 0, capsys.readouterr().err
+    assert (tmp_path / "runs" / "results.csv").read_text().count("\n") == 21
+
+
+def test_doc_group_fragment_gives_six_points():
+    frag = tomllib.loads(doc_block("toml", 'group = "mat"'))
+    full = tomllib.loads(main_example())
+    full["sweep"]["axis"] = frag["sweep"]["axis"]
+    pts = sw.expand(full)
+    assert len(pts) == 6  # "... each one crossed with 2 values of phi: 6 points"
+    assert [(p.params["material.k1_k2"], p.params["material.kc_k2"]) for p in pts[::2]] == [
+        (0.2, 0.1), (0.5, 0.2), (0.8, 0.3)]
+
+
+def test_doc_simulation_example_points_are_valid_run_configs(tmp_path):
+    """The default-runner example: each point's config passes the validation run_case
+    applies to it (sinterdem.config.validate, with 'threads' set as the sweep sets it)."""
+    config = pytest.importorskip("sinterdem.config")
+    path = tmp_path / "sweep.toml"
+    path.write_text(simulation_example(), encoding="utf-8")
+    shutil.copy(EXAMPLES / "compression.toml", tmp_path / "compression.toml")
+    spec = sw.load_spec(path)
+    assert spec.runner == sw.DEFAULT_RUNNER == "sinterdem.config:run_case"
+    points = sw.expand(spec)
+    # the doc shows examples/sweep_adhesion.toml: same points, same configs
+    shipped = sw.expand(EXAMPLES / "sweep_adhesion.toml")
+    assert [(p.name, p.config_hash) for p in points] == [(p.name, p.config_hash) for p in shipped]
+    assert [p.params["stage.1.heal.kc_k2"] for p in points] == [0.0, 0.2, 1.0]
+    for p in points:
+        cfg = dict(copy.deepcopy(p.config), threads=1)
+        checked = config.validate(cfg, source=p.name, base_dir=tmp_path)
+        assert checked["stage"][1]["name"] == "relax"
+        assert checked["stage"][1]["heal"]["kc_k2"] == p.params["stage.1.heal.kc_k2"]
+        assert checked["seed"] == p.seed
+
+
+# ----------------------------------------------------------------- 2: the Python snippet
+
+
+def test_doc_python_snippet_guards_run_sweep_under_main():
+    code = doc_block("python", "run_sweep(")
+    tree = ast.parse(code)
+    compile(tree, "snippet", "exec")
+
+    def is_main_guard(node):
+        return (isinstance(node, ast.If) and isinstance(node.test, ast.Compare)
+                and isinstance(node.test.left, ast.Name) and node.test.left.id == "__name__"
+                and any(isinstance(c, ast.Constant) and c.value == "__main__" for c in node.test.comparators))
+
+    guards = [n for n in tree.body if is_main_guard(n)]
+    assert guards, "the snippet must call run_sweep under `if __name__ == '__main__':`"
+    for node in tree.body:  # nothing at module level may start a cluster
+        if isinstance(node, (ast.FunctionDef, ast.Import, ast.ImportFrom)) or node in guards:
+            continue
+        calls = [c for c in ast.walk(node) if isinstance(c, ast.Call)]
+        assert not any(getattr(c.func, "id", None) == "run_sweep" for c in calls), ast.dump(node)
+    text = DOC.read_text(encoding="utf-8")
+    assert "spawn" in text and "Nanny failed to start" in text  # and it says why
+
+
+# ----------------------------------------------------------------- 3: SweepResult counts
+
+
+AXES = [{"key": "material.kc_k2", "values": [0.1, 0.2, 0.5]}, {"key": "phi", "values": [0.5, 0.9]}]
+
+
+def spec_dict(runner=ANALYTIC, axes=AXES, base=None):
+    base = base or {"phi": 0.5, "fail": False, "material": {"k1_k2": 0.5, "kc_k2": 0.1}}
+    return {"base": copy.deepcopy(base), "sweep": {"runner": runner, "seed": 3, "axis": copy.deepcopy(axes)}}
+
+
+def test_result_counts_on_disk_versus_this_call(tmp_path):
+    out = tmp_path / "out"
+    res = sw.run_sweep(spec_dict(), out, scheduler="sync", progress=False)
+    assert (res.computed, res.skipped, res.ok, res.not_run) == (6, 0, 6, 0)
+    assert repr(res) == (f"SweepResult(6 points: 6 ok, 0 failed; this call: 6 computed, 0 skipped; "
+                         f"outdir={str(out.resolve())!r})")
+    # a finished sweep re-read: counts from disk; nothing was computed or skipped by this call
+    back = sw.load_result(out)
+    assert (back.computed, back.skipped) == (None, None)
+    assert (back.ok, len(back.failed), back.not_run) == (6, 0, 0)
+    assert repr(back) == f"SweepResult(6 points: 6 ok, 0 failed; outdir={str(out.resolve())!r})"
+    assert "computed" not in repr(back) and "skipped" not in repr(back)
+    assert back.table == res.table
+    # rerun: all on disk are ok, this call ran none
+    again = sw.run_sweep(spec_dict(), out, scheduler="sync", progress=False)
+    assert (again.computed, again.skipped, again.ok) == (0, 6, 6)
+    assert "6 ok, 0 failed; this call: 0 computed, 6 skipped" in repr(again)
+
+
+def test_result_counts_of_a_partial_sweep(tmp_path):
+    out = tmp_path / "out"
+    axes = AXES + [{"key": "fail", "values": [False, True]}]
+    res = sw.run_sweep(spec_dict(FAIL_IF, axes), out, scheduler="sync", progress=False)
+    assert (res.ok, len(res.failed), res.not_run) == (6, 6, 0)
+    # an interrupted sweep: two points never got a result
+    shutil.rmtree(out / res.points[0].name)
+    (out / res.points[2].name / "result.json").unlink()
+    back = sw.load_result(out)
+    assert (back.ok, len(back.failed), back.not_run) == (4, 8, 2)
+    assert "12 points: 4 ok, 8 failed (2 not run); outdir=" in repr(back)
+    status = {r["name"]: (r["status"], r.get("error")) for r in back.table}
+    assert status[res.points[0].name] == ("failed", "not run")
+    assert status[res.points[1].name][1].startswith("ValueError: failing on purpose")
+
+
+# ----------------------------------------------------------------- 4: missing Dask
+
+
+@pytest.fixture
+def no_dask(monkeypatch):
+    """`import distributed` (and cloudpickle) fail as if not installed."""
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    monkeypatch.setitem(sys.modules, "cloudpickle", None)
+
+
+def test_missing_dask_is_a_sinterdem_error_naming_the_extra(tmp_path, no_dask):
+    out = tmp_path / "out"
+    with pytest.raises(sw.MissingDependencyError) as info:
+        sw.run_sweep(spec_dict(), out, workers=2, progress=False)
+    exc = info.value
+    assert isinstance(exc, ModuleNotFoundError) and isinstance(exc, ImportError)
+    assert exc.name == "distributed"
+    assert "pip install 'sinterdem[sweep]'" in str(exc) and "--scheduler sync" in str(exc)
+    assert not out.exists()  # refused before anything was written
+    errors = pytest.importorskip("sinterdem.errors")
+    assert issubclass(sw.MissingDependencyError, errors.SinterdemError)
+    # existing `except ImportError` callers still work
+    try:
+        sw.run_sweep(spec_dict(), out, scheduler="tcp://127.0.0.1:9", progress=False)
+    except ImportError as e:
+        assert isinstance(e, errors.SinterdemError)
+    else:  # pragma: no cover
+        pytest.fail("no error without Dask")
+
+
+def test_missing_dask_is_fine_when_dask_is_not_needed(tmp_path, no_dask):
+    out = tmp_path / "out"
+    res = sw.run_sweep(spec_dict(), out, scheduler="sync", runner=st.analytic, progress=False)
+    assert (res.computed, res.ok) == (6, 6)
+    res = sw.run_sweep(spec_dict(), out, workers=2, progress=False)  # nothing left to run
+    assert (res.computed, res.skipped) == (0, 6)
+
+
+def test_missing_cloudpickle_for_a_callable_runner(no_dask):
+    with pytest.raises(sw.MissingDependencyError, match=r"sinterdem\[sweep\]") as info:
+        sw._dumps_by_value(st.analytic)
+    assert info.value.name == "cloudpickle"
+
+
+def test_missing_dask_through_the_cli_is_one_line_and_status_2(tmp_path, capsys, no_dask):
+    cli = pytest.importorskip("sinterdem.cli")
+    import sinterdem.errors
+    import sinterdem.sweep
+
+    assert issubclass(sinterdem.sweep.MissingDependencyError, sinterdem.errors.SinterdemError)
+    rc = cli.main(["sweep", str(EXAMPLES / "sweep_demo.toml"), "--out", str(tmp_path / "sd2"),
+                   "--workers", "2"])
+    out, err = capsys.readouterr()
+    assert rc == 2
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "error:" in err and "pip install 'sinterdem[sweep]'" in err
+
+
+def test_sweep_errors_without_the_compiled_package():
+    """Loaded by path where `import sinterdem` fails, the errors keep their Python bases."""
+    import subprocess
+
+    code = (
+        "import importlib.util, sys\n"
+        "sys.modules['sinterdem'] = None\n"
+        f"spec = importlib.util.spec_from_file_location('standalone_sweep', {str(PKG / 'sweep.py')!r})\n"
+        "m = importlib.util.module_from_spec(spec); sys.modules['standalone_sweep'] = m\n"
+        "spec.loader.exec_module(m)\n"
+        "assert issubclass(m.MissingDependencyError, ModuleNotFoundError)\n"
+        "assert issubclass(m.SweepSpecError, ValueError)\n"
+        "assert m.MissingDependencyError.__mro__[1].__name__ == 'SinterdemError'\n"
+        "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_bad_toml_is_a_spec_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[sweep\nmode = 1\n")
+    with pytest.raises(sw.SweepSpecError, match="not valid TOML"):
+        sw.load_spec(bad)
+    assert sw.main([str(bad), "--dry-run"]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+    errors = pytest.importorskip("sinterdem.errors")
+    assert issubclass(sw.SweepSpecError, errors.SinterdemError) and issubclass(sw.SweepSpecError, ValueError)
+
+
+# ----------------------------------------------------------------- 5: sweep spec or run config
+
+
+def test_is_sweep_spec():
+    for p in sorted(EXAMPLES.glob("sweep*.toml")):
+        assert sw.is_sweep_spec(p), p
+        assert sw.is_sweep_spec(tomllib.loads(p.read_text(encoding="utf-8"))), p
+    for p in sorted(EXAMPLES.glob("*.toml")):
+        if not p.name.startswith("sweep"):
+            assert not sw.is_sweep_spec(p), p
+    assert sw.is_sweep_spec(tomllib.loads(main_example()))
+    assert sw.is_sweep_spec(tomllib.loads(simulation_example()))  # [sweep] only, no [base]
+    assert sw.is_sweep_spec({"base": {"phi": 0.5}})  # a one-point sweep
+    assert not sw.is_sweep_spec({"base": {"phi": 0.5}, "seed": 1})
+    assert not sw.is_sweep_spec({"sweep": 3})
+    assert not sw.is_sweep_spec({})
+
+
+def test_validate_says_a_base_file_sweep_is_a_sweep_spec(capsys):
+    cli = pytest.importorskip("sinterdem.cli")
+    rc = cli.main(["validate", str(EXAMPLES / "sweep_adhesion.toml")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "sweep spec" in err and "problems" not in err
