@@ -2,30 +2,116 @@
 
 `add_commands(subparsers)` registers them on an argparse sub-parser set (sinterdem.cli calls
 it); each sets `func`, a callable taking the parsed arguments and returning an exit code
-(0 ok, 130 interrupted: the message says where the restart is; rerun with --resume).
+(0 ok, 130 interrupted: the message says where the restart is; the same command continues
+from it, since every command resumes by default).
+
+Every option is checked before anything runs: a value outside its range raises
+sinterdem.errors.ParameterError naming the option and the allowed range, which
+sinterdem.cli.main prints as one `sinterdem: error: ...` line with exit status 2.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from typing import Any, Callable, Dict, List, Optional, Sequence
 
+from ..errors import ParameterError
 
-def _floats(text: str) -> List[float]:
-    return [float(x) for x in text.replace(",", " ").split()] if text.strip() else []
+#: The parts of `sinterdem paper --parts` (paper.PARTS; repeated here so that the parser
+#: does not import the protocols).
+PARTS = ("prep", "fig2", "fig3", "fig4", "failure")
+#: Named schedulers of `paper` and `heal` (anything else must be a Dask address, host:port).
+SCHEDULERS = ("local", "inline", "sync")
+MAX_THREADS = 4096  # as the config key `threads`
+MAX_SEED = 2**63 - 1  # as the config key `seed`
 
 
-def _common(p: argparse.ArgumentParser, out: str, quick: bool = True, resume_default: bool = True) -> None:
-    p.add_argument("--out", default=out, metavar="DIR", help=f"output folder (default: {out})")
-    if quick:
-        p.add_argument("--quick", action="store_true", help="reduced scale (fewer particles, coarser rates)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.add_argument("--threads", type=int, default=1, help="worker threads per simulation (default 1)")
-    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=resume_default,
-                   help="reuse finished stages and continue interrupted ones "
-                        f"(default: {'on' if resume_default else 'off'})")
+# ----------------------------------------------------------------------------- checks
 
+def _invalid(option: str, value: Any, allowed: str) -> ParameterError:
+    return ParameterError(f"{option} = {value!r} is invalid: allowed {allowed}")
+
+
+def _dest(option: str) -> str:
+    return option.lstrip("-").replace("-", "_")
+
+
+def _check(args: argparse.Namespace, option: str, ok: Callable[[float], bool], allowed: str) -> None:
+    """Refuses the option's value (unless None: not given) if it is not finite or `ok` is false."""
+    v = getattr(args, _dest(option), None)
+    if v is None:
+        return
+    if (isinstance(v, float) and not math.isfinite(v)) or not ok(v):
+        raise _invalid(option, v, allowed)
+
+
+def _floats(text: Optional[str], option: str = "list") -> List[float]:
+    """Numbers separated by spaces or commas ('' gives none); each must be finite."""
+    if text is None or not text.strip():
+        return []
+    out = []
+    for x in text.replace(",", " ").split():
+        try:
+            f = float(x)
+        except ValueError:
+            raise _invalid(option, text, "numbers separated by spaces or commas, e.g. '0.5 1 1.5'") from None
+        if not math.isfinite(f):
+            raise _invalid(option, text, "finite numbers separated by spaces or commas")
+        out.append(f)
+    return out
+
+
+def _check_common(args: argparse.Namespace) -> None:
+    _check(args, "--threads", lambda t: 1 <= t <= MAX_THREADS, f"an integer from 1 to {MAX_THREADS}")
+
+
+def _check_dask(args: argparse.Namespace) -> None:
+    s = args.scheduler
+    if s not in SCHEDULERS and ":" not in s:
+        raise _invalid("--scheduler", s, "'local', 'inline', 'sync' or a Dask scheduler address "
+                                         "(host:port, e.g. tcp://127.0.0.1:8786)")
+    _check(args, "--workers", lambda w: w >= 1, "an integer >= 1 (Dask worker processes)")
+
+
+def _eps_max(args: argparse.Namespace) -> float:
+    """The ramp amplitude the run will use: --eps-max, else the default of the mode and scale."""
+    from . import uniaxial as ux
+
+    if args.eps_max is not None:
+        return abs(args.eps_max)
+    base = ux.QUICK if getattr(args, "quick", False) else ux.PAPER
+    return base["eps_max"][args.mode]
+
+
+def _check_loading(args: argparse.Namespace) -> None:
+    _check(args, "--eps-max", lambda e: 0 < abs(e) < 1,
+           "a strain with 0 < |eps_max| < 1 (its sign follows --mode)")
+    _check(args, "--rate", lambda r: r > 0, "a finite number > 0 (largest strain rate, 1/s)")
+
+
+def _check_strains(option: str, text: Optional[str], strains: Sequence[float], eps_max: float,
+                   mode: str = "") -> None:
+    """Every strain within the ramp (|strain| <= eps_max); text None: the default strains."""
+    for s in strains:
+        if abs(s) > eps_max * (1 + 1e-12):
+            if text is None:
+                raise ParameterError(
+                    f"--eps-max = {eps_max:g} is invalid with the default {option} (the review's for {mode}, "
+                    f"up to {max(abs(x) for x in strains):g}): allowed |eps_max| >= "
+                    f"{max(abs(x) for x in strains):g}, or give {option}")
+            raise _invalid(option, text, f"strains with |strain| <= the ramp amplitude eps_max = {eps_max:g} "
+                                         f"(--eps-max; {s:g} is beyond it)")
+
+
+def _check_sample(path: str) -> None:
+    from . import uniaxial as ux
+
+    ux.check_sample(path, name="--sample")
+
+
+# ----------------------------------------------------------------------------- running
 
 def _guard(fn: Callable[[argparse.Namespace], Any]) -> Callable[[argparse.Namespace], int]:
     """Runs a command: prints its JSON-able result (when not quiet), turns an interrupt into
@@ -33,15 +119,21 @@ def _guard(fn: Callable[[argparse.Namespace], Any]) -> Callable[[argparse.Namesp
     from ..runner import Interrupted
 
     def run(args: argparse.Namespace) -> int:
+        again = "run the same command again to continue" + \
+            (" (without --no-resume)" if getattr(args, "resume", True) is False else "")
         try:
             res = fn(args)
         except Interrupted as e:
-            where = f" The restart is {e.restart}; run the same command again (with --resume) to continue." \
-                if e.restart else " No restart was written for this stage; finished stages are kept."
+            if not e.restart:
+                where = f" No restart was written for this stage; finished stages are kept; {again}."
+            elif str(e.restart) in str(e):  # the message names it already
+                where = f" {again[0].upper()}{again[1:]}."
+            else:
+                where = f" The restart is {e.restart}; {again}."
             print(f"sinterdem: interrupted: {e}.{where}", file=sys.stderr)
             return 130
         except KeyboardInterrupt:
-            print("sinterdem: interrupted; finished stages are kept, rerun with --resume.", file=sys.stderr)
+            print(f"sinterdem: interrupted; finished stages are kept; {again}.", file=sys.stderr)
             return 130
         if res is not None and not args.quiet and getattr(args, "print_json", True):
             from .common import _clean
@@ -57,9 +149,25 @@ def _scale(args) -> str:
     return "quick" if getattr(args, "quick", False) else "paper"
 
 
+def _sched(s: str) -> Any:
+    return None if s == "local" else s
+
+
+def parse_parts(text: str, option: str = "--parts") -> tuple:
+    """The parts of `paper`: a comma (or space) list of PARTS; '' = all."""
+    if not text.strip():
+        return PARTS
+    parts = [p for p in text.replace(",", " ").split()]
+    bad = [p for p in parts if p not in PARTS]
+    if bad:
+        raise _invalid(option, text, f"a comma list of {', '.join(PARTS)} (unknown: {', '.join(bad)})")
+    return tuple(dict.fromkeys(parts))
+
+
 # ----------------------------------------------------------------------------- commands
 
 def cmd_demo(args):
+    _check_common(args)
     from .demo import demo
 
     args.print_json = False
@@ -67,21 +175,24 @@ def cmd_demo(args):
 
 
 def cmd_paper(args):
+    _check_common(args)
+    _check_dask(args)
+    parts = parse_parts(args.parts)
     from .paper import paper
 
-    sched: Any = args.scheduler
-    if sched == "local":
-        sched = None
-    parts = tuple(args.parts.split(",")) if args.parts else ("prep", "fig2", "fig3", "fig4", "failure")
     args.print_json = False
-    res = paper(args.out, scale=_scale(args), resume=args.resume, progress=not args.quiet, scheduler=sched,
-                workers=args.workers, threads=args.threads, parts=parts)
+    res = paper(args.out, scale=_scale(args), resume=args.resume, progress=not args.quiet,
+                scheduler=_sched(args.scheduler), workers=args.workers, threads=args.threads, parts=parts)
     if not args.quiet:
         print(f"report: {res['report']}")
     return res
 
 
 def cmd_swelling(args):
+    _check_common(args)
+    _check(args, "--mu", lambda m: m >= 0, "a finite number >= 0 (sliding friction)")
+    _check(args, "--mu-r", lambda m: m >= 0, "a finite number >= 0 (rolling = torsion friction)")
+    _check(args, "--g-r", lambda g: g > 0, "a finite number > 0 (growth rate, 1/s)")
     from . import swelling as sw
 
     over: Dict[str, Any] = {}
@@ -96,6 +207,14 @@ def cmd_swelling(args):
 
 
 def cmd_prepare(args):
+    _check_common(args)
+    _check(args, "--n", lambda n: n >= 1, "an integer >= 1 (number of particles)")
+    _check(args, "--width", lambda w: 0 <= w < 1 / 3,
+           "a number with 0 <= width < 1/3 (radius std / mean; radii are cut at 3 std and must stay > 0)")
+    _check(args, "--kc", lambda k: k >= 0, "a finite number >= 0 (kc/k2)")
+    _check(args, "--prep-mu", lambda m: True, "a finite number (>= 0; negative: the material's friction)")
+    _check(args, "--relax-mu", lambda m: True, "a finite number (>= 0; negative: the material's friction)")
+    _check(args, "--seed", lambda s: 0 <= s <= MAX_SEED, f"an integer from 0 to {MAX_SEED}")
     from . import preparation as prep
 
     over: Dict[str, Any] = {}
@@ -117,31 +236,62 @@ def cmd_prepare(args):
 
 
 def cmd_uniaxial(args):
+    _check_common(args)
+    _check(args, "--kc", lambda k: k >= 0, "a finite number >= 0 (kc/k2)")
+    _check_loading(args)
+    save_at = _floats(args.save_at, "--save-at")
+    _check_strains("--save-at", args.save_at, save_at, _eps_max(args))
+    _check_sample(args.sample)
     from . import uniaxial as ux
 
     if args.convergence:
         return ux.convergence(args.sample, args.out, mode=args.mode, rate=args.rate, scale=_scale(args),
-                              kc_k2=args.kc, progress=not args.quiet, resume=args.resume, threads=args.threads)
+                              kc_k2=args.kc, eps_max=args.eps_max, save_at=save_at, vtk=args.vtk,
+                              progress=not args.quiet, resume=args.resume, threads=args.threads)
     r = ux.uniaxial(args.sample, args.out, mode=args.mode, kc_k2=args.kc, eps_max=args.eps_max, rate=args.rate,
-                    scale=_scale(args), save_at=_floats(args.save_at), progress=not args.quiet,
+                    scale=_scale(args), save_at=save_at, progress=not args.quiet,
                     resume=args.resume, threads=args.threads, vtk=args.vtk)
     return {k: v for k, v in r.items() if k != "restarts"}
 
 
 def cmd_heal(args):
+    _check_common(args)
+    _check_dask(args)
+    _check(args, "--kc-heal", lambda k: k >= 0, "a finite number >= 0 (healed kc/k2)")
+    _check_loading(args)
+    _check(args, "--fraction", lambda q: 0 <= q <= 1, "a number with 0 <= fraction <= 1")
+    _check(args, "--repeat-every", lambda n: n >= 0, "an integer >= 0 (steps; 0: heal once)")
     from . import healing as hl
 
-    sched: Any = args.scheduler
-    if sched == "local":
-        sched = None
-    r = hl.self_healing(args.sample, args.out, mode=args.mode, healed_kc_k2=args.kc_heal,
-                        strains=None if args.strains is None else _floats(args.strains),
-                        e_values=_floats(args.e_values), where=args.where, fraction=args.fraction,
+    strains = None if args.strains is None else _floats(args.strains, "--strains")
+    e_values = _floats(args.e_values, "--e-values")
+    for e in e_values:
+        if e <= 0:
+            raise _invalid("--e-values", args.e_values, "numbers > 0 (fractions of the unhealed peak strain)")
+    _check_strains("--strains", args.strains, hl.STRAINS[args.mode] if strains is None else strains,
+                   _eps_max(args), args.mode)
+    _check_sample(args.sample)
+    r = hl.self_healing(args.sample, args.out, mode=args.mode, healed_kc_k2=args.kc_heal, strains=strains,
+                        e_values=e_values, where=args.where, fraction=args.fraction,
                         repeat_every=args.repeat_every, scale=_scale(args), eps_max=args.eps_max,
-                        rate=args.rate, scheduler=sched, workers=args.workers, progress=not args.quiet,
-                        resume=args.resume, threads=args.threads)
+                        rate=args.rate, scheduler=_sched(args.scheduler), workers=args.workers,
+                        progress=not args.quiet, resume=args.resume, threads=args.threads)
     return {"efficiency": r["efficiency"], "unhealed_peak": r["unhealed"]["peak_sigma0"],
             "strong_peak": r["strong"]["peak_sigma0"], "figure": r.get("figure")}
+
+
+# ----------------------------------------------------------------------------- parsers
+
+def _common(p: argparse.ArgumentParser, out: str, quick: bool = True) -> None:
+    p.add_argument("--out", default=out, metavar="DIR", help=f"output folder (default: {out})")
+    if quick:
+        p.add_argument("--quick", action="store_true", help="reduced scale (fewer particles, coarser rates)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--threads", type=int, default=1, metavar="N",
+                   help=f"worker threads per simulation, 1-{MAX_THREADS} (default 1; results do not depend on it)")
+    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="reuse finished stages and continue interrupted ones, so that rerunning the same "
+                        "command continues (default: on; --no-resume recomputes everything)")
 
 
 def add_commands(subparsers) -> None:
@@ -150,7 +300,7 @@ def add_commands(subparsers) -> None:
     p = subparsers.add_parser("demo", help="prepare a sample, pull it apart, heal it (a few minutes)",
                               description="The reduced experiment: pressure-sintered sample, tension unhealed, "
                                           "healed at two strains, strong envelope; writes demo.png and summary.json.")
-    _common(p, "demo", quick=False, resume_default=False)
+    _common(p, "demo", quick=False)
     p.set_defaults(func=_guard(cmd_demo))
 
     p = subparsers.add_parser("paper", help="all experiments of the review, figures and report.md",
@@ -158,71 +308,86 @@ def add_commands(subparsers) -> None:
     _common(p, "paper")
     p.add_argument("--scheduler", default="local",
                    help="'local' (Dask cluster on this machine, default), 'inline' (no Dask), 'sync', "
-                        "or a Dask scheduler address")
-    p.add_argument("--workers", type=int, default=None, help="Dask worker processes (default: CPU count)")
-    p.add_argument("--parts", default="", help="comma list of prep,fig2,fig3,fig4,failure (default: all)")
+                        "or a Dask scheduler address (host:port)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="Dask worker processes, >= 1 (default: CPU count)")
+    p.add_argument("--parts", default="", metavar="LIST",
+                   help=f"comma list of {','.join(PARTS)} (default: all; prep always runs, fig4 and failure "
+                        "also run fig3)")
     p.set_defaults(func=_guard(cmd_paper))
 
     p = subparsers.add_parser("swelling", help="swelling test: v against p d/k1 (review Fig. 2)")
     _common(p, "swelling")
-    p.add_argument("--mu", type=float, default=None, help="sliding friction (default 1)")
-    p.add_argument("--mu-r", dest="mu_r", type=float, default=None, help="rolling = torsion friction (default 0.1)")
-    p.add_argument("--g-r", dest="g_r", type=float, default=None, help="growth rate 1/s (default 2e4; quick 1e5)")
+    p.add_argument("--mu", type=float, default=None, help="sliding friction, >= 0 (default 1)")
+    p.add_argument("--mu-r", dest="mu_r", type=float, default=None,
+                   help="rolling = torsion friction, >= 0 (default 0.1)")
+    p.add_argument("--g-r", dest="g_r", type=float, default=None,
+                   help="growth rate 1/s, > 0 (default 2e4; quick 1e5)")
     p.add_argument("--convergence", action="store_true", help="also at half the growth rate, compare v(p)")
     p.set_defaults(func=_guard(cmd_swelling))
 
     p = subparsers.add_parser("prepare", help="pressure-sintering preparation (two stages), saves the sample")
     _common(p, "prepared")
-    p.add_argument("--n", type=int, default=None, help="number of particles (default 1000; quick 300)")
-    p.add_argument("--width", type=float, default=None, help="Gaussian radius std / mean (default 0.05)")
-    p.add_argument("--kc", type=float, default=None, help="kc/k2 set in stage 2 (default 0.2)")
+    p.add_argument("--n", type=int, default=None, help="number of particles, >= 1 (default 1000; quick 300)")
+    p.add_argument("--width", type=float, default=None,
+                   help="Gaussian radius std / mean, 0 <= W < 1/3 (default 0.05)")
+    p.add_argument("--kc", type=float, default=None, help="kc/k2 set in stage 2, >= 0 (default 0.2)")
     p.add_argument("--prep-mu", dest="prep_mu", type=float, default=None,
                    help="friction during stage 1 (default 0; negative: the material's, 1)")
     p.add_argument("--relax-mu", dest="relax_mu", type=float, default=None,
-                   help="friction during the stage-2 relaxation only (default: the material's, 1); "
-                        "the saved sample has the material's friction")
-    p.add_argument("--seed", type=int, default=None)
+                   help="friction during the stage-2 relaxation only (default: the material's, 1; negative: "
+                        "the same); the saved sample has the material's friction")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"seed of the radii and the placement, 0-{MAX_SEED} (default 1)")
     p.set_defaults(func=_guard(cmd_prepare))
 
     p = subparsers.add_parser("uniaxial", help="uniaxial compression or tension of a prepared sample")
     _common(p, "uniaxial")
     p.add_argument("--sample", required=True, help="the prepared restart (prepare's prepared.restart)")
     p.add_argument("--mode", choices=("compression", "tension"), default="compression")
-    p.add_argument("--kc", type=float, default=None, help="set kc/k2 at all contacts before loading")
-    p.add_argument("--eps-max", dest="eps_max", type=float, default=None, help="ramp amplitude (strain)")
-    p.add_argument("--rate", type=float, default=None, help="largest strain rate 1/s (default 500; quick 2000)")
-    p.add_argument("--save-at", dest="save_at", default="", help="strains at which to save restarts")
+    p.add_argument("--kc", type=float, default=None, help="set kc/k2 (>= 0) at all contacts before loading "
+                                                          "(default: keep the sample's, 0.2)")
+    p.add_argument("--eps-max", dest="eps_max", type=float, default=None,
+                   help="ramp amplitude (strain), 0 < |E| < 1, sign from --mode (default 0.08 compression, "
+                        "0.04 tension)")
+    p.add_argument("--rate", type=float, default=None, help="largest strain rate 1/s, > 0 (default 500; quick 2000)")
+    p.add_argument("--save-at", dest="save_at", default="", metavar="LIST",
+                   help="strains at which to save restarts, e.g. '0.01 0.02' (|strain| <= eps_max)")
     p.add_argument("--vtk", action="store_true", help="ParaView files of the final state")
     p.add_argument("--convergence", action="store_true", help="also at half the rate, compare the peaks")
     p.set_defaults(func=_guard(cmd_uniaxial))
 
     p = subparsers.add_parser("heal", help="self-healing at a list of strains, efficiency s(e)")
     _common(p, "heal")
-    p.add_argument("--sample", required=True, help="the prepared restart")
+    p.add_argument("--sample", required=True, help="the prepared restart (prepare's prepared.restart)")
     p.add_argument("--mode", choices=("compression", "tension"), default="tension")
     p.add_argument("--kc-heal", dest="kc_heal", type=float, default=None,
-                   help="healed kc/k2 (default: compression 1, tension 20)")
-    p.add_argument("--strains", default=None, help="healing strains (default: the review's)")
-    p.add_argument("--e-values", dest="e_values", default="",
-                   help="healing strains as fractions of the unhealed peak strain, e.g. '0.5 1 1.5'")
+                   help="healed kc/k2, >= 0 (default: compression 1, tension 20)")
+    p.add_argument("--strains", default=None, metavar="LIST",
+                   help="healing strains, |strain| <= eps_max (default: the review's; '' for none)")
+    p.add_argument("--e-values", dest="e_values", default="", metavar="LIST",
+                   help="healing strains as fractions (> 0) of the unhealed peak strain, e.g. '0.5 1 1.5'")
     p.add_argument("--where", choices=("all", "near_tensile_limit"), default="all")
-    p.add_argument("--fraction", type=float, default=0.0, help="local healing: f_hys <= fraction f_min")
+    p.add_argument("--fraction", type=float, default=0.0,
+                   help="local healing: f_hys <= fraction f_min, 0 <= fraction <= 1 (default 0)")
     p.add_argument("--repeat-every", dest="repeat_every", type=int, default=0,
-                   help="local healing: repeat every this many steps (0: once)")
-    p.add_argument("--eps-max", dest="eps_max", type=float, default=None)
-    p.add_argument("--rate", type=float, default=None)
-    p.add_argument("--scheduler", default="inline", help="branches: 'inline' (default), 'local' (Dask), 'sync', address")
-    p.add_argument("--workers", type=int, default=None)
+                   help="local healing: repeat every this many steps, >= 0 (0: once)")
+    p.add_argument("--eps-max", dest="eps_max", type=float, default=None,
+                   help="ramp amplitude as in uniaxial (default 0.08 compression, 0.04 tension)")
+    p.add_argument("--rate", type=float, default=None, help="largest strain rate 1/s, > 0 (default 500; quick 2000)")
+    p.add_argument("--scheduler", default="inline",
+                   help="branches: 'inline' (default), 'local' (Dask), 'sync', or a Dask address (host:port)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="Dask worker processes, >= 1 (default: CPU count)")
     p.set_defaults(func=_guard(cmd_heal))
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Stand-alone entry (python -m sinterdem.protocols.cli ...)."""
-    ap = argparse.ArgumentParser(prog="sinterdem")
-    sub = ap.add_subparsers(dest="command", required=True)
-    add_commands(sub)
-    args = ap.parse_args(argv)
-    return args.func(args)
+    """Stand-alone entry (python -m sinterdem.protocols.cli ...): the same as `sinterdem`
+    (error messages, exit status)."""
+    from ..cli import main as sinterdem_main
+
+    return sinterdem_main(argv)
 
 
 if __name__ == "__main__":

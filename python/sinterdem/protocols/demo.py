@@ -46,9 +46,11 @@ def _post_heal_checks(unhealed: Mapping, strong: Mapping, branch: Mapping, sign:
     }
 
 
-def demo(outdir: os.PathLike = "demo", progress: bool = True, threads: int = 1, resume: bool = False,
+def demo(outdir: os.PathLike = "demo", progress: bool = True, threads: int = 1, resume: bool = True,
          n: int = DEMO["n"]) -> Dict[str, Any]:
-    """Runs the demo in `outdir`; returns (and writes to summary.json) the summary."""
+    """Runs the demo in `outdir`; returns (and writes to summary.json) the summary. With
+    `resume` (the default, as every protocol) finished stages in `outdir` are reused and an
+    interrupted one continues from its checkpoint; resume=False recomputes everything."""
     t0 = time.monotonic()
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)

@@ -38,6 +38,9 @@ FIG2A_MU = [0.0, 0.1, 0.3, 1.0, 10.0]
 FIG2B_MUR = [0.0, 0.01, 0.1, 0.3, 1.0]
 FIG3_KC = [0.0, 0.05, 0.1, 0.2, 0.5, 1.0]
 E_VALUES = [0.5, 1.0, 1.5]
+#: The parts `paper(parts=...)` runs (the preparation always runs: the others need its sample;
+#: fig4 and failure also run fig3, whose strong curves they use).
+PARTS = ("prep", "fig2", "fig3", "fig4", "failure")
 
 
 def _fig2_points():
@@ -55,12 +58,21 @@ def _clear_markers(outdir: Path) -> None:
 
 def paper(outdir: os.PathLike = "paper", scale: str = "paper", resume: bool = True, progress: bool = True,
           scheduler: Any = None, workers: Optional[int] = None, threads: int = 1,
-          parts: Sequence[str] = ("prep", "fig2", "fig3", "fig4", "failure")) -> Dict[str, Any]:
+          parts: Sequence[str] = PARTS) -> Dict[str, Any]:
     """Runs the review's experiments (`scale` = "paper" or "quick") in `outdir` and writes
     figures/ and report.md. scheduler: None = a local Dask cluster (`workers` processes),
-    "sync", "inline" (no Dask), or a Dask address/Client. Returns all numbers (paper.json)."""
+    "sync", "inline" (no Dask), or a Dask address/Client; parts: a subset of PARTS.
+    Returns all numbers (paper.json)."""
     if scale not in ("paper", "quick"):
         raise ValueError(f"scale = {scale!r} is invalid: allowed 'paper' or 'quick'")
+    if isinstance(parts, str):
+        parts = (parts,)
+    bad = [p for p in parts if p not in PARTS]
+    if bad:
+        from ..errors import ParameterError
+
+        raise ParameterError(f"parameter 'parts' = {list(parts)!r} is invalid: allowed a subset of "
+                             f"{', '.join(PARTS)} (unknown: {', '.join(map(str, bad))})")
     t0 = time.monotonic()
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)

@@ -65,7 +65,26 @@ def config(scale: str = "paper", **overrides: Any) -> Dict[str, Any]:
         raise TypeError(f"unknown preparation parameter(s) {sorted(unknown)}")
     c = dict(base)
     c.update(overrides)
+    _check_config(c)
     return c
+
+
+def _check_config(c: Mapping[str, Any]) -> None:
+    """The parameters the core would refuse with its own names (or an OverflowError)."""
+    from ..errors import ParameterError
+
+    def whole(v: Any) -> bool:
+        return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+    checks = (
+        ("n", lambda v: whole(v) and v >= 1, "an integer >= 1 (number of particles)"),
+        ("seed", lambda v: whole(v) and 0 <= v < 2**63, "an integer from 0 to 2**63 - 1"),
+        ("width", lambda v: isinstance(v, (int, float)) and 0 <= v < 1 / 3,
+         "a number with 0 <= width < 1/3 (radius std / mean; radii are cut at 3 std)"),
+    )
+    for key, ok, allowed in checks:
+        if not ok(c[key]):
+            raise ParameterError(f"parameter '{key}' = {c[key]!r} is invalid: allowed {allowed}")
 
 
 STAGE2_KEYS = ("kc_k2", "p2", "ratio2", "tol2", "max_steps2", "release_crossings", "relax_mu")

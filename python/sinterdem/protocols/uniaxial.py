@@ -73,6 +73,42 @@ def _kc_mean(sim: Simulation) -> float:
     return float(np.mean(c["kc"][pp]) / k2) if np.any(pp) else 0.0
 
 
+#: What a prepared sample's restart carries (preparation.build and prepare write them).
+SAMPLE_KEYS = ("sigma0", "k2", "p2", "gain", "max_speed")
+SAMPLE_WALLS = LATERAL + ("zlo", "zhi")
+
+
+def sample_problem(sim: Simulation) -> Optional[str]:
+    """Why `sim` cannot be loaded as a prepared sample (None: it can)."""
+    p = sim.meta.get("protocol")
+    if not isinstance(p, dict):
+        return "it has no preparation record (restart metadata 'protocol')"
+    missing = [k for k in SAMPLE_KEYS if k not in p]
+    if missing:
+        return f"its preparation record lacks {', '.join(missing)}"
+    names = {w.name for w in sim.walls}
+    walls = [w for w in SAMPLE_WALLS if w not in names]
+    if walls:
+        return f"it lacks the walls {', '.join(walls)}"
+    return None
+
+
+def _refuse_sample(path: os.PathLike, why: str, name: str) -> None:
+    from ..errors import ParameterError
+
+    raise ParameterError(
+        f"{name} = '{path}' is not a prepared sample: {why}; allowed: the prepared.restart that "
+        f"`sinterdem prepare` (preparation.prepare) writes, not a `sinterdem run` restart")
+
+
+def check_sample(path: os.PathLike, name: str = "prepared") -> None:
+    """Refuses (ParameterError naming `name`) a restart that is not a prepared sample; a
+    missing or corrupt file raises RestartError."""
+    why = sample_problem(Simulation.load(path))
+    if why:
+        _refuse_sample(path, why, name)
+
+
 def start_loading(sim: Simulation, mode: str, eps_max: float, rate: float, rows: int = 400) -> Dict[str, Any]:
     """Sets the walls' motions of the uniaxial test and records the loading in sim.meta."""
     sgn = _sign(mode)
@@ -213,6 +249,9 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
         sim = Simulation.load(ck, threads=threads)
     else:
         sim = Simulation.load(prepared, threads=threads)
+        why = sample_problem(sim)
+        if why:
+            _refuse_sample(prepared, why, "prepared")
         if kc_k2 is not None:
             sim.heal(kc_k2 * sim.meta["protocol"]["k2"], new_contacts=True)
         sim.meta["kc_k2"] = kc_k2 if kc_k2 is not None else sim.pair_material().kc / sim.meta["protocol"]["k2"]
@@ -277,14 +316,16 @@ def plot_curves(path: os.PathLike, curves, title: str = "", volume: bool = False
 def convergence(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compression",
                 rate: Optional[float] = None, factor: float = 0.5, scale: str = "paper",
                 kc_k2: Optional[float] = None, progress: bool = True, resume: bool = True,
-                threads: int = 1) -> Dict[str, Any]:
-    """The quasi-static check: the same test at `rate` and factor*rate; returns both peaks,
-    strains at peak and initial stiffnesses and their relative changes (convergence.json,
-    convergence.png)."""
+                threads: int = 1, eps_max: Optional[float] = None, save_at: Sequence[float] = (),
+                vtk: bool = False) -> Dict[str, Any]:
+    """The quasi-static check: the same test at `rate` and factor*rate (each with `eps_max`,
+    `save_at`, `vtk` as in `uniaxial`); returns both peaks, strains at peak and initial
+    stiffnesses and their relative changes (convergence.json, convergence.png)."""
     outdir = Path(outdir)
     base = {"paper": PAPER, "quick": QUICK}[scale]
     rate = float(rate if rate is not None else base["rate"])
-    kw = dict(mode=mode, kc_k2=kc_k2, scale=scale, progress=progress, resume=resume, threads=threads)
+    kw = dict(mode=mode, kc_k2=kc_k2, scale=scale, progress=progress, resume=resume, threads=threads,
+              eps_max=eps_max, save_at=save_at, vtk=vtk)
     a = uniaxial(prepared, outdir / "rate_1", rate=rate, **kw)
     b = uniaxial(prepared, outdir / "rate_half", rate=rate * factor, **kw)
 
