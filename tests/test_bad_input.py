@@ -212,10 +212,11 @@ def test_wall_errors():
     with pytest.raises(sd.StateError, match="species"):
         empty.add_wall((0, 0, 1), (0, 0, 0), m)
     sim = sim_()
-    for normal, point in (((0, 0, 0), (0, 0, 0)), ((0, 0, NAN), (0, 0, 0)), ((0, 0, 1), (INF, 0, 0))):
+    for normal, point, what in (((0, 0, 0), (0, 0, 0), "wall normal"), ((0, 0, NAN), (0, 0, 0), "wall normal"),
+                                ((0, 0, 1), (INF, 0, 0), "wall point")):
         with pytest.raises(sd.ParameterError) as ei:
             sim.add_wall(normal, point, m)
-        names(ei, "wall normal/point")
+        assert "Vec3" not in names(ei, what)  # the values as the user gave them
     for motion, name in ((sd.Servo(target=1.0, gain=0.0, max_speed=1.0), "gain"),
                          (sd.Servo(target=1.0, gain=1.0, max_speed=-1.0), "max_speed"),
                          (sd.Servo(target=NAN, gain=1.0, max_speed=1.0), "target"),
@@ -392,3 +393,46 @@ def test_empty_simulation_computes():
     assert math.isinf(sim.contact_duration())
     sim.run(5)  # nothing to move: time advances
     assert sim.step == 5
+
+
+# ----------------------------------------------------------------------------- the API's other arguments
+
+
+def test_api_arguments_name_themselves_and_their_range(tmp_path):
+    """Arguments that once raised OverflowError/KeyError, or were cut or passed silently."""
+    with pytest.raises(sd.ParameterError) as ei:
+        sd.packing.radii(-3, "monodisperse", radius=1.0)
+    assert "allowed an integer >= 0" in names(ei, "n")
+    sim = sim_()
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.stress(part="bogus")
+    assert "'contact', 'kinetic' or 'total'" in names(ei, "part")
+    with pytest.raises(sd.ParameterError) as ei:
+        sim.coordination(min_contacts=-1)
+    names(ei, "min_contacts")
+    step = sim.step
+    for bad in (10.5, -1, NAN, "ten", True):
+        with pytest.raises(sd.ParameterError) as ei:
+            sim.run(bad)
+        assert "whole number >= 0" in names(ei, "steps")
+    assert sim.step == step
+    sim.run(2.0)  # an integral float is a count
+    sim.run(np.int64(1))
+    assert sim.step == step + 3
+    for k1, kt, name in ((NAN, 0.1, "kappa_1"), (0.5, NAN, "kappa_t"), (0.5, INF, "kappa_t"), (0.0, 0.1, "kappa_1")):
+        with pytest.raises(sd.ParameterError) as ei:
+            contact.healing_prefactor(k1, kt)
+        names(ei, name)
+    with pytest.raises(sd.ParameterError) as ei:
+        contact.healing_potential([0.5, 1.5], 0.5, 0.1)
+    names(ei, "phi")
+
+
+def test_save_into_a_missing_directory_names_the_file(tmp_path):
+    sim = sim_()
+    target = tmp_path / "no" / "such" / "dir" / "x.restart"
+    with pytest.raises(sd.RestartError) as ei:
+        sim.save(target)
+    msg = str(ei.value)
+    assert str(target) in msg and ".tmp" not in msg, msg
+    assert isinstance(ei.value, OSError)  # still an OSError for callers that catch those

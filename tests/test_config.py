@@ -103,8 +103,6 @@ def message(excinfo):
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
 def test_examples_validate(path):
-    if path.name == "dense_periodic.toml" and not (ROOT.parent / "shared" / "bench" / "pack_1728.txt").exists():
-        pytest.skip("shared/bench/pack_1728.txt not in this checkout")
     cfg = load_config(path)
     assert cfg["stage"] and cfg["species"]
     assert validate(cfg, source=str(path)) == cfg  # validation is idempotent
@@ -213,6 +211,8 @@ def test_semantic_checks(tmp_path):
          "walls.topp.motion = { kind = \"servo\", target = 1e7", "did you mean 'top'?"),
         ('a = "a"\nb = "b"', 'a = "a"\nb = "c"', "pair_material[0].b: unknown species 'c'"),
         ('material = "grain"', 'material = "grian"', "unknown material 'grian'; did you mean 'grain'?"),
+        # a species named like a material: the name is listed once
+        ('name = "a"\nmaterial = "grain"', 'name = "grain"\nmaterial = "grian"', "(known: grain, b)"),
         ("count = 300", "volume_fraction = 0.2\ncount = 300", "give exactly one of count or volume_fraction"),
         ("steps = 3000", "steps = 3000\nmax_steps = 4000", "stage[0].steps: give exactly one of steps or max_steps"),
         ("hi = [8e-5, 8e-5, 8e-5]", "hi = [8e-5, -8e-5, 8e-5]", "box.hi[1]"),
@@ -246,9 +246,21 @@ def test_dt_above_stability_limit_at_run_start(tmp_path):
         run_case(cfg, tmp_path / "out", progress=False)
     m = message(e)
     assert "small.toml: dt:" in m and "dt = 1e-8" in m and "t_c =" in m and "allow_large_dt" in m
+    assert "set allow_large_dt = true to override" in m  # the config's key, not the keyword
     cfg["allow_large_dt"] = True
     sim = build_simulation(cfg)
     sim.run(10)  # allowed now
+
+
+def test_dt_factor_above_the_limit_refused_by_validate(tmp_path):
+    """dt_factor is dt/t_c: above 1/10 it could never run, so validation says so at once."""
+    for old, new, key in (("dt_factor = 0.02", "dt_factor = 0.5", "small.toml: dt_factor: 0.5 is invalid"),
+                          ("[[stage]]", "[[stage]]\ndt_factor = 0.2", "stage[0].dt_factor: 0.2 is invalid")):
+        p = small_cfg(tmp_path, SMALL.replace(old, new, 1))
+        with pytest.raises(ConfigError) as e:
+            load_config(p)
+        assert key in message(e) and "allowed <= 0.1" in message(e) and "allow_large_dt = true" in message(e)
+        load_config(small_cfg(tmp_path, "allow_large_dt = true\n" + SMALL.replace(old, new, 1)))
 
 
 # ----------------------------------------------------------------------------- fuzzing the loader
@@ -485,3 +497,27 @@ def test_killed_run_resumes_with_nothing_lost(tmp_path):
     assert [(r["name"], r["steps"], r["met"], r["value"]) for r in s_run["stages"]] == \
         [(r["name"], r["steps"], r["met"], r["value"]) for r in s_ref["stages"]]
     assert s_run["resumed"]
+
+
+def test_resumed_at_a_stage_end_rewrites_its_rows_unchanged(tmp_path):
+    """A run stopped right after a stage ended resumes from that stage's restart: the row of
+    the stage's last step is written again with the stage that ended there (it once took the
+    next stage's number), and every other row and frame equals the uninterrupted run's."""
+    import shutil
+
+    case = small_cfg(tmp_path)
+    ref = tmp_path / "ref"
+    run_case(case, ref, progress=False)
+    for k, name in ((1, "settle"), (2, "press")):
+        run = tmp_path / f"from_{name}"
+        shutil.copytree(ref, run)
+        (run / "summary.json").unlink()
+        shutil.copy(run / f"{k}_{name}.restart", run / "restart.restart")
+        s = run_case(case, run, progress=False)
+        assert s["resumed"]
+        assert (run / "thermo.csv").read_text() == (ref / "thermo.csv").read_text(), name
+        assert (run / "vtk" / "particles.pvd").read_text() == (ref / "vtk" / "particles.pvd").read_text()
+    data, _ = read_csv(ref / "thermo.csv")
+    ends = [int(r["end_step"]) for r in json.loads((ref / "summary.json").read_text())["stages"]]
+    for k, end in enumerate(ends):
+        assert data["stage"][data["step"] == end][-1] == k

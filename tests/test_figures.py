@@ -41,3 +41,33 @@ def test_plot_timeseries(tmp_path):
     assert is_png(plot_timeseries(csv, "step", "pressure", tmp_path / "q.png", logx=True, logy=True))
     with pytest.raises(ParameterError, match="did you mean 'pressure'"):
         plot_timeseries(csv, "time", ["presure"], tmp_path / "r.png")
+
+
+def test_plot_one_stage_of_a_run(tmp_path):
+    import json
+
+    csv = tmp_path / "thermo.csv"
+    with CSVWriter(csv, [("step", ""), ("pressure", "Pa"), ("stage", "-")]) as w:
+        for i in range(30):
+            w.write([i, 1.0 + i, i // 10])
+    (tmp_path / "config.json").write_text(json.dumps({"stage": [{"name": n} for n in ("prep", "relax", "compress")]}))
+    for stage in (2, "2", "compress"):
+        fig_path = plot_timeseries(csv, "step", "pressure", tmp_path / f"s{stage}.png", stage=stage)
+        assert is_png(fig_path)
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+    # the stage's rows alone: plot into a Figure and read its line back
+    from sinterdem import figures
+
+    data = figures._stage_rows({"stage": np.array([0.0, 0, 1, 2, 2])}, csv, "compress")
+    assert data.tolist() == [False, False, False, True, True]
+    with pytest.raises(ParameterError, match=r"allowed a stage number \[0, 1, 2\] or name .*'compress'"):
+        plot_timeseries(csv, "step", "pressure", tmp_path / "x.png", stage="compres")
+    with pytest.raises(ParameterError, match=r"stages in .*: \[0, 1, 2\]"):
+        plot_timeseries(csv, "step", "pressure", tmp_path / "x.png", stage=5)
+    bare = tmp_path / "bare.csv"
+    with CSVWriter(bare, [("step", ""), ("pressure", "Pa")]) as w:
+        w.write([0, 1.0])
+    with pytest.raises(ParameterError, match="no 'stage' column"):
+        plot_timeseries(bare, "step", "pressure", tmp_path / "x.png", stage=0)

@@ -238,7 +238,8 @@ def test_other_version(small_bytes, tmp_path):
 def test_truncated(small_bytes, tmp_path, keep):
     n = keep if keep > 0 else len(small_bytes) + keep
     msg = refuses(tmp_path, small_bytes[:n])
-    assert "magic" in msg or "truncated" in msg
+    # shorter than the magic cannot be told from another file; with the magic, it is truncated
+    assert ("magic" in msg) if n < 8 else ("truncated" in msg), msg
 
 
 def test_padded(small_bytes, tmp_path):

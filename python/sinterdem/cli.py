@@ -98,7 +98,7 @@ def _cmd_contact_figures(args) -> int:
 def _cmd_plot(args) -> int:
     from .figures import plot_timeseries
 
-    print(plot_timeseries(args.csv, args.x, args.y, args.out, logx=args.logx, logy=args.logy))
+    print(plot_timeseries(args.csv, args.x, args.y, args.out, logx=args.logx, logy=args.logy, stage=args.stage))
     return 0
 
 
@@ -171,6 +171,7 @@ def build_parser(protocols: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--out", "-o", required=True, help="PNG file to write")
     p.add_argument("--logx", action="store_true", help="logarithmic x axis")
     p.add_argument("--logy", action="store_true", help="logarithmic y axis")
+    p.add_argument("--stage", help="only this stage of a run's thermo.csv: its number (0 first) or its name")
     p.set_defaults(func=_cmd_plot)
 
     # delegated: parsed by sinterdem.sweep.main (see main below)

@@ -109,7 +109,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
         "dt": Key("float", range=POS, unit="s", description="time step; give dt or dt_factor"),
         "dt_factor": Key("float", range=((">", 0), ("<=", 1)),
                          description="time step as a fraction of the shortest contact duration t_c "
-                                     "(computed once the particles exist); 0.02 = t_c/50 is a safe choice"),
+                                     "(computed once the particles exist); 0.02 = t_c/50 is a safe choice; "
+                                     "above 0.1 only with allow_large_dt"),
         "allow_large_dt": Key("bool", False, False,
                               description="allow dt > t_c/10 (refused at run start otherwise)"),
         "skin": Key("float", range=POS, unit="m",
@@ -229,7 +230,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                                                 "default the first species' material"),
         "motion": Key("table:motion", False, {"kind": "fixed"}, description="how it moves"),
         "area": Key("float", range=POS, unit="m^2",
-                    description="area for its stress; default the box spanned by the other walls"),
+                    description="area for its stress; default its plane's cut through the sample "
+                                "(for an axis-aligned wall the box spanned by the other walls)"),
     },
     "motion": {
         "kind": Key("str", True, range=("fixed", "linear", "cosine", "servo"),
@@ -261,7 +263,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
         "strain_reference": Key("bool", False, False,
                                 description="measure strains from the extents at this stage's start"),
         "dt": Key("float", range=POS, unit="s", description="change the time step"),
-        "dt_factor": Key("float", range=((">", 0), ("<=", 1)), description="change the time step to dt_factor t_c"),
+        "dt_factor": Key("float", range=((">", 0), ("<=", 1)),
+                         description="change the time step to dt_factor t_c (above 0.1 only with allow_large_dt)"),
         "growth_rate": Key("float", unit="1/s", description="change the radius growth rate"),
         "gravity": Key("float[3]", unit="m/s^2", description="change gravity"),
         "walls": Key("map:stage_wall", description="changes of walls by name ('*': every wall, before named ones)"),
@@ -309,7 +312,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
         "vtk": Key("int", False, 0, STEPS, description="ParaView files in vtk/ every this many steps (and at stage "
                                                        "ends); 0: none"),
         "vtk_contacts": Key("bool", False, True, description="write contacts_*.vtu too"),
-        "encoding": Key("str", False, "binary", ("binary", "ascii"), description="VTK data encoding"),
+        "encoding": Key("str", False, "binary", ("binary", "zlib", "ascii"),
+                        description="VTK data encoding: base64 binary, the same zlib-compressed, or ascii"),
         "restart_every_s": Key("float", False, 600.0, POS, unit="s",
                                description="write restart.restart this often (wall-clock time), besides at stage "
                                            "ends and on SIGINT/SIGTERM"),
@@ -559,7 +563,8 @@ class _Materials:
         elif name in self.species:
             spec, where = self.species[name], f"species[{list(self.species).index(name)}].material"
         else:
-            known = list(self.named) + list(self.species)
+            # a species' name also names its material; list each name once
+            known = list(dict.fromkeys(list(self.named) + list(self.species)))
             m = difflib.get_close_matches(name, known, n=1)
             raise ConfigError(f"{path}: unknown material {name!r}" + (f"; did you mean {m[0]!r}?" if m else "")
                               + f" (known: {', '.join(known) or 'none'})")
@@ -611,11 +616,22 @@ class _Materials:
 
 # ----------------------------------------------------------------------------- validation
 
+# the run-start limit dt <= t_c/10 (Simulation.check_time_step), as a fraction of t_c
+DT_FACTOR_LIMIT = 0.1
+
 
 def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
     err = c.err
     if ("dt" in cfg) == ("dt_factor" in cfg):
         err("dt", "give exactly one of dt (s) or dt_factor (fraction of t_c)")
+    # dt_factor is dt/t_c itself: above the run-start limit it can never run, so say so now
+    if not cfg.get("allow_large_dt"):
+        stages = [s for s in cfg.get("stage") or [] if isinstance(s, dict)]
+        for p, st in [("", cfg)] + [(f"stage[{i}].", s) for i, s in enumerate(stages)]:
+            f = st.get("dt_factor")
+            if isinstance(f, float) and f > DT_FACTOR_LIMIT:
+                err(f"{p}dt_factor", f"{f!r} is invalid: allowed <= {DT_FACTOR_LIMIT} (dt <= t_c/10; "
+                                     f"0.02 = t_c/50 is a safe choice), or set allow_large_dt = true")
     pk = cfg["packing"]
     if "box" in cfg:
         b = cfg["box"]
@@ -794,9 +810,11 @@ def load_config(path: Union[str, os.PathLike]) -> Dict[str, Any]:
         raise ConfigError(f"{p}: cannot read the config file: {e.strerror or e}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, ValueError) as e:
         raise ConfigError(f"{p}: not valid TOML: {e}") from None
-    if "sweep" in raw and "base" in raw:
-        raise ConfigError(f"{p}: this is a sweep spec ([base] and [sweep]), not a run config: "
-                          "run it with `sinterdem sweep`")
+    from .sweep import is_sweep_spec
+
+    if is_sweep_spec(raw):
+        raise ConfigError(f"{p}: this is a sweep spec ([sweep] and/or [base]), not a run config: "
+                          f"check it with `sinterdem sweep {p} --dry-run`, run it with `sinterdem sweep`")
     cfg = validate(raw, source=str(p), base_dir=p.resolve().parent)
     cfg.setdefault("name", p.stem)
     cfg["output"].setdefault("directory", str(Path("runs", p.stem).resolve()))
@@ -1000,6 +1018,15 @@ def _atomic_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+def _row_stage(case: Dict[str, Any], step: int) -> int:
+    """The stage a thermo row belongs to: the one running, or at a stage's last step (written
+    before the next one starts, and again by a run resumed from that step's restart) the one
+    that ended there."""
+    if not case["started"] and case["stage"] > 0 and case["stage_ends"] and step == case["stage_ends"][-1]:
+        return case["stage"] - 1
+    return case["stage"]
+
+
 class _CaseOps:
     """The run's periodic operations, in one fixed order at each step: a stage's repeated
     healing, then the thermo row, then the VTK frame. One updater, so an interrupted run
@@ -1021,7 +1048,7 @@ class _CaseOps:
             path = out / THERMO
             case = self.case
             extra = [(f"strain_{a}", "-", (lambda s, k=k: (case["L0"][k] - s.extent(k)) / case["L0"][k]))
-                     for k, a in enumerate("xyz")] + [("stage", "-", lambda s: case["stage"])]
+                     for k, a in enumerate("xyz")] + [("stage", "-", lambda s: _row_stage(case, s.step))]
             if before is not None and path.exists():
                 cols = [(n, u) for n, u, _ in standard_columns(sim) + extra]
                 CSVWriter(path, cols, append=True, drop_after=before).close()
@@ -1095,7 +1122,9 @@ def _check_dt(sim, source: str, key: str) -> None:
     try:
         sim.check_time_step()
     except TimeStepError as e:
-        raise TimeStepError(f"{source}: {key}: {e}") from None
+        # in a config the override is a key, not the Python keyword
+        msg = str(e).replace("pass allow_large_dt=True to override", "set allow_large_dt = true to override")
+        raise TimeStepError(f"{source}: {key}: {msg}") from None
 
 
 def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Materials) -> None:
@@ -1397,7 +1426,7 @@ wrong types, missing required values, numbers out of range (NaN and infinities a
 names that refer to nothing. Each problem is reported as `file: dotted.key: what is wrong`,
 for example `case.toml: species[0].material.k1: -1.0 is invalid: allowed a finite number > 0
 (N/m)`. A time step above t_c/10 is refused when the run starts (TimeStepError, naming dt and
-t_c) unless `allow_large_dt = true`.
+t_c) unless `allow_large_dt = true`; a `dt_factor` above 0.1 is refused by the check itself.
 
 **Paths.** Relative paths in a file are relative to that file's directory.
 

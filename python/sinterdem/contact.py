@@ -26,7 +26,9 @@ def normal_history(material: Material, overlaps: Sequence[float], r1: float, r2:
 
     Returns arrays: overlap, force [N] (positive = repulsive), delta_max, delta_0 (plastic
     overlap) [m], k_star (un-/reloading stiffness) [N/m]. r2=None is a flat wall (d* = 2 r1).
-    An overlap <= 0 ends the contact and erases its history, as in a simulation."""
+    An overlap <= 0 ends the contact and erases its history, as in a simulation; there the
+    force, delta_max and delta_0 are 0 and k_star is NaN (no contact, no stiffness: a gap in a
+    plot rather than a value)."""
     d = _arr(overlaps, "overlaps")
     f, dm, d0, k = _core.normal_path(material.as_dict(), d.tobytes(), float(r1), None if r2 is None else float(r2))
     conv = lambda b: np.frombuffer(b, dtype=np.float64).copy()  # noqa: E731
@@ -66,10 +68,11 @@ def healing_prefactor(kappa_1, kappa_t):
     kappa_t = kc/k2. B = 0 for kappa_t = 0."""
     k1 = np.asarray(kappa_1, dtype=float)
     kt = np.asarray(kappa_t, dtype=float)
-    if np.any(k1 <= 0) or np.any(k1 > 1):
+    # written so that NaN fails too
+    if not np.all((k1 > 0) & (k1 <= 1)):
         raise ParameterError(f"parameter 'kappa_1' = {kappa_1} is invalid: allowed 0 < kappa_1 <= 1")
-    if np.any(kt < 0):
-        raise ParameterError(f"parameter 'kappa_t' = {kappa_t} is invalid: allowed kappa_t >= 0")
+    if not np.all((kt >= 0) & np.isfinite(kt)):
+        raise ParameterError(f"parameter 'kappa_t' = {kappa_t} is invalid: allowed a finite kappa_t >= 0")
     with np.errstate(divide="ignore", invalid="ignore"):
         b = np.where(kt > 0, (1.0 / k1 - 1.0) / (k1 / np.where(kt > 0, kt, 1.0) + 1.0), 0.0)
     return float(b) if b.ndim == 0 else b
@@ -78,5 +81,7 @@ def healing_prefactor(kappa_1, kappa_t):
 def healing_potential(phi, kappa_1, kappa_t):
     """-c/p_max = B Phi^2 / (B Phi + 1) (review eq. 1), Phi = p/p_max in [0, 1]."""
     phi = np.asarray(phi, dtype=float)
+    if not np.all((phi >= 0) & (phi <= 1)):
+        raise ParameterError(f"parameter 'phi' = {phi} is invalid: allowed 0 <= phi <= 1 (p/p_max)")
     b = healing_prefactor(kappa_1, kappa_t)
     return b * phi**2 / (b * phi + 1.0)

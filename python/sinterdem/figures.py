@@ -110,10 +110,40 @@ def _column(data, units, name: str, csv_path) -> np.ndarray:
     return data[name]
 
 
+def _stage_rows(data, csv_path, stage: Union[int, str]) -> np.ndarray:
+    """The rows of one stage of a run's thermo.csv: by its number in the `stage` column (0 is
+    the first) or by its name, from the config.json that `sinterdem run` writes beside it."""
+    import json
+
+    if "stage" not in data:
+        raise ParameterError(f"{csv_path} has no 'stage' column: --stage needs a thermo.csv of `sinterdem run`")
+    names = []
+    cfg = Path(csv_path).with_name("config.json")
+    if cfg.exists():
+        try:
+            names = [st["name"] for st in json.loads(cfg.read_text(encoding="utf-8"))["stage"]]
+        except (OSError, ValueError, KeyError, TypeError):
+            names = []
+    present = sorted({int(v) for v in data["stage"]})
+    if isinstance(stage, str) and not stage.lstrip("-").isdigit():
+        if stage not in names:
+            known = ", ".join(f"{k} {n!r}" for k, n in enumerate(names)) or "none (no config.json beside the file)"
+            raise ParameterError(f"parameter 'stage' = {stage!r} is invalid: allowed a stage number "
+                                 f"{present} or name (stages: {known})")
+        k = names.index(stage)
+    else:
+        k = int(stage)
+    if k not in present:
+        raise ParameterError(f"parameter 'stage' = {stage!r} is invalid: allowed one of the stages in "
+                             f"{csv_path}: {present}" + (f" ({', '.join(repr(n) for n in names)})" if names else ""))
+    return data["stage"] == k
+
+
 def plot_timeseries(csv_path: PathLike, x: str, y: Union[str, Sequence[str]], path: PathLike,
-                    logx: bool = False, logy: bool = False):
+                    logx: bool = False, logy: bool = False, stage: Union[int, str, None] = None):
     """Plots columns `y` (one name or several) of a CSV time series against column `x`
-    (units from the file's header in the labels) and writes a PNG to `path`."""
+    (units from the file's header in the labels) and writes a PNG to `path`. `stage`: only the
+    rows of that stage of a run (its number, 0 first, or its name)."""
     from .io.timeseries import read_csv
 
     ys = [y] if isinstance(y, str) else list(y)
@@ -121,6 +151,9 @@ def plot_timeseries(csv_path: PathLike, x: str, y: Union[str, Sequence[str]], pa
         data, units = read_csv(csv_path)
     except ValueError as e:
         raise ParameterError(f"{csv_path}: not a readable CSV time series: {e}") from None
+    if stage is not None:
+        rows = _stage_rows(data, csv_path, stage)
+        data = {n: v[rows] for n, v in data.items()}
     xv = _column(data, units, x, csv_path)
     cols = [(n, _column(data, units, n, csv_path)) for n in ys]
     fig = _figure()
@@ -138,5 +171,5 @@ def plot_timeseries(csv_path: PathLike, x: str, y: Union[str, Sequence[str]], pa
         ax.set_yscale("log")
     if len(ys) > 1:
         ax.legend(fontsize=8)
-    ax.set_title(Path(csv_path).name, fontsize=9)
+    ax.set_title(Path(csv_path).name + (f", stage {stage}" if stage is not None else ""), fontsize=9)
     return _save(fig, path)

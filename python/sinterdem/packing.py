@@ -14,6 +14,8 @@ def radii(n: int, distribution: str = "monodisperse", *, radius: float = None, m
           std: float = 0.0, cut: float = 3.0, min: float = None, max: float = None, seed: int = 0) -> np.ndarray:
     """n radii [m] by number: 'monodisperse' (radius), 'gaussian' (mean, std, redrawn beyond
     cut standard deviations) or 'uniform' (min, max)."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ParameterError(f"parameter 'n' = {n!r} is invalid: allowed an integer >= 0 (the number of radii)")
     if distribution == "monodisperse":
         a, b, c = radius, 0.0, 3.0
     elif distribution == "gaussian":

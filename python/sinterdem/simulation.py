@@ -9,6 +9,7 @@ computes, and writers/updaters scheduled by triggers. SI units throughout.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -156,8 +157,16 @@ class Wall:
 
     @property
     def area(self) -> float:
-        """Area used for its stress: given, or the box spanned by the other walls, m^2."""
+        """Area used for its stress: given, or that of its `polygon` (for an axis-aligned wall
+        the box spanned by the other walls), m^2."""
         return self._state()[6]
+
+    @property
+    def polygon(self) -> np.ndarray:
+        """Corners (k, 3) of the wall's plane within the sample (the box, narrowed by the walls
+        normal to the other axes), counter-clockwise about its normal, m; k = 3 to 6 (none
+        where the plane misses the box). Its area is the wall's default `area`."""
+        return np.array(self._sim._core.wall_polygon(self.index), dtype=np.float64).reshape(-1, 3)
 
     @area.setter
     def area(self, value: Optional[float]) -> None:
@@ -210,6 +219,17 @@ class Wall:
 
 
 # ----------------------------------------------------------------------------- simulation
+
+
+def _count(name: str, n) -> int:
+    """A whole number >= 0 (an integral float such as 1e5 too; 10.5 is refused, not cut)."""
+    try:
+        ok = not isinstance(n, bool) and float(n) == int(n) and int(n) >= 0
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ParameterError(f"parameter '{name}' = {n!r} is invalid: allowed a whole number >= 0")
+    return int(n)
 
 
 def _f64(a, shape_last: Optional[int], name: str) -> np.ndarray:
@@ -371,12 +391,26 @@ class Simulation:
             if kind == "writer" and callable(f):
                 f()
 
+    def close(self) -> None:
+        """Closes the writers added with `add_writer` (their files complete) and removes them.
+        The state stays usable; `with Simulation(...) as sim:` calls this at the end."""
+        writers = [op for kind, _, op in self._ops if kind == "writer"]
+        self._ops = [o for o in self._ops if o[0] != "writer"]
+        for w in writers:
+            f = getattr(w, "close", None)
+            if callable(f):
+                f()
+
+    def __enter__(self) -> "Simulation":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     def run(self, steps: int, signal_check: int = 1000) -> None:
         """Advances `steps` steps (GIL released in the core), running triggered operations.
         On an error the writers are flushed first, so nothing already computed is lost."""
-        steps = int(steps)
-        if steps < 0:
-            raise ParameterError(f"parameter 'steps' = {steps} is invalid: allowed >= 0")
+        steps = _count("steps", steps)
         end = self.step + steps
         try:
             while self.step < end:
@@ -587,6 +621,8 @@ class Simulation:
 
     def stress(self, part: str = "total") -> np.ndarray:
         """Stress tensor (3, 3), Pa, positive in compression: 'contact', 'kinetic' or 'total'."""
+        if part not in ("contact", "kinetic", "total"):
+            raise ParameterError(f"parameter 'part' = {part!r} is invalid: allowed 'contact', 'kinetic' or 'total'")
         c, k = self._core.stress()
         c, k = np.array(c).reshape(3, 3), np.array(k).reshape(3, 3)
         return {"contact": c, "kinetic": k, "total": c + k}[part]
@@ -604,7 +640,7 @@ class Simulation:
     def coordination(self, min_contacts: int = 4) -> Dict[str, float]:
         """C = 2 N_c / N (particle contacts), and C* without rattlers (fewer than
         `min_contacts` contacts, walls counted, removed iteratively)."""
-        c, cs, nr = self._core.coordination(int(min_contacts))
+        c, cs, nr = self._core.coordination(_count("min_contacts", min_contacts))
         return {"C": c, "C_no_rattlers": cs, "rattlers": nr}
 
     def extent(self, axis: int) -> float:
@@ -658,11 +694,16 @@ class Simulation:
         """Writes an exact restart (atomically: a temporary file, then a rename)."""
         data = self._core.to_restart(self._meta_bytes())
         tmp = f"{os.fspath(path)}.tmp"
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        try:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except OSError as e:
+            with contextlib.suppress(OSError):
+                os.remove(tmp)
+            raise RestartError(f"cannot write restart file '{os.fspath(path)}': {e.strerror or e}") from e
 
     @classmethod
     def load(cls, path: Union[str, os.PathLike], threads: int = 1) -> "Simulation":

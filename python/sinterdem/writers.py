@@ -12,7 +12,8 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .io.timeseries import CSVWriter
-from .io.vtk import PVDWriter, wall_quad, write_contacts, write_particles, write_walls
+from .errors import ParameterError
+from .io.vtk import PVDWriter, write_contacts, write_particles, write_walls
 
 # name, unit, function of the simulation
 ThermoColumn = Tuple[str, str, Callable]
@@ -75,22 +76,37 @@ class Thermo:
         self._csv.close()
 
 
+ENCODINGS = ("binary", "zlib", "ascii")
+
+
 class VTKSeries:
     """ParaView output in `directory`: particles_NNNNNN.vtu (position, radius, velocity,
-    angular velocity, force, species, coordination, id), contacts_NNNNNN.vtu (lines with normal
-    and tangential force, overlap, delta_max, plastic overlap delta_0, healed flag) and
-    walls_NNNNNN.vtu (quads with force), each listed in a .pvd time series."""
+    angular velocity, force, species, coordination, id), contacts_NNNNNN.vtu (a line per
+    particle-particle contact with normal and tangential force, overlap, delta_max, plastic
+    overlap delta_0, adhesive stiffness kc, healed flag and the two particles' ids i and j) and
+    walls_NNNNNN.vtu (each wall's plane within the sample, `Wall.polygon`, with its force and
+    stress), each listed in a .pvd time series. `encoding`: 'binary' (base64), 'zlib' (the
+    same, compressed) or 'ascii'. A second write at the same step adds nothing."""
 
     def __init__(self, directory, prefix: str = "", encoding: str = "binary", contacts: bool = True,
                  append: bool = False, time: float = 0.0):
-        self.dir = Path(directory)
+        if encoding not in ENCODINGS:
+            raise ParameterError(f"parameter 'encoding' = {encoding!r} is invalid: allowed 'binary', 'zlib' or 'ascii'")
+        # absolute, so a later change of the working directory does not move the output
+        self.dir = Path(directory).resolve()
         self.dir.mkdir(parents=True, exist_ok=True)
         self.prefix, self.encoding, self.contacts = prefix, encoding, contacts
+        self._enc = dict(encoding="ascii" if encoding == "ascii" else "binary",
+                         compression="zlib" if encoding == "zlib" else None)
         kw = dict(append=append, drop_after=time if append else None)
         self.pvd = {k: PVDWriter(self.dir / f"{prefix}{k}.pvd", **kw) for k in ("particles", "contacts", "walls")}
         self.count = 0
+        self._last_step: Optional[int] = None
 
     def write(self, sim) -> None:
+        if sim.step == self._last_step:
+            return
+        self._last_step = sim.step
         tag = f"{sim.step:09d}"
         pos = sim.positions
         coord = sim.contacts_per_particle()
@@ -103,7 +119,7 @@ class VTKSeries:
             "coordination": coord.astype(np.int32),
         }
         f = f"{self.prefix}particles_{tag}.vtu"
-        write_particles(self.dir / f, pos, sim.radii, pdata, encoding=self.encoding)
+        write_particles(self.dir / f, pos, sim.radii, pdata, **self._enc)
         self.pvd["particles"].add(sim.time, self.dir / f)
         if self.contacts:
             c = sim.contacts()
@@ -124,17 +140,22 @@ class VTKSeries:
                 "delta_0": c["delta_0"][pp],
                 "kc": c["kc"][pp],
                 "healed": c["healed"][pp].astype(np.uint8),
+                "i": sim.ids[i].astype(np.int64),
+                "j": sim.ids[j].astype(np.int64),
             }
             f = f"{self.prefix}contacts_{tag}.vtu"
-            write_contacts(self.dir / f, pts, pairs, cdata, encoding=self.encoding)
+            write_contacts(self.dir / f, pts, pairs, cdata, **self._enc)
             self.pvd["contacts"].add(sim.time, self.dir / f)
         if sim.walls:
-            lo, hi, _ = sim.box
-            quads = np.array([wall_quad(w.normal, w.point, lo, hi) for w in sim.walls])
+            # a plane that misses the box is drawn as a point (a cell needs corners)
+            polys = [p if len(p) >= 3 else np.repeat(np.asarray(w.point, float)[None, :], 3, axis=0)
+                     for w, p in ((w, w.polygon) for w in sim.walls)]
             wf = np.array([w.force for w in sim.walls])
             f = f"{self.prefix}walls_{tag}.vtu"
-            write_walls(self.dir / f, quads, {"force": wf, "stress": np.array([w.stress for w in sim.walls])},
-                        encoding=self.encoding)
+            # (0 where the plane misses the sample: no area, no particles)
+            stress = np.array([w.stress if w.area > 0 else 0.0 for w in sim.walls])
+            write_walls(self.dir / f, polys, {"force": wf, "stress": stress},
+                        **self._enc)
             self.pvd["walls"].add(sim.time, self.dir / f)
         self.count += 1
 

@@ -1,5 +1,6 @@
-//! How fast this core runs scalar code right after 256-bit and 512-bit fused multiply-adds:
-//! `cargo run --release -p sinterdem-core --example clock`.
+//! How fast this core runs scalar code right after 256-bit and 512-bit fused multiply-adds,
+//! and how many scattered stores it retires: `cargo run --release -p sinterdem-core --example
+//! clock`.
 //!
 //! Some Intel CPUs (Skylake-SP among them) lower a core's clock while it runs 512-bit
 //! floating-point work and for a while after, so the AVX-512 contact law (and possibly the code
@@ -79,7 +80,47 @@ fn after(burst: impl Fn(u64) -> f64) -> (f64, f64) {
     (adds / t_chain / 1e9, fmas / t_burst / 1e9)
 }
 
+/// Stores per ns at scattered places of an L1-resident array, as plain stores and as
+/// three-double read-modify-writes (the pattern of the sums into contact partners, whose
+/// cost on the Skylake-SP guest of 2026-12-20 was a third of the step). A core that retires
+/// one store a cycle gives about its clock in GHz for the first.
+fn scattered_stores(rounds: usize) -> (f64, f64) {
+    let places: Vec<usize> = (0..4096).map(|k| (k * 389 + (k >> 3) * 97) % 512).collect();
+    let mut a = vec![0.0f64; 3 * 512]; // 12 KB
+    let t = Instant::now();
+    for r in 0..rounds {
+        let x = r as f64;
+        for &i in &places {
+            a[3 * i] = x;
+        }
+        std::hint::black_box(&mut a);
+    }
+    let plain = (rounds * places.len()) as f64 / t.elapsed().as_secs_f64() / 1e9;
+    let t = Instant::now();
+    for _ in 0..rounds {
+        for &i in &places {
+            let p = &mut a[3 * i..3 * i + 3];
+            p[0] += 1.0;
+            p[1] -= 0.5;
+            p[2] += 0.25;
+        }
+        std::hint::black_box(&mut a);
+    }
+    let rmw = (rounds * places.len() * 3) as f64 / t.elapsed().as_secs_f64() / 1e9;
+    (plain, rmw)
+}
+
 fn main() {
+    for _ in 0..3 {
+        let (plain, rmw) = scattered_stores(5_000);
+        let adds = chain(20_000_000);
+        println!(
+            "scattered stores per ns: plain {plain:.2}, in three-double read-modify-writes \
+             {rmw:.2} ({:.2} and {:.2} per dependent scalar addition, {adds:.3} per ns)",
+            plain / adds,
+            rmw / adds
+        );
+    }
     #[cfg(target_arch = "x86_64")]
     {
         let (avx2, avx512) = (

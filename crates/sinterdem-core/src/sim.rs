@@ -251,11 +251,18 @@ impl Simulation {
     ) -> Result<usize> {
         m.validate()?;
         let nn = normal.norm();
-        if !(nn.is_finite() && nn > 0.0 && point.is_finite()) {
+        if !(nn.is_finite() && nn > 0.0) {
             return Err(Error::Parameter {
-                name: "wall normal/point".into(),
-                value: format!("{normal:?} / {point:?}"),
-                allowed: "a finite non-zero normal and a finite point".into(),
+                name: "wall normal".into(),
+                value: format!("{:?}", normal.to_array()),
+                allowed: "a finite, non-zero vector".into(),
+            });
+        }
+        if !point.is_finite() {
+            return Err(Error::Parameter {
+                name: "wall point".into(),
+                value: format!("{:?}", point.to_array()),
+                allowed: "a finite point (m)".into(),
             });
         }
         validate_motion(&motion)?;
@@ -803,25 +810,32 @@ impl Simulation {
         p.refresh_inverse();
     }
 
-    /// Wall areas for servo control: a given area, or the box spanned by the other walls (or the
-    /// periodic lengths) for an axis-aligned wall.
+    /// Wall areas for the wall stress and servo control: a given area, or the area of the wall's
+    /// plane within the sample (`wall_polygon`): for an axis-aligned wall the box spanned by the
+    /// other walls (or the periodic lengths), for a tilted one its cut through that box.
     pub fn wall_area(&self, w: usize) -> f64 {
         let wall = &self.walls[w];
         if let Some(a) = wall.area {
             return a;
         }
-        let Some(axis) = wall.axis() else {
-            return f64::NAN;
-        };
-        let mut area = 1.0;
-        for k in (0..3).filter(|&k| k != axis) {
-            area *= self.extent(k);
+        if let Some(axis) = wall.axis() {
+            // the product, not the polygon's shoelace sum: the same bits as before the polygon
+            let mut area = 1.0;
+            for k in (0..3).filter(|&k| k != axis) {
+                area *= self.extent(k);
+            }
+            return area;
         }
-        area
+        let poly = self.wall_polygon(w);
+        let mut twice = Vec3::ZERO;
+        for k in 0..poly.len() {
+            twice += poly[k].cross(poly[(k + 1) % poly.len()]);
+        }
+        0.5 * twice.dot(wall.normal).abs()
     }
 
-    /// Extent of the sample along an axis: between the two walls normal to it, else the box.
-    pub fn extent(&self, axis: usize) -> f64 {
+    /// The sample's bounds along an axis: the two walls normal to it, else the box.
+    pub fn sample_bounds(&self, axis: usize) -> (f64, f64) {
         let mut lo = f64::NEG_INFINITY;
         let mut hi = f64::INFINITY;
         for w in &self.walls {
@@ -835,10 +849,77 @@ impl Simulation {
             }
         }
         if lo.is_finite() && hi.is_finite() {
-            hi - lo
+            (lo, hi)
         } else {
-            self.domain.length(axis)
+            (self.domain.lo.get(axis), self.domain.hi.get(axis))
         }
+    }
+
+    /// Extent of the sample along an axis: between the two walls normal to it, else the box.
+    pub fn extent(&self, axis: usize) -> f64 {
+        let (lo, hi) = self.sample_bounds(axis);
+        hi - lo
+    }
+
+    /// Wall w's plane within the sample (the box of `sample_bounds`, other walls not normal to
+    /// an axis aside): its corners counter-clockwise about the normal, none where the plane
+    /// misses the box. For drawing, and the area of a tilted wall.
+    pub fn wall_polygon(&self, w: usize) -> Vec<Vec3> {
+        let wall = &self.walls[w];
+        let n = wall.normal;
+        let bounds: Vec<(f64, f64)> = (0..3)
+            .map(|k| {
+                if wall.axis() == Some(k) {
+                    (f64::NEG_INFINITY, f64::INFINITY)
+                } else {
+                    self.sample_bounds(k)
+                }
+            })
+            .collect();
+        let (lo, hi) = (
+            Vec3::from_array(std::array::from_fn(|k| {
+                bounds[k].0.max(self.domain.lo.get(k))
+            })),
+            Vec3::from_array(std::array::from_fn(|k| {
+                bounds[k].1.min(self.domain.hi.get(k))
+            })),
+        );
+        // a square on the plane larger than the box, then cut by the box's six faces
+        let centre = (lo + hi) * 0.5;
+        let centre = centre - n * (centre - wall.point()).dot(n);
+        let k = (0..3)
+            .min_by(|&a, &b| n.get(a).abs().total_cmp(&n.get(b).abs()))
+            .unwrap_or(0);
+        let mut e = Vec3::ZERO;
+        e.set(k, 1.0);
+        let u = n.cross(e);
+        let u = u / u.norm();
+        let v = n.cross(u);
+        let h = 2.0 * (hi - lo).norm();
+        let mut poly: Vec<Vec3> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+            .iter()
+            .map(|&(a, b)| centre + u * (a * h) + v * (b * h))
+            .collect();
+        for axis in 0..3 {
+            for (bound, keep_above) in [(lo.get(axis), true), (hi.get(axis), false)] {
+                let inside = |p: Vec3| (p.get(axis) >= bound) == keep_above || p.get(axis) == bound;
+                let mut out = Vec::with_capacity(poly.len() + 1);
+                for i in 0..poly.len() {
+                    let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+                    if inside(a) {
+                        out.push(a);
+                    }
+                    if inside(a) != inside(b) {
+                        let t = (bound - a.get(axis)) / (b.get(axis) - a.get(axis));
+                        let mut x = a + (b - a) * t;
+                        x.set(axis, bound);
+                        out.push(x);
+                    }
+                }
+                poly = out;
+            }
+        }
+        poly
     }
 
     fn move_walls(&mut self) {

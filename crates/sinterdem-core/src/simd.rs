@@ -803,14 +803,30 @@ pub enum Isa {
 
 impl Isa {
     /// The best this CPU has; `SINTERDEM_SIMD=portable|avx2|avx512` picks a lesser one (tests
-    /// compare them).
+    /// and benchmarks compare them). A name this CPU cannot run, or no name at all, gives the
+    /// best, with a warning on stderr (once), so a typo in a benchmark does not pass unseen.
     pub fn detect() -> Isa {
         let want = std::env::var("SINTERDEM_SIMD").unwrap_or_default();
-        Self::available()
-            .into_iter()
-            .rev()
-            .find(|i| want.is_empty() || i.name() == want)
-            .unwrap_or(Isa::Portable)
+        let want = want.trim().to_ascii_lowercase();
+        let avail = Self::available();
+        let best = *avail.last().expect("portable is always available");
+        if want.is_empty() {
+            return best;
+        }
+        if let Some(&i) = avail.iter().find(|i| i.name() == want) {
+            return i;
+        }
+        static WARNED: std::sync::Once = std::sync::Once::new();
+        WARNED.call_once(|| {
+            let names: Vec<&str> = avail.iter().map(|i| i.name()).collect();
+            eprintln!(
+                "sinterdem: SINTERDEM_SIMD = {want:?} is not an instruction set this CPU runs \
+                 (allowed: {}); using {}",
+                names.join(", "),
+                best.name()
+            );
+        });
+        best
     }
 
     /// Every instruction set this CPU can run, from the plainest.

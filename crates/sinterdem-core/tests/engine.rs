@@ -805,3 +805,62 @@ fn a_normal_force_without_history_keeps_the_adhesion_its_contacts_formed_with() 
         .all(|c| c.delta_max > 0.0));
     assert!(rows.iter().any(|c| !c.is_wall && c.delta_max == c.overlap));
 }
+
+/// A wall's plane within the sample: the polygon's corners lie in the box and on the plane,
+/// counter-clockwise about the normal, and its area is the cut's closed-form area (a tilted
+/// wall's stress used to be NaN for want of one).
+#[test]
+fn wall_polygon_and_area_of_tilted_and_axis_aligned_walls() {
+    let s3 = 3f64.sqrt();
+    let cases: [([f64; 3], [f64; 3], usize, f64); 4] = [
+        // axis-aligned in a 2 x 3 x 1 box: the box's cross-section
+        ([0.0, 0.0, 1.0], [0.0, 0.0, 0.3], 4, 6.0),
+        // x + z = 1 in the unit cube: a rectangle of sqrt(2) x 1
+        ([1.0, 0.0, 1.0], [0.5, 0.0, 0.5], 4, 2f64.sqrt()),
+        // near a corner: a triangle with legs 0.5
+        ([1.0, 1.0, 1.0], [0.5, 0.0, 0.0], 3, s3 / 8.0),
+        // through the centre: the regular hexagon of side sqrt(2)/2
+        ([1.0, 1.0, 1.0], [0.5, 0.5, 0.5], 6, 3.0 * s3 / 4.0),
+    ];
+    for (case, (normal, point, corners, area)) in cases.into_iter().enumerate() {
+        let l = if case == 0 { [2.0, 3.0, 1.0] } else { [1.0; 3] };
+        let mut sim =
+            Simulation::new(Vec3::ZERO, Vec3::from_array(l), [false; 3], 1.0e-4, 1).unwrap();
+        sim.add_species(material()).unwrap();
+        let w = sim
+            .add_wall(
+                Vec3::from_array(normal),
+                Vec3::from_array(point),
+                WallMotion::Fixed,
+                material(),
+            )
+            .unwrap();
+        let poly = sim.wall_polygon(w);
+        assert_eq!(poly.len(), corners, "case {case}: {poly:?}");
+        let n = Vec3::from_array(normal) / Vec3::from_array(normal).norm();
+        for p in &poly {
+            assert!(
+                (*p - Vec3::from_array(point)).dot(n).abs() < 1e-12,
+                "case {case}: off the plane"
+            );
+            for (k, &lk) in l.iter().enumerate() {
+                assert!(
+                    p.get(k) >= -1e-12 && p.get(k) <= lk + 1e-12,
+                    "case {case}: outside the box"
+                );
+            }
+        }
+        for k in 0..corners {
+            let (a, b, c) = (poly[k], poly[(k + 1) % corners], poly[(k + 2) % corners]);
+            assert!(
+                (b - a).cross(c - b).dot(n) > 0.0,
+                "case {case}: not counter-clockwise"
+            );
+        }
+        let got = sim.wall_area(w);
+        assert!(
+            (got - area).abs() < 1e-12 * area.max(1.0),
+            "case {case}: area {got} against {area}"
+        );
+    }
+}

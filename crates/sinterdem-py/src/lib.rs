@@ -710,6 +710,21 @@ impl PySim {
         })
     }
 
+    /// Corners of wall w's plane within the sample, counter-clockwise about its normal.
+    fn wall_polygon(&self, py: Python<'_>, w: usize) -> PyResult<Vec<[f64; 3]>> {
+        guard(py, || {
+            if w >= self.sim.walls.len() {
+                return Err(state_err(format!("wall {w} out of range")));
+            }
+            Ok(self
+                .sim
+                .wall_polygon(w)
+                .into_iter()
+                .map(|p| p.to_array())
+                .collect())
+        })
+    }
+
     #[pyo3(signature = (pos, radius, species, vel=None))]
     fn add_particles(
         &mut self,

@@ -1,9 +1,10 @@
 """Minimal VTK XML (``.vtu`` / ``.pvd``) writer for particles, contacts and walls.
 
 Why our own writer instead of meshio/pyevtk: the format we need is small
-(UnstructuredGrid of vertices, lines or quads plus data arrays) and writing it
-directly keeps the runtime dependencies to numpy.  The tests read every file
-back with meshio as an independent reader.
+(UnstructuredGrid of vertices, lines, quads or polygons plus data arrays) and writing it
+directly keeps the runtime dependencies to numpy.  The tests read the files
+back with meshio as an independent reader where it can (meshio 5.3 fails on
+files with no cells, which VTK itself reads).
 
 Format notes (VTK XML file format, "inline binary"):
 
@@ -39,7 +40,7 @@ __all__ = [
     "atomic_write",
 ]
 
-VTK_VERTEX, VTK_LINE, VTK_QUAD = 1, 3, 9
+VTK_VERTEX, VTK_LINE, VTK_POLYGON, VTK_QUAD = 1, 3, 7, 9
 
 # numpy dtype -> VTK type name.  float16 and other exotic types are upcast.
 _VTK_TYPES = {
@@ -115,6 +116,10 @@ def _encode(a, encoding, compression):
 
 def _data_array(name, a, encoding, compression, ncomp=None):
     a, vtype = _as_vtk_array(a)
+    if encoding == "ascii" and a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+        # VTK's ascii parser reads no NaN or inf: it would drop the whole piece, silently
+        raise ValueError("array %r holds NaN or inf, which ascii VTK files cannot carry (VTK reads such a "
+                         "file as empty); write it with encoding='binary'" % (name,))
     if ncomp is None:
         ncomp = 1 if a.ndim == 1 else int(np.prod(a.shape[1:]))
     fmt = "ascii" if encoding == "ascii" else "binary"
@@ -205,7 +210,16 @@ def write_contacts(path, positions, pairs, cell_data=None, encoding="binary", co
 
 
 def write_walls(path, quads, cell_data=None, encoding="binary", compression=None):
-    """Walls as W VTK_QUAD cells; ``quads`` is (W, 4, 3) corner points in order."""
+    """Walls as W cells: ``quads`` is (W, 4, 3) corner points in order (VTK_QUAD cells), or a
+    list of W (k, 3) polygons with k >= 3 corners each (VTK_POLYGON cells, e.g.
+    ``Wall.polygon``: a tilted wall's cut through the box has 3 to 6)."""
+    if isinstance(quads, (list, tuple)) and any(np.shape(q) != (4, 3) for q in quads):
+        polys = [np.asarray(q, dtype=np.float64).reshape(-1, 3) for q in quads]
+        sizes = np.array([len(q) for q in polys], dtype=np.int64)
+        pts = np.concatenate(polys) if polys else np.zeros((0, 3))
+        _write_vtu(path, pts, np.arange(len(pts)), np.cumsum(sizes), VTK_POLYGON, None, cell_data, encoding,
+                   compression)
+        return
     quads = np.asarray(quads, dtype=np.float64).reshape(-1, 4, 3)
     w = len(quads)
     _write_vtu(path, quads.reshape(-1, 3), np.arange(4 * w), 4 * np.arange(1, w + 1), VTK_QUAD, None, cell_data, encoding, compression)

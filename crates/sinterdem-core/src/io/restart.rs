@@ -359,10 +359,16 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
 
 /// Rebuilds a simulation from restart bytes; returns it with the stored metadata.
 pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
-    if bytes.len() < 24 || &bytes[..8] != MAGIC {
+    if bytes.len() < 8 || &bytes[..8] != MAGIC {
         return Err(Error::Restart(
             "not a sinterdem restart file (bad magic header)".into(),
         ));
+    }
+    if bytes.len() < 24 {
+        return Err(Error::Restart(format!(
+            "truncated: {} bytes, shorter than the 24-byte header",
+            bytes.len()
+        )));
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
     if !(2..=VERSION).contains(&version) {
