@@ -1,8 +1,7 @@
 """Review fixes of sinterdem.sweep: docs/sweeps.md runs as written, SweepResult counts,
 a missing Dask is a SinterdemError, sweep specs are told apart from run configs.
 
-Like tests/test_sweep.py, the sweep module is loaded by file path (the same module
-object, if that file was loaded first); the tests that need the compiled package
+The sweep module is test_sweep.py's, loaded by file path; the tests that need the compiled package
 (sinterdem.config, sinterdem.cli) skip without it. Everything runs in process
 (scheduler="sync") or never reaches Dask: a few seconds in all.
 """
@@ -11,40 +10,17 @@ from __future__ import annotations
 
 import ast
 import copy
-import importlib.util
 import re
 import shutil
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-PKG = ROOT / "python" / "sinterdem"
+# the same module objects and paths as test_sweep.py (tests/ is on the import path)
+from test_sweep import ANALYTIC, FAIL_IF, PKG, ROOT, TESTING_PY, st, sw, tomllib  # noqa: F401
+
 DOC = ROOT / "docs" / "sweeps.md"
 EXAMPLES = ROOT / "examples"
-TESTING_PY = PKG / "_sweep_testing.py"
-ANALYTIC = f"{TESTING_PY}:analytic"
-FAIL_IF = f"{TESTING_PY}:fail_if"
-
-
-def _load(name: str, path: Path):
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-sw = _load("sinterdem_sweep_under_test", PKG / "sweep.py")
-st = _load("sinterdem_sweep_testing_under_test", TESTING_PY)
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as tomllib  # type: ignore[no-redef]
 
 
 def doc_blocks(lang: str):
