@@ -358,3 +358,95 @@ def test_paper_quick_end_to_end(tmp_path):
     r = paper(tmp_path / "paper", scale="quick", scheduler="inline", progress=False)
     assert (tmp_path / "paper" / "report.md").exists()
     assert r["fig3_ratio"]
+
+
+# ----------------------------------------------------------------------------- interrupts at exact steps
+
+class _InterruptAt:
+    """The compiled core, but a run that reaches `step` stops there as a signal would (after
+    whole steps): the cases a timed signal hits only now and then."""
+
+    def __init__(self, core, step):
+        object.__setattr__(self, "_c", core)
+        object.__setattr__(self, "_at", step)
+
+    def __getattr__(self, name):
+        return getattr(self._c, name)
+
+    def __setattr__(self, name, value):
+        setattr(self._c, name, value)
+
+    def run(self, n, signal_check):
+        if self._at is not None and self._c.step < self._at <= self._c.step + n:
+            self._c.run(self._at - self._c.step, signal_check)
+            object.__setattr__(self, "_at", None)
+            raise KeyboardInterrupt("SIGTERM")
+        return self._c.run(n, signal_check)
+
+
+def _interrupt_loads_at(monkeypatch, step):
+    real = sd.Simulation.load.__func__
+
+    def load(cls, path, threads=1):
+        sim = real(cls, path, threads)
+        sim._core = _InterruptAt(sim._core, step)
+        return sim
+
+    monkeypatch.setattr(sd.Simulation, "load", classmethod(load))
+
+
+def test_interrupt_at_a_row_keeps_the_row(tmp_path):
+    sim = sd.Simulation(box=((0, 0, 0), (10, 10, 10)), dt=1e-3)
+    sim.add_species("g", sd.Material(k1=1e4, k2=1e4, density=1.0))
+    sim.add_particles([[2.0, 2.0, 2.0], [5.0, 5.0, 5.0]], [0.5, 0.5])
+    rows = []
+    sim.add_updater(lambda s: rows.append(s.step), sd.Periodic(10))
+    sim._core = _InterruptAt(sim._core, 30)
+    with pytest.raises(KeyboardInterrupt):
+        sim.run(100)
+    # the step it stopped at is whole: what was due there ran, as without the interrupt
+    assert sim.step == 30 and rows == [10, 20, 30]
+
+
+def test_uniaxial_interrupted_at_a_save_step_resumes_exactly(prepared, tmp_path, monkeypatch):
+    _, pr = prepared
+    kw = dict(mode="tension", eps_max=0.01, rate=2500.0, save_at=[0.005], scale="quick", progress=False)
+    ref = ux.uniaxial(pr["restart"], tmp_path / "ref", **kw)
+    at = sd.Simulation.load(ref["restarts"]["-0.005000"]).step
+    for stop in (at, at - 1):  # at the save's step (before it runs), and one step before
+        out = tmp_path / f"cut{stop}"
+        with monkeypatch.context() as m:
+            _interrupt_loads_at(m, stop)
+            with pytest.raises(Interrupted):
+                ux.uniaxial(pr["restart"], out, **kw)
+        res = ux.uniaxial(pr["restart"], out, **kw)
+        assert (out / "uniaxial.csv").read_text() == (tmp_path / "ref" / "uniaxial.csv").read_text(), stop
+        saved = out / "restarts" / ux.restart_name(-0.005)
+        assert saved.read_bytes() == (tmp_path / "ref" / "restarts" / ux.restart_name(-0.005)).read_bytes()
+        assert res["peak_sigma0"] == ref["peak_sigma0"] and res["stiffness_sigma0"] == ref["stiffness_sigma0"]
+
+
+def test_swelling_interrupted_mid_row_and_at_a_row_resumes_exactly(tmp_path, monkeypatch):
+    kw = dict(scale="quick", progress=False, n_side=4, rows=20)
+    ref = sw.swelling(tmp_path / "ref", **kw)
+    d = sw.read(tmp_path / "ref" / "swelling.csv")
+    steps = [int(s) for s in d["step"]]
+    row, mid = steps[5], (steps[5] + steps[6]) // 2
+    for stop in (row, mid):
+        out = tmp_path / f"cut{stop}"
+        with monkeypatch.context() as m:
+            # the first leg builds its simulation (no restart to load): interrupt it there
+            real_build = sw.build
+
+            def build(cfg, threads=1, _stop=stop):
+                sim = real_build(cfg, threads=threads)
+                sim._core = _InterruptAt(sim._core, _stop)
+                return sim
+
+            m.setattr(sw, "build", build)
+            with pytest.raises(Interrupted):
+                sw.swelling(out, **kw)
+        res = sw.swelling(out, **kw)
+        assert (out / "swelling.csv").read_text() == (tmp_path / "ref" / "swelling.csv").read_text(), stop
+        for k in ("v_end", "C_end", "steps", "v_at", "v_low"):
+            assert res[k] == ref[k], (stop, k)

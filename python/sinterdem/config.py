@@ -20,8 +20,6 @@ import json
 import math
 import os
 import re
-import signal
-import threading
 import time
 from pathlib import Path
 from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
@@ -986,30 +984,10 @@ def config_hash(cfg: Dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(strip(cfg), sort_keys=True).encode()).hexdigest()[:16]
 
 
-@contextlib.contextmanager
 def _no_signals():
-    """Defers SIGINT/SIGTERM over a few statements that must not be split by an interrupt:
-    their handlers only take note, and the previous handlers run at the end."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    got: List[int] = []
-    old = {}
-    for s in (signal.SIGINT, signal.SIGTERM):
-        h = signal.getsignal(s)
-        if h is not None:
-            old[s] = signal.signal(s, lambda signum, frame: got.append(signum))
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        for s in got:
-            h = old.get(s)
-            if callable(h):
-                h(s, None)
-            elif h == signal.SIG_DFL:
-                signal.raise_signal(s)
+    from .runner import defer_signals
+
+    return defer_signals()
 
 
 def _atomic_json(path: Path, data: Any) -> None:

@@ -21,6 +21,7 @@ import numpy as np
 from . import _core
 from .errors import ParameterError, RestartError, StateError
 from .material import Material
+from .runner import defer_signals
 
 # ----------------------------------------------------------------------------- triggers
 
@@ -419,8 +420,19 @@ class Simulation:
                     s = trig.next_step(self.step)
                     if s is not None:
                         nxt = min(nxt, s)
-                self._core.run(nxt - self.step, signal_check)
-                self._run_ops()
+                try:
+                    self._core.run(nxt - self.step, signal_check)
+                except KeyboardInterrupt:
+                    # the core stops after whole steps; when that is the step something is
+                    # due at, it runs first, as without the interrupt, so a restart written
+                    # now continues the same series (it once lost that step's row)
+                    if self.step == nxt:
+                        with defer_signals():
+                            self._run_ops()
+                    raise
+                # (an interrupt must not fall between two of a step's operations)
+                with defer_signals():
+                    self._run_ops()
         except BaseException:
             self._flush()
             raise

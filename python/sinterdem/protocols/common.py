@@ -254,7 +254,8 @@ def ns_per_particle_step(wall_s: float, steps: int, n: int) -> float:
 
 def run_points(runner: str, base: Mapping[str, Any], axes: Sequence[Tuple[str, Sequence[Any]]],
                outdir: os.PathLike, scheduler: Any = "inline", workers: Optional[int] = None,
-               mode: str = "zip", progress: bool = True, resume: bool = True) -> List[Dict[str, Any]]:
+               mode: str = "zip", progress: bool = True, resume: bool = True,
+               threads: int = 1) -> List[Dict[str, Any]]:
     """Runs independent points `runner(config, outdir) -> dict` (a "module:function" name) and
     returns their summaries in point order (None for a failed point), each with "point_dir".
 
@@ -274,7 +275,10 @@ def run_points(runner: str, base: Mapping[str, Any], axes: Sequence[Tuple[str, S
         out = []
         for p in points:
             cfg = dict(p.config)
-            cfg.setdefault("threads", 1)
+            # in this process the command's thread count and --no-resume reach the runner (they
+            # are not part of a point's config, whose results do not depend on them)
+            cfg.setdefault("threads", int(threads))
+            cfg.setdefault("resume", bool(resume))
             pdir = outdir / p.name
             pdir.mkdir(parents=True, exist_ok=True)
             r = dict(fn(cfg, str(pdir)))

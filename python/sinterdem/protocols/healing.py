@@ -98,7 +98,7 @@ def run_branch(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
     return heal_branch(restart, outdir, float(config["kc_k2"]), where=config.get("where", "all"),
                        fraction=float(config.get("fraction", 0.0)), repeat_every=int(config.get("repeat_every", 0)),
                        new_contacts=None if nc == "auto" else bool(nc), progress=False,
-                       threads=int(config.get("threads", 1)))
+                       resume=bool(config.get("resume", True)), threads=int(config.get("threads", 1)))
 
 
 def run_uniaxial_point(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
@@ -160,7 +160,7 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
             "new_contacts": "auto" if new_contacts is None else bool(new_contacts)}
     branches = cm.run_points("sinterdem.protocols.healing:run_branch", base, [("eps_heal", targets)],
                              outdir / "branches", scheduler=scheduler, workers=workers, progress=progress,
-                             resume=resume)
+                             resume=resume, threads=threads)
     ok = [b for b in branches if b]
     rows = eff.efficiency(unhealed, strong, ok)
     result = {"mode": mode, "healed_kc_k2": kc_h, "where": where, "fraction": fraction,

@@ -118,13 +118,25 @@ def swelling(outdir: os.PathLike, scale: str = "paper", progress: bool = True, r
     step_start = sim.step
     rows = 0
     try:
-        while sim.volume_fraction() < cfg["v_max"]:
-            sim.dt = sim.contact_duration() * cfg["dt_frac"]
-            n = max(1, int(every_t / sim.dt))
+        while True:
+            # A row's end step and dt are fixed when it starts and kept in the restart's
+            # metadata, so an interrupted row continues as it began (dt follows the radii, which
+            # grow meanwhile); a row whose end was reached but not written is written first.
+            if g.get("row_end") == sim.step and g.get("last_row") != sim.step:
+                pass
+            elif g.get("row_end") is None or sim.step >= g["row_end"]:
+                if not sim.volume_fraction() < cfg["v_max"]:
+                    break
+                sim.dt = sim.contact_duration() * cfg["dt_frac"]
+                n = max(1, int(every_t / sim.dt))
+                g["row_end"] = sim.step + n
+            n = g["row_end"] - sim.step
             # one row per call; the progress line is our own (every 10 % of the rows)
-            run_stage(sim, "swelling", max_steps=n, check_every=max(1000, n), progress=False,
-                      checkpoint=ck, checkpoint_every_s=300.0)
+            if n > 0:
+                run_stage(sim, "swelling", max_steps=n, check_every=max(1000, n), progress=False,
+                          checkpoint=ck, checkpoint_every_s=300.0)
             th.write(sim)
+            g["last_row"] = sim.step
             rows += 1
             if progress and rows % max(1, cfg["rows"] // 10) == 0:
                 cm.log(progress, f"swelling: step {sim.step}, v = {sim.volume_fraction():.4f}, "

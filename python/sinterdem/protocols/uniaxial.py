@@ -160,8 +160,16 @@ def run_loading(sim: Simulation, outdir: Path, name: str, events: Sequence[Event
         sim.prepare()
         th.write(sim)
     ck = outdir / f"{name}.ckpt"
+    # the step of the last event done, in the restart's metadata: a run interrupted at an
+    # event's step, before the event, runs it on resume (it was once skipped, losing its restart)
+    done_key = f"event_done:{name}"
     try:
-        first = sim.step if not append else sim.step + 1  # events at the start run now
+        if not append:
+            first = sim.step  # events at the start run now
+        else:
+            # (a restart is written within a stretch between events, never at a done event's
+            # step, so an event at the restart's step is still to do)
+            first = sim.step + 1 if ld.get(done_key) == sim.step else sim.step
         todo = sorted(((s, f) for s, f in events if first <= s <= end), key=lambda x: x[0])
         stops = [s for s, _ in todo] + [end]
         for k, stop in enumerate(stops):
@@ -172,6 +180,7 @@ def run_loading(sim: Simulation, outdir: Path, name: str, events: Sequence[Event
             if k < len(todo):
                 todo[k][1](sim)
                 th.write(sim)
+                ld[done_key] = sim.step
     finally:
         th.flush()
         sim.remove(th)
