@@ -261,6 +261,11 @@ def test_dt_factor_above_the_limit_refused_by_validate(tmp_path):
             load_config(p)
         assert key in message(e) and "allowed <= 0.1" in message(e) and "allow_large_dt = true" in message(e)
         load_config(small_cfg(tmp_path, "allow_large_dt = true\n" + SMALL.replace(old, new, 1)))
+    # 0.1 itself runs: 0.1 t_c can round one ulp above t_c/10, which the run-start check allows
+    for k2 in ("5e4", "6e4", "8e4"):
+        text = SMALL.replace("dt_factor = 0.02", "dt_factor = 0.1").replace("k2 = 5e4", f"k2 = {k2}")
+        sim = build_simulation(load_config(small_cfg(tmp_path, text)))
+        sim.check_time_step()
 
 
 # ----------------------------------------------------------------------------- fuzzing the loader
@@ -521,3 +526,31 @@ def test_resumed_at_a_stage_end_rewrites_its_rows_unchanged(tmp_path):
     ends = [int(r["end_step"]) for r in json.loads((ref / "summary.json").read_text())["stages"]]
     for k, end in enumerate(ends):
         assert data["stage"][data["step"] == end][-1] == k
+
+
+def test_interrupted_as_the_next_stage_starts_resumes_unchanged(tmp_path, monkeypatch):
+    """An interrupt after the next stage has applied its changes but before its first step
+    leaves a restart at the previous stage's end step: resumed, the rows equal the reference."""
+    from sinterdem.runner import Interrupted
+
+    case = small_cfg(tmp_path)
+    ref = tmp_path / "ref"
+    run_case(case, ref, progress=False)
+    real = Simulation.run
+    fired = []
+
+    def run(self, steps, signal_check=1000):
+        c = self.meta.get("case") or {}
+        if not fired and c.get("stage") == 1 and c.get("started") and self.step == c["stage_ends"][0]:
+            fired.append(self.step)
+            raise KeyboardInterrupt("SIGTERM")
+        return real(self, steps, signal_check)
+
+    monkeypatch.setattr(Simulation, "run", run)
+    out = tmp_path / "run"
+    with pytest.raises(Interrupted):
+        run_case(case, out, progress=False)
+    assert fired and Simulation.load(out / "restart.restart").step == fired[0]
+    run_case(case, out, progress=False)
+    assert (out / "thermo.csv").read_text() == (ref / "thermo.csv").read_text()
+    assert (out / "vtk" / "particles.pvd").read_text() == (ref / "vtk" / "particles.pvd").read_text()

@@ -996,21 +996,13 @@ def _atomic_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
-def _row_stage(case: Dict[str, Any], step: int) -> int:
-    """The stage a thermo row belongs to: the one running, or at a stage's last step (written
-    before the next one starts, and again by a run resumed from that step's restart) the one
-    that ended there."""
-    if not case["started"] and case["stage"] > 0 and case["stage_ends"] and step == case["stage_ends"][-1]:
-        return case["stage"] - 1
-    return case["stage"]
-
-
 class _CaseOps:
     """The run's periodic operations, in one fixed order at each step: a stage's repeated
     healing, then the thermo row, then the VTK frame. One updater, so an interrupted run
     can redo exactly what was due at its restart step."""
 
-    def __init__(self, sim, cfg: Dict[str, Any], out: Path, resume_time: Optional[float]):
+    def __init__(self, sim, cfg: Dict[str, Any], out: Path, resume_time: Optional[float],
+                 keep_resume_step: bool = False):
         from .io.timeseries import CSVWriter, read_csv
         from .simulation import Periodic
         from .writers import Thermo, VTKSeries, standard_columns
@@ -1020,13 +1012,16 @@ class _CaseOps:
         self.heal: Optional[Tuple[Any, Dict[str, Any]]] = None
         self.thermo = self.vtk = None
         self.last_row = self.last_frame = -1
-        # on resume, drop what was written at or after the restart time: it is written again
-        before = None if resume_time is None else float(np.nextafter(resume_time, -np.inf))
+        # on resume, drop what was written at or after the restart time: it is written again;
+        # at a stage end (or the start) the restart was written after that step's row and
+        # frame, which stay as they are (rewritten, they would take the next stage's number)
+        before = None if resume_time is None else \
+            resume_time if keep_resume_step else float(np.nextafter(resume_time, -np.inf))
         if o["thermo"] > 0:
             path = out / THERMO
             case = self.case
             extra = [(f"strain_{a}", "-", (lambda s, k=k: (case["L0"][k] - s.extent(k)) / case["L0"][k]))
-                     for k, a in enumerate("xyz")] + [("stage", "-", lambda s: _row_stage(case, s.step))]
+                     for k, a in enumerate("xyz")] + [("stage", "-", lambda s: case["stage"])]
             if before is not None and path.exists():
                 cols = [(n, u) for n, u, _ in standard_columns(sim) + extra]
                 CSVWriter(path, cols, append=True, drop_after=before).close()
@@ -1307,10 +1302,11 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
                                            "stage_ends": [], "L0": [sim.extent(a) for a in range(3)],
                                            "wall_s": 0.0}
             _atomic_json(out / "config.json", cfg)
-            ops = _CaseOps(sim, cfg, out, sim.time if resumed else None)
+            at_boundary = resumed and (sim.step == 0 or sim.step in case["stage_ends"])
+            ops = _CaseOps(sim, cfg, out, sim.time if resumed else None, keep_resume_step=at_boundary)
             sim.add_updater(ops.update, ops)
-            catch_up = resumed and sim.step != 0 and sim.step not in case["stage_ends"]
-            if not catch_up:
+            catch_up = resumed and not at_boundary
+            if not resumed:
                 ops.write_all(sim)
             if not resumed:
                 sim.save(restart)

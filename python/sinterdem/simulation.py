@@ -166,7 +166,8 @@ class Wall:
     def polygon(self) -> np.ndarray:
         """Corners (k, 3) of the wall's plane within the sample (the box, narrowed by the walls
         normal to the other axes), counter-clockwise about its normal, m; k = 3 to 6 (none
-        where the plane misses the box). Its area is the wall's default `area`."""
+        where the plane misses the box or touches it without area). Its area is the wall's
+        default `area`."""
         return np.array(self._sim._core.wall_polygon(self.index), dtype=np.float64).reshape(-1, 3)
 
     @area.setter
@@ -225,7 +226,7 @@ class Wall:
 def _count(name: str, n) -> int:
     """A whole number >= 0 (an integral float such as 1e5 too; 10.5 is refused, not cut)."""
     try:
-        ok = not isinstance(n, bool) and float(n) == int(n) and int(n) >= 0
+        ok = not isinstance(n, (bool, str, bytes)) and float(n) == int(n) and int(n) >= 0
     except (TypeError, ValueError, OverflowError):
         ok = False
     if not ok:
@@ -420,19 +421,22 @@ class Simulation:
                     s = trig.next_step(self.step)
                     if s is not None:
                         nxt = min(nxt, s)
+                done = False
                 try:
                     self._core.run(nxt - self.step, signal_check)
+                    # (an interrupt must not fall between two of a step's operations)
+                    with defer_signals():
+                        self._run_ops()
+                        done = True
                 except KeyboardInterrupt:
                     # the core stops after whole steps; when that is the step something is
                     # due at, it runs first, as without the interrupt, so a restart written
-                    # now continues the same series (it once lost that step's row)
-                    if self.step == nxt:
+                    # now continues the same series (it once lost that step's row); so does
+                    # an interrupt that came between the core's return and the operations
+                    if self.step == nxt and not done:
                         with defer_signals():
                             self._run_ops()
                     raise
-                # (an interrupt must not fall between two of a step's operations)
-                with defer_signals():
-                    self._run_ops()
         except BaseException:
             self._flush()
             raise
@@ -440,9 +444,12 @@ class Simulation:
     def run_until(self, condition: Callable[["Simulation"], bool], max_steps: int, check_every: int = 100) -> bool:
         """Runs until `condition(sim)` is true (checked every `check_every` steps) or
         `max_steps` have passed; returns whether the condition was met."""
-        end = self.step + int(max_steps)
+        end = self.step + _count("max_steps", max_steps)
+        every = _count("check_every", check_every)
+        if every < 1:
+            raise ParameterError(f"parameter 'check_every' = {check_every!r} is invalid: allowed a whole number >= 1")
         while self.step < end:
-            self.run(min(int(check_every), end - self.step))
+            self.run(min(every, end - self.step))
             if condition(self):
                 return True
         return False

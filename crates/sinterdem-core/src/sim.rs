@@ -546,7 +546,12 @@ impl Simulation {
     /// Refuses dt > t_c/10 unless `allow_large_dt`.
     pub fn check_time_step(&self) -> Result<()> {
         let t_c = self.contact_duration();
-        if t_c.is_finite() && self.dt > t_c / 10.0 && !self.allow_large_dt {
+        // (a few ulps of slack: dt = 0.1 t_c, as a config's dt_factor gives it, can round one
+        // ulp above t_c/10)
+        if t_c.is_finite()
+            && self.dt > t_c / 10.0 * (1.0 + 4.0 * f64::EPSILON)
+            && !self.allow_large_dt
+        {
             return Err(Error::TimeStep {
                 dt: self.dt,
                 t_c,
@@ -862,27 +867,16 @@ impl Simulation {
     }
 
     /// Wall w's plane within the sample (the box of `sample_bounds`, other walls not normal to
-    /// an axis aside): its corners counter-clockwise about the normal, none where the plane
-    /// misses the box. For drawing, and the area of a tilted wall.
+    /// an axis aside; an axis-aligned wall is not cut along its own axis): its corners
+    /// counter-clockwise about the normal, each once, none where the plane misses the box or
+    /// touches it without area. For drawing, and the area of a tilted wall.
     pub fn wall_polygon(&self, w: usize) -> Vec<Vec3> {
         let wall = &self.walls[w];
         let n = wall.normal;
-        let bounds: Vec<(f64, f64)> = (0..3)
-            .map(|k| {
-                if wall.axis() == Some(k) {
-                    (f64::NEG_INFINITY, f64::INFINITY)
-                } else {
-                    self.sample_bounds(k)
-                }
-            })
-            .collect();
+        let bounds: [(f64, f64); 3] = std::array::from_fn(|k| self.sample_bounds(k));
         let (lo, hi) = (
-            Vec3::from_array(std::array::from_fn(|k| {
-                bounds[k].0.max(self.domain.lo.get(k))
-            })),
-            Vec3::from_array(std::array::from_fn(|k| {
-                bounds[k].1.min(self.domain.hi.get(k))
-            })),
+            Vec3::from_array(std::array::from_fn(|k| bounds[k].0)),
+            Vec3::from_array(std::array::from_fn(|k| bounds[k].1)),
         );
         // a square on the plane larger than the box, then cut by the box's six faces
         let centre = (lo + hi) * 0.5;
@@ -900,7 +894,8 @@ impl Simulation {
             .iter()
             .map(|&(a, b)| centre + u * (a * h) + v * (b * h))
             .collect();
-        for axis in 0..3 {
+        // (an axis-aligned wall is cut along the other two axes only: its own is its plane)
+        for axis in (0..3).filter(|&k| wall.axis() != Some(k)) {
             for (bound, keep_above) in [(lo.get(axis), true), (hi.get(axis), false)] {
                 let inside = |p: Vec3| (p.get(axis) >= bound) == keep_above || p.get(axis) == bound;
                 let mut out = Vec::with_capacity(poly.len() + 1);
@@ -919,13 +914,36 @@ impl Simulation {
                 poly = out;
             }
         }
-        poly
+        // a plane through a corner or along an edge of the box leaves repeated corners, or
+        // a cut of no area: keep each corner once, and none for no area
+        let tol = 1e-12 * (hi - lo).norm();
+        let mut corners: Vec<Vec3> = Vec::with_capacity(poly.len());
+        for p in poly {
+            if corners.last().is_none_or(|q| (p - *q).norm() > tol) {
+                corners.push(p);
+            }
+        }
+        while corners.len() > 1 && (corners[0] - corners[corners.len() - 1]).norm() <= tol {
+            corners.pop();
+        }
+        let mut twice = Vec3::ZERO;
+        for k in 0..corners.len() {
+            twice += corners[k].cross(corners[(k + 1) % corners.len()]);
+        }
+        if corners.len() < 3 || twice.dot(n).abs() <= tol * tol {
+            corners.clear();
+        }
+        corners
     }
 
     fn move_walls(&mut self) {
         let dt = self.dt;
         for w in 0..self.walls.len() {
-            let area = self.wall_area(w);
+            // the area only where a servo needs it (a tilted wall's is a polygon)
+            let area = match self.walls[w].motion {
+                WallMotion::Servo(_) => self.wall_area(w),
+                _ => f64::NAN,
+            };
             let t = self.time;
             let wall = &mut self.walls[w];
             let old = wall.offset;

@@ -812,7 +812,7 @@ fn a_normal_force_without_history_keeps_the_adhesion_its_contacts_formed_with() 
 #[test]
 fn wall_polygon_and_area_of_tilted_and_axis_aligned_walls() {
     let s3 = 3f64.sqrt();
-    let cases: [([f64; 3], [f64; 3], usize, f64); 4] = [
+    let cases: [([f64; 3], [f64; 3], usize, f64); 7] = [
         // axis-aligned in a 2 x 3 x 1 box: the box's cross-section
         ([0.0, 0.0, 1.0], [0.0, 0.0, 0.3], 4, 6.0),
         // x + z = 1 in the unit cube: a rectangle of sqrt(2) x 1
@@ -821,6 +821,11 @@ fn wall_polygon_and_area_of_tilted_and_axis_aligned_walls() {
         ([1.0, 1.0, 1.0], [0.5, 0.0, 0.0], 3, s3 / 8.0),
         // through the centre: the regular hexagon of side sqrt(2)/2
         ([1.0, 1.0, 1.0], [0.5, 0.5, 0.5], 6, 3.0 * s3 / 4.0),
+        // through three corners: each once
+        ([1.0, 1.0, 1.0], [1.0, 0.0, 0.0], 3, s3 / 2.0),
+        // touching a corner, and along an edge: no area, no corners
+        ([1.0, 1.0, 1.0], [0.0, 0.0, 0.0], 0, 0.0),
+        ([1.0, 0.0, 1.0], [0.0, 0.0, 0.0], 0, 0.0),
     ];
     for (case, (normal, point, corners, area)) in cases.into_iter().enumerate() {
         let l = if case == 0 { [2.0, 3.0, 1.0] } else { [1.0; 3] };
@@ -863,4 +868,39 @@ fn wall_polygon_and_area_of_tilted_and_axis_aligned_walls() {
             "case {case}: area {got} against {area}"
         );
     }
+    // an axis-aligned wall between walls normal to x (one outside the box): its polygon spans
+    // the sample, and its area is the polygon's
+    let mut sim = Simulation::new(
+        Vec3::ZERO,
+        Vec3::from_array([1.0; 3]),
+        [false; 3],
+        1.0e-4,
+        1,
+    )
+    .unwrap();
+    sim.add_species(material()).unwrap();
+    for (n, x) in [(1.0, -1.0), (-1.0, 2.0)] {
+        sim.add_wall(
+            Vec3::new(n, 0.0, 0.0),
+            Vec3::new(x, 0.0, 0.0),
+            WallMotion::Fixed,
+            material(),
+        )
+        .unwrap();
+    }
+    let w = sim
+        .add_wall(
+            Vec3::new(0.0, 0.0, 1.0),
+            Vec3::new(0.0, 0.0, 0.5),
+            WallMotion::Fixed,
+            material(),
+        )
+        .unwrap();
+    let poly = sim.wall_polygon(w);
+    assert_eq!(poly.len(), 4);
+    assert!(
+        poly.iter().all(|p| p.get(0) == -1.0 || p.get(0) == 2.0),
+        "{poly:?}"
+    );
+    assert_eq!(sim.wall_area(w), 3.0);
 }

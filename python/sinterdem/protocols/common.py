@@ -285,6 +285,10 @@ def run_points(runner: str, base: Mapping[str, Any], axes: Sequence[Tuple[str, S
             r["point_dir"] = str(pdir)
             out.append(r)
         return out
+    if not resume:
+        # the points' runners keep done-markers of their own: --no-resume must reach them too
+        # (it changes the points' configs, so run_sweep computes them all again anyway)
+        spec["base"]["resume"] = False
     res = sw.run_sweep(spec, outdir, scheduler=scheduler, workers=workers, resume=resume, progress=progress)
     out = []
     for p in points:

@@ -92,7 +92,7 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
 
 def run_branch(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
     """Sweep runner: one healing branch. Config: unhealed_dir, eps_heal, kc_k2, where,
-    fraction, repeat_every, new_contacts (optional), threads."""
+    fraction, repeat_every, new_contacts (optional), threads, resume."""
     restart = Path(config["unhealed_dir"]) / "restarts" / ux.restart_name(float(config["eps_heal"]))
     nc = config.get("new_contacts", "auto")
     return heal_branch(restart, outdir, float(config["kc_k2"]), where=config.get("where", "all"),
@@ -103,14 +103,14 @@ def run_branch(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
 
 def run_uniaxial_point(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
     """Sweep runner: one uniaxial curve. Config: prepared, mode, kc_k2 (< 0: keep the
-    sample's), eps_max (<= 0: the default), rate, scale, save_at, save_grid, threads."""
+    sample's), eps_max (<= 0: the default), rate, scale, save_at, save_grid, threads, resume."""
     kc = float(config.get("kc_k2", -1.0))
     em = float(config.get("eps_max", 0.0))
     res = ux.uniaxial(config["prepared"], outdir, mode=config["mode"], kc_k2=None if kc < 0 else kc,
                       eps_max=em if em > 0 else None, rate=float(config["rate"]) if config.get("rate") else None,
                       scale=config.get("scale", "paper"), save_at=list(config.get("save_at", [])),
                       save_grid=int(config.get("save_grid", 0)), progress=False,
-                      threads=int(config.get("threads", 1)))
+                      resume=bool(config.get("resume", True)), threads=int(config.get("threads", 1)))
     res.pop("restarts", None)
     return res
 

@@ -213,10 +213,10 @@ def _draw(a, curves) -> None:
 
 
 def run_point(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
-    """Sweep runner: one swelling curve; config: scale, mu, mu_r, g_r (optional), threads."""
+    """Sweep runner: one swelling curve; config: scale, mu, mu_r, g_r (optional), threads, resume."""
     over = {k: config[k] for k in ("mu", "mu_r", "g_r", "n_side", "box_side", "dt_frac", "rows") if k in config}
     return swelling(outdir, scale=config.get("scale", "paper"), progress=False,
-                    threads=int(config.get("threads", 1)), **over)
+                    resume=bool(config.get("resume", True)), threads=int(config.get("threads", 1)), **over)
 
 
 def convergence(outdir: os.PathLike, scale: str = "paper", factor: float = 0.5, progress: bool = True,
