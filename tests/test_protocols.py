@@ -408,6 +408,29 @@ def test_interrupt_at_a_row_keeps_the_row(tmp_path):
     assert sim.step == 30 and rows == [10, 20, 30]
 
 
+def test_a_signal_during_a_steps_operations_waits_for_them(tmp_path):
+    import os
+    import signal
+
+    sim = sd.Simulation(box=((0, 0, 0), (10, 10, 10)), dt=1e-3)
+    sim.add_species("g", sd.Material(k1=1e4, k2=1e4, density=1.0))
+    sim.add_particles([[2.0, 2.0, 2.0], [5.0, 5.0, 5.0]], [0.5, 0.5])
+    rows = []
+
+    def first(s):
+        rows.append(("first", s.step))
+        if s.step == 20:
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C between two operations of a step
+
+    sim.add_updater(first, sd.Periodic(10))
+    sim.add_updater(lambda s: rows.append(("second", s.step)), sd.Periodic(10))
+    with pytest.raises(KeyboardInterrupt):
+        sim.run(100)
+    # both operations of step 20 ran, each once, and the interrupt came after them
+    assert sim.step == 20
+    assert rows == [("first", 10), ("second", 10), ("first", 20), ("second", 20)]
+
+
 def test_uniaxial_interrupted_at_a_save_step_resumes_exactly(prepared, tmp_path, monkeypatch):
     _, pr = prepared
     kw = dict(mode="tension", eps_max=0.01, rate=2500.0, save_at=[0.005], scale="quick", progress=False)

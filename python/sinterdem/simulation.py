@@ -425,9 +425,11 @@ class Simulation:
                 try:
                     self._core.run(nxt - self.step, signal_check)
                     # (an interrupt must not fall between two of a step's operations)
-                    with defer_signals():
-                        self._run_ops()
-                        done = True
+                    if self._ops:
+                        with defer_signals():
+                            self._run_ops()
+                            done = True  # (inside: a deferred signal is raised on leaving)
+                    done = True
                 except KeyboardInterrupt:
                     # the core stops after whole steps; when that is the step something is
                     # due at, it runs first, as without the interrupt, so a restart written
