@@ -473,3 +473,11 @@ def test_swelling_interrupted_mid_row_and_at_a_row_resumes_exactly(tmp_path, mon
         assert (out / "swelling.csv").read_text() == (tmp_path / "ref" / "swelling.csv").read_text(), stop
         for k in ("v_end", "C_end", "steps", "v_at", "v_low"):
             assert res[k] == ref[k], (stop, k)
+
+
+def test_inline_points_get_the_commands_threads_and_resume(tmp_path):
+    runner = tmp_path / "rec.py"
+    runner.write_text("def rec(config, outdir):\n    return {'threads': config['threads'], 'resume': config['resume']}\n")
+    out = cm.run_points(f"{runner}:rec", {"a": 1}, [("x", [1, 2])], tmp_path / "pts", scheduler="inline",
+                        progress=False, resume=False, threads=3)
+    assert [(r["threads"], r["resume"]) for r in out] == [(3, False), (3, False)]

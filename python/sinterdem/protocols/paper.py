@@ -111,7 +111,7 @@ def paper(outdir: os.PathLike = "paper", scale: str = "paper", resume: bool = Tr
         murs = [r for _, r in pts] + [0.1]
         grs = [g0] * len(pts) + [0.5 * g0]
         s2 = cm.run_points("sinterdem.protocols.swelling:run_point", {"scale": scale},
-                           [("mu", mus), ("mu_r", murs), ("g_r", grs)], out / "fig2", **kw)
+                           [("mu", mus), ("mu_r", murs), ("g_r", grs)], out / "fig2", threads=threads, **kw)
         rows = []
         for m, r, g, s in zip(mus, murs, grs, s2):
             if s:
@@ -150,7 +150,7 @@ def paper(outdir: os.PathLike = "paper", scale: str = "paper", resume: bool = Tr
         base = {"prepared": prepared, "scale": uscale, "mode": "compression", "kc_k2": -1.0, "rate": rate0,
                 "eps_max": 0.0, "save_at": [], "save_grid": 0}
         s3 = cm.run_points("sinterdem.protocols.healing:run_uniaxial_point", base,
-                           [("mode", modes), ("kc_k2", kcs), ("rate", rates)], out / "fig3", **kw)
+                           [("mode", modes), ("kc_k2", kcs), ("rate", rates)], out / "fig3", threads=threads, **kw)
         pts3 = []
         for m, k, r, s in zip(modes, kcs, rates, s3):
             if s:
@@ -182,7 +182,7 @@ def paper(outdir: os.PathLike = "paper", scale: str = "paper", resume: bool = Tr
                 "eps_max": 0.0, "save_at": [], "save_grid": grid}
         s4 = cm.run_points("sinterdem.protocols.healing:run_uniaxial_point", base,
                            [("mode", list(ux.MODES)), ("save_at", [hl.STRAINS[m] for m in ux.MODES])],
-                           out / "fig4_unhealed", **kw)
+                           out / "fig4_unhealed", threads=threads, **kw)
         udirs = {m: s["point_dir"] for m, s in zip(ux.MODES, s4) if s}
         sdirs = {}
         for p in pts3:
