@@ -34,6 +34,7 @@ import numpy as np
 from . import _core
 from .errors import ConfigError, ParameterError, StateError, TimeStepError
 from .material import Material
+from .runner import defer_signals
 
 __all__ = [
     "Key",
@@ -984,12 +985,6 @@ def config_hash(cfg: Dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(strip(cfg), sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _no_signals():
-    from .runner import defer_signals
-
-    return defer_signals()
-
-
 def _atomic_json(path: Path, data: Any) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
@@ -1048,7 +1043,7 @@ class _CaseOps:
 
     def update(self, sim) -> None:
         """The updater: what is due at this step, in order."""
-        with _no_signals():
+        with defer_signals():
             if self.heal and self.heal[0](sim) and self.case.get("healed_at") != sim.step:
                 _heal(sim, self.heal[1])
                 self.case["healed_at"] = sim.step
@@ -1058,7 +1053,7 @@ class _CaseOps:
                 self._frame(sim)
 
     def write_all(self, sim) -> None:
-        with _no_signals():
+        with defer_signals():
             if self.thermo:
                 self._row(sim)
             if self.vtk:
@@ -1315,7 +1310,7 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
                 i = case["stage"]
                 st = stages[i]
                 if not case["started"]:
-                    with _no_signals():
+                    with defer_signals():
                         _apply_stage(sim, cfg, st, i, mats)
                         case.update(started=True, start=sim.step)
                     if "dt" in st or "dt_factor" in st:
@@ -1331,7 +1326,7 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
                 ts = time.monotonic()
                 met, value = _run_stage(sim, st, progress, restart, o["restart_every_s"])
                 ops.heal = None
-                with _no_signals():
+                with defer_signals():
                     ops.write_all(sim)
                     case["results"].append({"name": st["name"], "steps": sim.step - case["start"], "met": met,
                                             "value": value, "end_step": sim.step, "end_time": sim.time,
