@@ -3,6 +3,7 @@
 that goes bad stops with UnstableError naming the particle and the step, after flushing the
 writers; nothing ever surfaces as a panic (InternalError or pyo3's PanicException)."""
 import math
+import time
 import re
 
 import numpy as np
@@ -234,6 +235,24 @@ def test_wall_errors():
     names(ei, "area")
     with pytest.raises(sd.ParameterError, match="unknown wall 'lid'"):
         sim.wall("lid")
+    # a plane tilted towards a periodic axis is refused: a particle wrapping across that axis
+    # would land behind it
+    per = sim_(periodic=(True, True, False))
+    per.add_wall((0, 0, 1), (0, 0, 0), m)
+    with pytest.raises(sd.ParameterError, match=r"'wall normal'.*perpendicular to every periodic axis.*x component"):
+        per.add_wall((1, 0, 1), (0, 0, 2), m)
+
+
+def test_a_particle_behind_a_wall_is_refused_at_the_run_start():
+    """A particle whose centre is on a wall's back side would get an overlap of its radius
+    plus its depth (a packing placed without regard to the walls): refused, naming it."""
+    sim = sim_()
+    m = sd.Material(k1=1e4, k2=1e4, density=1.0)
+    sim.add_wall((0, 0, 1), (0, 0, 2.0), m, name="floor")
+    sim.add_particles([[5, 5, 5], [5, 5, 1.5]], 0.4)
+    with pytest.raises(sd.StateError, match=r"particle id 1 lies behind wall 0: its centre is 5e-1 m"):
+        sim.run(1)
+    assert sim.step == 0
 
 
 def test_box_too_small_for_the_particles():
@@ -344,6 +363,51 @@ def test_large_dt_without_permission_is_refused_before_anything_moves():
     assert sim.step == 0 and np.array_equal(sim.positions, before)
 
 
+def _damped_pair(zeta: float, walls: bool = False):
+    """Two equal spheres (r = 0.5 mm) approaching head-on, normal damping ratio `zeta`;
+    dt = t_c/10 of the damped formula (t_c = pi/sqrt(w0^2 - eta^2), or pi/w0 if zeta >= 1)."""
+    r, rho, k2 = 5e-4, 2000.0, 1e3
+    m = rho * 4.0 / 3.0 * np.pi * r**3
+    m_red = m / 2
+    gamma = zeta * 2.0 * np.sqrt(k2 * m_red)
+    mat = sd.Material(k1=k2, k2=k2, gamma_n=gamma, density=rho)
+    sim = sd.Simulation(box=((0, 0, 0), (1e-2, 1e-2, 1e-2)), dt=1.0, periodic=not walls)
+    sim.add_species("a", mat)
+    sim.add_particles([[4e-3, 5e-3, 5e-3], [5.05e-3, 5e-3, 5e-3]], r, velocities=[[0.01, 0, 0], [-0.01, 0, 0]])
+    sim.dt = sim.contact_duration() / 10.0
+    return sim, k2, m_red, gamma
+
+
+def test_dt_near_critical_damping_is_refused_and_what_is_accepted_is_stable():
+    """t_c grows without bound as the damping ratio nears 1, so dt = t_c/10 alone let
+    unstable steps through (zeta = 0.99: the energy grows tenfold or the run stops as
+    unstable); overdamped pairs use the undamped t_c, whose t_c/10 is above gamma_n dt/m_red
+    = 2 at zeta = 4. Both are refused,
+    naming the pair and the allowed dt; a dt that passes keeps the energy from growing."""
+    for zeta in (0.9, 0.99, 0.999999, 4.0):
+        sim, k2, m_red, gamma = _damped_pair(zeta)
+        with pytest.raises(sd.TimeStepError, match="species 0 with species 0.*allowed dt <= "):  # noqa: E501
+            sim.run(1)
+        assert sim.step == 0
+        sim.allow_large_dt = True  # the override still works, and shows why it is refused:
+        e0 = sim.energies()["kinetic"]
+        try:
+            sim.run(2000)
+            grew = sim.energies()["kinetic"] > 10 * e0
+        except sd.UnstableError:
+            grew = True
+        if zeta == 0.99:  # sqrt(k2/m_red) dt = 2.23, beyond the integrator's limit: it blows up
+            assert grew, zeta
+    for zeta in (0.0, 0.5, 0.84):
+        sim, k2, m_red, gamma = _damped_pair(zeta)
+        assert max(np.sqrt(k2 / m_red), gamma / m_red) * sim.dt <= 1.0
+        e0 = sim.energies()["kinetic"]
+        sim.run(2000)  # through the contact and apart
+        # (an undamped linear contact in velocity Verlet returns its energy to within the
+        # step's truncation error, here 0.2 %; the refused steps above grow it many times)
+        assert sim.energies()["kinetic"] <= e0 * (1.01 if zeta == 0 else 1.0), zeta
+
+
 # ----------------------------------------------------------------------------- never a panic
 
 
@@ -436,3 +500,50 @@ def test_save_into_a_missing_directory_names_the_file(tmp_path):
     msg = str(ei.value)
     assert str(target) in msg and ".tmp" not in msg, msg
     assert isinstance(ei.value, OSError)  # still an OSError for callers that catch those
+
+
+def test_a_narrow_gaussian_cut_samples_the_truncated_normal_quickly():
+    """cut < 1 standard deviation draws uniformly over the cut with the normal's density as
+    acceptance (a normal draw needed 1/P(|z| <= cut) tries: 10^9 at cut = 1e-9, a hang); the
+    result is the truncated normal: its standard deviation is sqrt(1 - 2 c phi(c)/(2 Phi(c) - 1))
+    std, 0.28388 std at c = 0.5."""
+    t = time.monotonic()
+    tight = sd.packing.radii(100000, "gaussian", mean=1e-5, std=1e-6, cut=1e-9, seed=3)
+    assert time.monotonic() - t < 5.0
+    assert np.all(np.abs(tight - 1e-5) <= 1e-6 * 1e-9 * (1 + 1e-9))
+    z = (sd.packing.radii(200000, "gaussian", mean=1e-5, std=1e-6, cut=0.5, seed=4) - 1e-5) / 1e-6
+    assert np.all(np.abs(z) <= 0.5 + 1e-9)
+    c = 0.5
+    phi = math.exp(-c * c / 2) / math.sqrt(2 * math.pi)
+    sd_trunc = math.sqrt(1 - 2 * c * phi / math.erf(c / math.sqrt(2)))
+    assert np.std(z) == pytest.approx(sd_trunc, rel=0.01)
+    assert abs(np.mean(z)) < 0.005
+    with pytest.raises(sd.ParameterError, match="'gaussian' needs mean and std"):
+        sd.packing.radii(10, "gaussian", mean=1e-5)
+
+
+def test_api_inputs_as_numpy_users_give_them():
+    """numpy scalars are numbers; species by index or name, checked with the real range; a
+    wall name is a wall's own; periodic is one bool or three."""
+    m = sd.Material(k1=np.int64(1000), k2=np.float32(1000.0), density=np.float64(2000))
+    assert m.k1 == 1000.0 and m.k2 == 1000.0
+    sim = sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=1e-4)
+    with pytest.raises(sd.StateError, match="add a species"):
+        sim.add_particles([[0.5, 0.5, 0.5]], 0.1)
+    sim.add_species("A", m)
+    with pytest.raises(sd.ParameterError, match=r"species index 1 is invalid: allowed 0 \(the one species\)"):
+        sim.add_particles([[0.5, 0.5, 0.5]], 0.1, species=[1])
+    sim.add_species("B", m)
+    ids = sim.add_particles([[0.2, 0.5, 0.5], [0.6, 0.5, 0.5]], 0.1, species=["B", np.int64(0)])
+    assert sim.by_id(sim.species).tolist() == [1, 0] and len(ids) == 2
+    with pytest.raises(sd.ParameterError, match="'species' must be one species or 1 of them"):
+        sim.add_particles([[0.5, 0.5, 0.8]], 0.1, species=[0, 1])
+    with pytest.raises(sd.ParameterError, match="unknown species 'C'"):
+        sim.add_particles([[0.5, 0.5, 0.8]], 0.1, species=["C"])
+    box = sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=1e-4, periodic=False)
+    box.add_species("A", m)
+    box.add_wall((0, 0, 1), (0, 0, 0), m, name="w")
+    with pytest.raises(sd.ParameterError, match="wall name 'w' is taken"):
+        box.add_wall((0, 0, -1), (0, 0, 1), m, name="w")
+    with pytest.raises(sd.ParameterError, match="'periodic'.*one bool or three"):
+        sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=1e-4, periodic=(True, False))

@@ -735,3 +735,71 @@ def test_dilute_system_in_a_large_box_needs_little_memory():
         print("ok")
     """)
     assert p.returncode == 0 and "ok" in p.stdout, p.stderr[-500:]
+
+
+def test_heal_with_walls_and_new_contacts_heals_the_walls_materials_too():
+    """heal(walls=True, new_contacts=True): a wall contact formed after the heal gets the
+    healed kc, as a particle pair does (the walls' materials carry it); without walls=True
+    the walls keep theirs."""
+    mat = sd.Material.from_ratios(k2=5e4, k1_k2=0.5, kc_k2=0.2)
+    for walls in (False, True):
+        sim = sd.Simulation(box=((0, 0, 0), (1e-4, 1e-4, 1e-4)), dt=1e-10, periodic=(True, True, False))
+        sim.add_species("a", mat)
+        sim.add_species("b", mat)
+        sim.add_particles(np.array([[5e-5, 5e-5, 2e-5], [5e-5, 5e-5, 3.1e-5]]), 5e-6, species=[0, 1])
+        sim.add_wall((0, 0, 1), (0, 0, 0), mat, name="bottom")
+        sim.heal(3e4, walls=walls, new_contacts=True)
+        assert sim.pair_material(0, 1).kc == 3e4 and sim.pair_material(1, 1).kc == 3e4
+        for s in (0, 1):
+            assert sim.wall("bottom").material(s).kc == (3e4 if walls else mat.kc)
+
+
+def test_a_servo_walls_work_is_the_trapezoidal_sum_and_dissipation_stays_positive():
+    """A servo wall compressing particles that start at rest is the only source of energy:
+    its work is the trapezoidal sum of its force over its moves (a left-point sum, booked
+    before, was -4.0e-9 J here against +1.27e-9, as the servo retreats when pressed hardest),
+    and the dissipation the ledger infers from it is positive and below that work."""
+    m = sd.Material(k1=1e3, k2=1e3, gamma_n=2e-4, density=2500)
+    L = 5e-4
+    sim = sd.Simulation(box=((0, 0, 0), (L, L, L)), periodic=(True, True, False), dt=1e-8, seed=3)
+    sim.add_species("A", m)
+    r = sd.packing.radii(150, "uniform", min=3e-5, max=4e-5, seed=2)
+    sim.add_particles(sd.packing.random_loose(((0, 0, 0), (L, L, L)), r, periodic=(True, True, False), seed=1), r)
+    sim.add_wall((0, 0, 1), (0, 0, 0), m, name="bot")
+    top = sim.add_wall((0, 0, -1), (0, 0, L), m, name="top", motion=sd.Servo(target=200.0, gain=2e-3, max_speed=0.5))
+    sim.dt = sim.contact_duration() / 50
+    sim.prepare()
+    seen = {"W": 0.0, "f": float(np.dot(top.force, top.normal)), "x": top.offset}
+
+    def trapezoid(s):
+        f = float(np.dot(top.force, top.normal))
+        seen["W"] += -0.5 * (seen["f"] + f) * (top.offset - seen["x"])
+        seen["f"], seen["x"] = f, top.offset
+
+    sim.add_updater(trapezoid, sd.Periodic(1))
+    sim.run(20000)
+    e = sim.energies()
+    assert top.work == pytest.approx(seen["W"], rel=1e-9, abs=1e-20)
+    assert sim.walls[0].work == 0.0
+    assert e["external_work"] > e["kinetic"] > 0
+    assert 0 < e["dissipated"] < e["external_work"]
+
+
+def test_the_energy_ledger_counts_from_the_first_run():
+    """Without an energies() call before it, the ledger starts where the first run started
+    (it once started at the first call, and a damped run showed no dissipation)."""
+    def damped():
+        m = sd.Material(k1=1e3, k2=1e3, gamma_n=2e-4, density=2500)
+        sim = sd.Simulation(box=((0, 0, 0), (1e-3, 1e-3, 1e-3)), periodic=True, dt=1e-8)
+        sim.add_species("A", m)
+        sim.add_particles([[4e-4, 5e-4, 5e-4], [5.9e-4, 5e-4, 5e-4]], 1e-4,
+                          velocities=[[0.01, 0, 0], [-0.01, 0, 0]])
+        sim.dt = sim.contact_duration() / 50
+        return sim
+    a, b = damped(), damped()
+    e0 = a.energies()
+    a.run(20000)
+    b.run(20000)
+    ea, eb = a.energies(), b.energies()
+    assert ea["dissipated"] > 0.1 * e0["kinetic"]
+    assert eb["dissipated"] == ea["dissipated"]

@@ -14,15 +14,16 @@ L = 10.0
 
 
 def walled_sim():
-    """A box, periodic in x and y, a floor and a tilted wall: particles in contact with each
-    other and across the periodic boundary."""
-    sim = sd.Simulation(box=((0, 0, 0), (L, L, L)), dt=1e-4, periodic=(True, True, False))
+    """A box, periodic in x, a floor and a tilted wall (tilted in y and z: a wall must be
+    perpendicular to the periodic axes): particles in contact with each other and across
+    the periodic boundary."""
+    sim = sd.Simulation(box=((0, 0, 0), (L, L, L)), dt=1e-4, periodic=(True, False, False))
     m = sd.Material(k1=1e4, k2=1e4, density=1.0)
     sim.add_species("g", m)
     pos = [[0.2, 5.0, 0.6], [9.3, 5.0, 0.6], [4.0, 4.0, 0.6], [4.9, 4.0, 0.6]]
     sim.add_particles(pos, [0.5] * 4)
     sim.add_wall((0, 0, 1), (0, 0, 0), m, name="floor")
-    sim.add_wall((1, 0, 1), (0, 0, 9.0), m, name="tilted")  # x + z = 9
+    sim.add_wall((0, -1, -1), (0, 0, 9.0), m, name="tilted")  # y + z = 9, the particles below
     sim.run(1)
     return sim
 
@@ -31,7 +32,7 @@ def walled_sim():
 def test_walls_contacts_and_encodings(tmp_path, encoding):
     sim = walled_sim()
     tilted = sim.wall("tilted")
-    # the cut of x + z = 9 through the 10^3 box: a rectangle sqrt(2)*9 by 10 (x from 0 to 9)
+    # the cut of y + z = 9 through the 10^3 box: a rectangle sqrt(2)*9 by 10 (y from 0 to 9)
     assert tilted.polygon.shape == (4, 3) and tilted.area == pytest.approx(9 * 2**0.5 * L, rel=1e-12)
     assert np.isfinite(tilted.stress)
     w = sd.writers.VTKSeries(tmp_path / "vtk", encoding=encoding)

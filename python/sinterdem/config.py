@@ -111,7 +111,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                                      "(computed once the particles exist); 0.02 = t_c/50 is a safe choice; "
                                      "above 0.1 only with allow_large_dt"),
         "allow_large_dt": Key("bool", False, False,
-                              description="allow dt > t_c/10 (refused at run start otherwise)"),
+                              description="allow dt > t_c/10, or above half the stability limit of a "
+                                          "strongly damped pair (refused at run start otherwise)"),
         "skin": Key("float", range=POS, unit="m",
                     description="Verlet skin; default 10 % of the largest diameter"),
         "prune_skin": Key("float", False, 0.0, NONNEG, unit="m",
@@ -1395,7 +1396,10 @@ wrong types, missing required values, numbers out of range (NaN and infinities a
 names that refer to nothing. Each problem is reported as `file: dotted.key: what is wrong`,
 for example `case.toml: species[0].material.k1: -1.0 is invalid: allowed a finite number > 0
 (N/m)`. A time step above t_c/10 is refused when the run starts (TimeStepError, naming dt and
-t_c) unless `allow_large_dt = true`; a `dt_factor` above 0.1 is refused by the check itself.
+t_c), and so is one above half the integrator's stability limit of a stiffly or strongly
+damped pair (sqrt(k2/m_red) dt < 2, gamma_n dt/m_red < 2: damping ratios above about 0.85
+make t_c/10 too long), unless `allow_large_dt = true`; a `dt_factor` above 0.1 is refused by
+the check itself.
 
 **Paths.** Relative paths in a file are relative to that file's directory.
 

@@ -3,8 +3,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any, Dict
+
+import numpy as np
 
 from . import _core
 from .errors import ParameterError
@@ -83,7 +86,8 @@ class Material:
             v = getattr(self, f.name)
             if f.name == "coulomb":
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
+            # (numbers.Real: numpy scalars too, as np.arange sweeps give them)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
                 raise ParameterError(
                     f"parameter '{f.name}' = {v!r} is invalid: allowed a number ({_UNITS[f.name]})"
                 )
@@ -131,7 +135,8 @@ class Material:
         gamma_t/gamma_n, gb_gn = gamma_b/gamma_n, ...), and one sliding friction mu = mu_s = mu_d.
         """
         for name, v in (("k2", k2), ("k1_k2", k1_k2)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if not (isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+                    and math.isfinite(v) and v > 0):
                 raise ParameterError(f"parameter '{name}' = {v!r} is invalid: allowed a finite number > 0")
         return cls(
             k1=k1_k2 * k2, k2=k2, kc=kc_k2 * k2, phi_f=phi_f, k_s=ks_k2 * k2, k_r=kr_k2 * k2,

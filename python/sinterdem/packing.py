@@ -11,9 +11,10 @@ from .errors import ParameterError
 
 
 def radii(n: int, distribution: str = "monodisperse", *, radius: float = None, mean: float = None,
-          std: float = 0.0, cut: float = 3.0, min: float = None, max: float = None, seed: int = 0) -> np.ndarray:
+          std: float = None, cut: float = 3.0, min: float = None, max: float = None, seed: int = 0) -> np.ndarray:
     """n radii [m] by number: 'monodisperse' (radius), 'gaussian' (mean, std, redrawn beyond
-    cut standard deviations) or 'uniform' (min, max)."""
+    cut standard deviations; std is required, 0 gives monodisperse radii) or 'uniform'
+    (min, max)."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
         raise ParameterError(f"parameter 'n' = {n!r} is invalid: allowed an integer >= 0 (the number of radii)")
     if distribution == "monodisperse":
@@ -26,7 +27,8 @@ def radii(n: int, distribution: str = "monodisperse", *, radius: float = None, m
         raise ParameterError(f"parameter 'distribution' = {distribution!r} is invalid: allowed "
                              "'monodisperse', 'gaussian' or 'uniform'")
     if a is None or b is None:
-        raise ParameterError(f"distribution {distribution!r} needs its parameters (see the docstring)")
+        need = {"monodisperse": "radius", "gaussian": "mean and std", "uniform": "min and max"}[distribution]
+        raise ParameterError(f"distribution {distribution!r} needs {need} (m)")
     return np.frombuffer(_core.sample_radii(distribution, int(n), float(a), float(b), float(c), int(seed)),
                          dtype=np.float64).copy()
 

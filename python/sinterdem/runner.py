@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import _signal
 import signal
 import threading
 import time
@@ -52,26 +53,35 @@ def sigterm_as_interrupt() -> Iterator[None]:
 def defer_signals() -> Iterator[None]:
     """Defers SIGINT/SIGTERM over a few statements that must not be split by an interrupt
     (the main thread only): their handlers only take note, and the previous handlers run at
-    the end."""
+    the end.
+
+    Only signals with a Python handler are deferred (SIGINT's KeyboardInterrupt, the runner's
+    SIGTERM): nothing is lost at the hand-back, since `signal.signal` runs the signals already
+    pending before it swaps the handler, and one that arrives during the swap runs the
+    previous handler later. A signal left at the system's default (SIGTERM outside the
+    runner) ends the process at once, as that default says; deferring it could lose it in
+    that swap, when Python drops a signal whose handler became the default."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     got: list = []
     old = {}
-    for s in (signal.SIGINT, signal.SIGTERM):
-        if signal.getsignal(s) is not None:
-            old[s] = signal.signal(s, lambda signum, frame: got.append(signum))
+    for s in _DEFERRED:
+        if callable(_signal.getsignal(s)):
+            old[s] = _signal.signal(s, lambda signum, frame: got.append(signum))
     try:
         yield
     finally:
         for s, h in old.items():
-            signal.signal(s, h)
+            _signal.signal(s, h)
         for s in got:
-            h = old.get(s)
-            if callable(h):
-                h(s, None)
-            elif h == signal.SIG_DFL:
-                signal.raise_signal(s)
+            old[s](s, None)
+
+
+# `signal.signal` turns every number into an enum member and back (80 us for the four calls
+# here, which Simulation.run makes each time an operation is due); the C functions under it
+# do the same work in a few microseconds. Plain ints, as `_signal` takes them.
+_DEFERRED = (int(signal.SIGINT), int(signal.SIGTERM))
 
 
 @dataclass

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import numbers
 import os
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
@@ -271,8 +272,11 @@ class Simulation:
         prune_skin: float = 0.0,
         _core_sim: Any = None,
     ):
-        if isinstance(periodic, bool):
-            periodic = (periodic,) * 3
+        if isinstance(periodic, (bool, np.bool_)):
+            periodic = (bool(periodic),) * 3
+        if len(tuple(periodic)) != 3:
+            raise ParameterError(f"parameter 'periodic' = {periodic!r} is invalid: allowed one bool or "
+                                 "three (x, y, z)")
         if _core_sim is None:
             lo, hi = (tuple(float(x) for x in v) for v in box)
             if len(lo) != 3 or len(hi) != 3:
@@ -307,8 +311,13 @@ class Simulation:
             if s not in self.species_names:
                 raise ParameterError(f"unknown species '{s}': known {self.species_names}")
             return self.species_names.index(s)
-        if not 0 <= int(s) < len(self.species_names):
-            raise ParameterError(f"species index {s} is invalid: allowed 0..{len(self.species_names) - 1}")
+        n = len(self.species_names)
+        if not n:
+            raise StateError("no species yet: add one with add_species")
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral) or not 0 <= int(s) < n:
+            allowed = "0 (the one species)" if n == 1 else f"0..{n - 1}"
+            raise ParameterError(f"species index {s!r} is invalid: allowed {allowed} or a name of "
+                                 f"{self.species_names}")
         return int(s)
 
     def set_pair_material(self, a: Union[int, str], b: Union[int, str], material: Material) -> None:
@@ -324,8 +333,19 @@ class Simulation:
         return Material(**self._core.species_material(self._species_index(s)))
 
     def check_time_step(self) -> None:
-        """Raises TimeStepError if dt > t_c/10 (unless allow_large_dt)."""
+        """Raises TimeStepError if dt > t_c/10, or if dt is above half the explicit
+        integrator's stability limit of a stiff or strongly damped pair (sqrt(k2/m_red) dt < 2,
+        gamma_n dt/m_red < 2), unless allow_large_dt. Runs check it when they start."""
         self._core.check_time_step()
+
+    @property
+    def allow_large_dt(self) -> bool:
+        """Whether runs skip the time-step check (`check_time_step`)."""
+        return bool(self._core.allow_large_dt)
+
+    @allow_large_dt.setter
+    def allow_large_dt(self, value: bool) -> None:
+        self._core.allow_large_dt = bool(value)
 
     def pair_material(self, a: Union[int, str] = 0, b: Union[int, str] = 0) -> Material:
         return Material(**self._core.pair_material(self._species_index(a), self._species_index(b)))
@@ -339,10 +359,21 @@ class Simulation:
         if rad.shape != (len(pos),):
             raise ParameterError(f"'radii' must be one number or {len(pos)} radii (m), one per position; got shape {rad.shape}")
         rad = np.ascontiguousarray(rad)
-        if isinstance(species, (int, str)):
+        if not self.species_names:
+            raise StateError("add a species (add_species) before adding particles")
+        if isinstance(species, (str, numbers.Integral)):
             sp = np.full(len(pos), self._species_index(species), dtype=np.uint32)
         else:
-            sp = np.ascontiguousarray(species, dtype=np.uint32)
+            given = list(species)
+            if len(given) != len(pos):
+                raise ParameterError(f"'species' must be one species or {len(pos)} of them, one per "
+                                     f"position; got {len(given)}")
+            sp = np.empty(len(given), dtype=np.uint32)
+            for k, s in enumerate(given):
+                try:
+                    sp[k] = self._species_index(s)
+                except ParameterError as e:
+                    raise ParameterError(f"parameter 'species[{k}]': {e}") from None
         vel = None if velocities is None else _f64(velocities, 3, "velocities").tobytes()
         ids = self._core.add_particles(pos.tobytes(), rad.tobytes(), sp.tobytes(), vel)
         return np.asarray(ids, dtype=np.uint64)
@@ -352,6 +383,9 @@ class Simulation:
         area: Optional[float] = None,
     ) -> Wall:
         """A planar wall through `point` with `normal` pointing into the domain."""
+        if name is not None and any(w.name == name for w in self.walls):
+            raise ParameterError(f"wall name {name!r} is taken: each wall needs its own name "
+                                 f"(taken: {[w.name for w in self.walls]})")
         idx = self._core.add_wall(tuple(map(float, normal)), tuple(map(float, point)), material.as_dict())
         w = Wall(self, idx, name or f"wall{idx}")
         w.set_motion(motion)
@@ -414,6 +448,8 @@ class Simulation:
         On an error the writers are flushed first, so nothing already computed is lost."""
         steps = _count("steps", steps)
         end = self.step + steps
+        if steps and self.meta.get("energy_zero") is None:
+            self.energies()  # the ledger counts from the state the first run starts from
         try:
             while self.step < end:
                 nxt = end
@@ -547,7 +583,8 @@ class Simulation:
 
     @property
     def positions(self) -> np.ndarray:
-        """(N, 3) m, wrapped into the box along periodic axes (a copy)."""
+        """(N, 3) m, wrapped into the box along periodic axes: a copy in the storage order, which
+        a neighbour-list rebuild changes (read again after a run; `by_id` gives id order)."""
         return _view(self._core.positions(), np.float64, 3)
 
     @positions.setter
@@ -621,7 +658,10 @@ class Simulation:
         """The energy ledger, J: kinetic (translation, rotation), elastic (contacts), gravity,
         work done by the walls, and dissipated = work - change of the others, so the
         books balance; dissipation counts plastic, frictional and viscous losses together.
-        Radius growth is not mechanical work and is outside the ledger."""
+        The ledger starts from the state the first `run` starts from (or the first call of
+        this, if earlier). A wall's work is the trapezoidal sum of its force over its moves.
+        Radius growth is not mechanical work and is outside the ledger: while radii grow,
+        the elastic energy it creates appears as negative dissipation."""
         t, r = self._core.kinetic_energy()
         el = self._core.elastic_energy()
         grav = self._core.gravity_energy()
@@ -694,13 +734,20 @@ class Simulation:
              new_contacts: bool = False) -> int:
         """Self-healing: sets the adhesion stiffness kc [N/m] at existing contacts (history
         kept). where='all' (global healing) or 'near_tensile_limit' (contacts in tension with
-        f_hys <= fraction * f_min). new_contacts=True makes kc the material value too, so
-        contacts formed later are healed as well. Returns how many contacts healed."""
+        f_hys <= fraction * f_min). walls=True heals the particle-wall contacts as well (the
+        default heals particle pairs only: wall adhesion is a property of the boundary).
+        new_contacts=True makes kc the material value too (of the particle pairs, and with
+        walls=True of every wall with every species), so contacts formed later are healed as
+        well. Returns how many contacts healed."""
         n = self._core.heal(float(kc), where, float(fraction), bool(walls))
         if new_contacts:
             for a in range(len(self.species_names)):
                 for b in range(a, len(self.species_names)):
                     self.set_pair_material(a, b, self.pair_material(a, b).replace(kc=float(kc)))
+            if walls:
+                for w in self.walls:
+                    for s in range(len(self.species_names)):
+                        w.set_material(w.material(s).replace(kc=float(kc)), s)
         return n
 
     # ---------------------------------------------------------------- restarts

@@ -12,6 +12,9 @@ pub enum Error {
     },
     /// dt above the stability limit.
     TimeStep { dt: f64, t_c: f64, limit: String },
+    /// dt above half the explicit integrator's stability limit of a stiff or strongly damped
+    /// pair (`what` names it and its rate).
+    TimeStepDamping { dt: f64, limit: f64, what: String },
     /// The state went bad during a run (NaN, a particle leaving the domain).
     Unstable {
         step: u64,
@@ -43,6 +46,13 @@ impl fmt::Display for Error {
                  duration is t_c = {t_c:e} s, dt/t_c = {:.4}; allowed dt <= {limit} \
                  (recommended dt <= t_c/50; pass allow_large_dt=True to override)",
                 dt / t_c
+            ),
+            Error::TimeStepDamping { dt, limit, what } => write!(
+                f,
+                "time step dt = {dt:e} s is above the stability limit of the contact of {what}: \
+                 allowed dt <= {limit:e} s, half the explicit integrator's limits \
+                 sqrt(k2/m_red) dt < 2 and gamma_n dt/m_red < 2 (a damping ratio near or above 1 \
+                 makes t_c/10 too long a step; pass allow_large_dt=True to override)"
             ),
             Error::Unstable {
                 step,

@@ -56,6 +56,16 @@ impl SizeDistribution {
         (0..n)
             .map(|_| match *self {
                 SizeDistribution::Monodisperse { radius } => radius,
+                // a normal draw accepted within the cut takes 1/P(|z| <= cut) tries: 1.5 at
+                // cut = 1, 10^9 at cut = 1e-9; below cut = 1, a uniform draw over the cut
+                // accepted with the normal's density (exp(-z^2/2) >= 0.6) gives the same
+                // truncated normal in at most 1.7 tries
+                SizeDistribution::Gaussian { mean, std, cut } if cut < 1.0 => loop {
+                    let z = cut * (2.0 * rng.uniform() - 1.0);
+                    if rng.uniform() <= (-0.5 * z * z).exp() {
+                        break mean + std * z;
+                    }
+                },
                 SizeDistribution::Gaussian { mean, std, cut } => loop {
                     let z = rng.normal();
                     if z.abs() <= cut {

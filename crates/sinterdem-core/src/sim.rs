@@ -269,6 +269,20 @@ impl Simulation {
         if self.species.is_empty() {
             return Err(Error::State("add a species before adding walls".into()));
         }
+        // a plane tilted towards a periodic axis is not periodic itself: a particle wrapping
+        // across that axis would land deep behind it and be fired out
+        let unit = normal / nn;
+        if let Some(k) = (0..3).find(|&k| self.domain.periodic[k] && unit.get(k).abs() > 1e-12) {
+            return Err(Error::Parameter {
+                name: "wall normal".into(),
+                value: format!("{:?}", normal.to_array()),
+                allowed: format!(
+                    "a normal perpendicular to every periodic axis (its {} component must be 0: \
+                     axis {k} is periodic)",
+                    ["x", "y", "z"][k]
+                ),
+            });
+        }
         self.walls.push(Wall {
             normal: normal / nn,
             origin: point,
@@ -280,6 +294,7 @@ impl Simulation {
             material_row: self.wall_material.len(),
             force: Vec3::ZERO,
             work: 0.0,
+            unbooked_move: 0.0,
             area: None,
         });
         self.wall_material.push(vec![m; self.species.len()]);
@@ -515,48 +530,107 @@ impl Simulation {
 
     // ------------------------------------------------------------------ time step
 
-    /// The shortest contact duration of any pair that can form, s (spec "Time step").
-    pub fn contact_duration(&self) -> f64 {
+    /// Calls `f(material, m_red, what)` for the lightest pair of every kind that can form: two
+    /// particles of each pair of species (of one species only where it has two particles),
+    /// and a particle of each species with each wall (m_red = its mass).
+    fn for_each_lightest_pair(&self, mut f: impl FnMut(&Material, f64, &dyn Fn() -> String)) {
         let s = self.species.len();
         let mut m_min = vec![f64::INFINITY; s];
+        let mut count = vec![0usize; s];
         for (i, &m) in self.particles.mass.iter().enumerate() {
             let sp = self.particles.species[i] as usize;
             m_min[sp] = m_min[sp].min(m);
+            count[sp] += 1;
         }
-        let t_c = contact_duration_of;
-        let mut best = f64::INFINITY;
         for a in 0..s {
-            for b in 0..s {
-                let (ma, mb) = (m_min[a], m_min[b]);
-                if !ma.is_finite() || !mb.is_finite() {
+            if count[a] == 0 {
+                continue;
+            }
+            for b in a..s {
+                if count[b] == 0 || (a == b && count[a] < 2) {
                     continue;
                 }
-                let mat = &self.pair_material[a * s + b];
-                best = best.min(t_c(mat.k2, mat.gamma_n, ma * mb / (ma + mb)));
+                let (ma, mb) = (m_min[a], m_min[b]);
+                f(&self.pair_material[a * s + b], ma * mb / (ma + mb), &|| {
+                    format!("species {a} with species {b}")
+                });
             }
-            for row in &self.wall_material {
-                if m_min[a].is_finite() {
-                    best = best.min(t_c(row[a].k2, row[a].gamma_n, m_min[a]));
-                }
+            for (w, row) in self.wall_material.iter().enumerate() {
+                f(&row[a], m_min[a], &|| format!("species {a} with wall {w}"));
             }
         }
+    }
+
+    /// The shortest contact duration of any pair that can form, s (spec "Time step").
+    pub fn contact_duration(&self) -> f64 {
+        let mut best = f64::INFINITY;
+        self.for_each_lightest_pair(|mat, m_red, _| {
+            best = best.min(contact_duration_of(mat.k2, mat.gamma_n, m_red));
+        });
         best
     }
 
-    /// Refuses dt > t_c/10 unless `allow_large_dt`.
+    /// Refuses dt > t_c/10 unless `allow_large_dt`; and, since t_c grows without bound as a
+    /// pair nears critical damping (and an overdamped pair's t_c is its undamped one), also a
+    /// dt above half the explicit integrator's stability limits of any pair: sqrt(k2/m_red) dt
+    /// < 2 and gamma_n dt/m_red < 2 (at damping ratios above about 0.85, dt = t_c/10 exceeds
+    /// them; near 1 it is unstable).
     pub fn check_time_step(&self) -> Result<()> {
+        if self.allow_large_dt {
+            return Ok(());
+        }
         let t_c = self.contact_duration();
         // (a few ulps of slack: dt = 0.1 t_c, as a config's dt_factor gives it, can round one
         // ulp above t_c/10)
-        if t_c.is_finite()
-            && self.dt > t_c / 10.0 * (1.0 + 4.0 * f64::EPSILON)
-            && !self.allow_large_dt
-        {
+        let slack = 1.0 + 4.0 * f64::EPSILON;
+        if t_c.is_finite() && self.dt > t_c / 10.0 * slack {
             return Err(Error::TimeStep {
                 dt: self.dt,
                 t_c,
                 limit: format!("t_c/10 = {:e} s", t_c / 10.0),
             });
+        }
+        let mut worst: Option<(f64, String)> = None;
+        self.for_each_lightest_pair(|mat, m_red, what| {
+            let (omega, rate) = ((mat.k2 / m_red).sqrt(), mat.gamma_n / m_red);
+            let (limit, why) = if rate > omega {
+                (1.0 / rate, format!("gamma_n/m_red = {rate:e} 1/s"))
+            } else {
+                (1.0 / omega, format!("sqrt(k2/m_red) = {omega:e} 1/s"))
+            };
+            if limit.is_finite() && worst.as_ref().is_none_or(|(l, _)| limit < *l) {
+                worst = Some((limit, format!("{} ({why})", what())));
+            }
+        });
+        if let Some((limit, what)) = worst {
+            if self.dt > limit * slack {
+                return Err(Error::TimeStepDamping {
+                    dt: self.dt,
+                    limit,
+                    what,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Refuses a particle whose centre lies behind a wall (on the side its normal points
+    /// away from): its overlap would be its radius plus that depth, a force that fires it
+    /// into the sample (a packing placed without regard to the walls, or a particle that has
+    /// tunnelled through one).
+    pub fn check_sides_of_walls(&self) -> Result<()> {
+        for (w, wall) in self.walls.iter().enumerate() {
+            let (point, n) = (wall.point(), wall.normal);
+            let p = &self.particles;
+            if let Some(i) = (0..p.len()).find(|&i| (p.pos[i] - point).dot(n) < 0.0) {
+                return Err(Error::State(format!(
+                    "particle id {} lies behind wall {w}: its centre is {:e} m on the wall's back \
+                     side (the side its normal points away from); place particles where the \
+                     normals point",
+                    p.id[i],
+                    -(p.pos[i] - point).dot(n)
+                )));
+            }
         }
         Ok(())
     }
@@ -584,6 +658,7 @@ impl Simulation {
         fuse_kicks: bool,
     ) -> Result<()> {
         self.check_time_step()?;
+        self.check_sides_of_walls()?;
         if self.particles.is_empty() {
             self.time += self.dt * steps as f64;
             self.step += steps;
@@ -770,6 +845,7 @@ impl Simulation {
         }
         self.compute_forces(dt, true);
         self.forces_valid = true;
+        self.book_wall_moves();
         if !defer {
             self.kick(0.5 * dt);
         }
@@ -962,8 +1038,22 @@ impl Simulation {
                     wall.offset += v * dt;
                 }
             }
-            // work done on the particles: their force from the wall times the wall's motion
-            wall.work += -wall.force.dot(wall.normal) * (wall.offset - old);
+            // work done on the particles, by the trapezoidal rule over the move: half of it
+            // with the force before the move now, half with the force after it once this
+            // step's forces are known (`book_wall_moves`). A left-point sum alone is biased
+            // where the motion follows the force: a servo retreats when pressed hardest, and
+            // its booked work came out with the wrong sign (negative dissipation).
+            let moved = wall.offset - old;
+            wall.work += -0.5 * wall.force.dot(wall.normal) * moved;
+            wall.unbooked_move = moved;
+        }
+    }
+
+    /// The second half of each wall's work over this step's move, with the force after it.
+    fn book_wall_moves(&mut self) {
+        for wall in &mut self.walls {
+            wall.work += -0.5 * wall.force.dot(wall.normal) * wall.unbooked_move;
+            wall.unbooked_move = 0.0;
         }
     }
 

@@ -30,7 +30,7 @@ fn raise(py: Python<'_>, class: &str, msg: String) -> PyErr {
 fn to_py(py: Python<'_>, e: Error) -> PyErr {
     let class = match &e {
         Error::Parameter { .. } => "ParameterError",
-        Error::TimeStep { .. } => "TimeStepError",
+        Error::TimeStep { .. } | Error::TimeStepDamping { .. } => "TimeStepError",
         Error::Unstable { .. } => "UnstableError",
         Error::Restart(_) => "RestartError",
         Error::State(_) => "StateError",

@@ -84,6 +84,8 @@ pub struct Wall {
     pub force: Vec3,
     /// Work done by the wall on the particles since the start, J.
     pub work: f64,
+    /// This step's move whose work with the force after it is still to book (0 between steps).
+    pub unbooked_move: f64,
     /// Contact area used by a servo (None: from the box of the other walls).
     pub area: Option<f64>,
 }

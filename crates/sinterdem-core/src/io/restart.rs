@@ -461,6 +461,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
             material_row: k,
             force,
             work,
+            // (restarts are written between steps, when every move is booked)
+            unbooked_move: 0.0,
             area: if has_area { Some(area) } else { None },
         });
         sim.wall_material.push(mats);
