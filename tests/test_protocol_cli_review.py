@@ -159,6 +159,21 @@ def test_run_restart_is_not_a_prepared_sample(tmp_path, monkeypatch, capsys):
 
     with pytest.raises(ParameterError, match="prepared = .*not a prepared sample"):
         ux.uniaxial(restart, tmp_path / "api", scale="quick", progress=False)
+    assert not (tmp_path / "api").exists()  # the API, like the CLI, refuses before writing
+    from sinterdem.protocols import healing, preparation, swelling
+
+    with pytest.raises(ParameterError, match="restart = .*not a state along a uniaxial ramp"):
+        healing.heal_branch(restart, tmp_path / "api_heal", kc_k2=1.0, progress=False)
+    assert not (tmp_path / "api_heal").exists()
+    for call in (lambda o: ux.uniaxial(restart, o, scale="fast", progress=False),
+                 lambda o: ux.uniaxial(restart, o, mode="shear", scale="quick", progress=False),
+                 lambda o: healing.self_healing(restart, o, mode="shear", progress=False),
+                 lambda o: healing.self_healing(restart, o, scale="fast", progress=False),
+                 lambda o: preparation.prepare(o, scale="fast", progress=False),
+                 lambda o: swelling.swelling(o, scale="fast", progress=False)):
+        with pytest.raises(ParameterError, match="(scale|mode) = .* is invalid: allowed"):
+            call(tmp_path / "api_bad")
+        assert not (tmp_path / "api_bad").exists()
     # a missing sample is a clean error too
     assert main(["uniaxial", "--quick", "--sample", str(tmp_path / "nothing.restart")]) == 2
     assert "nothing.restart" in _error_line(capsys)

@@ -481,3 +481,57 @@ def test_inline_points_get_the_commands_threads_and_resume(tmp_path):
     out = cm.run_points(f"{runner}:rec", {"a": 1}, [("x", [1, 2])], tmp_path / "pts", scheduler="inline",
                         progress=False, resume=False, threads=3)
     assert [(r["threads"], r["resume"]) for r in out] == [(3, False), (3, False)]
+
+
+def test_scheduled_points_get_the_commands_threads(tmp_path):
+    """On a Dask scheduler ('sync' here) each point runs with the command's --threads too."""
+    pytest.importorskip("dask")
+    runner = tmp_path / "rec.py"
+    runner.write_text("def rec(config, outdir):\n    return {'threads': config['threads']}\n")
+    out = cm.run_points(f"{runner}:rec", {"a": 1}, [("x", [1, 2])], tmp_path / "pts", scheduler="sync",
+                        progress=False, threads=2)
+    assert [r["threads"] for r in out] == [2, 2]
+
+
+def test_a_lowered_kc_is_relaxed_at_ps_before_loading(prepared, tmp_path):
+    """Lowering kc on the prepared sample releases the contacts it held in tension: without
+    a relaxation the axial stress jumps far above p_s before any strain (a transient in the
+    curve's start and in C_i); with it (the default where kc is lowered) the loading starts
+    from rest at p_s. A raised kc changes no force and is not relaxed (the same curve)."""
+    _, pr = prepared
+    kw = dict(mode="compression", eps_max=0.002, rate=4000.0, scale="quick", progress=False)
+    relaxed = ux.uniaxial(pr["restart"], tmp_path / "relaxed", kc_k2=0.05, **kw)
+    plain = ux.uniaxial(pr["restart"], tmp_path / "plain", kc_k2=0.05, relax=False, **kw)
+    raised = ux.uniaxial(pr["restart"], tmp_path / "raised", kc_k2=1.0, **kw)
+    raised_forced = ux.uniaxial(pr["restart"], tmp_path / "raised_relaxed", kc_k2=1.0, relax=True, **kw)
+    assert relaxed["relax"]["met"] and relaxed["relax"]["steps"] > 0
+    assert relaxed["relax"]["energy_ratio"] < ux.QUICK["relax_ratio"]
+    assert "relax" not in plain and "relax" not in raised
+    assert (tmp_path / "relaxed" / "uniaxial_relax.csv").exists()
+    assert not (tmp_path / "relaxed" / "uniaxial_relax.ckpt").exists()
+    p_s = 4e-5  # p2 of the preparation, / sigma_0
+
+    def start(res):  # the axial stress over the first rows of the ramp (strain < 1e-5)
+        c = ux.read_curve(res["csv"])
+        return c["sigma_axial_sigma0"][(c["strain"] > 0) & (c["strain"] < 1e-5)]
+
+    assert len(start(relaxed)) and len(start(plain))
+    assert max(start(relaxed)) < 2 * p_s, start(relaxed)
+    assert max(start(plain)) > 4 * p_s, start(plain)
+    # raised kc: relaxing first is (nearly) a no-op, the curve starts the same
+    assert raised_forced["relax"]["met"]
+    assert max(start(raised_forced)) == pytest.approx(max(start(raised)), rel=0.1)
+    # the relaxation is part of the done-marker: asking again reuses it
+    t = time.monotonic()
+    again = ux.uniaxial(pr["restart"], tmp_path / "relaxed", kc_k2=0.05, **kw)
+    assert time.monotonic() - t < 5.0 and again["peak_sigma0"] == relaxed["peak_sigma0"]
+
+
+def test_curve_analysis_flags_a_maximum_at_the_ramp_end_and_no_strength():
+    e = np.linspace(0.0, 0.01, 200)
+    hump = cm.curve_analysis(e, np.sin(np.pi * e / 0.012), 1.0)
+    rising = cm.curve_analysis(e, e * 2.0, 1.0)
+    assert not hump["peak_at_end"] and not hump["no_strength"]
+    assert rising["peak_at_end"] and not rising["no_strength"]
+    # tension (sign -1) of a curve that stays compressive: no tensile peak at all
+    assert cm.curve_analysis(-e, 1e-3 + e, -1.0)["no_strength"]

@@ -296,3 +296,53 @@ def test_validate_says_a_base_file_sweep_is_a_sweep_spec(capsys):
     rc = cli.main(["validate", str(EXAMPLES / "sweep_adhesion.toml")])
     err = capsys.readouterr().err
     assert rc == 2 and "sweep spec" in err and "problems" not in err
+
+
+def test_relative_paths_of_a_swept_run_config_are_its_files(tmp_path, monkeypatch):
+    """The default runner's relative `packing.file` means the file next to the config that
+    names it (base_file's folder, or the sweep file's for [base] and axis values), as for
+    `sinterdem run`, whatever the worker's directory."""
+    pytest.importorskip("sinterdem.config")
+    cases = tmp_path / "cases"
+    (cases / "packs").mkdir(parents=True)
+    lines = ["# 8 spheres on a lattice", "8 4e-5"]
+    lines += [f"{x} {y} {z} 5e-6" for x in (1e-5, 3e-5) for y in (1e-5, 3e-5) for z in (1e-5, 3e-5)]
+    (cases / "packs" / "a.txt").write_text("\n".join(lines) + "\n")
+    (cases / "packs" / "b.txt").write_text("\n".join(lines[:2] + [ln.replace(" 5e-6", " 4e-6") for ln in lines[2:]]) + "\n")
+    (cases / "base.toml").write_text("""
+dt_factor = 0.02
+[box]
+lo = [0.0, 0.0, 0.0]
+hi = [4e-5, 4e-5, 4e-5]
+periodic = [true, true, true]
+[materials.grain]
+ratios = { k2 = 5e4, k1_k2 = 0.5, kc_k2 = 0.2, ks_k2 = 0.2, gamma_n = 5e-6, mu = 1.0 }
+[[species]]
+name = "grain"
+material = "grain"
+[packing]
+kind = "file"
+file = "packs/a.txt"
+[[stage]]
+name = "run"
+steps = 5
+""")
+    spec = tmp_path / "sweep.toml"
+    spec.write_text("""
+[sweep]
+base_file = "cases/base.toml"
+[[sweep.axis]]
+key = "packing.file"
+values = ["cases/packs/a.txt", "cases/packs/b.txt"]
+""")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    points = sw.expand(spec)
+    assert [p.config["packing"]["file"] for p in points] == [str(cases / "packs" / n) for n in ("a.txt", "b.txt")]
+    # no axis: the base file's own relative path, against the base file's folder
+    spec.write_text('[sweep]\nbase_file = "cases/base.toml"\n[[sweep.axis]]\nkey = "seed"\nvalues = [1]\n')
+    (only,) = sw.expand(spec)
+    assert only.config["packing"]["file"] == str(cases / "packs" / "a.txt")
+    res = sw.run_sweep(spec, tmp_path / "out", scheduler="sync", progress=False)
+    assert not res.failed, res.failed

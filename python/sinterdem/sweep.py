@@ -267,6 +267,23 @@ def _resolve_runner(runner: str, root: Path) -> str:
     return f"{mod}:{func}"
 
 
+#: The run config's path keys (`config.SCHEMA`'s "path" type) that the default runner would
+#: otherwise resolve against the worker's directory.
+_RUN_CONFIG_PATHS = ("packing.file", "output.directory")
+
+
+def _absolute_run_paths(cfg: Mapping[str, Any], root: Path) -> Dict[str, Any]:
+    """A copy of run config `cfg` with its relative path keys made absolute against `root`
+    (the folder of the file they were written in, as `sinterdem run` reads them)."""
+    out = copy.deepcopy(dict(cfg))
+    for key in _RUN_CONFIG_PATHS:
+        table, _, leaf = key.partition(".")
+        node = out.get(table)
+        if isinstance(node, dict) and isinstance(node.get(leaf), str):
+            node[leaf] = _resolve_path(node[leaf], root)
+    return out
+
+
 def _deep_merge(dst: Dict[str, Any], src: Mapping[str, Any]) -> Dict[str, Any]:
     for k, v in src.items():
         if isinstance(v, Mapping) and isinstance(dst.get(k), dict):
@@ -297,13 +314,19 @@ def load_spec(spec: Union["SweepSpec", Mapping[str, Any], str, os.PathLike]) -> 
         raise SweepSpecError("[sweep] must be a table")
     _check_keys(sw, _SWEEP_KEYS, "[sweep]")
 
+    runner = _resolve_runner(sw.get("runner", DEFAULT_RUNNER), root)
+    # the default runner's configs: relative paths are the file's, as for `sinterdem run`
+    run_paths = runner == DEFAULT_RUNNER
     base: Dict[str, Any] = {}
     if "base_file" in sw:
-        base = _load_toml(_resolve_path(sw["base_file"], root))
+        base_file = _resolve_path(sw["base_file"], root)
+        base = _load_toml(base_file)
+        if run_paths:
+            base = _absolute_run_paths(base, Path(base_file).parent)
     inline = raw.get("base", {})
     if not isinstance(inline, Mapping):
         raise SweepSpecError("[base] must be a table")
-    base = _deep_merge(base, inline)
+    base = _deep_merge(base, _absolute_run_paths(inline, root) if run_paths else inline)
 
     mode = sw.get("mode", "cross")
     if mode not in ("cross", "zip"):
@@ -318,7 +341,6 @@ def load_spec(spec: Union["SweepSpec", Mapping[str, Any], str, os.PathLike]) -> 
     if isinstance(sys_path, str):
         sys_path = [sys_path]
     sys_path = [_resolve_path(p, root) for p in sys_path]
-    runner = _resolve_runner(sw.get("runner", DEFAULT_RUNNER), root)
 
     raw_axes = sw.get("axis", [])
     if isinstance(raw_axes, Mapping):
@@ -346,6 +368,8 @@ def load_spec(spec: Union["SweepSpec", Mapping[str, Any], str, os.PathLike]) -> 
             values = list(values)
         else:
             values = _range_values(ax["range"], w)
+        if run_paths and key in _RUN_CONFIG_PATHS:
+            values = [_resolve_path(v, root) if isinstance(v, str) else v for v in values]
         group = ax.get("group")
         if group is not None and not isinstance(group, str):
             raise SweepSpecError(f"{w}: 'group' must be a string")

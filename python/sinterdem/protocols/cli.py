@@ -247,10 +247,11 @@ def cmd_uniaxial(args):
     if args.convergence:
         return ux.convergence(args.sample, args.out, mode=args.mode, rate=args.rate, scale=_scale(args),
                               kc_k2=args.kc, eps_max=args.eps_max, save_at=save_at, vtk=args.vtk,
-                              progress=not args.quiet, resume=args.resume, threads=args.threads)
+                              progress=not args.quiet, resume=args.resume, threads=args.threads,
+                              relax=args.relax)
     r = ux.uniaxial(args.sample, args.out, mode=args.mode, kc_k2=args.kc, eps_max=args.eps_max, rate=args.rate,
                     scale=_scale(args), save_at=save_at, progress=not args.quiet,
-                    resume=args.resume, threads=args.threads, vtk=args.vtk)
+                    resume=args.resume, threads=args.threads, vtk=args.vtk, relax=args.relax)
     return {k: v for k, v in r.items() if k != "restarts"}
 
 
@@ -310,7 +311,7 @@ def add_commands(subparsers) -> None:
                    help="'local' (Dask cluster on this machine, default), 'inline' (no Dask), 'sync', "
                         "or a Dask scheduler address (host:port)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="Dask worker processes, >= 1 (default: CPU count)")
+                   help="Dask worker processes, >= 1 (default: CPU count / --threads)")
     p.add_argument("--parts", default="", metavar="LIST",
                    help=f"comma list of {','.join(PARTS)} (default: all; prep always runs, fig4 and failure "
                         "also run fig3)")
@@ -355,6 +356,9 @@ def add_commands(subparsers) -> None:
                    help="strains at which to save restarts, e.g. '0.01 0.02' (|strain| <= eps_max)")
     p.add_argument("--vtk", action="store_true", help="ParaView files of the final state")
     p.add_argument("--convergence", action="store_true", help="also at half the rate, compare the peaks")
+    p.add_argument("--no-relax", dest="relax", action="store_const", const=False, default=None,
+                   help="load at once after --kc lowers kc (default: relax at p_s first, as the preparation's "
+                        "stage 2 ends)")
     p.set_defaults(func=_guard(cmd_uniaxial))
 
     p = subparsers.add_parser("heal", help="self-healing at a list of strains, efficiency s(e)")
@@ -378,7 +382,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--scheduler", default="inline",
                    help="branches: 'inline' (default), 'local' (Dask), 'sync', or a Dask address (host:port)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="Dask worker processes, >= 1 (default: CPU count)")
+                   help="Dask worker processes, >= 1 (default: CPU count / --threads)")
     p.set_defaults(func=_guard(cmd_heal))
 
 

@@ -15,6 +15,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..material import Material
 
 # ----------------------------------------------------------------------------- tables
@@ -50,6 +51,14 @@ REVIEW = {
     "s_large_e": 0.4,
     "v_low_pressure_range": (0.44, 0.64),
 }
+
+
+def scale_table(scale: str, tables: Mapping[str, Mapping[str, Any]]) -> Mapping[str, Any]:
+    """The parameter table of `scale` ('paper' or 'quick'); a clear error for any other name."""
+    if scale not in tables:
+        raise ParameterError(f"scale = {scale!r} is invalid: allowed "
+                             + " or ".join(repr(k) for k in tables))
+    return tables[scale]
 
 
 def material(params: Mapping[str, float], **overrides: Any) -> Material:
@@ -208,13 +217,19 @@ def curve_analysis(strain: Sequence[float], stress: Sequence[float], sign: float
     d(stress)/d(strain) over the initial part of the loading branch: strains within
     min(fit_fraction |eps_peak - eps_0|, fit_max) of the first point (at least `min_points`
     points). All values keep their sign (tension: negative stress and strain, positive
-    stiffness)."""
+    stiffness). `peak_at_end`: the extremum is in the curve's last rows (the last one or
+    1 %), so the curve may not have peaked (the value is then a lower bound of the
+    strength); `no_strength`: sign*peak <= 0 (e.g. no tensile stress at all without
+    adhesion), so there is no peak in this direction."""
     e = np.asarray(strain, dtype=float)[start_index:]
     s = np.asarray(stress, dtype=float)[start_index:]
-    out = {"peak": math.nan, "strain_at_peak": math.nan, "stiffness": math.nan, "index_at_peak": -1}
+    out = {"peak": math.nan, "strain_at_peak": math.nan, "stiffness": math.nan, "index_at_peak": -1,
+           "peak_at_end": False, "no_strength": False}
     if len(e) < 3:
         return out
     i = int(np.argmax(sign * s))
+    out["peak_at_end"] = bool(i >= len(e) - 1 - max(1, len(e) // 100))
+    out["no_strength"] = bool(sign * s[i] <= 0.0)
     out["peak"] = float(s[i])
     out["strain_at_peak"] = float(e[i])
     out["index_at_peak"] = i + start_index
@@ -289,7 +304,10 @@ def run_points(runner: str, base: Mapping[str, Any], axes: Sequence[Tuple[str, S
         # the points' runners keep done-markers of their own: --no-resume must reach them too
         # (it changes the points' configs, so run_sweep computes them all again anyway)
         spec["base"]["resume"] = False
-    res = sw.run_sweep(spec, outdir, scheduler=scheduler, workers=workers, resume=resume, progress=progress)
+    # each point gets the command's thread count there too (a local cluster then starts
+    # cpu_count // threads workers unless `workers` says otherwise)
+    res = sw.run_sweep(spec, outdir, scheduler=scheduler, workers=workers, resume=resume, progress=progress,
+                       threads_per_run=int(threads))
     out = []
     for p in points:
         rec = read_json(outdir / p.name / "result.json")

@@ -38,7 +38,9 @@ def efficiency(unhealed: Mapping[str, Any], strong: Mapping[str, Any],
     rows = []
     for b in sorted(branches, key=lambda b: abs(b["eps_heal"])):
         row: Dict[str, Any] = {"eps_SH": b["eps_heal"], "sigma_SH_sigma0": b["peak_after_sigma0"],
-                               "strain_at_peak_after": b.get("strain_at_peak_after")}
+                               "strain_at_peak_after": b.get("strain_at_peak_after"),
+                               # the maximum at the ramp's end: s is a lower bound
+                               "peak_at_end": bool(b.get("peak_after_at_end", False))}
         for name, (smax, emax) in refs.items():
             row[f"s_{name}"] = _ratio(b["peak_after_sigma0"], smax)
             row[f"e_{name}"] = _ratio(b["eps_heal"], emax)
@@ -51,7 +53,8 @@ def markdown_table(rows: Sequence[Mapping[str, Any]], mode: str = "") -> str:
             "s (sigma_max unhealed) | e, s (both strong) |\n|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
-        lines.append(f"| {r['eps_SH']:+.4f} | {r['sigma_SH_sigma0']:+.4g} | {r['e_strong_unhealed']:.3f} | "
+        end = " (ramp end)" if r.get("peak_at_end") else ""
+        lines.append(f"| {r['eps_SH']:+.4f} | {r['sigma_SH_sigma0']:+.4g}{end} | {r['e_strong_unhealed']:.3f} | "
                      f"{r['s_strong_unhealed']:.3f} | {r['s_unhealed']:.3f} | "
                      f"{r['e_strong']:.3f}, {r['s_strong']:.3f} |")
     return (f"{mode}\n\n" if mode else "") + head + "\n".join(lines) + "\n"

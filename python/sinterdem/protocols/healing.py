@@ -23,6 +23,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..simulation import Simulation
 from ..writers import VTKSeries
 from . import common as cm
@@ -42,7 +43,6 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
     the ramp to its end. Writes <name>.csv, done.json; returns the analysis of the part after
     healing (peak_after_sigma0, strain_at_peak_after) and of the whole curve."""
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
     if new_contacts is None:
         new_contacts = where == "all"
     cfg = {"restart": str(Path(restart).resolve()), "kc_k2": kc_k2, "where": where, "fraction": fraction,
@@ -54,6 +54,10 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
     ck = outdir / f"{name}.ckpt"
     append = bool(resume and ck.exists())
     sim = Simulation.load(ck if append else restart, threads=threads)
+    if not append and not {"protocol", "loading"} <= set(sim.meta):
+        raise ParameterError(f"restart = '{restart}' is not a state along a uniaxial ramp (its "
+                             "metadata has no 'loading'): allowed a restart that `uniaxial` saved "
+                             "(restarts/eps_*.restart, --save-at)")
     k2 = sim.meta["protocol"]["k2"]
     kc = kc_k2 * k2
     ld = sim.meta["loading"]
@@ -69,6 +73,7 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
         def reheal(s):
             s.meta["heal"]["n_healed"] += s.heal(kc, where=where, fraction=fraction, walls=walls)
         updaters.append((reheal, int(repeat_every)))
+    outdir.mkdir(parents=True, exist_ok=True)  # only once the restart and options are accepted
     cm.log(progress, f"heal {name}: at eps={eps_h:+.5f}, kc/k2 -> {kc_k2} ({where}), "
                      f"{sim.meta['heal']['n_healed']} contacts healed")
     ux.run_loading(sim, outdir, name, progress=progress, append=append, updaters=updaters)
@@ -81,6 +86,7 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
     res = {"eps_heal": eps_h, "kc_k2": kc_k2, "where": where, "fraction": fraction,
            "repeat_every": repeat_every, "n_healed": sim.meta["heal"]["n_healed"],
            "peak_after_sigma0": after["peak_sigma0"], "strain_at_peak_after": after["strain_at_peak"],
+           "peak_after_at_end": after["peak_at_end"],
            "final_sigma0": after["final_sigma0"], "mode": ld["mode"],
            "csv": str(outdir / f"{name}.csv"), "final_restart": str(outdir / "final.restart"),
            "wall_s": wall, "ns_per_particle_step": cm.ns_per_particle_step(wall, sim.step - step0, sim.n)}
@@ -135,8 +141,9 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
     unhealed_saves: further strains saved along the unhealed run without a branch (to share
     one unhealed run, e.g. in unhealed_dir, between calls with different healing strains)."""
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
     sgn = ux._sign(mode)
+    cm.scale_table(scale, {"paper": ux.PAPER, "quick": ux.QUICK})
+    outdir.mkdir(parents=True, exist_ok=True)
     kc_h = float(healed_kc_k2 if healed_kc_k2 is not None else HEALED[mode])
     strains = [float(s) for s in (strains if strains is not None else STRAINS[mode])]
     strains = [sgn * abs(s) for s in strains]

@@ -266,8 +266,9 @@ def _prep_numbers(pr: Mapping[str, Any]) -> Dict[str, Any]:
 
 
 def _curve_numbers(p: Mapping[str, Any]) -> Dict[str, Any]:
-    keys = ("mode", "kc_k2", "rate", "peak_sigma0", "strain_at_peak", "stiffness_sigma0", "peak_volume_sigma0",
-            "stiffness_volume_sigma0", "N", "steps", "wall_s", "ns_per_particle_step", "csv")
+    keys = ("mode", "kc_k2", "rate", "peak_sigma0", "strain_at_peak", "peak_at_end", "no_strength",
+            "stiffness_sigma0", "peak_volume_sigma0", "stiffness_volume_sigma0", "N", "steps", "wall_s",
+            "ns_per_particle_step", "csv", "relax")
     out = {k: p.get(k) for k in keys}
     try:  # C_i against the fit window (the report's evidence that the window is not the cause)
         c = ux.read_curve(p["csv"])
@@ -284,8 +285,10 @@ def _ratios(points: Sequence[Mapping[str, Any]]) -> List[Dict[str, Any]]:
         t = next((p for p in points if p["kc_k2"] == kc and p["mode"] == "tension"), None)
         if c and t:
             # no tensile strength (kc = 0): the ratio is meaningless
-            strong = t["peak_sigma0"] < 0 and abs(t["peak_sigma0"]) > 0.01 * abs(c["peak_sigma0"])
-            out.append({"kc_k2": kc, "compression_peak": c["peak_sigma0"], "tension_peak": t["peak_sigma0"],
+            strong = (not t.get("no_strength") and t["peak_sigma0"] < 0
+                      and abs(t["peak_sigma0"]) > 0.01 * abs(c["peak_sigma0"]))
+            out.append({"kc_k2": kc, "compression_peak": c["peak_sigma0"],
+                        "tension_peak": None if t.get("no_strength") else t["peak_sigma0"],
                         "ratio": abs(c["peak_sigma0"] / t["peak_sigma0"]) if strong else None})
     return out
 

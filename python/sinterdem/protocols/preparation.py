@@ -59,7 +59,7 @@ QUICK = dict(PAPER, n=300, box_side=None, v0=0.3, dt_frac=1.0 / 25, ratio1=1e-6,
 
 def config(scale: str = "paper", **overrides: Any) -> Dict[str, Any]:
     """The preparation parameters at `scale` ('paper' or 'quick') with overrides."""
-    base = {"paper": PAPER, "quick": QUICK}[scale]
+    base = cm.scale_table(scale, {"paper": PAPER, "quick": QUICK})
     unknown = set(overrides) - set(base)
     if unknown:
         raise TypeError(f"unknown preparation parameter(s) {sorted(unknown)}")
@@ -209,8 +209,8 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
     Finished stages are not recomputed when `resume` (and the configuration is the same);
     an interrupted stage continues from its checkpoint (<stage>.ckpt)."""
     outdir = Path(outdir)
+    cfg = config(scale, **overrides)  # refuses bad parameters before the folder exists
     outdir.mkdir(parents=True, exist_ok=True)
-    cfg = config(scale, **overrides)
     # the done-marker's key leaves out relax_mu when unset (markers made before it existed)
     key = {k: v for k, v in cfg.items() if not (k == "relax_mu" and v is None)}
     done = cm.cached_result(outdir, key, resume)

@@ -13,6 +13,14 @@ from .efficiency import markdown_table
 R = cm.REVIEW
 
 
+def _peak(x: Mapping[str, Any]) -> str:
+    """A curve's peak for the tables: flagged where the curve has none in its loading direction
+    (no tensile stress without adhesion) or its maximum is at the ramp's end (a lower bound)."""
+    if x.get("no_strength"):
+        return f"none (max {_f(x['peak_sigma0'])})"
+    return _f(x["peak_sigma0"]) + (" (ramp end)" if x.get("peak_at_end") else "")
+
+
 def _f(x, fmt=".4g") -> str:
     if x is None:
         return "-"
@@ -86,8 +94,11 @@ CAUSE_CI = (
     "kc/k2 = 1/5) of samples relaxed with mu = 0 (C = 5.67) and mu = 0, kc/k2 = 1 (C = 5.98) "
     "gives C_i = 0.83 and 0.91 (tension of the first: 0.83-0.92), against 0.44 at C = 4.68. "
     "Established cause: the contacts lost in stage 2 (above); at the review's C = 6.09 we expect "
-    "C_i ~ 0.95. For kc/k2 <= 0.1 it is lower still (we think because contacts open from the "
-    "first strain on; not tested)."
+    "C_i ~ 0.95. For kc/k2 <= 0.1 it is lower still, also after the relaxation at p_s that now "
+    "follows a lowered kc (tested 2026-12-21 on a sample prepared as this one: C_i 0.04, 0.23, "
+    "0.31 in compression and 0.006, 0.19, 0.21 in tension at kc/k2 = 0, 0.05, 0.1; the "
+    "relaxation costs the sample contacts, C 4.63 -> 4.34-4.55, docs/differences-to-the-review.md "
+    "section 5)."
 )
 
 CAUSE_HEALING = (
@@ -248,7 +259,7 @@ def write_report(outdir: os.PathLike, res: Mapping[str, Any]) -> str:
         L.append("| kc/k2 | mode | rate [1/s] | peak | strain at peak | C_i (wall) | C_i review | C_i - review | peak (volume avg) |\n"
                  "|---|---|---|---|---|---|---|---|---|")
         for x in sorted(res["fig3"], key=lambda x: (x["mode"], x["kc_k2"], -x["rate"])):
-            L.append(f"| {x['kc_k2']:g} | {x['mode']} | {x['rate']:g} | {_f(x['peak_sigma0'])} | {_f(x['strain_at_peak'])} | "
+            L.append(f"| {x['kc_k2']:g} | {x['mode']} | {x['rate']:g} | {_peak(x)} | {_f(x['strain_at_peak'])} | "
                      f"{_f(x['stiffness_sigma0'], '.3g')} | {R['Ci_sigma0']} | {_diff(x['stiffness_sigma0'], R['Ci_sigma0'])} | "
                      f"{_f(x['peak_volume_sigma0'])} |")
         if res.get("fig3_ratio"):

@@ -38,7 +38,7 @@ QUICK = dict(PAPER, n_side=6, box_side=1.25e-4, g_r=1e5, dt_frac=1.0 / 20, rows=
 
 
 def config(scale: str = "paper", **overrides: Any) -> Dict[str, Any]:
-    base = {"paper": PAPER, "quick": QUICK}[scale]
+    base = cm.scale_table(scale, {"paper": PAPER, "quick": QUICK})
     unknown = set(overrides) - set(base)
     if unknown:
         raise TypeError(f"unknown swelling parameter(s) {sorted(unknown)}")
@@ -87,8 +87,8 @@ def swelling(outdir: os.PathLike, scale: str = "paper", progress: bool = True, r
     """Runs one swelling test in `outdir`: swelling.csv (time series with v, p d/k1, C, ...),
     swelling.png (v against p d/k1), done.json (v at a few pressures, timings)."""
     outdir = Path(outdir)
+    cfg = config(scale, **overrides)  # refuses bad parameters before the folder exists
     outdir.mkdir(parents=True, exist_ok=True)
-    cfg = config(scale, **overrides)
     done = cm.cached_result(outdir, cfg, resume)
     if done is not None:
         return done

@@ -21,25 +21,30 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..runner import run_stage
+from ..errors import ParameterError
+from ..runner import energy_ratio, run_stage
 from ..simulation import CosineRamp, Fixed, Periodic, Simulation
 from ..writers import Thermo, VTKSeries
 from . import common as cm
-from .preparation import servo
+from .preparation import _run as _run_stage_with_thermo
+from .preparation import _walls_at, servo
 
 LATERAL = ("xlo", "xhi", "ylo", "yhi")
 
 #: Defaults at the review's scale: ramp amplitudes and the maximal strain rate (1/s).
-PAPER = dict(eps_max={"compression": 0.08, "tension": 0.04}, rate=500.0, rows=400)
-#: Coarser: fewer rows, faster ramp (demo and tests).
-QUICK = dict(eps_max={"compression": 0.08, "tension": 0.04}, rate=2000.0, rows=200)
+#: relax_*: the relaxation at p_s after kc is lowered (the preparation's stage-2 criterion).
+PAPER = dict(eps_max={"compression": 0.08, "tension": 0.04}, rate=500.0, rows=400,
+             relax_ratio=1e-7, relax_tol=0.2, relax_max_steps=3_000_000, relax_check_every=2000)
+#: Coarser: fewer rows, faster ramp, looser relaxation (demo and tests).
+QUICK = dict(eps_max={"compression": 0.08, "tension": 0.04}, rate=2000.0, rows=200,
+             relax_ratio=1e-6, relax_tol=0.3, relax_max_steps=400_000, relax_check_every=1000)
 
 MODES = ("compression", "tension")
 
 
 def _sign(mode: str) -> float:
     if mode not in MODES:
-        raise ValueError(f"mode = {mode!r} is invalid: allowed 'compression' or 'tension'")
+        raise ParameterError(f"mode = {mode!r} is invalid: allowed 'compression' or 'tension'")
     return 1.0 if mode == "compression" else -1.0
 
 
@@ -94,8 +99,6 @@ def sample_problem(sim: Simulation) -> Optional[str]:
 
 
 def _refuse_sample(path: os.PathLike, why: str, name: str) -> None:
-    from ..errors import ParameterError
-
     raise ParameterError(
         f"{name} = '{path}' is not a prepared sample: {why}; allowed: the prepared.restart that "
         f"`sinterdem prepare` (preparation.prepare) writes, not a `sinterdem run` restart")
@@ -107,6 +110,39 @@ def check_sample(path: os.PathLike, name: str = "prepared") -> None:
     why = sample_problem(Simulation.load(path))
     if why:
         _refuse_sample(path, why, name)
+
+
+def relax_needed(sim: Simulation, kc_k2: Optional[float]) -> bool:
+    """Whether setting kc/k2 = `kc_k2` on the prepared sample `sim` lowers its kc: then the
+    contacts held in tension by the old kc lose part of their pull at once and the sample
+    swells out of equilibrium (kc/k2 = 0.05: the axial stress jumps by a quarter of the later
+    peak), so it is relaxed at p_s before the loading. A raised kc changes no force."""
+    if kc_k2 is None:
+        return False
+    return kc_k2 * sim.meta["protocol"]["k2"] < sim.pair_material().kc * (1.0 - 1e-12)
+
+
+def relax_at_ps(sim: Simulation, outdir: Path, name: str, base: Mapping[str, Any], progress: bool,
+                append: bool) -> Dict[str, Any]:
+    """All six walls under stress control at p_s until E_kin/E_el < relax_ratio with every wall
+    within relax_tol of p_s (as at the end of the preparation); writes <name>_relax.csv."""
+    p = sim.meta["protocol"]
+    target = p["p2"]
+    if not append:
+        servo(sim, target)
+        sim.meta["relax"] = {"step0": sim.step}
+
+    def criterion(s):
+        r = energy_ratio(s)
+        return r / base["relax_ratio"] if _walls_at(s, target, base["relax_tol"]) else math.inf
+
+    clock = cm.timer()
+    r = _run_stage_with_thermo(sim, outdir, f"{name}_relax", {"check_every": base["relax_check_every"]},
+                               criterion, int(base["relax_max_steps"]), 0, progress, append)
+    rec = sim.meta["relax"]
+    rec.update(steps=sim.step - rec["step0"], met=bool(r.met), energy_ratio=energy_ratio(sim),
+               wall_s=clock(), v=sim.volume_fraction(), C=sim.coordination()["C"])
+    return rec
 
 
 def start_loading(sim: Simulation, mode: str, eps_max: float, rate: float, rows: int = 400) -> Dict[str, Any]:
@@ -212,6 +248,7 @@ def analyse(curve: Mapping[str, np.ndarray], sign: float, start_strain: Optional
         out[key] = cm.curve_analysis(e, curve[col], sign, start_index=k)
     a = out["wall"]
     return {"peak_sigma0": a["peak"], "strain_at_peak": a["strain_at_peak"],
+            "peak_at_end": a["peak_at_end"], "no_strength": a["no_strength"],
             "stiffness_sigma0": a["stiffness"], "peak_volume_sigma0": out["volume"]["peak"],
             "strain_at_peak_volume": out["volume"]["strain_at_peak"],
             "stiffness_volume_sigma0": out["volume"]["stiffness"],
@@ -228,43 +265,63 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
              rate: Optional[float] = None, scale: str = "paper", save_at: Sequence[float] = (),
              save_grid: int = 0, rows: Optional[int] = None, progress: bool = True,
              resume: bool = True, threads: int = 1, vtk: bool = False,
-             name: str = "uniaxial") -> Dict[str, Any]:
+             name: str = "uniaxial", relax: Optional[bool] = None) -> Dict[str, Any]:
     """Uniaxial compression or tension of the prepared sample (restart `prepared`) in `outdir`.
 
     kc_k2: set kc/k2 at all particle contacts (and for new ones) before loading (None: keep
     the sample's, 1/5); eps_max: ramp amplitude (default per mode); rate: maximal strain rate
     1/s; save_at: strains at which to save restarts (restarts/eps_+0.01000.restart);
     save_grid: additionally save that many equally spaced strains over the ramp.
+    relax: relax the sample at p_s (all six walls under stress control, the preparation's
+    stage-2 criterion) after setting kc and before loading; None (default): exactly when
+    kc_k2 lowers the sample's kc (see `relax_needed`); writes <name>_relax.csv.
     Writes <name>.csv (time series with strain/stress columns), <name>.png, done.json (done-marker with the results)."""
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    base = {"paper": PAPER, "quick": QUICK}[scale]
+    base = cm.scale_table(scale, {"paper": PAPER, "quick": QUICK})
     sgn = _sign(mode)
     eps_max = float(eps_max if eps_max is not None else base["eps_max"][mode])
     rate = float(rate if rate is not None else base["rate"])
     rows = int(rows if rows is not None else base["rows"])
     grid = [sgn * abs(eps_max) * (i + 1) / (save_grid + 1) for i in range(save_grid)] if save_grid else []
     saves = sorted({round(sgn * abs(float(e)), 6) for e in list(save_at) + grid}, key=abs)
+    sample = Simulation.load(prepared, threads=threads)
+    why = sample_problem(sample)
+    if why:
+        _refuse_sample(prepared, why, "prepared")
+    relax = relax_needed(sample, kc_k2) if relax is None else bool(relax)
     cfg = {"prepared": str(Path(prepared).resolve()), "mode": mode, "kc_k2": kc_k2,
            "eps_max": eps_max, "rate": rate, "rows": rows, "saves": saves, "name": name}
+    if relax:  # (left out otherwise: the done-markers of runs without it stay valid)
+        cfg["relax"] = {k: base[k] for k in ("relax_ratio", "relax_tol", "relax_max_steps", "relax_check_every")}
     done = cm.cached_result(outdir, cfg, resume)
     if done is not None:
         cm.log(progress, f"uniaxial {name}: done already")
         return done
     clock = cm.timer()
     ck = outdir / f"{name}.ckpt"
+    rck = outdir / f"{name}_relax.ckpt"
     append = bool(resume and ck.exists())
+    outdir.mkdir(parents=True, exist_ok=True)  # only once the sample and options are accepted
     if append:
         sim = Simulation.load(ck, threads=threads)
     else:
-        sim = Simulation.load(prepared, threads=threads)
-        why = sample_problem(sim)
-        if why:
-            _refuse_sample(prepared, why, "prepared")
-        if kc_k2 is not None:
-            sim.heal(kc_k2 * sim.meta["protocol"]["k2"], new_contacts=True)
-        sim.meta["kc_k2"] = kc_k2 if kc_k2 is not None else sim.pair_material().kc / sim.meta["protocol"]["k2"]
+        relax_append = bool(relax and resume and rck.exists())
+        if relax_append:
+            sim = Simulation.load(rck, threads=threads)
+        else:
+            sim = sample
+            if kc_k2 is not None:
+                sim.heal(kc_k2 * sim.meta["protocol"]["k2"], new_contacts=True)
+            sim.meta["kc_k2"] = kc_k2 if kc_k2 is not None else sim.pair_material().kc / sim.meta["protocol"]["k2"]
+        if relax:
+            rec = relax_at_ps(sim, outdir, name, base, progress, relax_append)
+            cm.log(progress, f"uniaxial {name}: relaxed at p_s after kc/k2 -> {sim.meta['kc_k2']}: "
+                             f"{rec['steps']} steps, E_kin/E_el={rec['energy_ratio']:.3g}, v={rec['v']:.4f}, "
+                             f"C={rec['C']:.3f}" + ("" if rec["met"] else " (criterion not met)"))
         start_loading(sim, mode, eps_max, rate, rows)
+        if rck.exists():
+            rck.unlink()
+    del sample
     rdir = outdir / "restarts"
     saved: Dict[str, str] = {}
 
@@ -294,6 +351,8 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
                csv=str(outdir / f"{name}.csv"), restarts=saved, final_restart=str(outdir / "final.restart"),
                wall_s=wall, ns_per_particle_step=cm.ns_per_particle_step(wall, sim.step - step0, sim.n),
                v_end=sim.volume_fraction(), C_end=sim.coordination()["C"])
+    if "relax" in sim.meta:
+        res["relax"] = {k: sim.meta["relax"][k] for k in ("steps", "met", "energy_ratio", "wall_s", "v", "C")}
     try:
         plot_curves(outdir / f"{name}.png", [(f"kc/k2={res['kc_k2']:g}", curve, {})])
     except Exception as e:  # noqa: BLE001
@@ -326,15 +385,15 @@ def convergence(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compres
                 rate: Optional[float] = None, factor: float = 0.5, scale: str = "paper",
                 kc_k2: Optional[float] = None, progress: bool = True, resume: bool = True,
                 threads: int = 1, eps_max: Optional[float] = None, save_at: Sequence[float] = (),
-                vtk: bool = False) -> Dict[str, Any]:
+                vtk: bool = False, relax: Optional[bool] = None) -> Dict[str, Any]:
     """The quasi-static check: the same test at `rate` and factor*rate (each with `eps_max`,
     `save_at`, `vtk` as in `uniaxial`); returns both peaks, strains at peak and initial
     stiffnesses and their relative changes (convergence.json, convergence.png)."""
     outdir = Path(outdir)
-    base = {"paper": PAPER, "quick": QUICK}[scale]
+    base = cm.scale_table(scale, {"paper": PAPER, "quick": QUICK})
     rate = float(rate if rate is not None else base["rate"])
     kw = dict(mode=mode, kc_k2=kc_k2, scale=scale, progress=progress, resume=resume, threads=threads,
-              eps_max=eps_max, save_at=save_at, vtk=vtk)
+              eps_max=eps_max, save_at=save_at, vtk=vtk, relax=relax)
     a = uniaxial(prepared, outdir / "rate_1", rate=rate, **kw)
     b = uniaxial(prepared, outdir / "rate_half", rate=rate * factor, **kw)
 
