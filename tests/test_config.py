@@ -172,7 +172,7 @@ def test_nan_and_inf_refused(tmp_path):
 
 def test_wrong_types(tmp_path):
     cases = [("count = 300", 'count = "300"', "packing.count", "an integer"),
-             ("count = 300", "count = 300.0", "packing.count", "an integer"),
+             ("count = 300", "count = 300.5", "packing.count", "an integer"),
              ("seed = 3", "seed = true", "seed", "an integer"),
              ("periodic = [true, true, false]", "periodic = [1, 1, 0]", "box.periodic", "true/false"),
              ("hi = [8e-5, 8e-5, 8e-5]", "hi = [8e-5, 8e-5]", "box.hi", "3 finite numbers"),
@@ -435,6 +435,9 @@ def test_run_case_dict_contract_and_resume_rules(tmp_path):
     assert s["steps"] == sum(r["steps"] for r in s["stages"]) and [r["name"] for r in s["stages"]] == \
         ["settle", "press", "hold"]
     assert set(s["wall_stress"]) == {"bottom", "top"} and 0 < s["volume_fraction"] < 1
+    # the time step reported against the shortest contact duration (spec), for each stage too
+    assert s["dt_over_t_c"] == pytest.approx(s["dt"] / s["t_c"]) and 0 < s["dt_over_t_c"] <= 0.1
+    assert all(r["dt_over_t_c"] == pytest.approx(r["dt"] / r["t_c"]) for r in s["stages"])
     for f in ("thermo.csv", "summary.json", "config.json", "restart.restart", "1_settle.restart", "3_hold.restart",
               "vtk/particles.pvd"):
         assert (out / f).exists(), f
@@ -554,3 +557,13 @@ def test_interrupted_as_the_next_stage_starts_resumes_unchanged(tmp_path, monkey
     run_case(case, out, progress=False)
     assert (out / "thermo.csv").read_text() == (ref / "thermo.csv").read_text()
     assert (out / "vtk" / "particles.pvd").read_text() == (ref / "vtk" / "particles.pvd").read_text()
+
+
+def test_a_whole_float_is_an_integer_key(tmp_path):
+    """TOML writes 3e5 as a float: where a key is an integer, a whole float is taken as that
+    integer (as Simulation.run(1e5) is), and validating again gives the same config."""
+    p = small_cfg(tmp_path)
+    p.write_text(p.read_text().replace("count = 300", "count = 3e2"))
+    cfg = load_config(p)
+    assert cfg["packing"]["count"] == 300 and isinstance(cfg["packing"]["count"], int)
+    assert validate(copy.deepcopy(dict(cfg)), base_dir=tmp_path) == cfg

@@ -367,7 +367,7 @@ def _range_text(key: Key) -> str:
 
 
 _TYPE_TEXT = {
-    "int": "an integer", "float": "a finite number", "bool": "true or false", "str": "a string",
+    "int": "an integer (a whole float such as 3e5 too)", "float": "a finite number", "bool": "true or false", "str": "a string",
     "path": "a file path (string)", "float[3]": "a list of 3 finite numbers", "int[3]": "a list of 3 integers",
     "bool|bool[3]": "true/false or a list of 3 of them", "material": "a material table or the name of a material",
 }
@@ -426,6 +426,10 @@ class _Checker:
 
     # -- values
     def number(self, key: Key, v: Any, path: str, integer: bool) -> Any:
+        # a whole float where an integer is asked (max_steps = 3e5, TOML's float literal) is that
+        # integer, as Simulation.run(1e5) takes it; a fraction is refused
+        if integer and isinstance(v, float) and v.is_integer() and abs(v) <= 2.0**53:
+            v = int(v)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
             return self.bad(path, v, key)
         if not integer:
@@ -1217,6 +1221,12 @@ def _flat_diff(a: Any, b: Any, path: str = "") -> List[str]:
     return [] if a == b else [path]
 
 
+def _dt_ratio(sim) -> Tuple[Optional[float], Optional[float]]:
+    """t_c (s) and dt/t_c of the current state; None where no pair can form (t_c infinite)."""
+    t_c = sim.contact_duration()
+    return (t_c, sim.dt / t_c) if math.isfinite(t_c) else (None, None)
+
+
 def _summary(sim, cfg, out: Path, stages: List[Dict[str, Any]], wall_s: float, resumed: bool) -> Dict[str, Any]:
     e = sim.energies()
     s = sim.stress()
@@ -1228,6 +1238,9 @@ def _summary(sim, cfg, out: Path, stages: List[Dict[str, Any]], wall_s: float, r
         "steps": sim.step,
         "time": sim.time,
         "dt": sim.dt,
+        # the spec's report of the time step against the shortest contact duration
+        "t_c": _dt_ratio(sim)[0],
+        "dt_over_t_c": _dt_ratio(sim)[1],
         "volume_fraction": sim.volume_fraction(),
         "pressure": sim.pressure(),
         "stress": {f"sigma_{'xyz'[a]}{'xyz'[b]}": float(s[a, b]) for a in range(3) for b in range(a, 3)},
@@ -1329,8 +1342,10 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
                 ops.heal = None
                 with defer_signals():
                     ops.write_all(sim)
+                    t_c, ratio = _dt_ratio(sim)
                     case["results"].append({"name": st["name"], "steps": sim.step - case["start"], "met": met,
                                             "value": value, "end_step": sim.step, "end_time": sim.time,
+                                            "dt": sim.dt, "t_c": t_c, "dt_over_t_c": ratio,
                                             "wall_s": time.monotonic() - ts})
                     case["stage_ends"].append(sim.step)
                     case["wall_s"] += time.monotonic() - ts
