@@ -13,9 +13,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sinterdem import ConfigError, Material, Simulation, TimeStepError
+from sinterdem import ConfigError, Material, ParameterError, Simulation, TimeStepError
 from sinterdem.config import SCHEMA, build_simulation, load_config, run_case, schema_markdown, validate
 from sinterdem.io import read_csv
+from sinterdem.packing import read_xyzr, write_xyzr
 
 ROOT = Path(__file__).resolve().parents[1]
 # sweep specs (sweep_*.toml) are not run configs: tests/test_sweep.py covers them
@@ -418,6 +419,83 @@ def test_packings(tmp_path):
                                 "radii": {"distribution": "monodisperse", "radius": 5e-6}, "max_tries": 5})
     with pytest.raises(ConfigError, match="packing"):
         build_simulation(validate(dense))
+
+
+def test_mixtures_drawn_in_exact_proportions_and_species_columns_in_files(tmp_path):
+    grain = {"k1": 1e4, "k2": 2e4}
+    base = {"dt_factor": 0.02, "box": {"lo": [0, 0, 0], "hi": [1e-4] * 3, "periodic": True},
+            "species": [{"name": "small", "material": grain}, {"name": "large", "material": dict(grain, kc=0.0)}],
+            "stage": [{"steps": 1}]}
+    small = {"distribution": "monodisperse", "radius": 3e-6}
+    comps = [{"species": "small", "fraction": 0.7}, {"species": "large", "fraction": 0.3,
+                                                      "radii": {"distribution": "monodisperse", "radius": 5e-6}}]
+    mix = dict(base, packing={"kind": "random_loose", "count": 100, "radii": small, "component": comps})
+    sim = build_simulation(validate(copy.deepcopy(mix)))
+    sp, r = sim.by_id(sim.species), sim.by_id(sim.radii)
+    assert list(np.bincount(sp)) == [70, 30]
+    assert np.all(r[sp == 0] == 3e-6) and np.all(r[sp == 1] == 5e-6)
+    assert 0 < int(np.sum(sp[:30])) < 30  # placed in a shuffled order, not species by species
+    again = build_simulation(validate(copy.deepcopy(mix)))
+    assert np.array_equal(again.by_id(again.positions), sim.by_id(sim.positions))
+    # Hamilton's rule: 27 sites halved give 14 and 13
+    lat = dict(base, packing={"kind": "cubic_lattice", "count": 27, "radii": small,
+                              "component": [{"species": "small", "fraction": 0.5},
+                                            {"species": "large", "fraction": 0.5}]})
+    assert sorted(np.bincount(build_simulation(validate(lat)).species)) == [13, 14]
+    vf = dict(base, packing={"kind": "random_loose", "volume_fraction": 0.2, "radii": small, "component": comps})
+    sim = build_simulation(validate(copy.deepcopy(vf)))
+    n = np.bincount(sim.species)
+    assert abs(sim.volume_fraction() - 0.2) < 0.005 and abs(n[0] - 0.7 * n.sum()) <= 1
+    # mistakes, each named
+    for pk, msg in [
+        (dict(mix["packing"], component=[dict(comps[0], fraction=0.6), comps[1]]), "fractions sum to 0.9"),
+        (dict(mix["packing"], component=[dict(comps[0], species="big"), comps[1]]),
+         r"component\[0\]\.species: unknown species 'big'"),
+        ({k: v for k, v in mix["packing"].items() if k != "radii"}, r"component\[0\]\.radii: missing"),
+        (dict(mix["packing"], species="small"), "packing.species: give packing.species or"),
+        ({"kind": "random_loose", "count": 3}, "packing.radii: missing required value"),
+        (dict(mix["packing"], component=[dict(comps[0], fraction=0.0), comps[1]]),
+         r"component\[0\]\.fraction: 0\.0 is invalid"),
+    ]:
+        with pytest.raises(ConfigError, match=msg):
+            validate(dict(base, packing=pk))
+    # a packing file's fifth column is the species index
+    f = tmp_path / "pack.txt"
+    write_xyzr(f, [[1, 1, 1], [3, 3, 3], [1, 3, 1]], [0.5, 0.7, 0.5], 4.0, species=[1, 0, 1])
+    pos, rad, box, species = read_xyzr(f, with_species=True)
+    assert list(species) == [1, 0, 1] and len(read_xyzr(f)) == 3
+    rng = np.random.default_rng(1)  # numpy scalars written as plain decimals that read back bit for bit
+    p, r = rng.random((5, 3)), rng.random(5)
+    write_xyzr(tmp_path / "bits.txt", p, r, np.float64(1.5))
+    p2, r2, b2 = read_xyzr(tmp_path / "bits.txt")
+    assert np.array_equal(p, p2) and np.array_equal(r, r2) and b2 == 1.5
+    ff = dict(base, packing={"kind": "file", "file": str(f), "scale": 1e-5})
+    sim = build_simulation(validate(copy.deepcopy(ff)))
+    assert list(sim.by_id(sim.species)) == [1, 0, 1] and np.allclose(sim.by_id(sim.radii), [5e-6, 7e-6, 5e-6])
+    with pytest.raises(ConfigError, match="has a species column; give one or the other"):
+        build_simulation(validate(dict(ff, packing=dict(ff["packing"], species="small"))))
+    for text, msg in [("1 1 1 0.5 2\n3 3 3 0.5 0\n", r"row 1: species 2 is invalid: allowed 0\.\.1 "
+                                                      r"\(an index into \[\[species\]\]: small, large\)"),
+                      ("1 1 1 0.5 1\n3 3 3 0.5\n", "row 2 has 4 columns, row 1 has 5"),
+                      ("1 1 1 0.5 1.5\n3 3 3 0.5 0\n", "'x y z radius species'"),
+                      ("1 1 1 0.5 -1\n3 3 3 0.5 0\n", "row 1: species -1 is invalid")]:
+        f.write_text("# test\n2 4.0\n" + text)
+        with pytest.raises(ConfigError, match=msg):
+            build_simulation(validate(copy.deepcopy(ff)))
+    with pytest.raises(ConfigError, match="not used when kind = 'file'"):
+        validate(dict(ff, packing=dict(ff["packing"], component=comps)))
+
+
+def test_an_index_array_of_species_is_checked_whole():
+    sim = Simulation(box=((0, 0, 0), (1e-4,) * 3), dt=1e-9)
+    sim.add_species("a", Material(k1=1e4, k2=2e4))
+    sim.add_species("b", Material(k1=1e4, k2=2e4))
+    pos = [[2e-5, 2e-5, 2e-5], [6e-5, 6e-5, 6e-5]]
+    with pytest.raises(ParameterError, match=r"'species\[1\]': species index 2 is invalid: allowed 0\.\.1"):
+        sim.add_particles(pos, 5e-6, species=np.array([0, 2]))
+    assert sim.n == 0
+    sim.add_particles(pos, 5e-6, species=np.array([1, 0]))
+    assert list(sim.by_id(sim.species)) == [1, 0]
 
 
 # ----------------------------------------------------------------------------- running

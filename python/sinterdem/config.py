@@ -22,7 +22,7 @@ import os
 import re
 import time
 from pathlib import Path
-from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
+from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Tuple, Union
 
 try:
     import tomllib
@@ -178,9 +178,15 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
     "packing": {
         "kind": Key("str", True, range=("random_loose", "cubic_lattice", "file"),
                     description="random non-overlapping placement, a simple cubic lattice, or a text file"),
-        "species": Key("str", description="species of the particles; default the first"),
-        "radii": Key("table:radii", True, description="size distribution (by number)",
+        "species": Key("str", description="species of all the particles; default the first (kind 'file': "
+                                          "unless the file has a species column)"),
+        "radii": Key("table:radii", description="size distribution (by number); required unless every "
+                                                "[[packing.component]] has its own",
                      when=("kind", ("random_loose", "cubic_lattice"))),
+        "component": Key("table[]:component",
+                         description="a mixture: each component's species, number fraction and radii "
+                                     "(instead of packing.species)",
+                         when=("kind", ("random_loose", "cubic_lattice"))),
         "count": Key("int", range=((">=", 1), ("<=", 10**8)),
                      description="number of particles (random_loose: or volume_fraction; cubic_lattice: "
                                  "a cube number, or lattice)",
@@ -196,12 +202,19 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                        description="lattice spacing; default the box fitted (min over axes of length/n)",
                        when=("kind", ("cubic_lattice",))),
         "file": Key("path", True, description="text file: a comment line, a line 'N L', then N lines "
-                                              "'x y z radius' (relative paths: to the config file)",
+                                              "'x y z radius' or 'x y z radius species' (species: an index into "
+                                              "[[species]], from 0; relative paths: to the config file)",
                     when=("kind", ("file",))),
         "scale": Key("float", False, 1.0, POS, description="multiplies the file's lengths (positions, radii, L)",
                      when=("kind", ("file",))),
         "velocity_std": Key("float", False, 0.0, NONNEG, unit="m/s",
                             description="initial velocities: Gaussian per component, mean removed"),
+    },
+    "component": {
+        "species": Key("str", True, description="species of this component's particles"),
+        "fraction": Key("float", True, range=((">", 0), ("<=", 1)),
+                        description="its share of the particles, by number (the fractions sum to 1)"),
+        "radii": Key("table:radii", description="its size distribution; default packing.radii"),
     },
     "radii": {
         "distribution": Key("str", True, range=("monodisperse", "gaussian", "uniform"),
@@ -338,6 +351,11 @@ SECTION_DOCS: Dict[str, Tuple[str, str]] = {
     "pair_material": ("`[[pair_material]]`", "The contact material of two species (by default a species' contacts "
                                              "with earlier species use its own material)."),
     "packing": ("`[packing]`", "The initial particles. Keys marked with a condition belong only to that kind."),
+    "component": ("`[[packing.component]]`", "A mixture of species for kind `random_loose` or `cubic_lattice`: "
+                                             "each particle's component is drawn in the exact proportions (counts "
+                                             "rounded by largest remainder) and placed in a seeded random order; "
+                                             "a component without `radii` draws from `packing.radii`. A packing "
+                                             "file gives its species in a fifth column instead."),
     "radii": ("`[packing.radii]`", "Radii drawn by number from a distribution (seeded by `seed`)."),
     "wall": ("`[[wall]]`", "Planar walls; give `face`, or `normal` and `point`."),
     "motion": ("Wall motion (`motion = {kind = ...}`)", "Keys marked with a condition belong only to that kind."),
@@ -683,15 +701,32 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
             err("packing.count", "give exactly one of count (a cube number) or lattice for kind 'cubic_lattice'")
         elif "count" in pk and round(pk["count"] ** (1 / 3)) ** 3 != pk["count"]:
             err("packing.count", f"{pk['count']} is invalid: allowed a cube number (n^3) for kind 'cubic_lattice'")
-    if "radii" in pk:
-        r = pk["radii"]
+    def radii(r, path):
         kind = r["distribution"]
         a, b, cc = {"monodisperse": (r.get("radius"), 0.0, 3.0), "gaussian": (r.get("mean"), r.get("std"), r.get("cut")),
                     "uniform": (r.get("min"), r.get("max"), 3.0)}[kind]
         try:
             _core.sample_radii(kind, 0, float(a), float(b), float(cc), 0)
         except ParameterError as e:
-            err("packing.radii", str(e))
+            err(path, str(e))
+
+    if "radii" in pk:
+        radii(pk["radii"], "packing.radii")
+    comps = pk.get("component") or []
+    if comps and "species" in pk:
+        err("packing.species", "give packing.species or [[packing.component]], not both")
+    for i, c in enumerate(comps):
+        if c["species"] not in names:
+            err(f"packing.component[{i}].species", f"unknown species {c['species']!r} (known: {', '.join(names)})")
+        if "radii" in c:
+            radii(c["radii"], f"packing.component[{i}].radii")
+        elif "radii" not in pk:
+            err(f"packing.component[{i}].radii", "missing required value (a table; or give packing.radii)")
+    if comps and abs(sum(c["fraction"] for c in comps) - 1.0) > 1e-6:
+        err("packing.component", f"the fractions sum to {sum(c['fraction'] for c in comps):.12g}: allowed 1 "
+                                 "(within 1e-6)")
+    if pk["kind"] in ("random_loose", "cubic_lattice") and not comps and "radii" not in pk:
+        err("packing.radii", "missing required value (a table; or one in every [[packing.component]])")
     if pk["kind"] == "file":
         f = _resolve(pk["file"], base_dir)
         if f is None or not os.path.isfile(f):
@@ -833,7 +868,7 @@ def _as_config(config: Union[Dict[str, Any], str, os.PathLike]) -> Tuple[Dict[st
 # ----------------------------------------------------------------------------- building
 
 
-def _read_packing_file(path: str, scale: float) -> Tuple[np.ndarray, np.ndarray, float]:
+def _read_packing_file(path: str, scale: float) -> Tuple[np.ndarray, np.ndarray, float, Optional[np.ndarray]]:
     where = f"packing.file {path!r}"
     try:
         with open(path, encoding="utf-8") as f:
@@ -848,13 +883,51 @@ def _read_packing_file(path: str, scale: float) -> Tuple[np.ndarray, np.ndarray,
     rows = [ln for ln in lines[2:] if ln.strip()]
     if len(rows) != n:
         raise ConfigError(f"{where}: line 2 says N = {n} but {len(rows)} rows follow")
+    tok = [ln.split() for ln in rows]
+    cols = len(tok[0]) if tok else 4
+    bad = next((k for k, t in enumerate(tok) if len(t) != cols), None)
+    if bad is not None:
+        raise ConfigError(f"{where}: row {bad + 1} has {len(tok[bad])} columns, row 1 has {cols}: every "
+                          "row must be 'x y z radius' or every row 'x y z radius species'")
     try:
-        data = np.array([[float(x) for x in ln.split()[:4]] for ln in rows], dtype=float).reshape(n, 4)
+        if cols not in (4, 5):
+            raise ValueError
+        data = np.array([[float(x) for x in t[:4]] for t in tok], dtype=float).reshape(n, 4)
+        species = np.array([int(t[4]) for t in tok], dtype=np.int64) if cols == 5 else None
     except ValueError:
-        raise ConfigError(f"{where}: rows must be 'x y z radius' (4 numbers)") from None
+        raise ConfigError(f"{where}: rows must be 'x y z radius' (4 numbers) or 'x y z radius species' "
+                          "(species: an index into [[species]], from 0)") from None
     if not (np.all(np.isfinite(data)) and np.all(data[:, 3] > 0) and box > 0):
         raise ConfigError(f"{where}: positions must be finite, radii and L > 0")
-    return data[:, :3] * scale, data[:, 3] * scale, box * scale
+    if species is not None and np.any(species < 0):
+        k = int(np.flatnonzero(species < 0)[0])
+        raise ConfigError(f"{where}: row {k + 1}: species {species[k]} is invalid: allowed an index >= 0 into "
+                          "[[species]]")
+    return data[:, :3] * scale, data[:, 3] * scale, box * scale, species
+
+
+def _largest_remainder(fractions: Sequence[float], n: int) -> List[int]:
+    """Whole counts with the given shares of n, summing to n (Hamilton's rule)."""
+    f = np.asarray(fractions, dtype=float)
+    exact = f / f.sum() * n
+    counts = np.floor(exact).astype(int)
+    rest = n - int(counts.sum())
+    counts[np.argsort(-(exact - counts), kind="stable")[:rest]] += 1
+    return [int(c) for c in counts]
+
+
+def _draw(pk: Dict[str, Any], n: int, seed: int, cfg: Dict[str, Any]) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+    """n radii, and a species index each for a mixture (None for one species)."""
+    comps = pk.get("component")
+    if not comps:
+        return _radii(pk["radii"], n, _seed(seed, 1)), None
+    names = [s["name"] for s in cfg["species"]]
+    rad, sp = [], []
+    for k, (c, m) in enumerate(zip(comps, _largest_remainder([c["fraction"] for c in comps], n))):
+        rad.append(_radii(c.get("radii", pk.get("radii")), m, _seed(seed, 10 + k)))
+        sp.append(np.full(m, names.index(c["species"]), dtype=np.int64))
+    order = np.random.default_rng(_seed(seed, 5)).permutation(n)
+    return np.concatenate(rad)[order], np.concatenate(sp)[order]
 
 
 def _radii(r: Dict[str, Any], n: int, seed: int) -> np.ndarray:
@@ -912,13 +985,26 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
         sim.add_species(s["name"], mats.get(s["material"], f"species[{i}].material"))
     for i, p in enumerate(cfg.get("pair_material") or []):
         sim.set_pair_material(p["a"], p["b"], mats.get(p["material"], f"pair_material[{i}].material"))
+    species = None  # an index per particle where the packing is a mixture
     try:
         if pk["kind"] == "file":
-            pos, rad, _ = file_data
+            pos, rad, _, sp_col = file_data
+            if sp_col is not None:
+                if "species" in pk:
+                    raise ConfigError(f"{source}: packing.species: the file {pk['file']!r} has a species "
+                                      "column; give one or the other")
+                n_sp = len(cfg["species"])
+                bad = np.flatnonzero(sp_col >= n_sp)
+                if len(bad):
+                    raise ConfigError(
+                        f"{source}: packing.file {pk['file']!r}: row {bad[0] + 1}: species {sp_col[bad[0]]} is "
+                        f"invalid: allowed 0..{n_sp - 1} (an index into [[species]]: "
+                        f"{', '.join(s['name'] for s in cfg['species'])})")
+                species = sp_col
         elif pk["kind"] == "cubic_lattice":
             n = pk["lattice"] if "lattice" in pk else [round(pk["count"] ** (1 / 3))] * 3
             spacing = pk.get("spacing", float(np.min((hi - lo) / np.array(n))))
-            rad = _radii(pk["radii"], int(np.prod(n)), _seed(seed, 1))
+            rad, species = _draw(pk, int(np.prod(n)), seed, cfg)
             if spacing < 2 * rad.max():
                 raise ConfigError(f"{source}: packing.spacing: {spacing:g} m is smaller than the largest "
                                   f"diameter {2 * rad.max():g} m")
@@ -926,19 +1012,31 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
                                 dtype=np.float64).reshape(-1, 3)
         else:
             if "count" in pk:
-                rad = _radii(pk["radii"], pk["count"], _seed(seed, 1))
+                rad, species = _draw(pk, pk["count"], seed, cfg)
             else:
                 target = pk["volume_fraction"] * float(np.prod(hi - lo))
                 vol = lambda r: 4.0 / 3.0 * math.pi * r**3  # noqa: E731
-                mean_v = float(np.mean(vol(_radii(pk["radii"], 1000, _seed(seed, 3)))))
+                comps = pk.get("component")
+                if comps:
+                    mean_v = sum(c["fraction"] * float(np.mean(vol(_radii(c.get("radii", pk.get("radii")), 1000,
+                                                                             _seed(seed, 30 + k)))))
+                                 for k, c in enumerate(comps))
+                else:
+                    mean_v = float(np.mean(vol(_radii(pk["radii"], 1000, _seed(seed, 3)))))
                 n_est = int(1.2 * target / mean_v) + 20
                 if n_est > 10**8:
                     raise ConfigError(f"{source}: packing.volume_fraction: needs about {n_est:.3g} particles; "
                                       "allowed at most 1e8")
-                rad = _radii(pk["radii"], n_est, _seed(seed, 1))
-                cum = np.cumsum(vol(rad))
-                n = max(1, int(np.argmin(np.abs(cum - target))) + 1)
-                rad = rad[:n]
+                rad, species = _draw(pk, n_est, seed, cfg)
+                if comps:
+                    # a prefix of the shuffled draw would miss the proportions: the count from the
+                    # mixture's mean volume, then that many in the exact proportions
+                    n = max(1, round(target / float(np.mean(vol(rad)))))
+                    rad, species = _draw(pk, n, seed, cfg)
+                else:
+                    cum = np.cumsum(vol(rad))
+                    n = max(1, int(np.argmin(np.abs(cum - target))) + 1)
+                    rad = rad[:n]
             pos = np.frombuffer(_core.random_loose(tuple(lo), tuple(hi), per3, rad.tobytes(), _seed(seed, 2),
                                                    pk["max_tries"]), dtype=np.float64).reshape(-1, 3)
     except ConfigError:
@@ -951,7 +1049,8 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
         vel = rng.normal(0.0, pk["velocity_std"], size=(len(pos), 3))
         vel -= vel.mean(axis=0)
     try:
-        sim.add_particles(pos, rad, species=pk.get("species", cfg["species"][0]["name"]), velocities=vel)
+        sim.add_particles(pos, rad, species=pk.get("species", cfg["species"][0]["name"]) if species is None
+                          else species, velocities=vel)
     except (ParameterError, StateError) as e:
         raise ConfigError(f"{source}: packing: {e}") from None
     for i, w in enumerate(cfg.get("wall") or []):
@@ -1484,8 +1583,8 @@ This page is generated from the schema in `python/sinterdem/config.py`
 def schema_markdown() -> str:
     """The config reference (docs/config.md) generated from SCHEMA."""
     parts = [_INTRO]
-    order = ["", "box", "species", "material", "ratios", "pair_material", "packing", "radii", "wall", "motion",
-             "stage", "stop", "stage_wall", "heal", "output"]
+    order = ["", "box", "species", "material", "ratios", "pair_material", "packing", "component", "radii", "wall",
+             "motion", "stage", "stop", "stage_wall", "heal", "output"]
     assert set(order) == set(SCHEMA)
     for sec in order:
         title, text = SECTION_DOCS[sec]

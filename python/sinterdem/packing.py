@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence, Tuple, Union
+from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -51,9 +51,10 @@ def cubic_lattice(lo: Sequence[float], n: Tuple[int, int, int], spacing: float) 
     return np.frombuffer(b, dtype=np.float64).reshape(-1, 3).copy()
 
 
-def read_xyzr(path: Union[str, Path]) -> Tuple[np.ndarray, np.ndarray, float]:
+def read_xyzr(path: Union[str, Path], *, with_species: bool = False):
     """Reads an `x y z r` file (line 1 comment, line 2 `N L`, then N rows): positions,
-    radii and the box edge L."""
+    radii and the box edge L. Rows may carry a fifth column, the species index (from 0);
+    `with_species=True` returns it as a fourth item (None where the file has no such column)."""
     with open(path) as f:
         f.readline()
         head = f.readline().split()
@@ -61,19 +62,38 @@ def read_xyzr(path: Union[str, Path]) -> Tuple[np.ndarray, np.ndarray, float]:
         n, box = int(head[0]), float(head[1])
     except (IndexError, ValueError):
         raise ParameterError(f"'{path}': line 2 must be 'N L' (particle count, box edge)") from None
-    data = np.loadtxt(path, skiprows=2, ndmin=2)
-    if data.shape != (n, 4):
-        raise ParameterError(f"'{path}': expected {n} rows of 'x y z r', found shape {data.shape}")
+    try:
+        data = np.loadtxt(path, skiprows=2, ndmin=2)
+    except ValueError as e:
+        raise ParameterError(f"'{path}': rows must be 'x y z r' or 'x y z r species' numbers: {e}") from None
+    if data.shape not in ((n, 4), (n, 5)):
+        raise ParameterError(f"'{path}': expected {n} rows of 'x y z r' (or 'x y z r species'), "
+                             f"found shape {data.shape}")
+    species = None
+    if data.shape[1] == 5:
+        species = data[:, 4].astype(np.int64)
+        if np.any(species != data[:, 4]) or np.any(species < 0):
+            raise ParameterError(f"'{path}': column 5 (species) must hold indices >= 0")
+    if with_species:
+        return data[:, :3].copy(), data[:, 3].copy(), box, species
     return data[:, :3].copy(), data[:, 3].copy(), box
 
 
-def write_xyzr(path: Union[str, Path], positions: np.ndarray, radii: np.ndarray, box: float, comment: str = "sinterdem packing") -> None:
-    """Writes an `x y z r` file readable by read_xyzr (full double precision)."""
+def write_xyzr(path: Union[str, Path], positions: np.ndarray, radii: np.ndarray, box: float,
+               comment: str = "sinterdem packing", species: Optional[np.ndarray] = None) -> None:
+    """Writes an `x y z r` file readable by read_xyzr (full double precision); with `species`
+    (an index per particle, e.g. `Simulation.species`), a fifth column."""
     pos = np.asarray(positions, dtype=float)
+    rad = np.asarray(radii, dtype=float)
+    sp = None if species is None else np.asarray(species).astype(np.int64)
+    if sp is not None and sp.shape != (len(pos),):
+        raise ParameterError(f"'species' must hold {len(pos)} indices, one per position; got shape {sp.shape}")
     with open(path, "w") as f:
-        f.write(f"# {comment}; columns: x y z radius\n{len(pos)} {box!r}\n")
-        for (x, y, z), r in zip(pos, np.asarray(radii, dtype=float)):
-            f.write(f"{x!r} {y!r} {z!r} {r!r}\n")
+        f.write(f"# {comment}; columns: x y z radius{' species' if sp is not None else ''}\n{len(pos)} {float(box)!r}\n")
+        # repr of a Python float: the shortest text that reads back to the same double
+        # (numpy 2's repr of its scalars is "np.float64(...)")
+        for k, ((x, y, z), r) in enumerate(zip(pos.tolist(), rad.tolist())):
+            f.write(f"{x!r} {y!r} {z!r} {r!r}" + (f" {sp[k]}\n" if sp is not None else "\n"))
 
 
 def tile(positions: np.ndarray, radii: np.ndarray, box: float, k: int):

@@ -363,6 +363,18 @@ class Simulation:
             raise StateError("add a species (add_species) before adding particles")
         if isinstance(species, (str, numbers.Integral)):
             sp = np.full(len(pos), self._species_index(species), dtype=np.uint32)
+        elif isinstance(species, np.ndarray) and species.dtype.kind in "iu" and species.ndim == 1:
+            # an index array (a mixture's packing): checked at once, not one call per particle
+            if len(species) != len(pos):
+                raise ParameterError(f"'species' must be one species or {len(pos)} of them, one per "
+                                     f"position; got {len(species)}")
+            bad = np.flatnonzero((species < 0) | (species >= len(self.species_names)))
+            if len(bad):
+                try:
+                    self._species_index(int(species[bad[0]]))
+                except ParameterError as e:
+                    raise ParameterError(f"parameter 'species[{bad[0]}]': {e}") from None
+            sp = species.astype(np.uint32)
         else:
             given = list(species)
             if len(given) != len(pos):
