@@ -14,6 +14,7 @@ import json
 import math
 import numbers
 import os
+import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
@@ -400,6 +401,11 @@ class Simulation:
                                  f"(taken: {[w.name for w in self.walls]})")
         idx = self._core.add_wall(tuple(map(float, normal)), tuple(map(float, point)), material.as_dict())
         w = Wall(self, idx, name or f"wall{idx}")
+        for kind, _, op in self._ops:
+            if kind == "writer" and getattr(op, "records_walls", False):
+                warnings.warn(f"wall {w.name!r} is added after a Thermo writer was created: that file has "
+                              "no columns for it (a CSV's columns are fixed); create the Thermo after the walls",
+                              stacklevel=2)
         w.set_motion(motion)
         if area is not None:
             w.area = area

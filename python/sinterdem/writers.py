@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -54,17 +54,56 @@ def standard_columns(sim) -> List[ThermoColumn]:
     return cols
 
 
+# Computes whose result a row's columns share: each is evaluated once per row. The stress
+# re-evaluates every contact's law (0.13 s at 110 592 particles), and the standard columns
+# read it seven times, the energies four.
+_SHARED_COMPUTES = frozenset({"stress", "pressure", "coordination", "energies", "volume", "volume_fraction"})
+
+
+class _RowView:
+    """The simulation as one row's columns see it: computes are evaluated once per row and
+    argument list; everything else is the simulation's own."""
+
+    def __init__(self, sim):
+        self._sim = sim
+        self._memo: Dict[Any, Any] = {}
+
+    def __getattr__(self, name):
+        value = getattr(self._sim, name)
+        if name not in _SHARED_COMPUTES:
+            return value
+        if name not in vars(self._sim):
+            # the method run on this view, so that the computes it calls (pressure calls stress)
+            # are shared too
+            method = getattr(type(self._sim), name)
+            value = lambda *a, **k: method(self, *a, **k)  # noqa: E731
+
+        def once(*args, **kwargs):
+            key = (name, args, tuple(sorted(kwargs.items())))
+            if key not in self._memo:
+                self._memo[key] = value(*args, **kwargs)
+            out = self._memo[key]
+            # a column may edit what it was given; the next one gets the compute's value
+            return out.copy() if isinstance(out, (np.ndarray, dict)) else out
+
+        return once
+
+
 class Thermo:
-    """A CSV time series of computes. `extra` adds (name, unit, function) columns."""
+    """A CSV time series of computes. `extra` adds (name, unit, function) columns.
+    The columns are fixed when it is created: create it after the walls it should record.
+    Within a row, each compute (stress, energies, coordination, ...) is evaluated once."""
 
     def __init__(self, path, sim, extra: Sequence[ThermoColumn] = (), append: bool = False,
                  columns: Optional[Sequence[ThermoColumn]] = None):
         self.columns = list(columns if columns is not None else standard_columns(sim)) + list(extra)
+        self.records_walls = columns is None  # Simulation.add_wall warns of a wall it will miss
         self._csv = CSVWriter(path, [(n, u) for n, u, _ in self.columns], append=append,
                               drop_after=sim.time if append else None)
 
     def row(self, sim) -> Dict[str, float]:
-        return {n: f(sim) for n, _, f in self.columns}
+        view = _RowView(sim)
+        return {n: f(view) for n, _, f in self.columns}
 
     def write(self, sim) -> None:
         self._csv.write(self.row(sim))
