@@ -547,3 +547,89 @@ def test_api_inputs_as_numpy_users_give_them():
         box.add_wall((0, 0, -1), (0, 0, 1), m, name="w")
     with pytest.raises(sd.ParameterError, match="'periodic'.*one bool or three"):
         sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=1e-4, periodic=(True, False))
+
+
+def test_background_damping_above_the_integrators_limit_is_refused():
+    """f = -gamma_b v is explicit: v is multiplied by (1 - gamma_b dt/m) per step, so at
+    gamma_b dt/m = 4 a free particle's speed went 1, -3, 9, -27 and the check let it run."""
+    sim = sd.Simulation(box=((0, 0, 0), (10, 10, 10)), dt=1e-3, periodic=True)
+    m = sd.Material(k1=1e4, k2=1e4, density=1.0)
+    mass = 4 / 3 * math.pi * 0.5**3
+    sim.add_species("g", m.replace(gamma_b=4 * mass / 1e-3))
+    sim.add_particles([[5, 5, 5]], 0.5, velocities=[[1.0, 0, 0]])
+    with pytest.raises(sd.TimeStepError, match=r"background damping of species 0's lightest particle "
+                                               r"\(id 0, gamma_b/m = 4\.0\d*e3 1/s\): allowed dt <= 2\.49\d*e-4"):
+        sim.run(1)
+    sim.set_species_material("g", m.replace(gamma_br=0.4 * mass / 1e-3 * 4))  # rotation: 4 I/(a^2 dt)
+    with pytest.raises(sd.TimeStepError, match="gamma_br a\\^2/I"):
+        sim.run(1)
+    sim.set_species_material("g", m.replace(gamma_b=0.9 * mass / 1e-3))  # within the limit: decays
+    sim.run(5)
+    v = sim.velocities[0, 0]
+    assert 0 < v < 1
+    sim.allow_large_dt = True
+    sim.set_species_material("g", m.replace(gamma_b=4 * mass / 1e-3))
+    sim.run(1)  # the override skips it
+
+
+@pytest.mark.parametrize("r", [5e-324, 1e-200])
+def test_a_radius_whose_mass_is_not_a_normal_number_is_refused(r):
+    """A subnormal radius hung the cell search (size x 1.25 rounded back to itself), one of
+    1e-200 gave mass 0."""
+    sim = sim_(periodic=True)
+    with pytest.raises(sd.ParameterError, match=r"'radius\[0\]'.*normal, finite mass"):
+        sim.add_particles([[5, 5, 5]], r)
+    sim.add_particles([[5, 5, 5]], 0.5)
+    with pytest.raises(sd.ParameterError, match=r"'radius\[0\]'"):
+        sim.radii = [r]
+
+
+def test_packing_generators_refuse_what_would_abort_the_process():
+    with pytest.raises(sd.ParameterError, match=r"'radii\[0\]'"):
+        sd.packing.random_loose(((0, 0, 0), (1, 1, 1)), [float("nan")])
+    with pytest.raises(sd.ParameterError, match=r"'radii\[1\]'"):
+        sd.packing.random_loose(((0, 0, 0), (1, 1, 1)), [0.1, -0.1])
+    with pytest.raises(sd.ParameterError, match="'box axis 0'"):
+        sd.packing.random_loose(((float("nan"), 0, 0), (1, 1, 1)), [0.1])
+    with pytest.raises(sd.ParameterError, match="at most 1073741824 sites"):
+        sd.packing.cubic_lattice((0, 0, 0), (10**7,) * 3, 1.0)
+    with pytest.raises(sd.ParameterError, match="'spacing'"):
+        sd.packing.cubic_lattice((0, 0, 0), (2, 2, 2), float("nan"))
+    with pytest.raises(sd.ParameterError, match="at most 1073741824 radii"):
+        sd.packing.radii(10**18, "monodisperse", radius=1.0)
+    # 40 spheres of 5 um in a 10 cm box: the placement grid was 1.6e13 cells (an abort)
+    t = time.perf_counter()
+    pos = sd.packing.random_loose(((0, 0, 0), (0.1, 0.1, 0.1)), np.full(40, 5e-6), seed=1)
+    assert pos.shape == (40, 3) and time.perf_counter() - t < 5
+
+
+def test_a_velocity_that_overflows_the_displacement_names_the_particle():
+    sim = sim_(periodic=True)
+    sim.add_particles([[2, 5, 5], [8, 5, 5]], 0.5, velocities=[[0, 0, 0], [1e308, 0, 0]])
+    sim.allow_large_dt = True
+    with pytest.raises(sd.UnstableError, match="particle id 1"):
+        sim.run(3)
+
+
+def test_whole_numbers_and_vectors_of_the_api_name_themselves():
+    """These were OverflowError ("can't convert negative int to unsigned"), 'int too big',
+    a silent 2.7 -> 2 threads, extent(5) as the z extent, or periodic="yes" as all True."""
+    box = ((0, 0, 0), (10, 10, 10))
+    for kw, name in [({"threads": -1}, "threads"), ({"threads": 2.7}, "threads"), ({"seed": -1}, "seed"),
+                     ({"threads": float("nan")}, "threads"), ({"gravity": (0, 9.81)}, "gravity"),
+                     ({"periodic": "yes"}, "periodic")]:
+        with pytest.raises(sd.ParameterError, match=f"'{name}'"):
+            sd.Simulation(box=box, dt=1e-4, **kw)
+    sim = sim_(periodic=True)
+    for bad in (-1, 2.7, 5000):
+        with pytest.raises(sd.ParameterError, match=r"'threads' = .* allowed a whole number 1\.\.4096"):
+            sim.threads = bad
+    for bad in (-1, 3, 100):
+        with pytest.raises(sd.ParameterError, match=r"'axis' .* allowed a whole number 0\.\.2"):
+            sim.extent(bad)
+    with pytest.raises(sd.ParameterError, match="'steps'"):
+        sim.run(2**70)
+    with pytest.raises(sd.ParameterError, match="'signal_check'"):
+        sim.run(10, signal_check=-1)
+    with pytest.raises(sd.ParameterError, match="'gravity'"):
+        sim.gravity = (0, 9.81)

@@ -484,6 +484,10 @@ def test_mixtures_drawn_in_exact_proportions_and_species_columns_in_files(tmp_pa
             build_simulation(validate(copy.deepcopy(ff)))
     with pytest.raises(ConfigError, match="not used when kind = 'file'"):
         validate(dict(ff, packing=dict(ff["packing"], component=comps)))
+    # each axis within its range, the product not: refused before anything is allocated
+    huge = dict(base, packing={"kind": "cubic_lattice", "lattice": [10**6] * 3, "radii": small})
+    with pytest.raises(ConfigError, match=r"packing.lattice: .* has 1e\+18 sites: allowed at most 1e8"):
+        validate(huge)
 
 
 def test_an_index_array_of_species_is_checked_whole():
@@ -531,6 +535,90 @@ def test_run_case_dict_contract_and_resume_rules(tmp_path):
         run_case(copy.deepcopy(cfg), str(out), progress=False)
     s2 = run_case(copy.deepcopy(cfg), str(out), progress=False, resume=False, threads=2)
     assert not s2["resumed"] and s2["steps"] > 0
+
+
+def _tiny_file_case(tmp_path):
+    f = tmp_path / "pack.txt"
+    write_xyzr(f, [[1, 1, 1], [3, 3, 3]], [0.5, 0.5], 4.0)
+    (tmp_path / "case.toml").write_text(
+        'dt_factor = 0.02\n[[species]]\nname = "s"\nmaterial = { k1 = 1e4, k2 = 2e4, density = 1.0 }\n'
+        '[packing]\nkind = "file"\nfile = "pack.txt"\n[[stage]]\nname = "go"\nsteps = 20\n'
+        '[output]\nthermo = 10\nvtk = 10\n')
+    return tmp_path / "case.toml", f
+
+
+def test_a_run_removes_only_the_files_a_run_writes(tmp_path):
+    """Starting over in a directory removes what an earlier run wrote there, by its names only
+    (it once removed every *.restart, *.vtu and *.pvd, other people's files too)."""
+    case, _ = _tiny_file_case(tmp_path)
+    out = tmp_path / "out"
+    (out / "vtk").mkdir(parents=True)
+    mine = [out / "important_state.restart", out / "vtk" / "my_mesh.vtu", out / "notes.pvd"]
+    for f in mine:
+        f.write_text("keep me")
+    run_case(case, out, progress=False)
+    assert list((out / "vtk").glob("particles_*.vtu"))
+    run_case(case, out, progress=False, resume=False)
+    assert all(f.read_text() == "keep me" for f in mine)
+    with pytest.raises(ConfigError, match="the output directory is an empty name"):
+        run_case(case, "", progress=False)
+
+
+def test_a_directory_in_use_by_another_run_is_refused(tmp_path):
+    """Two runs into one directory interleaved their rows (NUL bytes in thermo.csv): the run
+    holds a lock on its directory, and a second one is refused while it does."""
+    from sinterdem.config import _lock_output
+
+    case, _ = _tiny_file_case(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    held = _lock_output(out, "other")
+    try:
+        with pytest.raises(ConfigError, match=r"is in use by another run \(pid \d+\)"):
+            run_case(case, out, progress=False)
+    finally:
+        held.close()
+    assert run_case(case, out, progress=False)["steps"] == 20
+
+
+def test_a_packing_files_contents_are_part_of_the_config(tmp_path):
+    """A packing file changed under an unchanged path is a different configuration (its finished
+    run was once returned as the new file's result)."""
+    case, f = _tiny_file_case(tmp_path)
+    out = tmp_path / "out"
+    assert run_case(case, out, progress=False)["n"] == 2
+    write_xyzr(f, [[1, 1, 1], [3, 3, 3], [1, 3, 1]], [0.5, 0.5, 0.5], 4.0)
+    with pytest.raises(ConfigError, match="different configuration"):
+        run_case(case, out, progress=False)
+    assert run_case(case, out, progress=False, resume=False)["n"] == 3
+
+
+def test_damaged_output_of_a_run_to_continue_is_a_config_error(tmp_path, monkeypatch):
+    """A run interrupted after its first stage, its thermo.csv or .pvd then damaged: resuming
+    says which directory and how to start over (it was a bare ValueError / ParseError)."""
+    import sinterdem.config as config
+    from sinterdem.runner import Interrupted
+
+    case, _ = _tiny_file_case(tmp_path)
+    case.write_text(case.read_text() + '[[stage]]\nname = "more"\nsteps = 20\n')
+    real = config._run_stage
+
+    def stop_in_stage_2(sim, st, *a, **k):
+        if st["name"] == "more":
+            raise KeyboardInterrupt
+        return real(sim, st, *a, **k)
+
+    for damage, what in [(lambda out: (out / "thermo.csv").write_text("garbage\n1,2\n"), "thermo"),
+                         (lambda out: (out / "vtk" / "particles.pvd").write_text("<<<"), "pvd")]:
+        out = tmp_path / f"out_{what}"
+        monkeypatch.setattr(config, "_run_stage", stop_in_stage_2)
+        with pytest.raises(Interrupted):
+            run_case(case, out, progress=False)
+        monkeypatch.setattr(config, "_run_stage", real)
+        damage(out)
+        with pytest.raises(ConfigError, match=r"(?s)cannot continue the output in .*start over with --no-resume"):
+            run_case(case, out, progress=False)
+        assert run_case(case, out, progress=False, resume=False)["steps"] == 40
 
 
 def _state(path):

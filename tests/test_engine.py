@@ -170,7 +170,9 @@ def dense_with_walls(threads=1, seed=7, skin=0.03):
 STATE = ("positions", "velocities", "angular_velocities", "forces", "torques", "ids", "radii", "masses")
 
 
-def assert_bit_identical(a, b):
+def assert_bit_identical(a, b, rebuilds=True):
+    """The same state and contacts, bit for bit (and the same number of list rebuilds, unless
+    `rebuilds` is False: a compute on an edited state builds the list once more)."""
     for name in STATE:
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     ca, cb = a.contacts(), b.contacts()
@@ -182,7 +184,7 @@ def assert_bit_identical(a, b):
         assert np.array_equal(wa.point, wb.point) and np.array_equal(wa.force, wb.force)
         assert wa.speed == wb.speed and wa.work == wb.work
     assert a.step == b.step and a.time == b.time
-    assert a._core.rebuilds == b._core.rebuilds
+    assert not rebuilds or a._core.rebuilds == b._core.rebuilds
 
 
 def test_thread_count_does_not_change_a_bit():
@@ -803,3 +805,89 @@ def test_the_energy_ledger_counts_from_the_first_run():
     ea, eb = a.energies(), b.energies()
     assert ea["dissipated"] > 0.1 * e0["kinetic"]
     assert eb["dissipated"] == ea["dissipated"]
+
+
+def test_a_compute_between_two_edits_changes_nothing_that_follows(tmp_path):
+    """A compute on an edited state evaluates the law there (dt = 0) to have forces to measure.
+    That evaluation is provisional: a further edit puts the history back, so the compute leaves
+    no trace (it once left the intermediate state's delta_max: an adhesive force of -20 where
+    +99.9 was right); a run or a heal keeps it, being the evaluation they would make."""
+    mat = sd.Material(k1=1e4, k2=2e4, kc=2e3, phi_f=0.05, k_s=2e3, mu_s=0.5, density=1.0)
+
+    def make():
+        sim = sd.Simulation(box=((0, 0, 0), (6, 6, 6)), dt=1e-4, periodic=True)
+        sim.add_species("g", mat)
+        sim.add_particles([[3, 3, 3], [3.99, 3, 3]], [0.5, 0.5])  # overlap 0.01
+        sim.run(1)
+        return sim
+
+    def edit_then(sim, between):
+        p0 = sim.positions
+        p = p0.copy()
+        p[np.argmax(p[:, 0]), 0] -= 0.02  # overlap 0.03: delta_max would grow there
+        sim.positions = p
+        between(sim)
+        sim.positions = p0
+        sim.run(5)
+        return sim
+
+    plain = edit_then(make(), lambda s: None)
+    c = plain.contacts()
+    assert c["delta_max"][0] == pytest.approx(0.01, rel=1e-3) and c["f_n"][0] > 0
+    for between in (lambda s: s.pressure(), lambda s: s.contacts(), lambda s: s.energies(),
+                    lambda s: s.coordination()):
+        assert_bit_identical(edit_then(make(), between), plain, rebuilds=False)
+    # a restart written after the compute holds the state before it, and evolves the same
+    sim = make()
+    p0 = sim.positions
+    p = p0.copy()
+    p[np.argmax(p[:, 0]), 0] -= 0.02
+    sim.positions = p
+    sim.pressure()
+    sim.save(tmp_path / "mid.restart")
+    loaded = sd.Simulation.load(tmp_path / "mid.restart")
+    for s in (sim, loaded):
+        s.positions = p0
+        s.run(5)
+        assert_bit_identical(s, plain, rebuilds=False)
+    # a run keeps the evaluation: compute then run equals run
+    a, b = make(), make()
+    for s in (a, b):
+        q = s.positions
+        q[0, 1] += 1e-3
+        s.positions = q
+    a.stress()
+    a.run(5)
+    b.run(5)
+    assert_bit_identical(a, b)
+
+
+def test_computes_after_a_dt_change_measure_the_last_evaluation():
+    """The forces of a step are evaluated at half-step velocities, which computes take back
+    with the dt of that step, not with a dt set since (that moved f_n by 0.05 of 245)."""
+    sim = dense_with_walls()
+    sim.run(100)
+    before = (sim.stress(), sim.contacts()["f_n"])
+    sim.dt = 0.5 * sim.dt
+    after = (sim.stress(), sim.contacts()["f_n"])
+    assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
+
+
+def test_gravity_through_a_periodic_boundary_keeps_the_ledger(tmp_path):
+    """Gravity's energy uses the unwrapped positions (image flags), so a sphere falling through
+    a periodic boundary keeps converting potential into kinetic energy; before, each wrap
+    booked -m g L as dissipation."""
+    m = sd.Material(k1=1e4, k2=1e4, density=1.0)
+    sim = sd.Simulation(box=((0, 0, 0), (10, 10, 10)), periodic=True, dt=1e-3, gravity=(-1.0, 0, 0))
+    sim.add_species("g", m)
+    sim.add_particles([[5.0, 5, 5]], 0.5)
+    sim.run(6000)  # t = 6: x falls 18, through the boundary twice
+    e = sim.energies()
+    assert sim.images[0, 0] == -2 and sim.images[0, 1] == 0
+    assert sim.unwrapped_positions[0, 0] == pytest.approx(5.0 - 18.0, rel=1e-9)
+    assert abs(e["dissipated"]) < 1e-9 * e["kinetic"]
+    # E_kin = E_grav(0) - E_grav(t), E_grav(0) = -m g . x0 = 5 m
+    assert e["kinetic"] == pytest.approx(5.0 * sim.masses[0] - e["gravity"], rel=1e-9)
+    sim.save(tmp_path / "g.restart")
+    back = sd.Simulation.load(tmp_path / "g.restart")
+    assert np.array_equal(back.images, sim.images) and back.energies()["gravity"] == e["gravity"]

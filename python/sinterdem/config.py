@@ -21,6 +21,7 @@ import math
 import os
 import re
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Tuple, Union
 
@@ -32,7 +33,7 @@ except ImportError:  # Python < 3.11
 import numpy as np
 
 from . import _core
-from .errors import ConfigError, ParameterError, StateError, TimeStepError
+from .errors import ConfigError, ParameterError, SinterdemError, StateError, TimeStepError
 from .material import Material
 from .runner import defer_signals
 
@@ -699,6 +700,8 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
     if pk["kind"] == "cubic_lattice":
         if ("count" in pk) == ("lattice" in pk):
             err("packing.count", "give exactly one of count (a cube number) or lattice for kind 'cubic_lattice'")
+        elif "lattice" in pk and math.prod(pk["lattice"]) > 10**8:
+            err("packing.lattice", f"{pk['lattice']} has {math.prod(pk['lattice']):.3g} sites: allowed at most 1e8")
         elif "count" in pk and round(pk["count"] ** (1 / 3)) ** 3 != pk["count"]:
             err("packing.count", f"{pk['count']} is invalid: allowed a cube number (n^3) for kind 'cubic_lattice'")
     def radii(r, path):
@@ -1074,19 +1077,29 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
 RESTART = "restart.restart"
 SUMMARY = "summary.json"
 THERMO = "thermo.csv"
+LOCK = ".sinterdem.lock"
 _HASH_EXCLUDE = {("threads",), ("name",), ("description",), ("output", "directory"),
                  ("output", "restart_every_s"), ("output", "restart_at_stage_end"), ("packing", "file")}
 
 
 def config_hash(cfg: Dict[str, Any]) -> str:
-    """A hash of what determines the results (not threads, names, paths, restart policy)."""
+    """A hash of what determines the results (not threads, names, paths, restart policy): a
+    packing file counts by its contents, not its path."""
     def strip(d, path=()):
         if isinstance(d, dict):
             return {k: strip(v, path + (k,)) for k, v in sorted(d.items()) if path + (k,) not in _HASH_EXCLUDE}
         if isinstance(d, list):
             return [strip(v, path) for v in d]
         return d
-    return hashlib.sha256(json.dumps(strip(cfg), sort_keys=True).encode()).hexdigest()[:16]
+    what = strip(cfg)
+    pk = cfg.get("packing") or {}
+    if pk.get("kind") == "file" and isinstance(pk.get("file"), str):
+        try:
+            with open(pk["file"], "rb") as f:
+                what["packing_file_sha256"] = hashlib.sha256(f.read()).hexdigest()
+        except OSError:
+            pass  # reading it for the run reports the problem
+    return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _atomic_json(path: Path, data: Any) -> None:
@@ -1129,8 +1142,12 @@ class _CaseOps:
                     self.last_row = int(data["step"][-1])
             self.thermo = (Periodic(o["thermo"]), Thermo(path, sim, extra=extra, append=before is not None))
         if o["vtk"] > 0:
-            v = VTKSeries(out / "vtk", encoding=o["encoding"], contacts=o["vtk_contacts"],
-                          append=before is not None, time=before if before is not None else 0.0)
+            try:
+                v = VTKSeries(out / "vtk", encoding=o["encoding"], contacts=o["vtk_contacts"],
+                              append=before is not None, time=before if before is not None else 0.0)
+            except BaseException:
+                self.close()  # the thermo file opened above
+                raise
             self.vtk = (Periodic(o["vtk"]), v)
         self._triggers = [t for t in (self.thermo, self.vtk) if t]
 
@@ -1303,9 +1320,16 @@ def _run_stage(sim, st: Dict[str, Any], progress, restart: Path, every_s: float)
     return False, value
 
 
-def _clean(out: Path) -> None:
-    for pat in (RESTART, "*.restart", "*.restart.tmp", SUMMARY, THERMO, "vtk/*.vtu", "vtk/*.pvd"):
-        for f in out.glob(pat):
+def _clean(out: Path, cfg: Dict[str, Any]) -> None:
+    """Removes what an earlier run of a config would have written here, by the names a run
+    writes (restart.restart, <k>_<stage>.restart, thermo.csv, summary.json, vtk/particles_*,
+    contacts_*, walls_*): a file of another name in the directory is not touched."""
+    names = [RESTART, RESTART + ".tmp", SUMMARY, THERMO]
+    names += [f"{k}_{st['name']}.restart{tmp}" for k, st in enumerate(cfg["stage"], 1) for tmp in ("", ".tmp")]
+    pats = [f"vtk/{kind}_[0-9]*.vtu" for kind in ("particles", "contacts", "walls")]
+    pats += [f"vtk/{kind}.pvd" for kind in ("particles", "contacts", "walls")]
+    for f in [out / n for n in names] + [f for pat in pats for f in out.glob(pat)]:
+        with contextlib.suppress(FileNotFoundError):
             f.unlink()
 
 
@@ -1368,15 +1392,47 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
     summary. progress: None = on a terminal only. Returns the JSON-able summary (final volume
     fraction, pressure, coordination, wall stresses, steps, wall time, per-stage results).
     Also the sweep runner contract: run_case(config: dict, outdir: str) -> dict."""
-    from .runner import Interrupted, sigterm_as_interrupt
-    from .simulation import Simulation
-
     t0 = time.monotonic()
     cfg, source = _as_config(config)
     if threads is not None:
         cfg["threads"] = int(threads)
+    if outdir is not None and not os.fspath(outdir).strip():
+        raise ConfigError(f"{source}: the output directory is an empty name: allowed a directory path "
+                          "(the current one is '.')")
     out = Path(outdir if outdir is not None else cfg["output"].get("directory", Path("runs", "case"))).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    lock = _lock_output(out, source)
+    try:
+        return _run_case_locked(cfg, source, out, progress, resume, t0)
+    finally:
+        lock.close()  # closing the file releases the lock
+
+
+def _lock_output(out: Path, source: str):
+    """An exclusive lock on the output directory for the run's lifetime (a second run into it,
+    a resubmitted batch job, would interleave the same files): refused while another holds it."""
+    import fcntl
+
+    f = open(out / LOCK, "a+", encoding="utf-8")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        holder = f.read().strip() or "another process"
+        f.close()
+        raise ConfigError(f"{source}: {out} is in use by another run ({holder}); wait for it or use another "
+                          "output directory") from None
+    f.seek(0)
+    f.truncate()
+    f.write(f"pid {os.getpid()}\n")
+    f.flush()
+    return f
+
+
+def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) -> Dict[str, Any]:
+    from .runner import Interrupted, sigterm_as_interrupt
+    from .simulation import Simulation
+
     restart = out / RESTART
     h = config_hash(cfg)
     o = cfg["output"]
@@ -1401,7 +1457,7 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
                     with contextlib.suppress(OSError, ValueError):
                         return json.loads((out / SUMMARY).read_text(encoding="utf-8"))
             else:
-                _clean(out)
+                _clean(out, cfg)
                 sim = build_simulation(cfg)
                 _check_dt(sim, source, "dt" if "dt" in cfg else "dt_factor")
                 sim.prepare()
@@ -1411,7 +1467,14 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
                                            "wall_s": 0.0}
             _atomic_json(out / "config.json", cfg)
             at_boundary = resumed and (sim.step == 0 or sim.step in case["stage_ends"])
-            ops = _CaseOps(sim, cfg, out, sim.time if resumed else None, keep_resume_step=at_boundary)
+            try:
+                ops = _CaseOps(sim, cfg, out, sim.time if resumed else None, keep_resume_step=at_boundary)
+            except SinterdemError:
+                raise
+            except (ValueError, ET.ParseError) as e:
+                # thermo.csv or a .pvd of the run to be continued is damaged or not ours
+                raise ConfigError(f"{source}: cannot continue the output in {out}: {e}; start over with "
+                                  "--no-resume (resume=False) or use another output directory") from None
             sim.add_updater(ops.update, ops)
             catch_up = resumed and not at_boundary
             if not resumed:
@@ -1426,8 +1489,9 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
                     with defer_signals():
                         _apply_stage(sim, cfg, st, i, mats)
                         case.update(started=True, start=sim.step)
-                    if "dt" in st or "dt_factor" in st:
-                        _check_dt(sim, source, f"stage[{i}]." + ("dt" if "dt" in st else "dt_factor"))
+                    # a stage's dt, or its materials against the dt it keeps: named in the config's terms
+                    _check_dt(sim, source, f"stage[{i}]." + ("dt" if "dt" in st else "dt_factor") if
+                              "dt" in st or "dt_factor" in st else f"stage[{i}] (its changes, at dt = {sim.dt:g} s)")
                 he = st.get("heal", {})
                 if "every" in he:
                     from .simulation import Periodic
@@ -1512,7 +1576,8 @@ for example `case.toml: species[0].material.k1: -1.0 is invalid: allowed a finit
 (N/m)`. A time step above t_c/10 is refused when the run starts (TimeStepError, naming dt and
 t_c), and so is one above half the integrator's stability limit of a stiffly or strongly
 damped pair (sqrt(k2/m_red) dt < 2, gamma_n dt/m_red < 2: damping ratios above about 0.85
-make t_c/10 too long), unless `allow_large_dt = true`; a `dt_factor` above 0.1 is refused by
+make t_c/10 too long), or of a particle's background damping (gamma_b dt/m < 2,
+gamma_br a^2 dt/I < 2), unless `allow_large_dt = true`; a `dt_factor` above 0.1 is refused by
 the check itself.
 
 **Paths.** Relative paths in a file are relative to that file's directory.
@@ -1524,7 +1589,13 @@ each wall's offset/force/stress, strains from the reference extents, stage index
 `output.restart_every_s` seconds, and when the run is stopped by Ctrl-C or SIGTERM),
 `<k>_<stage>.restart` after each stage, and `summary.json`. Running the same file again
 resumes from `restart.restart`; the result is identical, bit for bit, to an uninterrupted run.
-A run of a changed config in the same directory is refused (use `--no-resume`).
+A run of a changed config in the same directory is refused (use `--no-resume`); a packing file
+counts by its contents, so a file changed under the same path is a changed config. Starting
+over removes only the files a run writes, by their names (`restart.restart`,
+`<k>_<stage>.restart`, `thermo.csv`, `summary.json`, `vtk/particles_*`, `contacts_*`,
+`walls_*` and their `.pvd`): other files in the directory are left alone. A run holds a lock
+on its directory (`.sinterdem.lock`), and a second run into it is refused while the first
+is running.
 
 **Example.**
 

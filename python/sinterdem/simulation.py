@@ -236,6 +236,31 @@ def _count(name: str, n) -> int:
     return int(n)
 
 
+def _whole_in(name: str, n, lo: int, hi: int) -> int:
+    """A whole number in [lo, hi], named in the error (Python's own OverflowError or a silent
+    truncation of 2.7 to 2 named nothing)."""
+    try:
+        ok = not isinstance(n, (bool, str, bytes)) and float(n) == int(n) and lo <= int(n) <= hi
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ParameterError(f"parameter '{name}' = {n!r} is invalid: allowed a whole number {lo}..{hi}")
+    return int(n)
+
+
+def _vec3(name: str, v) -> Tuple[float, float, float]:
+    try:
+        out = tuple(float(x) for x in v)
+    except (TypeError, ValueError):
+        out = ()
+    if len(out) != 3:
+        raise ParameterError(f"parameter '{name}' = {v!r} is invalid: allowed three numbers (x, y, z)")
+    return out  # type: ignore[return-value]
+
+
+MAX_THREADS = 4096
+
+
 def _f64(a, shape_last: Optional[int], name: str) -> np.ndarray:
     arr = np.ascontiguousarray(a, dtype=np.float64)
     if shape_last is not None and (arr.ndim != 2 or arr.shape[1] != shape_last):
@@ -275,9 +300,13 @@ class Simulation:
     ):
         if isinstance(periodic, (bool, np.bool_)):
             periodic = (bool(periodic),) * 3
-        if len(tuple(periodic)) != 3:
+        if isinstance(periodic, (str, bytes)) or len(tuple(periodic)) != 3 or \
+                not all(isinstance(p, (bool, np.bool_)) for p in periodic):
             raise ParameterError(f"parameter 'periodic' = {periodic!r} is invalid: allowed one bool or "
                                  "three (x, y, z)")
+        seed = _whole_in("seed", seed, 0, 2**64 - 1)
+        threads = _whole_in("threads", threads, 1, MAX_THREADS)
+        gravity = _vec3("gravity", gravity)
         if _core_sim is None:
             lo, hi = (tuple(float(x) for x in v) for v in box)
             if len(lo) != 3 or len(hi) != 3:
@@ -464,7 +493,10 @@ class Simulation:
     def run(self, steps: int, signal_check: int = 1000) -> None:
         """Advances `steps` steps (GIL released in the core), running triggered operations.
         On an error the writers are flushed first, so nothing already computed is lost."""
-        steps = _count("steps", steps)
+        steps, signal_check = _count("steps", steps), _count("signal_check", signal_check)
+        if steps >= 2**63 or signal_check >= 2**63:
+            name, v = ("steps", steps) if steps >= 2**63 else ("signal_check", signal_check)
+            raise ParameterError(f"parameter '{name}' = {v} is invalid: allowed a whole number >= 0 and < 2^63")
         end = self.step + steps
         if steps and self.meta.get("energy_zero") is None:
             self.energies()  # the ledger counts from the state the first run starts from
@@ -537,7 +569,7 @@ class Simulation:
 
     @threads.setter
     def threads(self, t: int) -> None:
-        self._core.threads = int(t)
+        self._core.threads = _whole_in("threads", t, 1, MAX_THREADS)
 
     @property
     def skin(self) -> float:
@@ -592,7 +624,7 @@ class Simulation:
 
     @gravity.setter
     def gravity(self, g) -> None:
-        self._core.gravity = tuple(map(float, g))
+        self._core.gravity = _vec3("gravity", g)
 
     @property
     def box(self) -> Tuple[np.ndarray, np.ndarray, Tuple[bool, bool, bool]]:
@@ -608,6 +640,20 @@ class Simulation:
     @positions.setter
     def positions(self, v) -> None:
         self._core.set_positions(_f64(v, 3, "positions").tobytes())
+
+    @property
+    def images(self) -> np.ndarray:
+        """(N, 3) int32 periodic image flags, in the storage order: how many box lengths each
+        particle has been wrapped by along each axis (as LAMMPS's image flags). A position set
+        outside the box counts its wrap too."""
+        return _view(self._core.images(), np.uint32, 3).view(np.int32)
+
+    @property
+    def unwrapped_positions(self) -> np.ndarray:
+        """(N, 3) m: positions + images x box lengths, continuous across periodic boundaries
+        (displacements, diffusion, gravity's energy)."""
+        lo, hi, _ = self.box
+        return self.positions + self.images * (hi - lo)
 
     @property
     def velocities(self) -> np.ndarray:
@@ -660,8 +706,11 @@ class Simulation:
 
     # ---------------------------------------------------------------- computes
     def prepare(self) -> None:
-        """Builds the neighbour list and forces of the current state (before measuring a state
-        that was edited or just built)."""
+        """Builds the neighbour list and forces of the current state and keeps that evaluation
+        as a zero-length step would (a contact pressed here keeps its delta_max when the state
+        is edited again). Computes do this by themselves, provisionally: a run, a heal or this
+        keeps their evaluation, a further edit puts the contact history back as it was, so a
+        compute between two edits leaves no trace in what follows."""
         self._core.prepare()
 
     def contact_duration(self) -> float:
@@ -673,13 +722,18 @@ class Simulation:
         return t + r
 
     def energies(self) -> Dict[str, float]:
-        """The energy ledger, J: kinetic (translation, rotation), elastic (contacts), gravity,
-        work done by the walls, and dissipated = work - change of the others, so the
-        books balance; dissipation counts plastic, frictional and viscous losses together.
-        The ledger starts from the state the first `run` starts from (or the first call of
-        this, if earlier). A wall's work is the trapezoidal sum of its force over its moves.
-        Radius growth is not mechanical work and is outside the ledger: while radii grow,
-        the elastic energy it creates appears as negative dissipation."""
+        """The energy ledger, J: kinetic (translation, rotation), elastic (contacts), gravity
+        (at the unwrapped positions, so falling through a periodic boundary is no loss),
+        work done by the walls, and dissipated = work - change of the others: a residual,
+        which balances the books by definition. It counts plastic, frictional and viscous
+        losses together, and whatever else changes the energy outside the equations of
+        motion: an edit of velocities, positions or radii, and radius growth (the elastic
+        energy it creates and the kinetic energy of the mass it adds at unchanged velocity
+        appear as negative dissipation while radii grow). The ledger starts from the state
+        the first `run` starts from (or the first call of this, if earlier), so an edit
+        before that is outside it. A wall's work is the trapezoidal sum of its force over its
+        moves. What checks it: the test suite's conservative cases, where the residual must
+        vanish at second order in dt, and damped ones, where it must never decrease."""
         t, r = self._core.kinetic_energy()
         el = self._core.elastic_energy()
         grav = self._core.gravity_energy()
@@ -710,10 +764,13 @@ class Simulation:
         return float(np.trace(self.stress())) / 3.0
 
     def volume(self) -> float:
-        """Sample volume: between opposite walls, else the box length, per axis, m^3."""
+        """Sample volume: between opposite axis-aligned walls, else the box length, per axis,
+        m^3 (a tilted wall does not bound it; one wall alone neither, as over a gravity bed)."""
         return self._core.volume()
 
     def volume_fraction(self) -> float:
+        """Solid fraction sum (4/3) pi a^3 / volume(): overlaps are counted twice and caps
+        beyond a wall are counted (both small at the overlaps of a DEM packing)."""
         return self._core.volume_fraction()
 
     def coordination(self, min_contacts: int = 4) -> Dict[str, float]:
@@ -723,7 +780,8 @@ class Simulation:
         return {"C": c, "C_no_rattlers": cs, "rattlers": nr}
 
     def extent(self, axis: int) -> float:
-        return self._core.extent(int(axis))
+        """The sample's extent along `axis` (0, 1, 2), m: between opposite walls, else the box."""
+        return self._core.extent(_whole_in("axis", axis, 0, 2))
 
     def contacts(self) -> Dict[str, np.ndarray]:
         """Active contacts: i, j (particle indices; walls have is_wall = 1 and j = 2^32-1-w),
@@ -800,7 +858,7 @@ class Simulation:
         except OSError as e:
             raise RestartError(f"restart file '{path}': {e.strerror}") from e
         try:
-            core, meta_b = _core.CoreSimulation.from_restart(data, int(threads))
+            core, meta_b = _core.CoreSimulation.from_restart(data, _whole_in("threads", threads, 1, MAX_THREADS))
         except RestartError as e:
             raise RestartError(f"'{path}': {e}") from None
         try:

@@ -15,6 +15,8 @@ pub enum Error {
     /// dt above half the explicit integrator's stability limit of a stiff or strongly damped
     /// pair (`what` names it and its rate).
     TimeStepDamping { dt: f64, limit: f64, what: String },
+    /// dt above half the integrator's limit of a particle's background damping.
+    TimeStepBackground { dt: f64, limit: f64, what: String },
     /// The state went bad during a run (NaN, a particle leaving the domain).
     Unstable {
         step: u64,
@@ -53,6 +55,13 @@ impl fmt::Display for Error {
                  allowed dt <= {limit:e} s, half the explicit integrator's limits \
                  sqrt(k2/m_red) dt < 2 and gamma_n dt/m_red < 2 (a damping ratio near or above 1 \
                  makes t_c/10 too long a step; pass allow_large_dt=True to override)"
+            ),
+            Error::TimeStepBackground { dt, limit, what } => write!(
+                f,
+                "time step dt = {dt:e} s is above the stability limit of the background damping \
+                 of {what}: allowed dt <= {limit:e} s, half the explicit integrator's limits \
+                 gamma_b dt/m < 2 and gamma_br a^2 dt/I < 2 (lower gamma_b / gamma_br or dt; \
+                 pass allow_large_dt=True to override)"
             ),
             Error::Unstable {
                 step,

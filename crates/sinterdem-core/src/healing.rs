@@ -27,6 +27,7 @@ pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) 
             return Err(param("fraction", q, "0 <= fraction <= 1"));
         }
     }
+    // healing builds on that evaluation, as a step does (`prepare` keeps it)
     sim.prepare()?;
     let shifts = shift_table(&sim.domain);
     let mut healed = 0;

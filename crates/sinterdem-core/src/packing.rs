@@ -98,9 +98,35 @@ pub fn random_loose(
     max_tries: usize,
 ) -> Result<Vec<Vec3>> {
     let n = radii.len();
+    for k in 0..3 {
+        if !(lo.get(k).is_finite() && hi.get(k).is_finite() && hi.get(k) > lo.get(k)) {
+            return Err(Error::Parameter {
+                name: format!("box axis {k}"),
+                value: format!("[{}, {}]", lo.get(k), hi.get(k)),
+                allowed: "finite bounds with hi > lo (m)".into(),
+            });
+        }
+    }
+    if let Some(i) = radii.iter().position(|a| !(a.is_finite() && *a > 0.0)) {
+        return Err(param(
+            &format!("radii[{i}]"),
+            radii[i],
+            "a finite number > 0 (m)",
+        ));
+    }
     let a_max = radii.iter().cloned().fold(0.0, f64::max);
     let l = hi - lo;
-    let cell = 2.0 * a_max;
+    // placement cells of at least a diameter, and no more than a few per particle (a dilute
+    // system in a big box must not allocate a huge empty grid)
+    let max_cells = (8 * n).max(64) as f64;
+    let mut cell = 2.0 * a_max;
+    while (0..3)
+        .map(|k| (l.get(k) / cell).floor().max(1.0))
+        .product::<f64>()
+        > max_cells
+    {
+        cell *= 1.25;
+    }
     let dims: Vec<usize> = (0..3)
         .map(|k| ((l.get(k) / cell).floor() as usize).max(1))
         .collect();
@@ -195,8 +221,29 @@ pub fn random_loose(
 
 /// Simple-cubic lattice of nx x ny x nz sites with spacing `spacing`, starting half a spacing
 /// from `lo`.
-pub fn cubic_lattice(lo: Vec3, n: [usize; 3], spacing: f64) -> Vec<Vec3> {
-    let mut out = Vec::with_capacity(n[0] * n[1] * n[2]);
+pub fn cubic_lattice(lo: Vec3, n: [usize; 3], spacing: f64) -> Result<Vec<Vec3>> {
+    if !lo.is_finite() {
+        return Err(Error::Parameter {
+            name: "lo".into(),
+            value: format!("{:?}", lo.to_array()),
+            allowed: "finite (m)".into(),
+        });
+    }
+    if !(spacing.is_finite() && spacing > 0.0) {
+        return Err(param("spacing", spacing, "a finite number > 0 (m)"));
+    }
+    let sites = n[0]
+        .checked_mul(n[1])
+        .and_then(|x| x.checked_mul(n[2]))
+        .filter(|&x| x <= MAX_GENERATED);
+    let Some(sites) = sites else {
+        return Err(Error::Parameter {
+            name: "n".into(),
+            value: format!("{n:?}"),
+            allowed: format!("at most {MAX_GENERATED} sites in all"),
+        });
+    };
+    let mut out = Vec::with_capacity(sites);
     for z in 0..n[2] {
         for y in 0..n[1] {
             for x in 0..n[0] {
@@ -204,5 +251,9 @@ pub fn cubic_lattice(lo: Vec3, n: [usize; 3], spacing: f64) -> Vec<Vec3> {
             }
         }
     }
-    out
+    Ok(out)
 }
+
+/// The most particles a generator makes at once (2^30: 24 GB of positions), so that a typo
+/// is an error, not an allocation that aborts the process.
+pub const MAX_GENERATED: usize = 1 << 30;

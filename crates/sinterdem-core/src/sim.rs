@@ -7,7 +7,7 @@ use crate::contact::{luding, sphere_wall, ContactHistory, RelativeMotion};
 use crate::error::{param, Error, Result};
 use crate::integrate;
 use crate::material::{ContactParams, Material};
-use crate::neighbor::history::HistoryPtr;
+use crate::neighbor::history::{HistoryPtr, HistoryStore};
 use crate::neighbor::pairs::{shift_table, Candidates, PruneInput, RebuildInput};
 use crate::neighbor::{CellGrid, PairList, WallList};
 use crate::par::{self, SyncPtr};
@@ -16,6 +16,19 @@ use crate::simd::Isa;
 use crate::state::Particles;
 use crate::vec3::Vec3;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+fn add_images(image: &mut [i32; 3], crossed: [i32; 3]) {
+    for k in 0..3 {
+        image[k] = image[k].wrapping_add(crossed[k]);
+    }
+}
+
+/// The contact history before a provisional evaluation (`Simulation::provisional`).
+#[derive(Debug)]
+struct Provisional {
+    pairs: HistoryStore,
+    walls: Vec<WallList>,
+}
 
 #[derive(Debug)]
 pub struct Simulation {
@@ -71,6 +84,14 @@ pub struct Simulation {
     /// Whether the last forces were evaluated at half-step velocities (in a time step) rather
     /// than at the current ones (`prepare`).
     pub(crate) forces_at_half_step: bool,
+    /// The time step of that evaluation (computes take the half-step velocities back with it,
+    /// whatever `dt` has been set to since).
+    pub(crate) force_dt: f64,
+    /// The contact history as it was before `prepare_for_compute` evaluated the forces of an
+    /// edited state for a compute. That evaluation is provisional: a step, a heal or `prepare`
+    /// keeps it (it is the evaluation they would have made), a further edit puts this history
+    /// back, so a compute between two edits changes nothing that follows.
+    provisional: Option<Provisional>,
     /// Energy put in by walls and gravity, for the ledger, J.
     pub gravity_work: f64,
     threads: usize,
@@ -143,6 +164,8 @@ impl Simulation {
             list_valid: false,
             forces_valid: false,
             forces_at_half_step: false,
+            force_dt: 0.0,
+            provisional: None,
             gravity_work: 0.0,
             threads: 1,
             parallel_min_particles: 4096,
@@ -203,7 +226,7 @@ impl Simulation {
             }
         }
         p.refresh_inverse();
-        self.forces_valid = false;
+        self.invalidate_forces();
         Ok(())
     }
 
@@ -216,6 +239,7 @@ impl Simulation {
                 "species pair ({a}, {b}) out of range: {s} species"
             )));
         }
+        self.discard_provisional();
         self.pair_material[a * s + b] = m;
         self.pair_material[b * s + a] = m;
         self.refresh_params();
@@ -310,6 +334,7 @@ impl Simulation {
         if species >= self.species.len() {
             return Err(Error::State(format!("species {species} out of range")));
         }
+        self.discard_provisional();
         self.wall_material[row][species] = m;
         self.refresh_params();
         Ok(())
@@ -357,11 +382,6 @@ impl Simulation {
             )));
         }
         for i in 0..n {
-            let a = radius[i];
-            if !(a.is_finite() && a > 0.0) {
-                return Err(param(&format!("radius[{i}]"), a, "a finite number > 0 (m)"));
-            }
-            self.check_position(i, pos[i], "position")?;
             if species[i] as usize >= self.species.len() {
                 return Err(Error::Parameter {
                     name: format!("species[{i}]"),
@@ -369,6 +389,8 @@ impl Simulation {
                     allowed: format!("0..{} (the species added so far)", self.species.len()),
                 });
             }
+            self.check_radius(i, radius[i], species[i])?;
+            self.check_position(i, pos[i], "position")?;
             if let Some(v) = vel {
                 if !v[i].is_finite() {
                     return Err(Error::Parameter {
@@ -389,6 +411,7 @@ impl Simulation {
             self.next_id += 1;
             p.species.push(species[i]);
             p.pos.push(self.domain.wrap(pos[i]));
+            p.image.push([0; 3]);
             p.vel.push(vel.map_or(Vec3::ZERO, |v| v[i]));
             p.omega.push(Vec3::ZERO);
             p.force.push(Vec3::ZERO);
@@ -398,8 +421,8 @@ impl Simulation {
             p.inertia.push(inertia);
         }
         p.refresh_inverse();
-        self.list_valid = false;
-        self.forces_valid = false;
+        self.invalidate();
+        self.invalidate_forces();
         Ok(ids)
     }
 
@@ -419,10 +442,27 @@ impl Simulation {
             return Ok(()); // written back unchanged: nothing to redo
         }
         for (i, p) in pos.iter().enumerate() {
-            self.particles.pos[i] = self.domain.wrap(*p);
+            let (x, crossed) = self.domain.wrap_counting(*p);
+            self.particles.pos[i] = x;
+            add_images(&mut self.particles.image[i], crossed);
         }
         self.invalidate();
         self.invalidate_forces();
+        Ok(())
+    }
+
+    /// A radius must be a finite number > 0 whose sphere's mass and moment of inertia are normal
+    /// floating-point numbers (a subnormal radius hung the cell search; a zero mass divides).
+    fn check_radius(&self, i: usize, a: f64, species: u32) -> Result<()> {
+        let (m, inertia) = Particles::sphere_mass(a, self.species[species as usize].density);
+        if !(a.is_finite() && a > 0.0 && m.is_normal() && inertia.is_normal() && m.is_finite()) {
+            return Err(param(
+                &format!("radius[{i}]"),
+                a,
+                "a finite number > 0 (m) whose sphere has a normal, finite mass and moment of \
+                 inertia at its species' density",
+            ));
+        }
         Ok(())
     }
 
@@ -454,19 +494,17 @@ impl Simulation {
 
     /// Sets all radii (m); masses and inertia follow the species density.
     pub fn set_radii(&mut self, radius: &[f64]) -> Result<()> {
-        let p = &mut self.particles;
-        if radius.len() != p.len() {
+        if radius.len() != self.particles.len() {
             return Err(Error::State(format!(
                 "set_radii: {} radii for {} particles",
                 radius.len(),
-                p.len()
+                self.particles.len()
             )));
         }
         for (i, &a) in radius.iter().enumerate() {
-            if !(a.is_finite() && a > 0.0) {
-                return Err(param(&format!("radius[{i}]"), a, "a finite number > 0 (m)"));
-            }
+            self.check_radius(i, a, self.particles.species[i])?;
         }
+        let p = &mut self.particles;
         for (i, &a) in radius.iter().enumerate() {
             let (m, inertia) =
                 Particles::sphere_mass(a, self.species[p.species[i] as usize].density);
@@ -475,8 +513,8 @@ impl Simulation {
             p.inertia[i] = inertia;
         }
         p.refresh_inverse();
-        self.list_valid = false;
-        self.forces_valid = false;
+        self.invalidate();
+        self.invalidate_forces();
         Ok(())
     }
 
@@ -519,13 +557,39 @@ impl Simulation {
     /// Marks the neighbour list as stale (positions or radii edited from outside); the history
     /// and the last forces are carried over the rebuild.
     pub fn invalidate(&mut self) {
+        self.discard_provisional();
         self.list_valid = false;
     }
 
     /// Marks the forces as stale (velocities or force parameters edited from outside): the next
     /// step first recomputes them, without advancing any spring.
     pub fn invalidate_forces(&mut self) {
+        self.discard_provisional();
         self.forces_valid = false;
+    }
+
+    /// An edit after a compute's evaluation: the history goes back to what it was before it
+    /// (the forces are then stale).
+    fn discard_provisional(&mut self) {
+        if let Some(p) = self.provisional.take() {
+            self.pairs.hist = p.pairs;
+            self.wall_lists = p.walls;
+            self.forces_valid = false;
+        }
+    }
+
+    /// The history and force flag as a restart file keeps them: from before a provisional
+    /// evaluation, if one is pending.
+    pub(crate) fn saved_history(&self) -> (&HistoryStore, &[WallList], bool) {
+        match &self.provisional {
+            Some(p) => (&p.pairs, &p.walls, false),
+            None => (&self.pairs.hist, &self.wall_lists, self.forces_valid),
+        }
+    }
+
+    /// Makes the last evaluation part of the run (a step or a heal builds on it).
+    pub(crate) fn commit_provisional(&mut self) {
+        self.provisional = None;
     }
 
     // ------------------------------------------------------------------ time step
@@ -608,6 +672,41 @@ impl Simulation {
                     dt: self.dt,
                     limit,
                     what,
+                });
+            }
+        }
+        // background damping, f = -gamma_b v and t = -gamma_br a^2 w, is explicit too: its
+        // velocity is multiplied by (1 - gamma_b dt/m) per step, which flips sign above 1
+        // and grows above 2; the lightest particle of each species bounds it
+        let p = &self.particles;
+        let mut lightest: Vec<Option<usize>> = vec![None; self.species.len()];
+        for i in 0..p.len() {
+            let s = p.species[i] as usize;
+            if lightest[s].is_none_or(|k| p.mass[i] < p.mass[k]) {
+                lightest[s] = Some(i);
+            }
+        }
+        for (s, k) in lightest.iter().enumerate() {
+            let (Some(i), m) = (*k, &self.species[s]) else {
+                continue;
+            };
+            let (rate_t, rate_r) = (
+                m.gamma_b / p.mass[i],
+                m.gamma_br * p.radius[i] * p.radius[i] / p.inertia[i],
+            );
+            let (rate, which) = if rate_t >= rate_r {
+                (rate_t, "gamma_b/m")
+            } else {
+                (rate_r, "gamma_br a^2/I")
+            };
+            if rate > 0.0 && self.dt > slack / rate {
+                return Err(Error::TimeStepBackground {
+                    dt: self.dt,
+                    limit: 1.0 / rate,
+                    what: format!(
+                        "species {s}'s lightest particle (id {}, {which} = {rate:e} 1/s)",
+                        p.id[i]
+                    ),
                 });
             }
         }
@@ -711,12 +810,22 @@ impl Simulation {
     }
 
     /// Brings list and forces up to date without advancing time (before a first step, after
-    /// edits, for measurements).
+    /// edits), keeping the evaluation as a zero-length step would.
     pub fn prepare(&mut self) -> Result<()> {
-        self.with_team(Self::prepare_here)
+        self.with_team(|s| s.prepare_here(false))?;
+        self.commit_provisional();
+        Ok(())
     }
 
-    fn prepare_here(&mut self) -> Result<()> {
+    /// `prepare` for a compute: the evaluation is provisional (`provisional`): a step, a heal
+    /// or `prepare` keeps it, an edit puts the history before it back.
+    pub fn prepare_for_compute(&mut self) -> Result<()> {
+        self.with_team(|s| s.prepare_here(true))
+    }
+
+    /// `provisional`: for a compute (an edit after it puts the history back); a step's own
+    /// evaluation is not.
+    fn prepare_here(&mut self, provisional: bool) -> Result<()> {
         if !self.list_valid {
             self.rebuild()?;
         }
@@ -725,6 +834,12 @@ impl Simulation {
             self.prune();
         }
         if !self.forces_valid {
+            if provisional && self.provisional.is_none() {
+                self.provisional = Some(Provisional {
+                    pairs: self.pairs.hist.clone(),
+                    walls: self.wall_lists.clone(),
+                });
+            }
             // no time passes: the springs must not advance (dt = 0 in the law)
             self.compute_forces(0.0, false);
             self.forces_valid = true;
@@ -750,8 +865,9 @@ impl Simulation {
     /// one observes between its steps; any error leaves the state as `step_once` would.
     fn step(&mut self, pending: bool, defer: bool) -> Result<()> {
         if !pending {
-            self.prepare()?;
+            self.with_team(|s| s.prepare_here(false))?;
         }
+        self.commit_provisional();
         let dt = self.dt;
         let parallel = self.parallel();
         let n = self.particles.len();
@@ -793,8 +909,13 @@ impl Simulation {
         };
         self.gravity_half_kick_work(0.5 * dt);
         if !dmax2.is_finite() {
+            let (p, r) = (&self.particles, &self.pos_ref);
+            // (a displacement so large that its square overflows counts too)
             let i = (0..n).find(|&i| {
-                !self.particles.pos[i].is_finite() || !self.particles.vel[i].is_finite()
+                !p.pos[i].is_finite()
+                    || !p.vel[i].is_finite()
+                    || r.get(i)
+                        .is_some_and(|&x| !(p.pos[i] - x).norm2().is_finite())
             });
             self.time += dt;
             self.step += 1;
@@ -1085,7 +1206,9 @@ impl Simulation {
                     });
                 }
             }
-            self.particles.pos[i] = self.domain.wrap(x);
+            let (x, crossed) = self.domain.wrap_counting(x);
+            self.particles.pos[i] = x;
+            add_images(&mut self.particles.image[i], crossed);
         }
         let a_max = self.particles.radius.iter().cloned().fold(0.0, f64::max);
         if self.skin <= 0.0 {
@@ -1256,6 +1379,9 @@ impl Simulation {
         // a time step evaluates the forces at the half-step velocities, `prepare` at the current
         // ones (computes that recompute pair forces need to know which)
         self.forces_at_half_step = dt > 0.0;
+        if dt > 0.0 {
+            self.force_dt = dt;
+        }
         let p = &mut self.particles;
         let params = &self.pair_params;
         let pl = &mut self.pairs;

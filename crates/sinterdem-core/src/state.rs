@@ -18,6 +18,10 @@ pub struct Particles {
     /// 1/mass and 1/inertia, for the integrator (kept by `refresh_inverse`).
     pub inv_mass: Vec<f64>,
     pub inv_inertia: Vec<f64>,
+    /// Periodic image flags: how many box lengths each particle has been wrapped by along
+    /// each axis (`pos + image L` is its unwrapped position; gravity's energy and displacements
+    /// across periodic boundaries use it).
+    pub image: Vec<[i32; 3]>,
 }
 
 impl Particles {
@@ -61,5 +65,17 @@ impl Particles {
         apply(&mut self.inertia, perm);
         apply(&mut self.inv_mass, perm);
         apply(&mut self.inv_inertia, perm);
+        apply(&mut self.image, perm);
+    }
+
+    /// Unwrapped position of particle i (`image`).
+    pub fn unwrapped(&self, i: usize, box_length: Vec3) -> Vec3 {
+        let [a, b, c] = self.image[i];
+        self.pos[i]
+            + Vec3::new(
+                a as f64 * box_length.x,
+                b as f64 * box_length.y,
+                c as f64 * box_length.z,
+            )
     }
 }

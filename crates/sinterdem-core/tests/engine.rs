@@ -904,3 +904,160 @@ fn wall_polygon_and_area_of_tilted_and_axis_aligned_walls() {
     );
     assert_eq!(sim.wall_area(w), 3.0);
 }
+
+#[test]
+fn a_compute_between_two_edits_leaves_no_trace() {
+    // an edit, a compute's evaluation there (`prepare`), an edit back: the run that follows
+    // is the run without the compute (the evaluation's history is put back)
+    let make = || {
+        let mut s = gas(
+            [true, true, true],
+            [9.5, 9.5, 9.5],
+            0.95,
+            (0.48, 0.52),
+            0.3,
+            4,
+            false,
+        );
+        s.run(50).unwrap();
+        s
+    };
+    let (mut a, mut b) = (make(), make());
+    // positions by id: the compute's list rebuild reorders the particles
+    let p0: std::collections::HashMap<u64, Vec3> = a
+        .particles
+        .id
+        .iter()
+        .copied()
+        .zip(a.particles.pos.iter().copied())
+        .collect();
+    // squeezed about the centre by less than the skin, so that the compute's list (built
+    // there) holds every pair the run's list will
+    let c = Vec3::new(4.75, 4.75, 4.75);
+    let in_order = |s: &Simulation, f: f64| -> Vec<Vec3> {
+        s.particles
+            .id
+            .iter()
+            .map(|id| c + (p0[id] - c) * f)
+            .collect()
+    };
+    for (s, compute) in [(&mut a, true), (&mut b, false)] {
+        let squeezed = in_order(s, 0.995);
+        s.set_positions(&squeezed).unwrap();
+        if compute {
+            s.prepare_for_compute().unwrap();
+            assert!(measure::stress(s).0[0][0].is_finite());
+        }
+        let back = in_order(s, 1.0);
+        s.set_positions(&back).unwrap();
+        s.run(30).unwrap();
+    }
+    let bits = |s: &Simulation| {
+        let p = &s.particles;
+        let mut v: Vec<(u64, [u64; 3], [u64; 3])> = (0..p.len())
+            .map(|i| {
+                (
+                    p.id[i],
+                    p.pos[i].to_array().map(f64::to_bits),
+                    p.vel[i].to_array().map(f64::to_bits),
+                )
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let (ba, bb) = (bits(&a), bits(&b));
+    let worst = ba
+        .iter()
+        .zip(&bb)
+        .map(|(x, y)| {
+            (0..3)
+                .map(|k| (f64::from_bits(x.1[k]) - f64::from_bits(y.1[k])).abs())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    // the compute's rebuild reorders the particles, so sums run in another order: equal to
+    // round-off, not bit for bit (the evaluation's history kept moved them by some 1e-3)
+    assert!(worst < 1e-10, "max position difference {worst:e}");
+    // every contact's history, by the ids of its particles
+    let history = |s: &Simulation| {
+        let id = &s.particles.id;
+        let mut v: Vec<(u64, u64, u64, u64)> = measure::contacts(s)
+            .iter()
+            .filter(|c| !c.is_wall)
+            .map(|c| {
+                let (x, y) = (id[c.i as usize], id[c.j as usize]);
+                (x.min(y), x.max(y), c.delta_max.to_bits(), c.f_n.to_bits())
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let (ha, hb) = (history(&a), history(&b));
+    assert!(ha.len() > 1000 && ha.len() == hb.len());
+    let worst = ha
+        .iter()
+        .zip(&hb)
+        .map(|(x, y)| (f64::from_bits(x.2) - f64::from_bits(y.2)).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-12, "max delta_max difference {worst:e}");
+}
+
+#[test]
+fn image_flags_count_the_wraps_and_survive_a_restart() {
+    let mut sim =
+        Simulation::new(Vec3::ZERO, Vec3::new(10.0, 10.0, 10.0), [true; 3], 1e-3, 1).unwrap();
+    sim.add_species(material()).unwrap();
+    sim.add_particles(
+        &[Vec3::new(5.0, 5.0, 5.0)],
+        &[0.5],
+        &[0],
+        Some(&[Vec3::new(-4.0, 0.0, 3.0)]),
+    )
+    .unwrap();
+    sim.run(6000).unwrap(); // x: 5 - 24 = -19 (two wraps down); z: 5 + 18 = 23 (two up)
+    let l = Vec3::new(10.0, 10.0, 10.0);
+    let u = sim.particles.unwrapped(0, l);
+    assert!(
+        (u.x - -19.0).abs() < 1e-9 && (u.z - 23.0).abs() < 1e-9,
+        "{u:?}"
+    );
+    assert_eq!(sim.particles.image[0], [-2, 0, 2]);
+    let (back, _) = restart::from_bytes(&restart::to_bytes(&sim, b"")).unwrap();
+    assert_eq!(back.particles.image, sim.particles.image);
+}
+
+#[test]
+fn a_restart_with_impossible_values_is_refused_by_name() {
+    // a valid checksum over values no run makes: each refused, naming what is wrong
+    let base = || {
+        let mut s = gas(
+            [true, true, true],
+            [9.5, 9.5, 9.5],
+            0.95,
+            (0.48, 0.52),
+            0.3,
+            5,
+            false,
+        );
+        s.run(5).unwrap();
+        s
+    };
+    type Spoil = fn(&mut Simulation);
+    let cases: [(Spoil, &str); 4] = [
+        (
+            |s| s.particles.radius[3] = -0.5,
+            "radius not a finite number > 0",
+        ),
+        (|s| s.particles.mass[2] = 0.0, "mass or moment of inertia"),
+        (|s| s.particles.vel[1].x = f64::NAN, "velocity"),
+        (|s| s.time = f64::NAN, "time not a finite number"),
+    ];
+    for (spoil, msg) in cases {
+        let mut s = base();
+        spoil(&mut s);
+        let err = restart::from_bytes(&restart::to_bytes(&s, b"")).unwrap_err();
+        assert!(err.to_string().contains(msg), "{err}");
+    }
+    assert!(restart::from_bytes(&restart::to_bytes(&base(), b"")).is_ok());
+}

@@ -30,7 +30,9 @@ fn raise(py: Python<'_>, class: &str, msg: String) -> PyErr {
 fn to_py(py: Python<'_>, e: Error) -> PyErr {
     let class = match &e {
         Error::Parameter { .. } => "ParameterError",
-        Error::TimeStep { .. } | Error::TimeStepDamping { .. } => "TimeStepError",
+        Error::TimeStep { .. }
+        | Error::TimeStepDamping { .. }
+        | Error::TimeStepBackground { .. } => "TimeStepError",
         Error::Unstable { .. } => "UnstableError",
         Error::Restart(_) => "RestartError",
         Error::State(_) => "StateError",
@@ -401,7 +403,15 @@ fn sample_radii<'py>(
     seed: u64,
 ) -> PyResult<Bound<'py, PyBytes>> {
     let v = guard(py, || {
-        Ok(distribution(kind, a, b, c)?.sample(&mut Rng::new(seed), n))
+        let d = distribution(kind, a, b, c)?;
+        if n > packing::MAX_GENERATED {
+            return Err(Error::Parameter {
+                name: "n".into(),
+                value: n.to_string(),
+                allowed: format!("at most {} radii", packing::MAX_GENERATED),
+            });
+        }
+        Ok(d.sample(&mut Rng::new(seed), n))
     })?;
     Ok(bytes_f64(py, &v))
 }
@@ -450,11 +460,11 @@ fn cubic_lattice<'py>(
     lo: [f64; 3],
     n: [usize; 3],
     spacing: f64,
-) -> Bound<'py, PyBytes> {
-    bytes_vec3(
-        py,
-        &packing::cubic_lattice(Vec3::from_array(lo), n, spacing),
-    )
+) -> PyResult<Bound<'py, PyBytes>> {
+    let v = guard(py, || {
+        packing::cubic_lattice(Vec3::from_array(lo), n, spacing)
+    })?;
+    Ok(bytes_vec3(py, &v))
 }
 
 // ---------------------------------------------------------------- the simulation
@@ -828,6 +838,18 @@ impl PySim {
     fn species<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
         bytes_u32(py, &self.sim.particles.species)
     }
+    /// Periodic image flags (3 x i32 per particle, as u32 bits).
+    fn images<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        let flat: Vec<u32> = self
+            .sim
+            .particles
+            .image
+            .iter()
+            .flatten()
+            .map(|&c| c as u32)
+            .collect();
+        bytes_u32(py, &flat)
+    }
 
     fn set_velocities(&mut self, py: Python<'_>, v: &[u8]) -> PyResult<()> {
         guard(py, || {
@@ -1023,7 +1045,8 @@ impl PySim {
         if self.sim.is_prepared() {
             return Ok(());
         }
-        guard(py, || self.sim.prepare())
+        // provisional: an edit after the compute puts the contact history back
+        guard(py, || self.sim.prepare_for_compute())
     }
     fn kinetic_energy(&self) -> (f64, f64) {
         measure::kinetic_energy(&self.sim)

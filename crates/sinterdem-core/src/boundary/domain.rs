@@ -17,19 +17,30 @@ impl Domain {
     }
     /// Maps a position into the primary box along periodic axes.
     #[inline]
-    pub fn wrap(&self, mut p: Vec3) -> Vec3 {
+    pub fn wrap(&self, p: Vec3) -> Vec3 {
+        self.wrap_counting(p).0
+    }
+
+    /// `wrap`, and how many box lengths it took off along each axis (the particle's image
+    /// flags grow by these: the unwrapped position is the wrapped one plus image x length).
+    #[inline]
+    pub fn wrap_counting(&self, mut p: Vec3) -> (Vec3, [i32; 3]) {
+        let mut crossed = [0i32; 3];
         for k in 0..3 {
             if self.periodic[k] {
                 let (lo, l) = (self.lo.get(k), self.length(k));
                 let mut x = p.get(k);
-                x -= l * ((x - lo) / l).floor();
+                let f = ((x - lo) / l).floor();
+                x -= l * f;
+                crossed[k] = f as i32;
                 if x >= lo + l {
                     x -= l; // floor rounding at the upper edge
+                    crossed[k] += 1;
                 }
                 p.set(k, x);
             }
         }
-        p
+        (p, crossed)
     }
     /// Image shift s (multiples of the box lengths) such that d + s is the minimum image of d.
     #[inline]

@@ -20,7 +20,10 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// list (oriented by id) marked stale, so the next step rebuilds it and carries the history over.
 /// 4: each contact's history starts with its flag (`ContactHistory::active`); in versions 2 and 3
 /// the flag was delta_max > 0, and is read so.
-pub const VERSION: u32 = 4;
+/// 5: the time step of the last force evaluation follows its half-step flag (computes take
+/// the half-step velocities back with it), and the particles' periodic image flags follow
+/// their inertia; older files give the file's dt and zero flags.
+pub const VERSION: u32 = 5;
 
 struct W(Vec<u8>, u32);
 impl W {
@@ -267,6 +270,10 @@ pub fn to_bytes(sim: &Simulation, meta: &[u8]) -> Vec<u8> {
 pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     assert!((2..=VERSION).contains(&version), "format version {version}");
     let mut w = W(Vec::new(), version);
+    // a compute's provisional evaluation is not part of the state: the file holds the history
+    // before it, with the forces stale, so that reading it and editing it evolves as the
+    // simulation itself would
+    let (pair_hist, wall_lists, forces_valid) = sim.saved_history();
     let d = &sim.domain;
     w.v3(d.lo);
     w.v3(d.hi);
@@ -312,7 +319,7 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         let mats = &sim.wall_material[wall.material_row];
         w.len(mats.len());
         mats.iter().for_each(|m| w.material(m));
-        let l = &sim.wall_lists[k];
+        let l = &wall_lists[k];
         w.u32s(&l.particle);
         w.hists(&l.hist);
         w.v3s(&l.force);
@@ -328,6 +335,10 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     for v in [&p.radius, &p.mass, &p.inertia] {
         w.f64s(v);
     }
+    if version >= 5 {
+        let flat: Vec<u32> = p.image.iter().flatten().map(|&c| c as u32).collect();
+        w.u32s(&flat);
+    }
     // the Verlet list with the history of its listed pairs (pruning is redone on reading)
     let (pl, cand) = (&sim.pairs, &sim.candidates);
     w.u32s(&cand.row_start);
@@ -337,14 +348,17 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         w.u8(e.image);
         w.u32(e.param as u32);
     }
-    w.hists(&pl.history_on(cand));
+    w.hists(&pl.history_of_on(pair_hist, cand));
     w.u32s(&pl.slab_start);
     w.v3s(&sim.pos_ref);
     w.f64s(&sim.radius_ref);
     w.f64s(&sim.wall_ref);
     w.u8(sim.list_valid as u8);
-    w.u8(sim.forces_valid as u8);
+    w.u8(forces_valid as u8);
     w.u8(sim.forces_at_half_step as u8);
+    if version >= 5 {
+        w.f64(sim.force_dt);
+    }
     w.bytes(meta);
 
     let payload = w.0;
@@ -487,6 +501,17 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     p.radius = r.f64s()?;
     p.mass = r.f64s()?;
     p.inertia = r.f64s()?;
+    p.image = if version >= 5 {
+        let flat = r.u32s()?;
+        if flat.len() != 3 * n {
+            return Err(Error::Restart("image flags of the wrong length".into()));
+        }
+        flat.chunks_exact(3)
+            .map(|c| [c[0] as i32, c[1] as i32, c[2] as i32])
+            .collect()
+    } else {
+        vec![[0; 3]; n]
+    };
     p.refresh_inverse();
     let lens = [
         p.species.len(),
@@ -507,6 +532,41 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     }
     if p.species.iter().any(|&s| s as usize >= ns) {
         return Err(Error::Restart("particle species out of range".into()));
+    }
+    // a file whose checksum holds can still carry values no run makes (edited, or written by a
+    // broken build): refused by name rather than run
+    let bad = |what: &str, i: usize| {
+        Err(Error::Restart(format!(
+            "particle {i} (id {}): {what}",
+            p.id.get(i).copied().unwrap_or(0)
+        )))
+    };
+    for i in 0..n {
+        if !(p.radius[i].is_finite() && p.radius[i] > 0.0) {
+            return bad("radius not a finite number > 0", i);
+        }
+        if !(p.mass[i].is_normal()
+            && p.mass[i] > 0.0
+            && p.inertia[i].is_normal()
+            && p.inertia[i] > 0.0)
+        {
+            return bad("mass or moment of inertia not a normal number > 0", i);
+        }
+        if !(p.pos[i].is_finite() && p.vel[i].is_finite() && p.omega[i].is_finite()) {
+            return bad("position, velocity or angular velocity not finite", i);
+        }
+    }
+    let scalars = [
+        ("time", time.is_finite() && time >= 0.0),
+        ("skin", skin.is_finite() && skin >= 0.0),
+        ("growth rate", growth_rate.is_finite()),
+        ("gravity", gravity.is_finite()),
+        ("gravity work", gravity_work.is_finite()),
+    ];
+    if let Some((name, _)) = scalars.iter().find(|(_, ok)| !ok) {
+        return Err(Error::Restart(format!(
+            "{name} not a finite number (of its range)"
+        )));
     }
     let row_start = r.u32s()?;
     let ne = r.len(9)?;
@@ -563,6 +623,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     sim.list_valid = r.u8()? != 0 && version > 2;
     sim.forces_valid = r.u8()? != 0;
     sim.forces_at_half_step = r.u8()? != 0;
+    sim.force_dt = if version >= 5 { r.f64()? } else { dt };
     let meta = r.bytes()?;
     if r.at != payload.len() {
         return Err(Error::Restart("trailing bytes after the payload".into()));

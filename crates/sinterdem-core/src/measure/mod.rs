@@ -18,7 +18,7 @@ pub type Tensor = [[f64; 3]; 3];
 fn motion_at_force_time(sim: &Simulation, i: usize) -> (Vec3, Vec3) {
     let p = &sim.particles;
     if sim.forces_at_half_step {
-        let h = 0.5 * sim.dt;
+        let h = 0.5 * sim.force_dt;
         (
             p.vel[i] - p.force[i] * (h * p.inv_mass[i]),
             p.omega[i] - p.torque[i] * (h * p.inv_inertia[i]),
@@ -136,13 +136,15 @@ pub fn elastic_energy_total(sim: &Simulation) -> f64 {
     e
 }
 
-/// Potential energy in the gravity field, J (relative to the origin).
+/// Potential energy in the gravity field, J (relative to the origin), at the unwrapped
+/// positions: a particle falling through a periodic boundary keeps losing potential energy.
 pub fn gravity_energy(sim: &Simulation) -> f64 {
     let _team = sim.enter_team();
     let p = &sim.particles;
     let g = sim.gravity;
+    let l = sim.domain.hi - sim.domain.lo;
     par::sum(p.len(), sim.threads() > 1, 0.0, |i| {
-        -p.mass[i] * g.dot(p.pos[i])
+        -p.mass[i] * g.dot(p.unwrapped(i, l))
     })
 }
 

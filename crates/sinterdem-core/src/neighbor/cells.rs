@@ -32,7 +32,13 @@ impl CellGrid {
             .product::<f64>()
             > max_cells
         {
-            size *= 1.25;
+            // (a subnormal size times 1.25 rounds back to itself: then one cell)
+            let next = size * 1.25;
+            size = if next > size {
+                next
+            } else {
+                l.x.max(l.y).max(l.z)
+            };
         }
         for k in 0..3 {
             let mut n = ((l.get(k) / size).floor() as usize).clamp(1, 1 << 20);

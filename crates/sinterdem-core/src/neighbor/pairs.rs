@@ -423,6 +423,11 @@ impl PairList {
     /// This list's history on the candidates' entries (none where a candidate is not listed),
     /// as restart files keep it.
     pub fn history_on(&self, cand: &Candidates) -> Vec<ContactHistory> {
+        self.history_of_on(&self.hist, cand)
+    }
+
+    /// `history_on` for another history laid out like this list's (`hist`).
+    pub fn history_of_on(&self, hist: &HistoryStore, cand: &Candidates) -> Vec<ContactHistory> {
         let mut out = vec![ContactHistory::default(); cand.entry.len()];
         if self.row_start.len() != cand.row_start.len() {
             return out;
@@ -432,7 +437,7 @@ impl PairList {
             let o1 = self.row_start[i + 1] as usize;
             for k in cand.row_start[i] as usize..cand.row_start[i + 1] as usize {
                 if let Some(q) = seek(&self.entry, &mut o, o1, cand.entry[k].j) {
-                    out[k] = self.hist.get(q);
+                    out[k] = hist.get(q);
                 }
             }
         }
