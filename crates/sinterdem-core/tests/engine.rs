@@ -905,23 +905,26 @@ fn wall_polygon_and_area_of_tilted_and_axis_aligned_walls() {
     assert_eq!(sim.wall_area(w), 3.0);
 }
 
+/// A periodic lattice of spacing 0.95 with radii 0.48-0.52 (neighbours overlap), after `steps` steps.
+fn dense_gas_after(seed: u64, steps: u64) -> Simulation {
+    let mut s = gas(
+        [true, true, true],
+        [9.5, 9.5, 9.5],
+        0.95,
+        (0.48, 0.52),
+        0.3,
+        seed,
+        false,
+    );
+    s.run(steps).unwrap();
+    s
+}
+
 #[test]
 fn a_compute_between_two_edits_leaves_no_trace() {
-    // an edit, a compute's evaluation there (`prepare`), an edit back: the run that follows
-    // is the run without the compute (the evaluation's history is put back)
-    let make = || {
-        let mut s = gas(
-            [true, true, true],
-            [9.5, 9.5, 9.5],
-            0.95,
-            (0.48, 0.52),
-            0.3,
-            4,
-            false,
-        );
-        s.run(50).unwrap();
-        s
-    };
+    // an edit, a compute's evaluation there (`prepare_for_compute`), an edit back: the run
+    // that follows is the run without the compute (the evaluation's history is put back)
+    let make = || dense_gas_after(4, 50);
     let (mut a, mut b) = (make(), make());
     // positions by id: the compute's list rebuild reorders the particles
     let p0: std::collections::HashMap<u64, Vec3> = a
@@ -1030,19 +1033,7 @@ fn image_flags_count_the_wraps_and_survive_a_restart() {
 #[test]
 fn a_restart_with_impossible_values_is_refused_by_name() {
     // a valid checksum over values no run makes: each refused, naming what is wrong
-    let base = || {
-        let mut s = gas(
-            [true, true, true],
-            [9.5, 9.5, 9.5],
-            0.95,
-            (0.48, 0.52),
-            0.3,
-            5,
-            false,
-        );
-        s.run(5).unwrap();
-        s
-    };
+    let base = || dense_gas_after(5, 5);
     type Spoil = fn(&mut Simulation);
     let cases: [(Spoil, &str); 4] = [
         (
