@@ -293,3 +293,18 @@ def test_every_protocol_option_is_documented():
     assert not missing, f"undocumented in docs/protocols.md: {missing}"
     # the command-line summary points there
     assert "protocols.md#command-line-options" in (ROOT / "docs" / "cli.md").read_text()
+
+
+@pytest.mark.parametrize("scheduler", ["local", "tcp://127.0.0.1:8786"])
+def test_a_dask_scheduler_without_distributed_is_refused_before_running(scheduler, tmp_path, monkeypatch, capsys):
+    """`heal --scheduler local` without Dask distributed computed the unhealed branch first and
+    failed after it; now it is refused with the install hint before anything runs."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ModuleNotFoundError
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "out"
+    rc = main(["heal", "--quick", "--sample", "S", "--scheduler", scheduler, "--out", str(out)])
+    line = _error_line(capsys)
+    assert rc == 2 and "needs Dask distributed" in line and "sinterdem[sweep]" in line, line
+    assert not out.exists()

@@ -73,6 +73,12 @@ def _check_dask(args: argparse.Namespace) -> None:
         raise _invalid("--scheduler", s, "'local', 'inline', 'sync' or a Dask scheduler address "
                                          "(host:port, e.g. tcp://127.0.0.1:8786)")
     _check(args, "--workers", lambda w: w >= 1, "an integer >= 1 (Dask worker processes)")
+    if s not in ("inline", "sync"):
+        # a local cluster or an address needs Dask distributed: said now, not after the
+        # first branch has been computed
+        from ..sweep import _require_distributed
+
+        _require_distributed()
 
 
 def _eps_max(args: argparse.Namespace) -> float:
