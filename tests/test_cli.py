@@ -202,3 +202,23 @@ def test_console_script_subprocess(case, tmp_path):
     p = subprocess.run([sys.executable, "-m", "sinterdem.cli", "validate", str(tmp_path / "x.toml")],
                        capture_output=True, text=True)
     assert p.returncode == 2 and p.stderr.startswith("sinterdem: error:") and "Traceback" not in p.stderr
+
+
+def test_ctrl_c_while_the_package_loads_is_one_line_and_status_130(case):
+    """`import sinterdem.cli` loads neither numpy nor the core (the package imports them on
+    first use), so a Ctrl-C while a command imports them reaches main's handler: no traceback."""
+    code = (
+        "import builtins, sys\n"
+        "real = builtins.__import__\n"
+        "def imp(name, *a, **k):\n"
+        "    if name == 'numpy':\n"
+        "        raise KeyboardInterrupt\n"
+        "    return real(name, *a, **k)\n"
+        "from sinterdem.cli import main\n"
+        "assert 'numpy' not in sys.modules and 'sinterdem._core' not in sys.modules\n"
+        "builtins.__import__ = imp\n"
+        f"sys.exit(main(['validate', {str(case)!r}]))\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 130, p.stderr
+    assert p.stderr.strip() == "sinterdem: interrupted" and "Traceback" not in p.stderr

@@ -1,19 +1,18 @@
 """CSV time series: exact round trip, units, append/resume, torn last row."""
 
-import importlib.util
+import errno
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_io
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-_SRC = Path(__file__).resolve().parents[1] / "python" / "sinterdem" / "io" / "timeseries.py"
-# Loaded by path so the tests run whether or not the compiled package is built.
-_spec = importlib.util.spec_from_file_location("_sinterdem_io_timeseries", _SRC)
-ts = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ts)
+# sinterdem/io loaded by path: the tests run whether or not the compiled package is built
+ts = load_io("timeseries")
 
 COLS = [("time", "s"), ("step", ""), ("strain", "-"), ("stress_zz", "Pa")]
 
@@ -146,3 +145,32 @@ def test_row_validation(tmp_path):
     for bad in ([("a,b", "s")], [("a", "s]")], [("a", ""), ("a", "")]):
         with pytest.raises(ValueError):
             ts.CSVWriter(tmp_path / "bad.csv", bad)
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs Linux's /dev/full")
+def test_a_full_disk_names_the_file():
+    """A write that runs out of space (ENOSPC) names no file by itself; the writers' errors do."""
+    with pytest.raises(OSError) as e:
+        w = ts.CSVWriter("/dev/full", COLS)  # the header's flush fails
+        w.close()
+    assert e.value.errno == errno.ENOSPC and e.value.filename == "/dev/full"
+    files = load_io("files")
+    with open("/dev/full", "wb", buffering=0) as f, pytest.raises(OSError) as e:
+        with files.naming("/dev/full"):
+            f.write(b"x")
+    assert e.value.filename == "/dev/full" and "No space left" in str(e.value)
+
+
+def test_atomic_write_names_the_file_and_keeps_the_old_one(tmp_path, monkeypatch):
+    files = load_io("files")
+    p = tmp_path / "summary.json"
+    p.write_text("old\n")
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(files.os, "fsync", full)
+    with pytest.raises(OSError) as e:
+        files.atomic_write(p, "new\n")
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(p)
+    assert p.read_text() == "old\n" and [q.name for q in tmp_path.iterdir()] == ["summary.json"]

@@ -1,20 +1,17 @@
 """VTK writer tests: files are read back with meshio as an independent reader."""
 
-import importlib.util
 import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_io
 
 meshio = pytest.importorskip("meshio")
 
-_SRC = Path(__file__).resolve().parents[1] / "python" / "sinterdem" / "io" / "vtk.py"
-# Loaded by path so the tests run whether or not the compiled package is built.
-_spec = importlib.util.spec_from_file_location("_sinterdem_io_vtk", _SRC)
-vtk = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(vtk)
+# sinterdem/io loaded by path: the tests run whether or not the compiled package is built
+vtk = load_io("vtk")
 
 ENCODINGS = [("binary", None), ("binary", "zlib"), ("ascii", None)]
 

@@ -346,3 +346,20 @@ values = ["cases/packs/a.txt", "cases/packs/b.txt"]
     assert only.config["packing"]["file"] == str(cases / "packs" / "a.txt")
     res = sw.run_sweep(spec, tmp_path / "out", scheduler="sync", progress=False)
     assert not res.failed, res.failed
+
+
+def test_a_bad_point_of_the_default_runner_names_its_config_file(tmp_path):
+    """run_case's error for a swept point cites the point's config.toml (which the sweep wrote
+    and which holds exactly what was validated), not an anonymous '<dict>'."""
+    pytest.importorskip("sinterdem.config")
+    shutil.copy(EXAMPLES / "compression.toml", tmp_path / "compression.toml")
+    spec = tmp_path / "sweep.toml"
+    spec.write_text('[sweep]\nbase_file = "compression.toml"\n'
+                    '[[sweep.axis]]\nkey = "dt_factor"\nvalues = [-0.1]\n')
+    out = tmp_path / "out"
+    res = sw.run_sweep(spec, out, scheduler="sync", progress=False)
+    ((name, message),) = res.failed
+    config_toml = out / name / "config.toml"
+    assert config_toml.is_file()
+    assert message.startswith("ConfigError: ") and str(config_toml) in message and "dt_factor" in message
+    assert "<dict>" not in message

@@ -4,7 +4,8 @@ solids, with Luding's elasto-plastic adhesive contact law. SI units throughout.
 Start with `Material`, `Simulation` and the protocols in `sinterdem.protocols`; the contact
 law alone is in `sinterdem.contact`.
 """
-from . import _core
+import importlib
+
 from .errors import (
     ConfigError,
     InternalError,
@@ -15,11 +16,33 @@ from .errors import (
     TimeStepError,
     UnstableError,
 )
-from .material import Material
-from .simulation import After, CosineRamp, Fixed, Linear, Periodic, Servo, Simulation, Wall, When
-from . import contact, packing, writers  # noqa: E402
 
-__version__ = _core.__version__
+# The rest is imported on first use (PEP 562), so that `import sinterdem.cli` is quick and a
+# Ctrl-C while numpy and the compiled core load reaches the command line's handler.
+_LAZY = {
+    "Material": ".material",
+    **{name: ".simulation" for name in ("After", "CosineRamp", "Fixed", "Linear", "Periodic", "Servo",
+                                        "Simulation", "Wall", "When")},
+}
+_SUBMODULES = ("contact", "packing", "writers")
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module("." + name, __name__)
+    elif name == "__version__":
+        value = importlib.import_module("._core", __name__).__version__
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__) | {"__version__"})
+
 
 __all__ = [
     "Material",

@@ -33,6 +33,7 @@ except ImportError:  # Python < 3.11
 import numpy as np
 
 from . import _core
+from .io.files import atomic_write
 from .errors import ConfigError, ParameterError, SinterdemError, StateError, TimeStepError
 from .material import Material
 from .runner import defer_signals
@@ -863,8 +864,9 @@ def load_config(path: Union[str, os.PathLike]) -> Dict[str, Any]:
     return cfg
 
 
-def _as_config(config: Union[Dict[str, Any], str, os.PathLike]) -> Tuple[Dict[str, Any], str]:
-    cfg = load_config(config) if isinstance(config, (str, os.PathLike)) else validate(config)
+def _as_config(config: Union[Dict[str, Any], str, os.PathLike], source: Optional[str] = None
+               ) -> Tuple[Dict[str, Any], str]:
+    cfg = load_config(config) if isinstance(config, (str, os.PathLike)) else validate(config, source=source)
     return cfg, cfg.source
 
 
@@ -1103,9 +1105,7 @@ def config_hash(cfg: Dict[str, Any]) -> str:
 
 
 def _atomic_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 class _CaseOps:
@@ -1383,7 +1383,8 @@ def _summary(sim, cfg, out: Path, stages: List[Dict[str, Any]], wall_s: float, r
 
 
 def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str, os.PathLike, None] = None,
-             progress: Optional[bool] = None, resume: bool = True, threads: Optional[int] = None) -> Dict[str, Any]:
+             progress: Optional[bool] = None, resume: bool = True, threads: Optional[int] = None,
+             source: Optional[str] = None) -> Dict[str, Any]:
     """Runs a config (a path or a dict) stage by stage, writing into `outdir` (default
     output.directory): thermo.csv, vtk/, restart.restart (at stage ends, every
     output.restart_every_s seconds and on SIGINT/SIGTERM), <k>_<stage>.restart, config.json
@@ -1391,9 +1392,10 @@ def run_case(config: Union[Dict[str, Any], str, os.PathLike], outdir: Union[str,
     and the result equals an uninterrupted run's bit for bit; a finished run returns its
     summary. progress: None = on a terminal only. Returns the JSON-able summary (final volume
     fraction, pressure, coordination, wall stresses, steps, wall time, per-stage results).
-    Also the sweep runner contract: run_case(config: dict, outdir: str) -> dict."""
+    Also the sweep runner contract: run_case(config: dict, outdir: str) -> dict. `source` names
+    a dict config in error messages (a sweep passes the point's config.toml)."""
     t0 = time.monotonic()
-    cfg, source = _as_config(config)
+    cfg, source = _as_config(config, source)
     if threads is not None:
         cfg["threads"] = int(threads)
     if outdir is not None and not os.fspath(outdir).strip():

@@ -9,7 +9,6 @@ computes, and writers/updaters scheduled by triggers. SI units throughout.
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import numbers
@@ -22,6 +21,7 @@ import numpy as np
 
 from . import _core
 from .errors import ParameterError, RestartError, StateError
+from .io.files import atomic_write
 from .material import Material
 from .runner import defer_signals
 
@@ -419,6 +419,23 @@ class Simulation:
         vel = None if velocities is None else _f64(velocities, 3, "velocities").tobytes()
         ids = self._core.add_particles(pos.tobytes(), rad.tobytes(), sp.tobytes(), vel)
         return np.asarray(ids, dtype=np.uint64)
+
+    def remove_particles(self, ids) -> int:
+        """Removes the particles with these ids (see `ids`; select them with numpy, e.g.
+        ``sim.ids[sim.positions[:, 2] > h]``) and returns how many went. The contacts between
+        the others keep their history and every other particle keeps its id; the removed
+        particles' kinetic and elastic energy leave the ledger as an edit (it shows in the
+        dissipation, a residual). An id not in the simulation is refused, and nothing is removed."""
+        arr = np.asarray(ids)
+        if arr.ndim == 0:
+            arr = arr.reshape(1)
+        if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
+            raise ParameterError(f"'ids' must be a list of particle ids (integers, see Simulation.ids); "
+                                 f"got {arr.dtype} of shape {arr.shape}")
+        if arr.size and arr.min() < 0:
+            raise ParameterError(f"parameter 'ids' has {int(arr.min())}: allowed the id of a particle "
+                                 "in the simulation (its `ids`, all >= 0)")
+        return self._core.remove_particles([int(i) for i in arr])
 
     def add_wall(
         self, normal, point, material: Material, motion: Motion = Fixed(), name: Optional[str] = None,
@@ -837,16 +854,9 @@ class Simulation:
     def save(self, path: Union[str, os.PathLike]) -> None:
         """Writes an exact restart (atomically: a temporary file, then a rename)."""
         data = self._core.to_restart(self._meta_bytes())
-        tmp = f"{os.fspath(path)}.tmp"
         try:
-            with open(tmp, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
+            atomic_write(path, data)
         except OSError as e:
-            with contextlib.suppress(OSError):
-                os.remove(tmp)
             raise RestartError(f"cannot write restart file '{os.fspath(path)}': {e.strerror or e}") from e
 
     @classmethod

@@ -541,6 +541,7 @@ def config_hash(config: Mapping[str, Any]) -> str:
 
 def _atomic_write(path: Union[str, Path], text: str) -> None:
     path = Path(path)
+    # sinterdem.io.files.atomic_write's job, repeated: this module loads without the package
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
@@ -548,9 +549,11 @@ def _atomic_write(path: Union[str, Path], text: str) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(e, OSError) and e.filename is None and e.errno is not None:
+            raise OSError(e.errno, e.strerror or str(e), str(path)) from e  # a full disk names no file
         raise
 
 
@@ -757,8 +760,10 @@ def _run_point(payload: str, runner: Union[Callable, bytes, None] = None) -> Dic
             fn = runner
         else:
             fn = _import_runner(task["runner"], task["sys_path"])
+        # the default runner's errors cite the point's config.toml, which holds what it checks
+        named = {"source": str(pdir / CONFIG_FILE)} if task["runner"] == DEFAULT_RUNNER else {}
         with _thread_env(task["threads"]):
-            summary = fn(copy.deepcopy(config), str(pdir))
+            summary = fn(copy.deepcopy(config), str(pdir), **named)
         if not isinstance(summary, Mapping):
             raise TypeError(f"runner must return a dict of summary numbers, got {type(summary).__name__}")
         summary = json.loads(json.dumps(dict(summary), default=_json_default))

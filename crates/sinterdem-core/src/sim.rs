@@ -422,6 +422,8 @@ impl Simulation {
         }
         p.refresh_inverse();
         self.invalidate();
+        self.pairs.add_particles(self.particles.len());
+        self.candidates.add_particles(self.particles.len());
         self.invalidate_forces();
         Ok(ids)
     }
@@ -592,6 +594,55 @@ impl Simulation {
         self.provisional = None;
     }
 
+    /// Removes the particles with these ids (a region emptied, particles leaving an outlet);
+    /// returns how many went. Every contact between the remaining particles keeps its
+    /// history; the ids of the rest do not change. What the removed particles carried
+    /// (kinetic and elastic energy) leaves the ledger as an edit does (`measure::energies`).
+    pub fn remove_particles(&mut self, ids: &[u64]) -> Result<usize> {
+        let n = self.particles.len();
+        let index: std::collections::HashMap<u64, usize> = self
+            .particles
+            .id
+            .iter()
+            .enumerate()
+            .map(|(i, &id)| (id, i))
+            .collect();
+        let mut removed = vec![false; n];
+        for (k, id) in ids.iter().enumerate() {
+            match index.get(id) {
+                Some(&i) => removed[i] = true,
+                None => {
+                    return Err(Error::Parameter {
+                        name: format!("ids[{k}]"),
+                        value: id.to_string(),
+                        allowed: "the id of a particle in the simulation (its `ids`)".into(),
+                    })
+                }
+            }
+        }
+        // the history as the run left it, not as a compute's evaluation left it
+        self.discard_provisional();
+        let keep: Vec<u32> = (0..n as u32).filter(|&i| !removed[i as usize]).collect();
+        let mut new_index = vec![u32::MAX; n];
+        for (k, &o) in keep.iter().enumerate() {
+            new_index[o as usize] = k as u32;
+        }
+        self.particles.permute(&keep);
+        self.pairs.remove_particles(&new_index);
+        self.candidates.remove_particles(&new_index);
+        for list in &mut self.wall_lists {
+            list.remove_particles(&new_index);
+        }
+        // per-particle bookkeeping of the list: the rebuild that follows sets it anew
+        self.pos_ref.clear();
+        self.radius_ref.clear();
+        self.pos_prune.clear();
+        self.radius_prune.clear();
+        self.invalidate();
+        self.invalidate_forces();
+        Ok(n - keep.len())
+    }
+
     // ------------------------------------------------------------------ time step
 
     /// Calls `f(material, m_red, what)` for the lightest pair of every kind that can form: two
@@ -678,6 +729,13 @@ impl Simulation {
         // background damping, f = -gamma_b v and t = -gamma_br a^2 w, is explicit too: its
         // velocity is multiplied by (1 - gamma_b dt/m) per step, which flips sign above 1
         // and grows above 2; the lightest particle of each species bounds it
+        if self
+            .species
+            .iter()
+            .all(|m| m.gamma_b == 0.0 && m.gamma_br == 0.0)
+        {
+            return Ok(()); // undamped: no pass over the particles at each run's start
+        }
         let p = &self.particles;
         let mut lightest: Vec<Option<usize>> = vec![None; self.species.len()];
         for i in 0..p.len() {
@@ -756,6 +814,18 @@ impl Simulation {
         mut keep_going: impl FnMut(&Simulation) -> bool + Send,
         fuse_kicks: bool,
     ) -> Result<()> {
+        // the step counter (u64) must hold the last step: refused before anything moves
+        if self.step.checked_add(steps).is_none() {
+            return Err(Error::Parameter {
+                name: "steps".into(),
+                value: steps.to_string(),
+                allowed: format!(
+                    "at most {} more: the step counter stands at {} of its maximum 2^64 - 1",
+                    u64::MAX - self.step,
+                    self.step
+                ),
+            });
+        }
         self.check_time_step()?;
         self.check_sides_of_walls()?;
         if self.particles.is_empty() {
@@ -1222,6 +1292,28 @@ impl Simulation {
         let cutoff = 2.0 * a_max + self.skin;
         for k in 0..3 {
             if self.domain.periodic[k] && self.domain.length(k) < 2.0 * cutoff {
+                if self.growth_rate != 0.0 && step > self.step {
+                    // inside a step (rebuilt at step + 1): the radii grew past what the box
+                    // holds, which is the run's doing, not the box's as the user gave it
+                    let big = (0..n)
+                        .max_by(|&a, &b| {
+                            self.particles.radius[a].total_cmp(&self.particles.radius[b])
+                        })
+                        .map(|i| self.particles.id[i]);
+                    return Err(Error::Unstable {
+                        step,
+                        particle: big,
+                        what: format!(
+                            "the growing radii reached a_max = {a_max:e} m, so the periodic box \
+                             along axis {k} (length {:e} m) is shorter than 2 (2 a_max + skin) = \
+                             {:e} m, below which the minimum image misses contacts: stop the \
+                             growth earlier (growth rate {:e} 1/s) or use a larger box",
+                            self.domain.length(k),
+                            2.0 * cutoff,
+                            self.growth_rate
+                        ),
+                    });
+                }
                 return Err(Error::Parameter {
                     name: format!("box length along periodic axis {k}"),
                     value: format!("{}", self.domain.length(k)),
@@ -1232,7 +1324,6 @@ impl Simulation {
         self.grid.build(&self.domain, &self.particles.pos, cutoff);
         // reorder by cell for memory locality; `perm` maps new -> old index
         let perm: Vec<u32> = self.grid.order.clone();
-        let had_list = self.pairs.row_start.len() == n + 1;
         self.particles.permute(&perm);
         self.grid.build(&self.domain, &self.particles.pos, cutoff);
         {
@@ -1246,7 +1337,9 @@ impl Simulation {
                 n_species: self.species.len(),
                 skin: self.skin,
                 reach: self.listed_reach(),
-                perm: if had_list { Some(&perm) } else { None },
+                // the list's rows follow the storage order before `perm`, those of particles
+                // added since excepted: every listed pair keeps its history
+                perm: Some(&perm),
                 parallel: self.parallel(),
             };
             // the slabs first: the rebuild orients the pairs by them

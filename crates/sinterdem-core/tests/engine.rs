@@ -1052,3 +1052,107 @@ fn a_restart_with_impossible_values_is_refused_by_name() {
     }
     assert!(restart::from_bytes(&restart::to_bytes(&base(), b"")).is_ok());
 }
+
+#[test]
+fn a_run_past_the_step_counters_end_is_refused_before_it_moves_anything() {
+    let mut s = dense_gas_after(6, 2);
+    s.step = u64::MAX - 3;
+    let before = s.particles.pos.clone();
+    let err = s.run(5).unwrap_err().to_string();
+    assert!(
+        err.contains("'steps' = 5") && err.contains("at most 3 more"),
+        "{err}"
+    );
+    assert_eq!(s.step, u64::MAX - 3);
+    assert_eq!(s.particles.pos, before);
+    s.run(3).unwrap();
+    assert_eq!(s.step, u64::MAX);
+}
+
+#[test]
+fn radii_growing_past_the_periodic_box_stop_the_run_naming_the_step_and_the_growth() {
+    // one sphere, nothing to touch: growth alone brings 2 (2 a + skin) up to the box length
+    let mut s = Simulation::new(
+        Vec3::ZERO,
+        Vec3::new(10.0, 10.0, 10.0),
+        [true; 3],
+        1.0e-4,
+        1,
+    )
+    .unwrap();
+    s.add_species(material()).unwrap();
+    s.add_particles(&[Vec3::new(5.0, 5.0, 5.0)], &[1.0], &[0], None)
+        .unwrap();
+    s.skin = 0.2;
+    s.growth_rate = 1000.0; // a = e^(0.1 n): 2 (2 a + 0.2) = 10 at a = 2.4, after ~9 steps
+    let err = s.run(50).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        matches!(err, sinterdem_core::Error::Unstable { .. }),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("run stopped at step")
+            && msg.contains("growing radii")
+            && msg.contains("axis 0")
+            && msg.contains("growth rate"),
+        "{msg}"
+    );
+    assert!(
+        s.step < 50 && s.particles.radius[0] > 2.2,
+        "{} {}",
+        s.step,
+        s.particles.radius[0]
+    );
+}
+
+#[test]
+fn removing_and_adding_particles_keeps_the_contact_set_and_the_history_of_the_rest() {
+    // a walled gas: pairs and wall contacts with history; particles go and come between runs
+    let mut sim = gas(
+        [true, true, false],
+        [6.4, 4.6, 6.0],
+        0.91,
+        (0.25, 0.45),
+        3.0,
+        8,
+        false,
+    );
+    sim.run(300).unwrap();
+    let mut rng = Rng::new(4);
+    for round in 0..6 {
+        let ids: Vec<u64> = sim
+            .particles
+            .id
+            .iter()
+            .copied()
+            .filter(|_| rng.uniform() < 0.1)
+            .collect();
+        let before = engine_set(&sim);
+        let gone = sim.remove_particles(&ids).unwrap();
+        assert_eq!(gone, ids.len());
+        // the list is stale, but what it holds is the old set less the removed particles'
+        let (ep, ew) = engine_set(&sim);
+        let kept = |a: &u64| !ids.contains(a);
+        let want_p: BTreeSet<_> = before
+            .0
+            .iter()
+            .filter(|(a, b)| kept(a) && kept(b))
+            .copied()
+            .collect();
+        let want_w: BTreeSet<_> = before.1.iter().filter(|(a, _)| kept(a)).copied().collect();
+        assert_eq!((ep, ew), (want_p, want_w), "round {round}");
+        if round % 2 == 1 {
+            let x = Vec3::new(3.2, 2.3, 3.0 + 0.1 * round as f64);
+            sim.add_particles(&[x], &[0.3], &[0], None).unwrap();
+        }
+        sim.run(111).unwrap();
+        assert_eq!(engine_set(&sim), brute_force(&sim), "round {round}");
+    }
+    assert!(sim.particles.len() < 400);
+    let err = sim.remove_particles(&[u64::MAX]).unwrap_err().to_string();
+    assert!(
+        err.contains("'ids[0]'") && err.contains("the id of a particle"),
+        "{err}"
+    );
+}

@@ -754,6 +754,10 @@ impl PySim {
         })
     }
 
+    fn remove_particles(&mut self, py: Python<'_>, ids: Vec<u64>) -> PyResult<usize> {
+        guard(py, || self.sim.remove_particles(&ids))
+    }
+
     fn n(&self) -> usize {
         self.sim.particles.len()
     }

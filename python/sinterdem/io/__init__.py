@@ -4,14 +4,16 @@ Only numpy and the standard library are used, so these modules import without
 the compiled core.  See docs/output.md for the file formats.
 """
 
+from .files import atomic_write, naming
 from .timeseries import CSVWriter, read_csv
-from .vtk import PVDWriter, atomic_write, wall_quad, write_contacts, write_particles, write_walls
+from .vtk import PVDWriter, wall_quad, write_contacts, write_particles, write_walls
 
 __all__ = [
     "CSVWriter",
     "read_csv",
     "PVDWriter",
     "atomic_write",
+    "naming",
     "wall_quad",
     "write_contacts",
     "write_particles",

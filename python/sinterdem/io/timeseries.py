@@ -19,6 +19,8 @@ import re
 
 import numpy as np
 
+from .files import naming
+
 __all__ = ["CSVWriter", "read_csv"]
 
 _PREFIX = "# sinterdem time series; units: "
@@ -66,20 +68,33 @@ class CSVWriter:
         self.flush_every = max(1, int(flush_every))
         self._pending = 0
         header = _PREFIX + ", ".join("%s [%s]" % c for c in self.columns) + "\n" + ",".join(self.names) + "\n"
-        if append and os.path.exists(self.path) and os.path.getsize(self.path) > 0:
-            self._f = open(self.path, "r+", newline="", encoding="utf-8")
-            self._truncate_for_append(header, drop_after)
-        else:
-            self._f = open(self.path, "w", newline="", encoding="utf-8")
-            self._f.write(header)
-            self._f.flush()
+        self._f = None
+        try:
+            with naming(self.path):
+                if append and os.path.exists(self.path) and os.path.getsize(self.path) > 0:
+                    self._f = open(self.path, "r+", newline="", encoding="utf-8")
+                    self._truncate_for_append(header, drop_after)
+                else:
+                    self._f = open(self.path, "w", newline="", encoding="utf-8")
+                    self._f.write(header)
+                    self._f.flush()
+        except BaseException:
+            self._discard()
+            raise
+
+    def _discard(self):
+        """Closes the file after a failed write without flushing what failed again."""
+        if self._f is not None and not self._f.closed:
+            try:
+                self._f.close()
+            except OSError:
+                pass  # the failed write's bytes, still buffered: the error already raised
 
     def _truncate_for_append(self, header, drop_after):
         text = self._f.read()
         if header.startswith(text):
             text = ""  # killed while writing the header: start the file afresh
         elif not text.startswith(header):
-            self._f.close()
             raise ValueError("existing file %s has a different header; expected:\n%s" % (self.path, header))
         # Keep complete lines only (a killed writer may have left a torn row),
         # and optionally only rows up to the resume time.
@@ -111,18 +126,24 @@ class CSVWriter:
             values = list(row)
             if len(values) != len(self.names):
                 raise ValueError("row has %d values, expected %d" % (len(values), len(self.names)))
-        self._f.write(",".join(map(_format, values)) + "\n")
+        with naming(self.path):
+            self._f.write(",".join(map(_format, values)) + "\n")
         self._pending += 1
         if self._pending >= self.flush_every:
             self.flush()
 
     def flush(self):
-        self._f.flush()
+        with naming(self.path):
+            self._f.flush()
         self._pending = 0
 
     def close(self):
         if not self._f.closed:
-            self._f.close()
+            try:
+                with naming(self.path):
+                    self._f.close()
+            finally:
+                self._discard()
 
     def __enter__(self):
         return self

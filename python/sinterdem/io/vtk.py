@@ -24,12 +24,13 @@ mid-write never leaves a truncated ``.vtu``/``.pvd`` behind.
 
 import base64
 import os
-import uuid
 import xml.etree.ElementTree as ET
 import zlib
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
+
+from .files import atomic_write
 
 __all__ = [
     "write_particles",
@@ -37,7 +38,7 @@ __all__ = [
     "write_walls",
     "wall_quad",
     "PVDWriter",
-    "atomic_write",
+    "atomic_write",  # re-exported from .files, where it lives
 ]
 
 VTK_VERTEX, VTK_LINE, VTK_POLYGON, VTK_QUAD = 1, 3, 7, 9
@@ -56,32 +57,6 @@ _VTK_TYPES = {
     np.dtype(np.float64): "Float64",
 }
 _BLOCK = 1 << 15  # VTK's default compression block size
-
-
-def atomic_write(path, data):
-    """Write ``data`` (bytes or str) to ``path`` via a temp file + ``os.replace``.
-
-    The temp file is created with ``os.open(..., 0o666)`` (not ``mkstemp``) so
-    the final file gets the usual umask-derived permissions, and it lives in
-    the same directory so the rename never crosses file systems.
-    """
-    path = os.fspath(path)
-    if isinstance(data, str):
-        data = data.encode("utf-8")
-    tmp = "%s.%d.%s.tmp" % (path, os.getpid(), uuid.uuid4().hex[:8])
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())  # survive a power loss, not just a kill
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def _as_vtk_array(a):

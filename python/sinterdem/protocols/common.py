@@ -16,6 +16,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.files import atomic_write
 from ..material import Material
 
 # ----------------------------------------------------------------------------- tables
@@ -97,12 +98,7 @@ def servo_gain(length: float, e_eff: float, tau: float) -> float:
 def atomic_write_text(path: os.PathLike, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    atomic_write(path, text)
 
 
 def _json_default(o: Any) -> Any:

@@ -63,6 +63,56 @@ impl Candidates {
         self.row_start.clone_from(&list.row_start);
         self.entry.clone_from(&list.entry);
     }
+
+    /// As `PairList::remove_particles`.
+    pub fn remove_particles(&mut self, new_index: &[u32]) {
+        (self.row_start, self.entry) =
+            compact_rows(&self.row_start, &self.entry, new_index, |_| {});
+    }
+
+    /// As `PairList::add_particles`.
+    pub fn add_particles(&mut self, n: usize) {
+        add_empty_rows(&mut self.row_start, n);
+    }
+}
+
+/// Rows of the particles that remain (`new_index[i] != u32::MAX`) with their partners that
+/// remain, renumbered; `kept(k)` is told each old entry kept, in the new order.
+fn compact_rows(
+    row_start: &[u32],
+    entry: &[PairEntry],
+    new_index: &[u32],
+    mut kept: impl FnMut(usize),
+) -> (Vec<u32>, Vec<PairEntry>) {
+    if row_start.is_empty() {
+        return (Vec::new(), Vec::new());
+    }
+    let rows = (row_start.len() - 1).min(new_index.len());
+    let mut out_rs = vec![0u32];
+    let mut out_e = Vec::new();
+    for i in (0..rows).filter(|&i| new_index[i] != u32::MAX) {
+        for k in row_start[i] as usize..row_start[i + 1] as usize {
+            let e = entry[k];
+            if let Some(&j) = new_index.get(e.j as usize).filter(|&&j| j != u32::MAX) {
+                kept(k);
+                out_e.push(PairEntry { j, ..e });
+            }
+        }
+        out_rs.push(out_e.len() as u32);
+    }
+    // particles added since the list was built have no row yet: empty ones
+    let n_new = new_index.iter().filter(|&&k| k != u32::MAX).count();
+    add_empty_rows(&mut out_rs, n_new);
+    (out_rs, out_e)
+}
+
+/// Extends a list's rows to `n` particles with empty ones (a list not built yet stays empty).
+fn add_empty_rows(row_start: &mut Vec<u32>, n: usize) {
+    if let Some(&last) = row_start.last() {
+        if row_start.len() < n + 1 {
+            row_start.resize(n + 1, last);
+        }
+    }
 }
 
 /// What a prune measures gaps with: the particles now and the reach a pair's gap must be
@@ -105,7 +155,8 @@ pub struct RebuildInput<'a> {
     pub skin: f64,
     /// The gap below which a candidate is listed (`PairList::prune`; infinite: every one).
     pub reach: f64,
-    /// new index -> index in the previous list (None: unchanged order)
+    /// new index -> index in the previous list (None: unchanged order); an index at or past
+    /// the previous list's rows is a particle added since, with no history
     pub perm: Option<&'a [u32]>,
     pub parallel: bool,
 }
@@ -222,7 +273,9 @@ impl PairList {
         std::mem::swap(&mut self.row_start, &mut self.old_row_start);
         std::mem::swap(&mut self.entry, &mut self.old_entry);
         std::mem::swap(&mut self.hist, &mut self.old_hist);
-        let had_old = self.old_row_start.len() == n + 1;
+        // the old list's rows are numbered as the particles were stored before `perm`; particles
+        // added since (stored at n_old and beyond) have no old row
+        let n_old = self.old_row_start.len().saturating_sub(1);
         let shifts = shift_table(inp.domain);
         let slabs = &self.slabs;
         debug_assert!(
@@ -296,7 +349,7 @@ impl PairList {
             let (pi, ai) = (inp.pos[i], inp.radius[i]);
             let map = |x: usize| inp.perm.map_or(x as u32, |p| p[x]);
             let oi = map(i) as usize;
-            let (orow, o0) = if had_old {
+            let (orow, o0) = if oi < n_old {
                 let o0 = old_rs[oi] as usize;
                 (&old_e[o0..old_rs[oi + 1] as usize], o0)
             } else {
@@ -314,7 +367,7 @@ impl PairList {
                     let oj = map(e.j as usize);
                     if let Ok(q) = orow.binary_search_by_key(&oj, |o| o.j) {
                         his.set(k, &old_h.get(o0 + q));
-                    } else if had_old {
+                    } else if (oj as usize) < n_old {
                         // held by the other particle's row before (the pair crossed a slab
                         // boundary, or the order changed): seen from i the tangential spring
                         // points the other way; the rolling and torsion springs do not change
@@ -337,6 +390,49 @@ impl PairList {
             }
         });
         self.count_slab_pairs();
+    }
+
+    /// Drops the rows and entries of removed particles and renumbers the rest by `new_index`
+    /// (old index -> new, `u32::MAX` for a removed particle; increasing, so rows and partners
+    /// stay sorted), keeping every other pair's history for the next rebuild to carry over.
+    pub fn remove_particles(&mut self, new_index: &[u32]) {
+        let mut kept = Vec::new();
+        let (row_start, entry) =
+            compact_rows(&self.row_start, &self.entry, new_index, |k| kept.push(k));
+        let mut hist = HistoryStore::default();
+        hist.reset(kept.len());
+        for (m, &k) in kept.iter().enumerate() {
+            hist.set(m, &self.hist.get(k));
+        }
+        // a slab keeps the rows it had that remain (a restart written before the next rebuild
+        // holds a list of the right shape)
+        let rows = self.row_start.len().saturating_sub(1).min(new_index.len());
+        let mut kept_before = Vec::with_capacity(new_index.len() + 1);
+        kept_before.push(0u32);
+        for &k in new_index {
+            kept_before.push(kept_before.last().unwrap() + (k != u32::MAX) as u32);
+        }
+        for b in &mut self.slab_start {
+            *b = kept_before[(*b as usize).min(rows)];
+        }
+        if let Some(b) = self.slab_start.last_mut() {
+            *b = *kept_before.last().unwrap(); // the last slab ends at the last particle
+        }
+        self.row_start = row_start;
+        self.entry = entry;
+        self.hist = hist;
+        self.pair_i.clear();
+    }
+
+    /// Rows for particles appended to the storage (`Simulation::add_particles`): empty, in the
+    /// last slab, so the list keeps its shape until the next rebuild lists their pairs.
+    pub fn add_particles(&mut self, n: usize) {
+        add_empty_rows(&mut self.row_start, n);
+        if !self.row_start.is_empty() {
+            if let Some(b) = self.slab_start.last_mut() {
+                *b = n as u32;
+            }
+        }
     }
 
     /// Keeps the candidates whose gap |r_ij| - a_i - a_j is below `reach` now, carrying their
@@ -571,6 +667,28 @@ pub struct WallList {
 }
 
 impl WallList {
+    /// Drops removed particles' contacts and renumbers the rest (`PairList::remove_particles`).
+    pub fn remove_particles(&mut self, new_index: &[u32]) {
+        let mut k = 0;
+        for q in 0..self.particle.len() {
+            let i = new_index
+                .get(self.particle[q] as usize)
+                .copied()
+                .unwrap_or(u32::MAX);
+            if i != u32::MAX {
+                self.particle[k] = i;
+                self.hist[k] = self.hist[q];
+                self.force[k] = self.force[q];
+                self.branch[k] = self.branch[q];
+                k += 1;
+            }
+        }
+        self.particle.truncate(k);
+        self.hist.truncate(k);
+        self.force.truncate(k);
+        self.branch.truncate(k);
+    }
+
     /// Lists the particles within a_i + skin of the plane; carries history by index map.
     pub fn rebuild(
         &mut self,
