@@ -222,3 +222,20 @@ def test_ctrl_c_while_the_package_loads_is_one_line_and_status_130(case):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 130, p.stderr
     assert p.stderr.strip() == "sinterdem: interrupted" and "Traceback" not in p.stderr
+
+
+def test_the_lazy_package_still_has_every_submodule_and_name():
+    code = ("import sinterdem as sd\n"
+            "assert callable(sd.io.write_particles) and sd._core.__version__ == sd.__version__\n"
+            "assert sd.simulation.Simulation is sd.Simulation and sd.protocols and sd.contact\n"
+            "ns = {}\n"
+            "exec('from sinterdem import *', ns)\n"
+            "assert set(sd.__all__) <= set(ns) and 'remove_particles' in dir(sd.Simulation)\n"
+            "try:\n"
+            "    sd.no_such_thing\n"
+            "except AttributeError as e:\n"
+            "    assert 'no_such_thing' in str(e)\n"
+            "else:\n"
+            "    raise SystemExit('no AttributeError')\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr

@@ -6,7 +6,9 @@ The reference is the same state edited without adding or removing anything (the 
 changed and put back, so that the next compute evaluates the contacts afresh at the full-step
 velocities, as after any edit): a contact's history and forces at a given state are a function
 of that pair alone (spec "Contact history"), so every contact that the edit does not remove must
-read the same numbers, bit for bit.
+read the same numbers, bit for bit. (That holds while the cell grid stays the same, as here: a
+grid changed by the edit can hand a pair to its other particle, whose force then differs in the
+last bits, while its history is still carried exactly.)
 """
 import numpy as np
 import pytest
@@ -104,19 +106,47 @@ def test_an_edited_run_restarts_exactly(tmp_path):
     assert by_id_pair(a) == by_id_pair(b)
 
 
-def test_removal_is_the_same_for_one_and_two_threads():
-    a, b = pressed_cluster(threads=1), pressed_cluster(threads=2)
+def adhesive_gas(threads):
+    """5832 spheres, enough for the parallel force loop (it starts at 4096)."""
+    rng = np.random.default_rng(11)
+    g = (np.arange(18) + 0.5) * 1.0
+    x = np.array([(a, b, c) for a in g for b in g for c in g]) + rng.normal(0, 0.02, (18**3, 3))
+    sim = sd.Simulation(box=((0, 0, 0), (18, 18, 18)), dt=1e-4, periodic=True, seed=1, threads=threads)
+    sim.add_species("g", sd.Material(**MAT))
+    sim.add_particles(x, rng.uniform(0.49, 0.53, len(x)), velocities=rng.normal(0, 0.5, x.shape))
+    return sim
+
+
+def test_removal_and_insertion_are_the_same_for_one_and_two_threads():
+    a, b = adhesive_gas(1), adhesive_gas(2)
     for s in (a, b):
-        s.remove_particles([13])
-        s.run(200)
-    assert np.array_equal(a.positions, b.positions) and by_id_pair(a) == by_id_pair(b)
+        s.run(100)
+        s.remove_particles(s.ids[s.positions[:, 2] < 4.0])  # a slab emptied
+        s.add_particles([[9.0, 9.0, 2.0], [3.0, 12.0, 1.0]], 0.5, velocities=[[0, 0, 1.0], [0, 0, -1.0]])
+        s.run(150)
+    assert 4096 < len(a.ids) < 5000 and len(by_id_pair(a)) > 1000  # still the parallel loop
+    for name in ("ids", "positions", "velocities", "angular_velocities"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert by_id_pair(a) == by_id_pair(b)
+
+
+def test_ids_come_as_any_iterable_of_integers():
+    sim = pressed_cluster()
+    assert sim.remove_particles({1, 2}) == 2
+    assert sim.remove_particles(i for i in (3, 4)) == 2
+    assert sim.remove_particles([np.uint64(5), 6]) == 2  # numpy would make this a float array
+    assert sim.remove_particles(np.int64(7)) == 1
+    assert sorted(sim.ids) == [0] + list(range(8, 27))
 
 
 @pytest.mark.parametrize("ids, match", [
     ([99], r"'ids\[0\]' = 99"),
-    ([-1], r"'ids' has -1"),
-    ([1.5], r"'ids' must be a list of particle ids"),
-    ([[1, 2]], r"'ids' must be a list of particle ids"),
+    ([3, -1], r"'ids\[1\]' = -1"),
+    ([1.5], r"got 1.5 \(float\) at position 0"),
+    ([True], r"got True \(bool\)"),
+    (np.array([[1, 2]]), r"shape \(1, 2\)"),
+    ("12", r"got '1' \(str\)"),
+    (None, r"got NoneType"),
 ])
 def test_bad_ids_are_refused_by_name_and_nothing_goes(ids, match):
     sim = pressed_cluster()

@@ -5,6 +5,7 @@ Start with `Material`, `Simulation` and the protocols in `sinterdem.protocols`; 
 law alone is in `sinterdem.contact`.
 """
 import importlib
+import importlib.util
 
 from .errors import (
     ConfigError,
@@ -24,16 +25,15 @@ _LAZY = {
     **{name: ".simulation" for name in ("After", "CosineRamp", "Fixed", "Linear", "Periodic", "Servo",
                                         "Simulation", "Wall", "When")},
 }
-_SUBMODULES = ("contact", "packing", "writers")
 
 
 def __getattr__(name):
     if name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-    elif name in _SUBMODULES:
-        value = importlib.import_module("." + name, __name__)
     elif name == "__version__":
         value = importlib.import_module("._core", __name__).__version__
+    elif not name.startswith("__") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        value = importlib.import_module("." + name, __name__)  # a submodule: sd.io, sd.contact, ...
     else:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     globals()[name] = value

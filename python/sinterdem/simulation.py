@@ -424,18 +424,31 @@ class Simulation:
         """Removes the particles with these ids (see `ids`; select them with numpy, e.g.
         ``sim.ids[sim.positions[:, 2] > h]``) and returns how many went. The contacts between
         the others keep their history and every other particle keeps its id; the removed
-        particles' kinetic and elastic energy leave the ledger as an edit (it shows in the
-        dissipation, a residual). An id not in the simulation is refused, and nothing is removed."""
-        arr = np.asarray(ids)
-        if arr.ndim == 0:
-            arr = arr.reshape(1)
-        if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
-            raise ParameterError(f"'ids' must be a list of particle ids (integers, see Simulation.ids); "
-                                 f"got {arr.dtype} of shape {arr.shape}")
-        if arr.size and arr.min() < 0:
-            raise ParameterError(f"parameter 'ids' has {int(arr.min())}: allowed the id of a particle "
-                                 "in the simulation (its `ids`, all >= 0)")
-        return self._core.remove_particles([int(i) for i in arr])
+        particles' kinetic, elastic and gravitational energy leave the ledger as an edit (it
+        shows in the dissipation, a residual). An id not in the simulation is refused, and
+        nothing is removed."""
+        def bad(what: str) -> ParameterError:
+            return ParameterError(f"'ids' must be particle ids (integers, as in Simulation.ids), one or "
+                                  f"an iterable of them; got {what}")
+
+        if isinstance(ids, np.ndarray):
+            if ids.ndim > 1 or (ids.size and ids.dtype.kind not in "iu"):
+                raise bad(f"an array of {ids.dtype} with shape {ids.shape}")
+            items = ids.reshape(-1).tolist()
+        elif isinstance(ids, numbers.Integral):
+            items = [ids]
+        else:
+            try:
+                items = list(ids)  # a list, a set, a generator; numpy scalars mixed with ints
+            except TypeError:
+                raise bad(type(ids).__name__) from None
+        for k, i in enumerate(items):
+            if not isinstance(i, numbers.Integral) or isinstance(i, (bool, np.bool_)):
+                raise bad(f"{i!r} ({type(i).__name__}) at position {k}")
+            if i < 0:
+                raise ParameterError(f"parameter 'ids[{k}]' = {int(i)} is invalid: allowed the id of a "
+                                     "particle in the simulation (its `ids`, all >= 0)")
+        return self._core.remove_particles([int(i) for i in items])
 
     def add_wall(
         self, normal, point, material: Material, motion: Motion = Fixed(), name: Optional[str] = None,
@@ -769,13 +782,45 @@ class Simulation:
             "dissipated": e0 + work - total,
         }
 
-    def stress(self, part: str = "total") -> np.ndarray:
-        """Stress tensor (3, 3), Pa, positive in compression: 'contact', 'kinetic' or 'total'."""
+    def stress(self, part: str = "total", region=None) -> np.ndarray:
+        """Stress tensor (3, 3), Pa, positive in compression: 'contact', 'kinetic' or 'total'.
+        With `region` = (lo, hi), two corners of an axis-aligned box (m): the stress of the
+        particles whose centres lie in lo <= x < hi over the box's volume (each particle's
+        share as in `particle_stress`; regions that tile the sample sum, volume-weighted, to
+        the whole sample's stress)."""
         if part not in ("contact", "kinetic", "total"):
             raise ParameterError(f"parameter 'part' = {part!r} is invalid: allowed 'contact', 'kinetic' or 'total'")
+        if region is not None:
+            lo, hi = self._region(region)
+            inside = np.all((self.positions >= lo) & (self.positions < hi), axis=1)
+            return self.particle_stress(part)[inside].sum(axis=0) / float(np.prod(hi - lo))
         c, k = self._core.stress()
         c, k = np.array(c).reshape(3, 3), np.array(k).reshape(3, 3)
         return {"contact": c, "kinetic": k, "total": c + k}[part]
+
+    def particle_stress(self, part: str = "total") -> np.ndarray:
+        """Each particle's share of the stress times the volume, (N, 3, 3), N m, in storage
+        order (LAMMPS's stress/atom, compressive positive): a contact's l (x) f split at the
+        contact point (the middle of the overlap), wall contacts to their particle, and
+        m v' (x) v' with v' relative to the mean velocity. Its sum over all particles divided
+        by `volume()` is `stress()`. Divide by a particle's Voronoi volume for a local field."""
+        if part not in ("contact", "kinetic", "total"):
+            raise ParameterError(f"parameter 'part' = {part!r} is invalid: allowed 'contact', 'kinetic' or 'total'")
+        c, k = self._core.particle_stress()
+        c, k = np.array(c).reshape(-1, 3, 3), np.array(k).reshape(-1, 3, 3)
+        return {"contact": c, "kinetic": k, "total": c + k}[part]
+
+    @staticmethod
+    def _region(region) -> Tuple[np.ndarray, np.ndarray]:
+        try:
+            lo, hi = (np.asarray(c, dtype=np.float64).reshape(3) for c in region)
+        except (TypeError, ValueError):
+            raise ParameterError(f"parameter 'region' = {region!r} is invalid: allowed (lo, hi), two "
+                                 "corners of a box, 3 numbers each (m)") from None
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (hi > lo).all()):
+            raise ParameterError(f"parameter 'region' = ({lo.tolist()}, {hi.tolist()}) is invalid: allowed "
+                                 "finite corners with hi > lo along every axis (m)")
+        return lo, hi
 
     def pressure(self) -> float:
         return float(np.trace(self.stress())) / 3.0

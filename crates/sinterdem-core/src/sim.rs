@@ -597,7 +597,7 @@ impl Simulation {
     /// Removes the particles with these ids (a region emptied, particles leaving an outlet);
     /// returns how many went. Every contact between the remaining particles keeps its
     /// history; the ids of the rest do not change. What the removed particles carried
-    /// (kinetic and elastic energy) leaves the ledger as an edit does (`measure::energies`).
+    /// (kinetic, elastic and gravitational energy) leaves the ledger as an edit does (`measure::energies`).
     pub fn remove_particles(&mut self, ids: &[u64]) -> Result<usize> {
         let n = self.particles.len();
         let index: std::collections::HashMap<u64, usize> = self

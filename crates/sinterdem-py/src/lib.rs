@@ -1075,6 +1075,12 @@ impl PySim {
             k.iter().flatten().copied().collect(),
         ))
     }
+    fn particle_stress(&mut self, py: Python<'_>) -> PyResult<(Vec<f64>, Vec<f64>)> {
+        self.ready(py)?;
+        let (c, k) = measure::particle_stress(&self.sim);
+        let flat = |t: Vec<measure::Tensor>| t.iter().flatten().flatten().copied().collect();
+        Ok((flat(c), flat(k)))
+    }
     fn volume(&self) -> f64 {
         measure::volume(&self.sim)
     }

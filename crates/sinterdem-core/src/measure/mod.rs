@@ -203,6 +203,49 @@ pub fn stress(sim: &Simulation) -> (Tensor, Tensor) {
     (scale(contact), scale(kinetic))
 }
 
+/// Each particle's share of `stress` times the volume, N m (its virial: LAMMPS's stress/atom,
+/// compressive positive), as (contact, kinetic) per particle. A pair contact's l (x) f splits at
+/// the contact point, the middle of the overlap: i takes l_i n (x) f and j takes l_j n (x) f,
+/// with l_i + l_j = |r_ij|; a wall contact goes to its particle. The kinetic part is
+/// m v' (x) v', v' relative to the whole sample's mean velocity. So the sum over any set of
+/// particles divided by the volume they fill is that region's stress, and the sums over all
+/// particles, divided by `volume`, are `stress` (to rounding).
+pub fn particle_stress(sim: &Simulation) -> (Vec<Tensor>, Vec<Tensor>) {
+    let p = &sim.particles;
+    let pl = &sim.pairs;
+    let n = p.len();
+    let mut contact = vec![[[0.0; 3]; 3]; n];
+    // serial, in list order: the sums into both partners are then the same for any thread count
+    for i in 0..n {
+        for k in pl.row(i) {
+            if let Some((g, f)) = pair_force(sim, i, k) {
+                let j = pl.entry[k].j as usize;
+                contact[i] = add(contact[i], (g.n * g.l_i).outer(f));
+                contact[j] = add(contact[j], (g.n * g.l_j).outer(f));
+            }
+        }
+    }
+    for list in &sim.wall_lists {
+        for c in 0..list.particle.len() {
+            if list.hist[c].is_active() {
+                let i = list.particle[c] as usize;
+                contact[i] = add(contact[i], (-list.branch[c]).outer(list.force[c]));
+            }
+        }
+    }
+    let par_ = sim.threads() > 1;
+    let mtot = par::sum(n, par_, 0.0, |i| p.mass[i]);
+    let mom = par::sum(n, par_, Vec3::ZERO, |i| p.vel[i] * p.mass[i]);
+    let vmean = if mtot > 0.0 { mom / mtot } else { Vec3::ZERO };
+    let kinetic = (0..n)
+        .map(|i| {
+            let dv = p.vel[i] - vmean;
+            dv.outer(dv * p.mass[i])
+        })
+        .collect();
+    (contact, kinetic)
+}
+
 /// Number of active contacts per particle (pairs and walls).
 pub fn contacts_per_particle(sim: &Simulation, include_walls: bool) -> Vec<u32> {
     let p = &sim.particles;
