@@ -1156,3 +1156,35 @@ fn removing_and_adding_particles_keeps_the_contact_set_and_the_history_of_the_re
         "{err}"
     );
 }
+
+#[test]
+fn the_particles_shares_of_the_stress_add_up_to_the_samples() {
+    // a walled gas with wall contacts: sum_i W_i / V = stress, contact and kinetic parts
+    let mut sim = gas(
+        [true, true, false],
+        [6.4, 4.6, 6.0],
+        0.91,
+        (0.25, 0.45),
+        3.0,
+        9,
+        false,
+    );
+    sim.run(2000).unwrap();
+    let (c, k) = measure::stress(&sim);
+    let (wc, wk) = measure::particle_stress(&sim);
+    let v = measure::volume(&sim);
+    for (whole, shares) in [(c, wc), (k, wk)] {
+        let scale = whole.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!(scale > 0.0);
+        for r in 0..3 {
+            for s in 0..3 {
+                let sum: f64 = shares.iter().map(|t| t[r][s]).sum();
+                assert!((sum / v - whole[r][s]).abs() <= 1e-12 * scale, "{r}{s}");
+            }
+        }
+    }
+    assert!(!sim
+        .wall_lists
+        .iter()
+        .all(|l| l.hist.iter().all(|h| !h.is_active())));
+}
