@@ -60,9 +60,27 @@ def test_the_shares_add_up_to_the_sample_and_tiles_average_to_it(case):
     assert whole.trace() > 0
 
 
+def test_a_region_across_a_periodic_boundary_takes_the_wrapped_centres():
+    sim = dense_with_walls()  # periodic in x and y
+    sim.run(100)
+    (lo, hi, periodic), x = sim.box, sim.positions
+    assert periodic[:2] == (True, True)
+    half = (hi[0] - lo[0]) / 2
+    z = (x[:, 2].min() - 1, x[:, 2].max() + 1)
+    across = ((lo[0] - half / 2, lo[1], z[0]), (lo[0] + half / 2, hi[1], z[1]))
+    volume = half * (hi[1] - lo[1]) * (z[1] - z[0])
+    near = (x[:, 0] < lo[0] + half / 2) | (x[:, 0] >= hi[0] - half / 2)
+    assert 0 < near.sum() < len(x)
+    np.testing.assert_allclose(sim.stress(region=across), sim.particle_stress()[near].sum(axis=0) / volume,
+                               rtol=1e-12, atol=1e-12 * np.abs(sim.stress()).max())
+    with pytest.raises(sd.ParameterError, match="wide along periodic axis 0"):
+        sim.stress(region=((lo[0], lo[1], z[0]), (lo[0] + 3 * half, hi[1], z[1])))
+
+
 def test_region_errors_name_the_parameter():
     sim = dense_with_walls()
-    for bad in [((0, 0, 0), (1, 1)), ((0, 0, 0), (1, -1, 1)), ((0, 0, np.nan), (1, 1, 1)), "box"]:
+    for bad in [((0, 0, 0), (1, 1)), ((0, 0, 0), (1, -1, 1)), ((0, 0, np.nan), (1, 1, 1)), "box",
+                ((0, 0, 0), (1e-110,) * 3), ((-1e308,) * 3, (1e308,) * 3)]:
         with pytest.raises(sd.ParameterError, match="parameter 'region'"):
             sim.stress(region=bad)
     with pytest.raises(sd.ParameterError, match="parameter 'part'"):

@@ -787,13 +787,12 @@ class Simulation:
         With `region` = (lo, hi), two corners of an axis-aligned box (m): the stress of the
         particles whose centres lie in lo <= x < hi over the box's volume (each particle's
         share as in `particle_stress`; regions that tile the sample sum, volume-weighted, to
-        the whole sample's stress)."""
+        the whole sample's stress). Along a periodic axis the box may cross the boundary."""
         if part not in ("contact", "kinetic", "total"):
             raise ParameterError(f"parameter 'part' = {part!r} is invalid: allowed 'contact', 'kinetic' or 'total'")
         if region is not None:
-            lo, hi = self._region(region)
-            inside = np.all((self.positions >= lo) & (self.positions < hi), axis=1)
-            return self.particle_stress(part)[inside].sum(axis=0) / float(np.prod(hi - lo))
+            inside, volume = self._in_region(region)
+            return self.particle_stress(part)[inside].sum(axis=0) / volume
         c, k = self._core.stress()
         c, k = np.array(c).reshape(3, 3), np.array(k).reshape(3, 3)
         return {"contact": c, "kinetic": k, "total": c + k}[part]
@@ -803,24 +802,44 @@ class Simulation:
         order (LAMMPS's stress/atom, compressive positive): a contact's l (x) f split at the
         contact point (the middle of the overlap), wall contacts to their particle, and
         m v' (x) v' with v' relative to the mean velocity. Its sum over all particles divided
-        by `volume()` is `stress()`. Divide by a particle's Voronoi volume for a local field."""
+        by `volume()` is `stress()`. Divide by a particle's Voronoi volume for a local field.
+        A particle's tensor is not symmetrised: with friction its antisymmetric part is minus
+        its contact torque; rolling and torsion couples are not in it."""
         if part not in ("contact", "kinetic", "total"):
             raise ParameterError(f"parameter 'part' = {part!r} is invalid: allowed 'contact', 'kinetic' or 'total'")
         c, k = self._core.particle_stress()
         c, k = np.array(c).reshape(-1, 3, 3), np.array(k).reshape(-1, 3, 3)
         return {"contact": c, "kinetic": k, "total": c + k}[part]
 
-    @staticmethod
-    def _region(region) -> Tuple[np.ndarray, np.ndarray]:
+    def _in_region(self, region) -> Tuple[np.ndarray, float]:
+        """Which particles' centres lie in the box (lo, hi), and its volume. Along a periodic
+        axis the box may cross the boundary (it is taken modulo the box length, at most one
+        length wide), as the centres are wrapped into the box."""
         try:
             lo, hi = (np.asarray(c, dtype=np.float64).reshape(3) for c in region)
         except (TypeError, ValueError):
             raise ParameterError(f"parameter 'region' = {region!r} is invalid: allowed (lo, hi), two "
                                  "corners of a box, 3 numbers each (m)") from None
-        if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (hi > lo).all()):
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # refused below
+            width = hi - lo
+            volume = float(np.prod(width))
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (width > 0).all()
+                and 0.0 < volume < math.inf):
             raise ParameterError(f"parameter 'region' = ({lo.tolist()}, {hi.tolist()}) is invalid: allowed "
-                                 "finite corners with hi > lo along every axis (m)")
-        return lo, hi
+                                 "finite corners with hi > lo along every axis and a finite, nonzero volume (m)")
+        box_lo, box_hi, periodic = self.box
+        x = self.positions
+        inside = np.ones(len(x), dtype=bool)
+        for k in range(3):
+            if periodic[k]:
+                length = box_hi[k] - box_lo[k]
+                if width[k] > length:
+                    raise ParameterError(f"parameter 'region' is {width[k]} m wide along periodic axis {k}: "
+                                         f"allowed at most the box length {length} m")
+                inside &= np.mod(x[:, k] - lo[k], length) < width[k]
+            else:
+                inside &= (x[:, k] >= lo[k]) & (x[:, k] < hi[k])
+        return inside, volume
 
     def pressure(self) -> float:
         return float(np.trace(self.stress())) / 3.0
@@ -849,7 +868,8 @@ class Simulation:
         """Active contacts: i, j (particle indices; walls have is_wall = 1 and j = 2^32-1-w),
         overlap [m], f_n [N] (normal force on i, positive = repulsion), f_t [N], f_hys, f_min
         (tensile limit of the current line), delta_max, delta_0 [m], kc [N/m], healed, and
-        force/normal vectors (M, 3). A law without normal history (k1 = k2 with
+        vectors (M, 3): force (on i, N) and normal (unit, from j to i; a wall's normal,
+        towards i). A law without normal history (k1 = k2 with
         coulomb="abs_normal_force") keeps delta_max at 0 and kc at its value when the contact
         formed (docs/contact-law.md)."""
         d = self._core.contacts()

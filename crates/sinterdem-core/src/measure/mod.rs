@@ -209,7 +209,9 @@ pub fn stress(sim: &Simulation) -> (Tensor, Tensor) {
 /// with l_i + l_j = |r_ij|; a wall contact goes to its particle. The kinetic part is
 /// m v' (x) v', v' relative to the whole sample's mean velocity. So the sum over any set of
 /// particles divided by the volume they fill is that region's stress, and the sums over all
-/// particles, divided by `volume`, are `stress` (to rounding).
+/// particles, divided by `volume`, are `stress` (to rounding). A particle's tensor is not
+/// symmetrised: with friction its antisymmetric part is minus its contact torque (it is
+/// symmetric in rotational equilibrium); rolling and torsion couples are not in it.
 pub fn particle_stress(sim: &Simulation) -> (Vec<Tensor>, Vec<Tensor>) {
     let p = &sim.particles;
     let pl = &sim.pairs;
@@ -360,8 +362,9 @@ pub struct ContactRow {
     pub delta_0: f64,
     pub kc: f64,
     pub healed: bool,
-    /// Force on i, N, and the branch r_i - r_j (wall: towards the contact point, reversed).
+    /// Force on i, N.
     pub force: Vec3,
+    /// Unit normal from j to i, (r_i - r_j)/|r_i - r_j| (wall: the wall's normal, towards i).
     pub normal: Vec3,
     /// Largest attraction of the current unloading line (negative), N, and f_hys, N.
     pub f_min: f64,
