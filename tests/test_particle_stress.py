@@ -85,3 +85,21 @@ def test_region_errors_name_the_parameter():
             sim.stress(region=bad)
     with pytest.raises(sd.ParameterError, match="parameter 'part'"):
         sim.particle_stress("viscous")
+
+
+def test_the_pour_example_measures_the_weight_of_the_bed(capsys):
+    """examples/pour.py --quick: batches poured, the top skimmed off, and each slab's vertical
+    stress near the weight per area above its middle (a laterally periodic bed at rest)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "pour.py"
+    spec = importlib.util.spec_from_file_location("pour_example", path)
+    pour = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pour)
+    rows = pour.main(["--quick"])
+    assert "spheres after removing" in capsys.readouterr().out
+    sigma = [s for _, s, _ in rows]
+    assert sigma[0] > sigma[1] > 0
+    for _, s, weight in rows:
+        assert s == pytest.approx(weight, rel=0.25)
