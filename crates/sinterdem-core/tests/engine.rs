@@ -1106,18 +1106,24 @@ fn radii_growing_past_the_periodic_box_stop_the_run_naming_the_step_and_the_grow
     );
 }
 
-#[test]
-fn removing_and_adding_particles_keeps_the_contact_set_and_the_history_of_the_rest() {
-    // a walled gas: pairs and wall contacts with history; particles go and come between runs
-    let mut sim = gas(
+/// A gas between a fixed floor and a wall moving in, periodic in x and y (as in
+/// `contact_set_equals_brute_force_over_many_rebuilds`): pairs and wall contacts with history.
+fn walled_gas(seed: u64) -> Simulation {
+    gas(
         [true, true, false],
         [6.4, 4.6, 6.0],
         0.91,
         (0.25, 0.45),
         3.0,
-        8,
+        seed,
         false,
-    );
+    )
+}
+
+#[test]
+fn removing_and_adding_particles_keeps_the_contact_set_and_the_history_of_the_rest() {
+    // a walled gas: pairs and wall contacts with history; particles go and come between runs
+    let mut sim = walled_gas(8);
     sim.run(300).unwrap();
     let mut rng = Rng::new(4);
     for round in 0..6 {
@@ -1160,15 +1166,7 @@ fn removing_and_adding_particles_keeps_the_contact_set_and_the_history_of_the_re
 #[test]
 fn the_particles_shares_of_the_stress_add_up_to_the_samples() {
     // a walled gas with wall contacts: sum_i W_i / V = stress, contact and kinetic parts
-    let mut sim = gas(
-        [true, true, false],
-        [6.4, 4.6, 6.0],
-        0.91,
-        (0.25, 0.45),
-        3.0,
-        9,
-        false,
-    );
+    let mut sim = walled_gas(9);
     sim.run(2000).unwrap();
     let (c, k) = measure::stress(&sim);
     let (wc, wk) = measure::particle_stress(&sim);
