@@ -1339,7 +1339,7 @@ impl Simulation {
                 reach: self.listed_reach(),
                 // the list's rows follow the storage order before `perm`, those of particles
                 // added since excepted: every listed pair keeps its history
-                perm: Some(&perm),
+                perm: &perm,
                 parallel: self.parallel(),
             };
             // the slabs first: the rebuild orients the pairs by them

@@ -155,9 +155,9 @@ pub struct RebuildInput<'a> {
     pub skin: f64,
     /// The gap below which a candidate is listed (`PairList::prune`; infinite: every one).
     pub reach: f64,
-    /// new index -> index in the previous list (None: unchanged order); an index at or past
-    /// the previous list's rows is a particle added since, with no history
-    pub perm: Option<&'a [u32]>,
+    /// new index -> index in the previous list; an index at or past the previous list's rows
+    /// is a particle added since, with no history
+    pub perm: &'a [u32],
     pub parallel: bool,
 }
 
@@ -347,7 +347,7 @@ impl PairList {
             });
             row.sort_unstable_by_key(|e| e.j);
             let (pi, ai) = (inp.pos[i], inp.radius[i]);
-            let map = |x: usize| inp.perm.map_or(x as u32, |p| p[x]);
+            let map = |x: usize| inp.perm[x];
             let oi = map(i) as usize;
             let (orow, o0) = if oi < n_old {
                 let o0 = old_rs[oi] as usize;
