@@ -121,6 +121,10 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                           description="gap below which a listed pair stays in the force loop's list "
                                       "(dynamic pruning); 0 = automatic, >= skin = off; results are "
                                       "bit-identical for any value"),
+        "track_losses": Key("bool", False, False,
+                            description="book the dissipation by mechanism at every step (viscous, "
+                                        "friction, plastic, background: the E_diss_* columns); costs a "
+                                        "second evaluation of every contact's law"),
         "gravity": Key("float[3]", False, [0.0, 0.0, 0.0], unit="m/s^2", description="gravity vector"),
         "growth_rate": Key("float", False, 0.0, unit="1/s",
                            description="g_r in da/dt = g_r a: all radii grow (masses follow)"),
@@ -985,7 +989,8 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
     per3 = tuple(per) if isinstance(per, list) else (per,) * 3
     sim = Simulation(box=(tuple(lo), tuple(hi)), dt=cfg.get("dt", 1.0), periodic=per3, seed=seed,
                      threads=cfg["threads"], skin=cfg.get("skin"), allow_large_dt=cfg["allow_large_dt"],
-                     gravity=cfg["gravity"], prune_skin=cfg["prune_skin"])
+                     gravity=cfg["gravity"], prune_skin=cfg["prune_skin"],
+                     track_losses=cfg["track_losses"])
     for i, s in enumerate(cfg["species"]):
         sim.add_species(s["name"], mats.get(s["material"], f"species[{i}].material"))
     for i, p in enumerate(cfg.get("pair_material") or []):

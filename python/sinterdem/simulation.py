@@ -282,7 +282,8 @@ class Simulation:
     s (checked against the shortest contact duration when a run starts: dt > t_c/10 is refused
     unless allow_large_dt); seed: for everything random; threads: worker threads (results are
     bit-identical for any count); skin: Verlet skin in m (None: 10 % of the largest diameter);
-    prune_skin: the force loop's list reach in m (0: automatic; see the property).
+    prune_skin: the force loop's list reach in m (0: automatic; see the property);
+    track_losses: book the dissipation by mechanism at every step (see the property).
     """
 
     def __init__(
@@ -296,6 +297,7 @@ class Simulation:
         allow_large_dt: bool = False,
         gravity: Sequence[float] = (0.0, 0.0, 0.0),
         prune_skin: float = 0.0,
+        track_losses: bool = False,
         _core_sim: Any = None,
     ):
         if isinstance(periodic, (bool, np.bool_)):
@@ -319,6 +321,7 @@ class Simulation:
                 _core_sim.skin = float(skin)
             if prune_skin:
                 _core_sim.prune_skin = float(prune_skin)
+            _core_sim.track_losses = bool(track_losses)
         self._core = _core_sim
         self.seed = int(seed)
         self.species_names: List[str] = []
@@ -376,6 +379,28 @@ class Simulation:
     @allow_large_dt.setter
     def allow_large_dt(self, value: bool) -> None:
         self._core.allow_large_dt = bool(value)
+
+    @property
+    def track_losses(self) -> bool:
+        """Whether each time step books its dissipation by mechanism (`losses()`, and the
+        `dissipated_*` entries of `energies()`). Off by default: it evaluates every contact's
+        law a second time. Switching it off keeps what was booked; a restart keeps both."""
+        return bool(self._core.track_losses)
+
+    @track_losses.setter
+    def track_losses(self, value: bool) -> None:
+        self._core.track_losses = bool(value)
+
+    def losses(self) -> Dict[str, float]:
+        """Energy dissipated while `track_losses` was on, J, booked where it happens: viscous
+        (the dashpots of contacts, and of springs that stick), friction (springs that slip,
+        and the springs' energy when a contact ends), plastic (the normal force's hysteresis
+        loop, adhesive branch included) and background (background damping).
+        Independent of the ledger's residual `energies()['dissipated']`: with tracking on
+        from the first run, the two differ by the time integration's error, which shrinks
+        with dt (plus any edit of the state, which only the residual sees)."""
+        v, f, p, b = self._core.losses()
+        return {"viscous": v, "friction": f, "plastic": p, "background": b, "total": v + f + p + b}
 
     def pair_material(self, a: Union[int, str] = 0, b: Union[int, str] = 0) -> Material:
         return Material(**self._core.pair_material(self._species_index(a), self._species_index(b)))
@@ -763,12 +788,16 @@ class Simulation:
         the first `run` starts from (or the first call of this, if earlier), so an edit
         before that is outside it. A wall's work is the trapezoidal sum of its force over its
         moves. What checks it: the test suite's conservative cases, where the residual must
-        vanish at second order in dt, and damped ones, where it must never decrease."""
+        vanish at second order in dt, and damped ones, where it must never decrease, and with
+        `track_losses` the losses booked by mechanism, which the ledger then adds as
+        dissipated_viscous, _friction, _plastic and _background (`losses()`)."""
         t, r = self._core.kinetic_energy()
         el = self._core.elastic_energy()
         grav = self._core.gravity_energy()
         work = self._core.external_work()
         e0 = self.meta.setdefault("energy_zero", None)
+        losses = self.losses()
+        booked = self.track_losses or losses["total"] != 0.0
         total = t + r + el + grav
         if e0 is None:
             self.meta["energy_zero"] = e0 = total - work
@@ -780,6 +809,7 @@ class Simulation:
             "gravity": grav,
             "external_work": work,
             "dissipated": e0 + work - total,
+            **({f"dissipated_{k}": x for k, x in losses.items() if k != "total"} if booked else {}),
         }
 
     def stress(self, part: str = "total", region=None) -> np.ndarray:

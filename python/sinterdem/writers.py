@@ -25,7 +25,8 @@ def _stress(sim, a: int, b: int) -> float:
 
 def standard_columns(sim) -> List[ThermoColumn]:
     """time, step, the full stress tensor, pressure, volume fraction, coordination (with and
-    without rattlers), energies, and each wall's position, force and stress."""
+    without rattlers), energies (with `track_losses`, the dissipation by mechanism too), and
+    each wall's position, force and stress."""
     cols: List[ThermoColumn] = [
         ("time", "s", lambda s: s.time),
         ("step", "-", lambda s: s.step),
@@ -45,6 +46,9 @@ def standard_columns(sim) -> List[ThermoColumn]:
         ("E_diss", "J", lambda s: s.energies()["dissipated"]),
         ("W_ext", "J", lambda s: s.energies()["external_work"]),
     ]
+    if sim.track_losses:
+        cols += [(f"E_diss_{k}", "J", lambda s, k=k: s.energies()[f"dissipated_{k}"])
+                 for k in ("viscous", "friction", "plastic", "background")]
     for w in sim.walls:
         cols += [
             (f"{w.name}_offset", "m", lambda s, w=w: w.offset),

@@ -3,7 +3,10 @@
 //! there is no global state.
 use crate::boundary::{Domain, Wall, WallMotion};
 use crate::contact::lanes::{self, Batch, PairSource, Parts, LANES};
-use crate::contact::{luding, sphere_wall, ContactHistory, RelativeMotion};
+use crate::contact::{
+    contact_losses, ended_contact_losses, luding, sphere_sphere, sphere_wall, ContactHistory,
+    Losses, RelativeMotion,
+};
 use crate::error::{param, Error, Result};
 use crate::integrate;
 use crate::material::{ContactParams, Material};
@@ -94,6 +97,11 @@ pub struct Simulation {
     provisional: Option<Provisional>,
     /// Energy put in by walls and gravity, for the ledger, J.
     pub gravity_work: f64,
+    /// Whether each time step books its dissipation by mechanism into `losses` (off by
+    /// default: it evaluates the law a second time for every contact).
+    pub track_losses: bool,
+    /// Energy dissipated since tracking began, by mechanism (`contact::losses`), J.
+    pub losses: Losses,
     threads: usize,
     /// Below this many particles the loops run serially even with several threads (each
     /// parallel loop costs a hand-over of some microseconds; see `parallel`).
@@ -167,6 +175,8 @@ impl Simulation {
             force_dt: 0.0,
             provisional: None,
             gravity_work: 0.0,
+            track_losses: false,
+            losses: Losses::default(),
             threads: 1,
             parallel_min_particles: 4096,
             team: None,
@@ -1474,6 +1484,10 @@ impl Simulation {
         self.forces_at_half_step = dt > 0.0;
         if dt > 0.0 {
             self.force_dt = dt;
+            if self.track_losses {
+                // from the history before this evaluation changes it
+                self.losses += self.pair_and_background_losses(dt);
+            }
         }
         let p = &mut self.particles;
         let params = &self.pair_params;
@@ -1678,9 +1692,75 @@ impl Simulation {
         self.wall_forces(dt);
     }
 
+    /// What the pair contacts and the background damping dissipate in the time step `dt`
+    /// about to be evaluated (the state at its half-step velocities, the history before it):
+    /// the same for any thread count (rows summed in chunks, added in order).
+    fn pair_and_background_losses(&self, dt: f64) -> Losses {
+        let p = &self.particles;
+        let pl = &self.pairs;
+        let shifts = shift_table(&self.domain);
+        let parallel = self.parallel();
+        // the radii grew by this factor at the start of the step (`grow`)
+        let grown_per_radius = 1.0 - (-self.growth_rate * dt).exp();
+        let pairs = par::sum(p.len(), parallel, Losses::default(), |i| {
+            let mut l = Losses::default();
+            for k in pl.row(i) {
+                let en = pl.entry[k];
+                let j = en.j as usize;
+                let r = p.pos[i] - p.pos[j] + shifts[en.image as usize];
+                let prm = &self.pair_params[en.param as usize];
+                let before = pl.hist.get(k);
+                let grown = (p.radius[i] + p.radius[j]) * grown_per_radius;
+                match sphere_sphere(r, p.radius[i], p.radius[j]) {
+                    Some(g) => {
+                        let m = RelativeMotion {
+                            v_i: p.vel[i],
+                            v_j: p.vel[j],
+                            w_i: p.omega[i],
+                            w_j: p.omega[j],
+                        };
+                        l += contact_losses(&g, &m, prm, &before, dt, grown);
+                    }
+                    None if before.is_active() => {
+                        let d = r.norm();
+                        let (a_i, a_j) = (p.radius[i], p.radius[j]);
+                        let v_n = (p.vel[i] - p.vel[j]).dot(r) / d;
+                        let d_star = 2.0 * a_i * a_j / (a_i + a_j);
+                        l += ended_contact_losses(
+                            prm,
+                            &before,
+                            a_i + a_j - d,
+                            v_n,
+                            d_star,
+                            dt,
+                            grown,
+                        );
+                    }
+                    None => {}
+                }
+            }
+            l
+        });
+        let mats = &self.species;
+        if !mats.iter().any(|m| m.gamma_b > 0.0 || m.gamma_br > 0.0) {
+            return pairs;
+        }
+        let background = par::sum(p.len(), parallel, 0.0, |j| {
+            let m = &mats[p.species[j] as usize];
+            let a = p.radius[j];
+            (m.gamma_b * p.vel[j].norm2() + m.gamma_br * a * a * p.omega[j].norm2()) * dt
+        });
+        Losses {
+            background,
+            ..Default::default()
+        } + pairs
+    }
+
     /// Wall contacts: few, summed serially in a fixed order after the pairs.
     fn wall_forces(&mut self, dt: f64) {
         let p = &mut self.particles;
+        let tally = self.track_losses && dt > 0.0;
+        let grown_per_radius = 1.0 - (-self.growth_rate * dt).exp();
         for (w, wall) in self.walls.iter_mut().enumerate() {
             let list = &mut self.wall_lists[w];
             let point = wall.point();
@@ -1693,6 +1773,21 @@ impl Simulation {
                 match sphere_wall(p.pos[i], p.radius[i], point, wall.normal) {
                     None => {
                         if h.is_active() {
+                            if tally {
+                                let a = p.radius[i];
+                                let delta = a - (p.pos[i] - point).dot(wall.normal);
+                                let v_n = (p.vel[i] - v_wall).dot(wall.normal);
+                                let prm = &prm[p.species[i] as usize];
+                                self.losses += ended_contact_losses(
+                                    prm,
+                                    h,
+                                    delta,
+                                    v_n,
+                                    2.0 * a,
+                                    dt,
+                                    a * grown_per_radius,
+                                );
+                            }
                             *h = ContactHistory::default();
                         }
                         list.force[c] = Vec3::ZERO;
@@ -1704,7 +1799,12 @@ impl Simulation {
                             w_i: p.omega[i],
                             w_j: Vec3::ZERO,
                         };
-                        let cf = luding(&gm, &m, &prm[p.species[i] as usize], h, dt);
+                        let prm = &prm[p.species[i] as usize];
+                        if tally {
+                            let grown = p.radius[i] * grown_per_radius;
+                            self.losses += contact_losses(&gm, &m, prm, h, dt, grown);
+                        }
+                        let cf = luding(&gm, &m, prm, h, dt);
                         p.force[i] += cf.force;
                         p.torque[i] += cf.torque_i;
                         f_wall -= cf.force;

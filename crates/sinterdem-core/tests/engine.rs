@@ -1186,3 +1186,210 @@ fn the_particles_shares_of_the_stress_add_up_to_the_samples() {
         .iter()
         .all(|l| l.hist.iter().all(|h| !h.is_active())));
 }
+
+/// The ledger's residual dissipation (the walls' work less the change of what is stored, e0 at
+/// the start; gravity is stored as potential energy), J.
+fn residual_dissipation(sim: &Simulation, e0: f64) -> f64 {
+    let (t, r) = measure::kinetic_energy(sim);
+    let stored = t + r + measure::elastic_energy_total(sim) + measure::gravity_energy(sim);
+    e0 + measure::wall_work(sim) - stored
+}
+
+fn stored_energy(sim: &Simulation) -> f64 {
+    let (t, r) = measure::kinetic_energy(sim);
+    t + r + measure::elastic_energy_total(sim) + measure::gravity_energy(sim)
+}
+
+/// The walled lattice with background damping and gravity as well: every mechanism of the
+/// loss tally acts.
+fn damped_lattice(seed: u64) -> Simulation {
+    let mut sim = walled_lattice(6.0, seed);
+    let m = Material {
+        gamma_b: 0.5,
+        gamma_br: 0.2,
+        ..sim.species[0]
+    };
+    sim.set_species_material(0, m).unwrap();
+    sim.gravity = Vec3::new(0.0, 0.0, -5.0);
+    sim
+}
+
+/// The tally books each loss where it happens; the ledger infers the sum from the energy that
+/// went missing. They are independent: their difference is the scheme's error, which must be
+/// small and shrink with dt.
+#[test]
+fn the_losses_by_mechanism_add_up_to_the_ledgers_residual() {
+    let mut err = Vec::new();
+    for dt in [1e-4, 5e-5] {
+        let mut sim = damped_lattice(3);
+        sim.dt = dt;
+        sim.prepare().unwrap();
+        let e0 = stored_energy(&sim);
+        sim.track_losses = true;
+        sim.run((0.03 / dt) as u64).unwrap();
+        let res = residual_dissipation(&sim, e0);
+        let l = sim.losses;
+        for (name, x) in [
+            ("viscous", l.viscous),
+            ("friction", l.friction),
+            ("plastic", l.plastic),
+            ("background", l.background),
+        ] {
+            assert!(
+                x > 0.02 * res,
+                "{name} {x} of {res}: every mechanism acts here"
+            );
+        }
+        let rel = (l.total() - res).abs() / res;
+        // 6.1e-4 and 2.4e-4 when written
+        assert!(
+            rel < 1.5e-3,
+            "dt {dt}: tally {l:?} = {} against {res}",
+            l.total()
+        );
+        err.push(rel);
+    }
+    assert!(
+        err[1] < 0.6 * err[0],
+        "the difference shrinks with dt: {err:?}"
+    );
+}
+
+/// Two spheres meet head on without damping, friction or adhesion: they load on k1 to
+/// delta_max = v0 sqrt(m_red / k1) and unload on k*, so they part with e^2 = k1 / k* of their
+/// kinetic energy (Luding 2008), and the rest is the plastic loss.
+#[test]
+fn a_plastic_collision_loses_the_closed_form_energy_and_nothing_else() {
+    let m = Material {
+        k1: 1.0e4,
+        k2: 5.0e4,
+        phi_f: 0.05,
+        density: 1.0,
+        ..Default::default()
+    };
+    let mut sim =
+        Simulation::new(Vec3::ZERO, Vec3::new(6.0, 4.0, 4.0), [true; 3], 2e-5, 1).unwrap();
+    sim.add_species(m).unwrap();
+    let (a, v0) = (0.5, 0.2);
+    let pos = [Vec3::new(1.95, 2.0, 2.0), Vec3::new(3.05, 2.0, 2.0)];
+    let vel = [
+        Vec3::new(v0 / 2.0, 0.0, 0.0),
+        Vec3::new(-v0 / 2.0, 0.0, 0.0),
+    ];
+    sim.add_particles(&pos, &[a, a], &[0, 0], Some(&vel))
+        .unwrap();
+    sim.track_losses = true;
+    let ke0 = measure::kinetic_energy(&sim).0;
+    sim.run(50_000).unwrap();
+    let v = sim.particles.vel[0].x;
+    assert!(
+        v < 0.0 && measure::contacts(&sim).is_empty(),
+        "they have met and parted: {v}"
+    );
+    let mass = 4.0 / 3.0 * std::f64::consts::PI * a * a * a;
+    let m_red = mass / 2.0;
+    let d_max = v0 * (m_red / m.k1).sqrt();
+    let d_lim = m.k2 / (m.k2 - m.k1) * m.phi_f * a; // d* = a for equal spheres
+    assert!(d_max < d_lim, "{d_max} {d_lim}");
+    let k_star = m.k1 + (m.k2 - m.k1) * d_max / d_lim;
+    let expected = ke0 * (1.0 - m.k1 / k_star);
+    let l = sim.losses;
+    assert_eq!((l.viscous, l.friction, l.background), (0.0, 0.0, 0.0));
+    // (the discrete delta_max differs from the continuous one by O(dt): 2e-5 of it here)
+    assert!(
+        (l.plastic - expected).abs() < 1e-4 * expected,
+        "{} {expected}",
+        l.plastic
+    );
+    let ke1 = measure::kinetic_energy(&sim).0;
+    assert!(
+        (ke0 - ke1 - l.plastic).abs() < 1e-6 * expected,
+        "{} {}",
+        ke0 - ke1,
+        l.plastic
+    );
+}
+
+/// Tracking is an observer: it changes no bit of the run. Its sums are the same for any thread
+/// count, and a restart carries them (and the flag), so the run continues bit for bit.
+#[test]
+fn tracking_losses_changes_nothing_and_restarts_and_threads_keep_its_bits() {
+    let mut plain = damped_lattice(4);
+    plain.run(300).unwrap();
+    let mut runs: Vec<Simulation> = (1..=2)
+        .map(|threads| {
+            let mut s = damped_lattice(4);
+            s.parallel_min_particles = 0;
+            s.set_threads(threads).unwrap();
+            s.track_losses = true;
+            s.run(150).unwrap();
+            s
+        })
+        .collect();
+    let bytes = restart::to_bytes(&runs[0], b"");
+    let (mut resumed, _) = restart::from_bytes(&bytes).unwrap();
+    assert!(resumed.track_losses);
+    assert_eq!(resumed.losses, runs[0].losses);
+    resumed.run(150).unwrap();
+    for s in runs.iter_mut() {
+        s.run(150).unwrap();
+    }
+    assert_bits_equal(&plain, &runs[0]);
+    assert_bits_equal(&runs[0], &runs[1]);
+    assert_bits_equal(&runs[0], &resumed);
+    let bits = |s: &Simulation| s.losses.fields().map(f64::to_bits);
+    assert_eq!(bits(&runs[0]), bits(&runs[1]));
+    assert_eq!(bits(&runs[0]), bits(&resumed));
+    assert!(runs[0].losses.total() > 0.0);
+}
+
+/// A sphere at rest between two walls that swells: each wall contact loads on k1 by the growth
+/// alone (no relative motion), so what is lost is plastic, the growth of the loop
+/// Phi(d, a) = k1 d^2/2 (1 - k1/k*(d, a)) per wall, k* = k1 + (k2 - k1) d / d_lim(a). As d_lim
+/// grows with the radius, d = a - a0, the loss is the integral of dPhi/dd at fixed a
+/// (quadrature below; Phi at the final radius alone is 2e-3 lower).
+#[test]
+fn swelling_against_walls_books_the_plastic_loop_of_the_growth() {
+    let m = Material {
+        k1: 1.0e4,
+        k2: 5.0e4,
+        phi_f: 0.05,
+        density: 1.0,
+        ..Default::default()
+    };
+    let mut sim = Simulation::new(
+        Vec3::ZERO,
+        Vec3::new(1.0, 3.0, 3.0),
+        [false, true, true],
+        2e-4,
+        1,
+    )
+    .unwrap();
+    sim.add_species(m).unwrap();
+    sim.add_particles(&[Vec3::new(0.5, 1.5, 1.5)], &[0.5], &[0], None)
+        .unwrap();
+    let x = Vec3::new(1.0, 0.0, 0.0);
+    sim.add_wall(x, Vec3::ZERO, WallMotion::Fixed, m).unwrap();
+    sim.add_wall(-x, x, WallMotion::Fixed, m).unwrap();
+    sim.track_losses = true;
+    let steps = 1000;
+    sim.growth_rate = 1.01f64.ln() / (steps as f64 * sim.dt);
+    sim.run(steps).unwrap();
+    let d_end = sim.particles.radius[0] - 0.5;
+    let dphi = |d: f64| {
+        let d_lim = m.k2 / (m.k2 - m.k1) * m.phi_f * 2.0 * (0.5 + d); // d* = 2a at a wall
+        let k = m.k1 + (m.k2 - m.k1) * d / d_lim;
+        m.k1 * d * (1.0 - m.k1 / k) + 0.5 * m.k1 * d * d * m.k1 / (k * k) * (m.k2 - m.k1) / d_lim
+    };
+    let q = 10_000;
+    let h = d_end / q as f64;
+    let expected = 2.0 * (0..q).map(|k| dphi((k as f64 + 0.5) * h) * h).sum::<f64>();
+    let l = sim.losses;
+    assert!(sim.particles.vel[0].norm() < 1e-12, "it stays at rest");
+    assert_eq!((l.viscous, l.friction, l.background), (0.0, 0.0, 0.0));
+    assert!(
+        (l.plastic - expected).abs() < 1e-4 * expected,
+        "{} {expected}",
+        l.plastic
+    );
+}

@@ -1005,6 +1005,20 @@ impl PySim {
         self.sim.allow_large_dt = v;
     }
     #[getter]
+    fn track_losses(&self) -> bool {
+        self.sim.track_losses
+    }
+    #[setter]
+    fn set_track_losses(&mut self, v: bool) {
+        self.sim.track_losses = v;
+    }
+    /// Dissipated energy booked by mechanism since tracking began, J: (viscous, friction,
+    /// plastic, background).
+    fn losses(&self) -> (f64, f64, f64, f64) {
+        let [a, b, c, d] = self.sim.losses.fields();
+        (a, b, c, d)
+    }
+    #[getter]
     fn threads(&self) -> usize {
         self.sim.threads()
     }

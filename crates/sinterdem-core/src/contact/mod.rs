@@ -5,10 +5,12 @@
 //! pair's forces are equal and opposite, torques are returned for both partners.
 pub mod geometry;
 pub mod lanes;
+pub mod losses;
 pub mod normal;
 pub mod spring;
 
 pub use geometry::{sphere_sphere, sphere_wall, ContactGeometry};
+pub use losses::{contact_losses, ended_contact_losses, Losses};
 pub use normal::{normal_force, peek_force, tensile_extremum, NormalOut, NormalState};
 
 use crate::material::{ContactParams, CoulombLimit};
@@ -87,7 +89,14 @@ pub struct ContactForces {
     pub f_t: Vec3,
     pub f_r: Vec3,
     pub f_o: f64,
+    /// Which springs slipped at this evaluation (`SLIP_SLIDING`, `SLIP_ROLLING`,
+    /// `SLIP_TORSION`): the loss tally books a slipping spring's loss as friction.
+    pub slipped: u8,
 }
+
+pub const SLIP_SLIDING: u8 = 1;
+pub const SLIP_ROLLING: u8 = 2;
+pub const SLIP_TORSION: u8 = 4;
 
 /// Luding's contact: elasto-plastic adhesive normal force, tangential sliding, rolling and
 /// torsion resistance. `g.delta` must be > 0 (the caller ends contacts at delta <= 0).
@@ -183,7 +192,9 @@ fn luding_in_line(
             static_limit: p.mu_s * f_c,
             sliding_force: p.mu_d * f_c,
         };
-        out.f_t = spring_force(&mut h.xi_t, v_t, s, dt);
+        let (f_t, slip) = spring_force(&mut h.xi_t, v_t, s, dt);
+        out.f_t = f_t;
+        out.slipped |= SLIP_SLIDING * slip as u8;
     }
     if p.rolling {
         h.xi_r = rotate_into_plane(h.xi_r, n, g.r, g.inv_d);
@@ -196,7 +207,8 @@ fn luding_in_line(
             static_limit: lim,
             sliding_force: lim,
         };
-        let f_r = spring_force(&mut h.xi_r, v_r, s, dt);
+        let (f_r, slip) = spring_force(&mut h.xi_r, v_r, s, dt);
+        out.slipped |= SLIP_ROLLING * slip as u8;
         b_t = n.cross_fused(f_r) * g.d_star;
         out.f_r = f_r;
     }
@@ -211,7 +223,8 @@ fn luding_in_line(
             static_limit: lim,
             sliding_force: lim,
         };
-        let f_o = spring_force_scalar(&mut h.xi_o, v_o, s, dt);
+        let (f_o, slip) = spring_force_scalar(&mut h.xi_o, v_o, s, dt);
+        out.slipped |= SLIP_TORSION * slip as u8;
         let t = g.d_star * f_o;
         b_t = n.mul_add(t, b_t);
         out.f_o = f_o;

@@ -19,14 +19,15 @@ pub struct SpringLimit {
 /// LIGGGHTS and YADE). Advancing it after the force instead lags it by one step, which acts as a
 /// negative damping -k dt and makes an undamped spring gain energy.
 /// Stick: the trial force -k xi - gamma v. Slip (|trial| > static limit): the force is capped at
-/// the sliding force and the spring reset to the length that gives it.
+/// the sliding force and the spring reset to the length that gives it. Returns the force and
+/// whether the spring slipped (for the loss tally, `contact::losses`).
 #[inline(always)]
-pub fn spring_force(xi: &mut Vec3, v: Vec3, s: SpringLimit, dt: f64) -> Vec3 {
+pub fn spring_force(xi: &mut Vec3, v: Vec3, s: SpringLimit, dt: f64) -> (Vec3, bool) {
     *xi = v.mul_add(dt, *xi);
     let trial = xi.mul_add(-s.k, -(v * s.gamma));
     let t2 = trial.dot_fused(trial);
     if t2 <= s.static_limit * s.static_limit {
-        trial
+        (trial, false)
     } else {
         // the hardware square root and a division (correctly rounded: the same bits on every
         // instruction set), not `simd::rsqrt`: only slipping springs come here, so the divider
@@ -35,21 +36,21 @@ pub fn spring_force(xi: &mut Vec3, v: Vec3, s: SpringLimit, dt: f64) -> Vec3 {
         // time on Zen 3)
         let f = trial * (s.sliding_force / t2.sqrt());
         *xi = -v.mul_add(s.gamma, f) * s.inv_k;
-        f
+        (f, true)
     }
 }
 
 /// The same routine for a spring along a fixed axis (torsion), as a signed scalar.
 #[inline(always)]
-pub fn spring_force_scalar(xi: &mut f64, v: f64, s: SpringLimit, dt: f64) -> f64 {
+pub fn spring_force_scalar(xi: &mut f64, v: f64, s: SpringLimit, dt: f64) -> (f64, bool) {
     *xi = v.mul_add(dt, *xi);
     let trial = xi.mul_add(-s.k, -(s.gamma * v));
     if trial.abs() <= s.static_limit {
-        trial
+        (trial, false)
     } else {
         let f = s.sliding_force * 1f64.copysign(trial);
         *xi = -v.mul_add(s.gamma, f) * s.inv_k;
-        f
+        (f, true)
     }
 }
 

@@ -3,7 +3,7 @@
 //! restarted run continues bit for bit. A file that is not ours, truncated or corrupt is refused
 //! before any state is built.
 use crate::boundary::{Displacement, Domain, Servo, Wall, WallMotion};
-use crate::contact::{ContactHistory, NormalState};
+use crate::contact::{ContactHistory, Losses, NormalState};
 use crate::error::{Error, Result};
 use crate::material::{CoulombLimit, Material};
 use crate::neighbor::pairs::PairEntry;
@@ -23,7 +23,9 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// 5: the time step of the last force evaluation follows its half-step flag (computes take
 /// the half-step velocities back with it), and the particles' periodic image flags follow
 /// their inertia; older files give the file's dt and zero flags.
-pub const VERSION: u32 = 5;
+/// 6: whether losses are tracked and the four losses so far (`contact::Losses`) follow the
+/// time step of the last force evaluation; older files load untracked, with zero losses.
+pub const VERSION: u32 = 6;
 
 struct W(Vec<u8>, u32);
 impl W {
@@ -359,6 +361,10 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     if version >= 5 {
         w.f64(sim.force_dt);
     }
+    if version >= 6 {
+        w.u8(sim.track_losses as u8);
+        sim.losses.fields().iter().for_each(|&x| w.f64(x));
+    }
     w.bytes(meta);
 
     let payload = w.0;
@@ -624,6 +630,16 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     sim.forces_valid = r.u8()? != 0;
     sim.forces_at_half_step = r.u8()? != 0;
     sim.force_dt = if version >= 5 { r.f64()? } else { dt };
+    if version >= 6 {
+        sim.track_losses = r.u8()? != 0;
+        let f = [r.f64()?, r.f64()?, r.f64()?, r.f64()?];
+        if !f.iter().all(|x| x.is_finite()) {
+            return Err(Error::Restart(format!(
+                "losses (viscous, friction, plastic, background) {f:?}: each must be finite"
+            )));
+        }
+        sim.losses = Losses::from_fields(f);
+    }
     let meta = r.bytes()?;
     if r.at != payload.len() {
         return Err(Error::Restart("trailing bytes after the payload".into()));

@@ -1,0 +1,367 @@
+//! The energy a contact dissipates in one time step, by mechanism (`Simulation::losses`).
+//!
+//! The ledger's "dissipated" is a residual (work in minus what is stored), which balances by
+//! definition. This tally books each loss where it happens, from the contact's own quantities,
+//! so the two can be checked against each other:
+//! - viscous: the dashpots' power, gamma_n v_n^2 dt for the normal one and gamma |v|^2 dt for
+//!   a spring that sticks (its elastic part stores what it is given, by the midpoint rule);
+//! - friction: a slipping spring's whole loss, its work -f . v dt less the change of its
+//!   energy (the dashpot inside the Coulomb cap included), and the springs' energy when a
+//!   contact ends;
+//! - plastic: the normal force's work along the un-/reloading line, by the trapezoidal rule
+//!   from the overlap a step ago (delta + v_n dt, less what growth added), less the change
+//!   of the energy the line stores: zero on a fixed line, the hysteresis loop's area where
+//!   delta_max grows (the plastic limit and the adhesive branch alike);
+//! - background: the background damping's power, gamma_b |v|^2 + gamma_br a^2 |w|^2, times dt.
+//!
+//! Each is exact to rounding where its branch holds for the whole step; a step that changes
+//! branch (stick to slip, loading to unloading, contact to none) is booked to O(dt^2).
+use super::spring::rotate_into_plane;
+use super::{
+    luding, peek_force, ContactGeometry, ContactHistory, NormalOut, RelativeMotion, SLIP_ROLLING,
+    SLIP_SLIDING, SLIP_TORSION,
+};
+use crate::material::ContactParams;
+use crate::vec3::Vec3;
+
+/// Dissipated energy by mechanism, J.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Losses {
+    pub viscous: f64,
+    pub friction: f64,
+    pub plastic: f64,
+    pub background: f64,
+}
+
+impl Losses {
+    pub fn total(&self) -> f64 {
+        self.viscous + self.friction + self.plastic + self.background
+    }
+    pub fn fields(&self) -> [f64; 4] {
+        [self.viscous, self.friction, self.plastic, self.background]
+    }
+    pub fn from_fields(f: [f64; 4]) -> Self {
+        Losses {
+            viscous: f[0],
+            friction: f[1],
+            plastic: f[2],
+            background: f[3],
+        }
+    }
+}
+
+impl std::ops::Add for Losses {
+    type Output = Losses;
+    fn add(self, o: Losses) -> Losses {
+        Losses {
+            viscous: self.viscous + o.viscous,
+            friction: self.friction + o.friction,
+            plastic: self.plastic + o.plastic,
+            background: self.background + o.background,
+        }
+    }
+}
+
+impl std::ops::AddAssign for Losses {
+    fn add_assign(&mut self, o: Losses) {
+        *self = *self + o;
+    }
+}
+
+/// The normal force's hysteretic part at overlap `delta` on the line of history `h`.
+fn normal_at(p: &ContactParams, delta: f64, d_star: f64, h: &ContactHistory) -> NormalOut {
+    if p.normal_history {
+        peek_force(p, delta, d_star, &h.normal)
+    } else {
+        NormalOut {
+            f_hys: p.k1 * delta,
+            k: p.k1,
+            delta_0: 0.0,
+        }
+    }
+}
+
+fn line_energy(nf: &NormalOut) -> f64 {
+    0.5 * nf.f_hys * nf.f_hys / nf.k
+}
+
+/// What a contact in touch dissipates in the evaluation of time step `dt` that starts from
+/// history `before` (the law is run on a copy: `before` and the state are left as they are).
+/// `grown`: the overlap that this step's radius growth added (0 without growth).
+pub fn contact_losses(
+    g: &ContactGeometry,
+    m: &RelativeMotion,
+    p: &ContactParams,
+    before: &ContactHistory,
+    dt: f64,
+    grown: f64,
+) -> Losses {
+    let mut h = *before;
+    let c = luding(g, m, p, &mut h, dt);
+    let n = g.n;
+    let dw = m.w_i - m.w_j;
+    let dv = m.v_i - m.v_j;
+    let v_n = dv.dot(n);
+    let v_ij = dv - (m.w_i * g.l_i + m.w_j * g.l_j).cross(n);
+    let v_t = v_ij - n * v_n;
+    let mut l = Losses {
+        viscous: p.gamma_n * v_n * v_n * dt,
+        ..Default::default()
+    };
+
+    // the line's work from the overlap a step ago (d(delta)/dt = -v_n, and growth) to now,
+    // less what it stored meanwhile; a contact that forms starts from zero overlap and force
+    let (d_old, f_old, e_old) = match v_n.mul_add(dt, g.delta) - grown {
+        d if before.is_active() && d > 0.0 => {
+            let nf = normal_at(p, d, g.d_star, before);
+            (d, nf.f_hys, line_energy(&nf))
+        }
+        _ => (0.0, 0.0, 0.0),
+    };
+    l.plastic =
+        0.5 * (f_old + c.normal.f_hys) * (g.delta - d_old) - (line_energy(&c.normal) - e_old);
+
+    // a spring: stick books its dashpot, slip its whole loss (work less the energy change)
+    let mut spring = |slip: bool, work: f64, gamma_v2: f64, e_before: f64, e_after: f64| {
+        if slip {
+            l.friction += work * dt - (e_after - e_before);
+        } else {
+            l.viscous += gamma_v2 * dt;
+        }
+    };
+    let fresh = !before.is_active();
+    if p.sliding {
+        let xi0 = if fresh {
+            Vec3::ZERO
+        } else {
+            rotate_into_plane(before.xi_t, n, g.r, g.inv_d)
+        };
+        spring(
+            c.slipped & SLIP_SLIDING != 0,
+            -c.f_t.dot(v_t),
+            p.gamma_t * v_t.norm2(),
+            0.5 * p.k_s * xi0.norm2(),
+            0.5 * p.k_s * h.xi_t.norm2(),
+        );
+    }
+    if p.rolling {
+        let xi0 = if fresh {
+            Vec3::ZERO
+        } else {
+            rotate_into_plane(before.xi_r, n, g.r, g.inv_d)
+        };
+        let v_r = n.cross(dw) * -g.d_star;
+        spring(
+            c.slipped & SLIP_ROLLING != 0,
+            -c.f_r.dot(v_r),
+            p.gamma_r * v_r.norm2(),
+            0.5 * p.k_r * xi0.norm2(),
+            0.5 * p.k_r * h.xi_r.norm2(),
+        );
+    }
+    if p.torsion {
+        let xi0 = if fresh { 0.0 } else { before.xi_o };
+        let v_o = g.d_star * dw.dot(n);
+        spring(
+            c.slipped & SLIP_TORSION != 0,
+            -c.f_o * v_o,
+            p.gamma_o * v_o * v_o,
+            0.5 * p.k_o * xi0 * xi0,
+            0.5 * p.k_o * h.xi_o * h.xi_o,
+        );
+    }
+    l
+}
+
+/// What a contact that ends in this step (its overlap `delta` <= 0 now, relative normal speed
+/// `v_n` = (v_i - v_j) . n; `grown` as in `contact_losses`) loses: its springs' energy (friction) and what its normal line
+/// stored at the overlap a step ago, less the work of the normal force from there to zero
+/// overlap (plastic; the adhesive branch ends at zero force there).
+pub fn ended_contact_losses(
+    p: &ContactParams,
+    before: &ContactHistory,
+    delta: f64,
+    v_n: f64,
+    d_star: f64,
+    dt: f64,
+    grown: f64,
+) -> Losses {
+    if !before.is_active() {
+        return Losses::default();
+    }
+    let mut l = Losses::default();
+    if p.sliding {
+        l.friction += 0.5 * p.k_s * before.xi_t.norm2();
+    }
+    if p.rolling {
+        l.friction += 0.5 * p.k_r * before.xi_r.norm2();
+    }
+    if p.torsion {
+        l.friction += 0.5 * p.k_o * before.xi_o * before.xi_o;
+    }
+    let d_old = v_n.mul_add(dt, delta) - grown;
+    if d_old > 0.0 {
+        let nf = normal_at(p, d_old, d_star, before);
+        l.plastic = line_energy(&nf) - 0.5 * nf.f_hys * d_old;
+    }
+    l
+}
+
+#[cfg(test)]
+mod tests {
+    //! Each mechanism against its closed form, one evaluation at a time.
+    use super::*;
+    use crate::contact::{ContactGeometry, NormalState};
+    use crate::material::Material;
+
+    fn geometry(delta: f64) -> ContactGeometry {
+        let a = 1.0e-3;
+        ContactGeometry::new(
+            Vec3::new(0.0, 0.0, 1.0),
+            delta,
+            a,
+            a - delta / 2.0,
+            a - delta / 2.0,
+        )
+    }
+
+    fn material() -> Material {
+        Material {
+            k1: 1.0e3,
+            k2: 5.0e3,
+            kc: 0.0,
+            phi_f: 0.05,
+            k_s: 1.0e3,
+            mu_s: 0.4,
+            mu_d: 0.4,
+            gamma_n: 0.3,
+            gamma_t: 0.2,
+            density: 1.0,
+            ..Default::default()
+        }
+    }
+
+    /// On an unloading line the normal force gives back what it stored: nothing is plastic,
+    /// and the dashpots of a sticking contact lose gamma |v|^2 dt each.
+    #[test]
+    fn a_sticking_contact_on_its_unloading_line_loses_its_dashpots_power() {
+        let p = ContactParams::from(&material());
+        let before = ContactHistory {
+            active: true,
+            normal: NormalState {
+                delta_max: 4.0e-5,
+                kc: 0.0,
+            },
+            xi_t: Vec3::new(1.0e-7, 0.0, 0.0),
+            ..Default::default()
+        };
+        let (v_n, v_t, dt) = (1.0e-3, Vec3::new(0.0, 2.0e-3, 0.0), 1.0e-4);
+        let m = RelativeMotion {
+            v_i: v_t + Vec3::new(0.0, 0.0, v_n),
+            ..Default::default()
+        };
+        let l = contact_losses(&geometry(3.0e-5), &m, &p, &before, dt, 0.0);
+        let stored = 0.5 * 1.0e3 * (3.0e-5f64).powi(2);
+        assert!(l.plastic.abs() < 1e-12 * stored, "{l:?}");
+        let viscous = (0.3 * v_n * v_n + 0.2 * v_t.norm2()) * dt;
+        assert!(
+            (l.viscous - viscous).abs() < 1e-12 * viscous,
+            "{l:?} {viscous}"
+        );
+        assert_eq!((l.friction, l.background), (0.0, 0.0));
+    }
+
+    /// A spring that slides at its Coulomb limit, its length already at the cap, loses
+    /// mu f_n |v| dt, all of it friction.
+    #[test]
+    fn steady_sliding_loses_the_coulomb_force_times_the_slip() {
+        let p = ContactParams::from(&Material {
+            gamma_t: 0.0,
+            ..material()
+        });
+        let (delta, dt) = (3.0e-5, 1.0e-4);
+        let v = Vec3::new(1.0, 0.0, 0.0); // k_s v dt = 10 mu f_n
+        let m = RelativeMotion {
+            v_i: v,
+            ..Default::default()
+        };
+        // one slipping evaluation puts the spring at the cap
+        let mut h = ContactHistory {
+            active: true,
+            normal: NormalState {
+                delta_max: delta,
+                kc: 0.0,
+            },
+            ..Default::default()
+        };
+        luding(&geometry(delta), &m, &p, &mut h, dt);
+        let l = contact_losses(&geometry(delta), &m, &p, &h, dt, 0.0);
+        let f_n = 1.0e3 * delta;
+        let expected = 0.4 * f_n * v.norm() * dt;
+        assert!(
+            (l.friction - expected).abs() < 1e-12 * expected,
+            "{l:?} {expected}"
+        );
+        assert_eq!(l.viscous, 0.0);
+    }
+
+    /// Loading on k1 past delta_max loses the growth of the hysteresis loop,
+    /// Phi(d) = k1 d^2 / 2 (1 - k1 / k*(d)): what loading stored minus what unloading returns.
+    #[test]
+    fn loading_past_delta_max_loses_the_growth_of_the_loop() {
+        let mat = Material {
+            gamma_n: 0.0,
+            gamma_t: 0.0,
+            ..material()
+        };
+        let p = ContactParams::from(&mat);
+        let (d0, v_n, dt) = (2.0e-5, -0.1, 1.0e-4); // approaching: delta grows by 1e-5
+        let d1 = d0 - v_n * dt;
+        let before = ContactHistory {
+            active: true,
+            normal: NormalState {
+                delta_max: d0,
+                kc: 0.0,
+            },
+            ..Default::default()
+        };
+        let m = RelativeMotion {
+            v_i: Vec3::new(0.0, 0.0, v_n),
+            ..Default::default()
+        };
+        let l = contact_losses(&geometry(d1), &m, &p, &before, dt, 0.0);
+        let d_lim = 5.0 / 4.0 * 0.05 * 1.0e-3;
+        let phi = |d: f64| {
+            let k = 1.0e3 + 4.0e3 * d / d_lim;
+            0.5 * 1.0e3 * d * d * (1.0 - 1.0e3 / k)
+        };
+        let expected = phi(d1) - phi(d0);
+        assert!(
+            (l.plastic - expected).abs() < 1e-9 * expected,
+            "{l:?} {expected}"
+        );
+    }
+
+    /// A contact that ends loses what its springs hold; a linear normal spring gives back all
+    /// it stored on the way out.
+    #[test]
+    fn an_ending_contact_loses_its_springs_energy() {
+        let p = ContactParams::from(&Material {
+            k2: 1.0e3,
+            ..material()
+        });
+        let before = ContactHistory {
+            active: true,
+            normal: NormalState {
+                delta_max: 1.0e-6,
+                kc: 0.0,
+            },
+            xi_t: Vec3::new(2.0e-7, 0.0, 0.0),
+            ..Default::default()
+        };
+        let l = ended_contact_losses(&p, &before, -1.0e-7, 5.0e-3, 1.0e-3, 1.0e-4, 0.0);
+        let springs = 0.5 * 1.0e3 * 4.0e-14;
+        assert!((l.friction - springs).abs() < 1e-12 * springs, "{l:?}");
+        assert!(l.plastic.abs() < 1e-12 * 0.5 * 1.0e3 * 1.6e-13, "{l:?}");
+    }
+}
