@@ -29,7 +29,7 @@ def damped(threads=1, dt=2e-4, track=True):
 
 def test_the_losses_by_mechanism_add_up_to_the_ledgers_residual_and_converge_with_dt():
     gaps = []
-    for dt in (2e-4, 1e-4):
+    for dt in (2e-4, 5e-5):
         sim = damped(dt=dt)
         sim.run(int(round(0.06 / dt)))
         e, l = sim.energies(), sim.losses()
@@ -38,14 +38,14 @@ def test_the_losses_by_mechanism_add_up_to_the_ledgers_residual_and_converge_wit
             assert l[k] > 0.01 * e["dissipated"], (k, l)
         assert l["total"] == pytest.approx(sum(l[k] for k in MECHANISMS), rel=1e-15)
         gap = abs(l["total"] - e["dissipated"]) / e["dissipated"]
-        assert gap < 5e-3, (dt, l, e["dissipated"])
+        assert gap < 1e-3, (dt, l, e["dissipated"])  # 2.7e-4 and 9.1e-5 when written
         gaps.append(gap)
-    assert gaps[1] < 0.7 * gaps[0], gaps
+    assert gaps[1] < 0.6 * gaps[0], gaps
 
 
 def test_tracking_is_off_by_default_and_changes_no_bit_of_the_run():
     plain, tracked = damped(track=False), damped(track=True)
-    assert not plain.track_losses and "dissipated_viscous" not in plain.energies()
+    assert not plain.track_losses and plain.energies()["dissipated_viscous"] == 0.0
     plain.run(100)
     tracked.run(100)
     assert_bit_identical(plain, tracked)
@@ -81,3 +81,12 @@ def test_the_writers_and_the_config_know_the_losses(tmp_path):
     assert all(f"E_diss_{k}" in cols for k in MECHANISMS), cols
     from sinterdem.config import SCHEMA
     assert SCHEMA[""]["track_losses"].default is False
+
+
+def test_a_writer_keeps_its_columns_when_tracking_is_switched_off(tmp_path):
+    sim = damped()
+    sim.add_writer(sd.writers.Thermo(tmp_path / "t.csv", sim), sd.Periodic(10))
+    sim.run(10)
+    sim.track_losses = False
+    sim.run(10)  # once raised KeyError: energies() dropped the keys
+    sim.close()

@@ -123,8 +123,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                                       "bit-identical for any value"),
         "track_losses": Key("bool", False, False,
                             description="book the dissipation by mechanism at every step (viscous, "
-                                        "friction, plastic, background: the E_diss_* columns); costs a "
-                                        "second evaluation of every contact's law"),
+                                        "friction, plastic, background: the E_diss_* columns); a step "
+                                        "then takes about 2.5 times as long"),
         "gravity": Key("float[3]", False, [0.0, 0.0, 0.0], unit="m/s^2", description="gravity vector"),
         "growth_rate": Key("float", False, 0.0, unit="1/s",
                            description="g_r in da/dt = g_r a: all radii grow (masses follow)"),

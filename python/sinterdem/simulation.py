@@ -275,6 +275,33 @@ def _view(b: bytes, dtype, cols: Optional[int] = None) -> np.ndarray:
     return a.reshape(-1, cols) if cols else a
 
 
+def _particle_ids(ids) -> List[int]:
+    """Particle ids as a list of ints: one id or an iterable of them (a list, a set, a
+    generator, a 1-D integer array; numpy integers mixed with ints)."""
+    def bad(what: str) -> ParameterError:
+        return ParameterError(f"'ids' must be particle ids (integers, as in Simulation.ids), one or "
+                              f"an iterable of them; got {what}")
+
+    if isinstance(ids, np.ndarray):
+        if ids.ndim > 1 or (ids.size and ids.dtype.kind not in "iu"):
+            raise bad(f"an array of {ids.dtype} with shape {ids.shape}")
+        items = ids.reshape(-1).tolist()
+    elif isinstance(ids, numbers.Integral):
+        items = [ids]
+    else:
+        try:
+            items = list(ids)
+        except TypeError:
+            raise bad(type(ids).__name__) from None
+    for k, i in enumerate(items):
+        if not isinstance(i, numbers.Integral) or isinstance(i, (bool, np.bool_)):
+            raise bad(f"{i!r} ({type(i).__name__}) at position {k}")
+        if i < 0:
+            raise ParameterError(f"parameter 'ids[{k}]' = {int(i)} is invalid: allowed the id of a "
+                                 "particle in the simulation (its `ids`, all >= 0)")
+    return [int(i) for i in items]
+
+
 class Simulation:
     """A DEM simulation of spheres with Luding's contact law.
 
@@ -398,7 +425,10 @@ class Simulation:
         loop, adhesive branch included) and background (background damping).
         Independent of the ledger's residual `energies()['dissipated']`: with tracking on
         from the first run, the two differ by the time integration's error, which shrinks
-        with dt (plus any edit of the state, which only the residual sees)."""
+        with dt, plus what only the residual sees: edits of the state, and radius growth (the
+        energy growth stores without work shows there as negative dissipation). A step that
+        changes a contact's branch is booked to O(dt^2), with either sign, so friction and
+        plastic may have negative steps; see docs/contact-law.md ("Energy")."""
         v, f, p, b = self._core.losses()
         return {"viscous": v, "friction": f, "plastic": p, "background": b, "total": v + f + p + b}
 
@@ -452,28 +482,25 @@ class Simulation:
         particles' kinetic, elastic and gravitational energy leave the ledger as an edit (it
         shows in the dissipation, a residual). An id not in the simulation is refused, and
         nothing is removed."""
-        def bad(what: str) -> ParameterError:
-            return ParameterError(f"'ids' must be particle ids (integers, as in Simulation.ids), one or "
-                                  f"an iterable of them; got {what}")
+        return self._core.remove_particles(_particle_ids(ids))
 
-        if isinstance(ids, np.ndarray):
-            if ids.ndim > 1 or (ids.size and ids.dtype.kind not in "iu"):
-                raise bad(f"an array of {ids.dtype} with shape {ids.shape}")
-            items = ids.reshape(-1).tolist()
-        elif isinstance(ids, numbers.Integral):
-            items = [ids]
-        else:
-            try:
-                items = list(ids)  # a list, a set, a generator; numpy scalars mixed with ints
-            except TypeError:
-                raise bad(type(ids).__name__) from None
-        for k, i in enumerate(items):
-            if not isinstance(i, numbers.Integral) or isinstance(i, (bool, np.bool_)):
-                raise bad(f"{i!r} ({type(i).__name__}) at position {k}")
-            if i < 0:
-                raise ParameterError(f"parameter 'ids[{k}]' = {int(i)} is invalid: allowed the id of a "
-                                     "particle in the simulation (its `ids`, all >= 0)")
-        return self._core.remove_particles([int(i) for i in items])
+    def freeze(self, ids) -> int:
+        """Freezes the particles with these ids (as `remove_particles` takes them) and returns
+        how many were not frozen before. A frozen particle is stopped and stays where it is:
+        forces, torques and gravity no longer move it, while its contacts push on the others
+        with their full law (a rough wall or a fixed base made of particles; it counts in the
+        stress and coordination like any other). Setting a frozen particle's velocity or spin
+        to anything but zero is refused. A restart keeps the flags."""
+        return self._core.set_frozen(_particle_ids(ids), True)
+
+    def unfreeze(self, ids) -> int:
+        """Frees frozen particles (they move again, from rest); returns how many changed."""
+        return self._core.set_frozen(_particle_ids(ids), False)
+
+    @property
+    def frozen(self) -> np.ndarray:
+        """(N,) bool, in the storage order: which particles are frozen (`freeze`)."""
+        return _view(self._core.frozen(), np.uint8).astype(bool)
 
     def add_wall(
         self, normal, point, material: Material, motion: Motion = Fixed(), name: Optional[str] = None,
@@ -789,15 +816,14 @@ class Simulation:
         before that is outside it. A wall's work is the trapezoidal sum of its force over its
         moves. What checks it: the test suite's conservative cases, where the residual must
         vanish at second order in dt, and damped ones, where it must never decrease, and with
-        `track_losses` the losses booked by mechanism, which the ledger then adds as
-        dissipated_viscous, _friction, _plastic and _background (`losses()`)."""
+        `track_losses` the losses booked by mechanism: dissipated_viscous, _friction,
+        _plastic and _background (`losses()`; zero while tracking has never been on)."""
         t, r = self._core.kinetic_energy()
         el = self._core.elastic_energy()
         grav = self._core.gravity_energy()
         work = self._core.external_work()
         e0 = self.meta.setdefault("energy_zero", None)
         losses = self.losses()
-        booked = self.track_losses or losses["total"] != 0.0
         total = t + r + el + grav
         if e0 is None:
             self.meta["energy_zero"] = e0 = total - work
@@ -809,7 +835,7 @@ class Simulation:
             "gravity": grav,
             "external_work": work,
             "dissipated": e0 + work - total,
-            **({f"dissipated_{k}": x for k, x in losses.items() if k != "total"} if booked else {}),
+            **{f"dissipated_{k}": x for k, x in losses.items() if k != "total"},
         }
 
     def stress(self, part: str = "total", region=None) -> np.ndarray:

@@ -422,6 +422,7 @@ impl Simulation {
             p.species.push(species[i]);
             p.pos.push(self.domain.wrap(pos[i]));
             p.image.push([0; 3]);
+            p.frozen.push(false);
             p.vel.push(vel.map_or(Vec3::ZERO, |v| v[i]));
             p.omega.push(Vec3::ZERO);
             p.force.push(Vec3::ZERO);
@@ -610,26 +611,7 @@ impl Simulation {
     /// (kinetic, elastic and gravitational energy) leaves the ledger as an edit does (`measure::energies`).
     pub fn remove_particles(&mut self, ids: &[u64]) -> Result<usize> {
         let n = self.particles.len();
-        let index: std::collections::HashMap<u64, usize> = self
-            .particles
-            .id
-            .iter()
-            .enumerate()
-            .map(|(i, &id)| (id, i))
-            .collect();
-        let mut removed = vec![false; n];
-        for (k, id) in ids.iter().enumerate() {
-            match index.get(id) {
-                Some(&i) => removed[i] = true,
-                None => {
-                    return Err(Error::Parameter {
-                        name: format!("ids[{k}]"),
-                        value: id.to_string(),
-                        allowed: "the id of a particle in the simulation (its `ids`)".into(),
-                    })
-                }
-            }
-        }
+        let removed = self.selected(ids)?;
         // the history as the run left it, not as a compute's evaluation left it
         self.discard_provisional();
         let keep: Vec<u32> = (0..n as u32).filter(|&i| !removed[i as usize]).collect();
@@ -651,6 +633,55 @@ impl Simulation {
         self.invalidate();
         self.invalidate_forces();
         Ok(n - keep.len())
+    }
+
+    /// The particles with these ids, as a flag per storage index; an id not in the
+    /// simulation is refused by name.
+    fn selected(&self, ids: &[u64]) -> Result<Vec<bool>> {
+        let index: std::collections::HashMap<u64, usize> = self
+            .particles
+            .id
+            .iter()
+            .enumerate()
+            .map(|(i, &id)| (id, i))
+            .collect();
+        let mut chosen = vec![false; self.particles.len()];
+        for (k, id) in ids.iter().enumerate() {
+            match index.get(id) {
+                Some(&i) => chosen[i] = true,
+                None => {
+                    return Err(Error::Parameter {
+                        name: format!("ids[{k}]"),
+                        value: id.to_string(),
+                        allowed: "the id of a particle in the simulation (its `ids`)".into(),
+                    })
+                }
+            }
+        }
+        Ok(chosen)
+    }
+
+    /// Freezes (or frees) the particles with these ids; returns how many changed. A frozen
+    /// particle is stopped (velocity and spin set to zero) and stays where it is: forces,
+    /// torques and gravity no longer move it, while its contacts push on the others (a rough
+    /// wall of particles). Freed, it moves again from rest.
+    pub fn set_frozen(&mut self, ids: &[u64], frozen: bool) -> Result<usize> {
+        let chosen = self.selected(ids)?;
+        let p = &mut self.particles;
+        let mut changed = 0;
+        for (i, _) in chosen.iter().enumerate().filter(|(_, &c)| c) {
+            changed += (p.frozen[i] != frozen) as usize;
+            p.frozen[i] = frozen;
+            if frozen {
+                p.vel[i] = Vec3::ZERO;
+                p.omega[i] = Vec3::ZERO;
+            }
+        }
+        p.refresh_inverse();
+        if changed > 0 {
+            self.invalidate_forces();
+        }
+        Ok(changed)
     }
 
     // ------------------------------------------------------------------ time step
@@ -1011,6 +1042,9 @@ impl Simulation {
         self.move_walls();
         if self.growth_rate != 0.0 {
             self.grow(dt);
+        }
+        if self.track_losses {
+            self.losses += self.ended_losses(dt);
         }
         let dr_max = if self.growth_rate != 0.0 {
             par::max(n, parallel, |i| {
@@ -1692,8 +1726,64 @@ impl Simulation {
         self.wall_forces(dt);
     }
 
-    /// What the pair contacts and the background damping dissipate in the time step `dt`
-    /// about to be evaluated (the state at its half-step velocities, the history before it):
+    /// What the contacts that end in this step lose (`ended_contact_losses`), pairs and walls,
+    /// booked after the drift and before a rebuild or prune can drop them from the lists
+    /// (so the sums do not depend on the prune reach).
+    fn ended_losses(&self, dt: f64) -> Losses {
+        let p = &self.particles;
+        let (pl, n) = (&self.pairs, p.len());
+        let grown_per_radius = 1.0 - (-self.growth_rate * dt).exp();
+        let mut out = Losses::default();
+        if pl.row_start.len() == n + 1 {
+            let shifts = shift_table(&self.domain);
+            out += par::sum(n, self.parallel(), Losses::default(), |i| {
+                let mut l = Losses::default();
+                for k in pl.row(i).filter(|&k| pl.hist.is_active(k)) {
+                    let en = pl.entry[k];
+                    let j = en.j as usize;
+                    let r = p.pos[i] - p.pos[j] + shifts[en.image as usize];
+                    let (a_i, a_j) = (p.radius[i], p.radius[j]);
+                    if sphere_sphere(r, a_i, a_j).is_some() {
+                        continue;
+                    }
+                    let d = r.norm();
+                    let v_n = (p.vel[i] - p.vel[j]).dot(r) / d;
+                    l += ended_contact_losses(
+                        &self.pair_params[en.param as usize],
+                        &pl.hist.get(k),
+                        a_i + a_j - d,
+                        v_n,
+                        2.0 * a_i * a_j / (a_i + a_j),
+                        dt,
+                        (a_i + a_j) * grown_per_radius,
+                    );
+                }
+                l
+            });
+        }
+        for (w, wall) in self.walls.iter().enumerate() {
+            let list = &self.wall_lists[w];
+            let point = wall.point();
+            for c in 0..list.particle.len() {
+                let (i, h) = (list.particle[c] as usize, &list.hist[c]);
+                if !h.is_active() || i >= n {
+                    continue;
+                }
+                let a = p.radius[i];
+                let delta = a - (p.pos[i] - point).dot(wall.normal);
+                if delta > 0.0 {
+                    continue;
+                }
+                let v_n = (p.vel[i] - wall.normal * wall.speed).dot(wall.normal);
+                let prm = &self.wall_params[wall.material_row][p.species[i] as usize];
+                out += ended_contact_losses(prm, h, delta, v_n, 2.0 * a, dt, a * grown_per_radius);
+            }
+        }
+        out
+    }
+
+    /// What the pair contacts in touch and the background damping dissipate in the time step
+    /// `dt` about to be evaluated (the state at its half-step velocities, the history before it):
     /// the same for any thread count (rows summed in chunks, added in order).
     fn pair_and_background_losses(&self, dt: f64) -> Losses {
         let p = &self.particles;
@@ -1711,32 +1801,15 @@ impl Simulation {
                 let prm = &self.pair_params[en.param as usize];
                 let before = pl.hist.get(k);
                 let grown = (p.radius[i] + p.radius[j]) * grown_per_radius;
-                match sphere_sphere(r, p.radius[i], p.radius[j]) {
-                    Some(g) => {
-                        let m = RelativeMotion {
-                            v_i: p.vel[i],
-                            v_j: p.vel[j],
-                            w_i: p.omega[i],
-                            w_j: p.omega[j],
-                        };
-                        l += contact_losses(&g, &m, prm, &before, dt, grown);
-                    }
-                    None if before.is_active() => {
-                        let d = r.norm();
-                        let (a_i, a_j) = (p.radius[i], p.radius[j]);
-                        let v_n = (p.vel[i] - p.vel[j]).dot(r) / d;
-                        let d_star = 2.0 * a_i * a_j / (a_i + a_j);
-                        l += ended_contact_losses(
-                            prm,
-                            &before,
-                            a_i + a_j - d,
-                            v_n,
-                            d_star,
-                            dt,
-                            grown,
-                        );
-                    }
-                    None => {}
+                // (contacts that end in this step were booked before the list changed)
+                if let Some(g) = sphere_sphere(r, p.radius[i], p.radius[j]) {
+                    let m = RelativeMotion {
+                        v_i: p.vel[i],
+                        v_j: p.vel[j],
+                        w_i: p.omega[i],
+                        w_j: p.omega[j],
+                    };
+                    l += contact_losses(&g, &m, prm, &before, dt, grown);
                 }
             }
             l
@@ -1772,22 +1845,8 @@ impl Simulation {
                 let h = &mut list.hist[c];
                 match sphere_wall(p.pos[i], p.radius[i], point, wall.normal) {
                     None => {
+                        // (its loss was booked before the lists could change: `ended_losses`)
                         if h.is_active() {
-                            if tally {
-                                let a = p.radius[i];
-                                let delta = a - (p.pos[i] - point).dot(wall.normal);
-                                let v_n = (p.vel[i] - v_wall).dot(wall.normal);
-                                let prm = &prm[p.species[i] as usize];
-                                self.losses += ended_contact_losses(
-                                    prm,
-                                    h,
-                                    delta,
-                                    v_n,
-                                    2.0 * a,
-                                    dt,
-                                    a * grown_per_radius,
-                                );
-                            }
                             *h = ContactHistory::default();
                         }
                         list.force[c] = Vec3::ZERO;

@@ -22,6 +22,9 @@ pub struct Particles {
     /// each axis (`pos + image L` is its unwrapped position; gravity's energy and displacements
     /// across periodic boundaries use it).
     pub image: Vec<[i32; 3]>,
+    /// Frozen particles do not move: at rest, their 1/mass and 1/inertia 0, so that no force,
+    /// torque or gravity moves them, while they push on the others like a rough wall.
+    pub frozen: Vec<bool>,
 }
 
 impl Particles {
@@ -40,11 +43,19 @@ impl Particles {
 
     /// Recomputes 1/mass and 1/inertia after masses changed.
     pub fn refresh_inverse(&mut self) {
+        let (frozen, n) = (&self.frozen, self.mass.len());
+        let free = |i: usize| !frozen.get(i).copied().unwrap_or(false);
         self.inv_mass.clear();
-        self.inv_mass.extend(self.mass.iter().map(|m| 1.0 / m));
+        self.inv_mass
+            .extend((0..n).map(|i| if free(i) { 1.0 / self.mass[i] } else { 0.0 }));
         self.inv_inertia.clear();
         self.inv_inertia
-            .extend(self.inertia.iter().map(|m| 1.0 / m));
+            .extend((0..n).map(|i| if free(i) { 1.0 / self.inertia[i] } else { 0.0 }));
+    }
+
+    /// The first frozen particle that `vel` would set moving, if any.
+    pub fn frozen_moving(&self, vel: &[Vec3]) -> Option<usize> {
+        (0..self.len().min(vel.len())).find(|&i| self.frozen[i] && vel[i] != Vec3::ZERO)
     }
 
     /// Reorders every array by `perm` (new index -> old index), reusing `scratch` buffers.
@@ -66,6 +77,7 @@ impl Particles {
         apply(&mut self.inv_mass, perm);
         apply(&mut self.inv_inertia, perm);
         apply(&mut self.image, perm);
+        apply(&mut self.frozen, perm);
     }
 
     /// Unwrapped position of particle i (`image`).

@@ -1035,7 +1035,7 @@ fn a_restart_with_impossible_values_is_refused_by_name() {
     // a valid checksum over values no run makes: each refused, naming what is wrong
     let base = || dense_gas_after(5, 5);
     type Spoil = fn(&mut Simulation);
-    let cases: [(Spoil, &str); 4] = [
+    let cases: [(Spoil, &str); 7] = [
         (
             |s| s.particles.radius[3] = -0.5,
             "radius not a finite number > 0",
@@ -1043,6 +1043,15 @@ fn a_restart_with_impossible_values_is_refused_by_name() {
         (|s| s.particles.mass[2] = 0.0, "mass or moment of inertia"),
         (|s| s.particles.vel[1].x = f64::NAN, "velocity"),
         (|s| s.time = f64::NAN, "time not a finite number"),
+        (|s| s.losses.viscous = -5.0, "viscous and background >= 0"),
+        (|s| s.losses.plastic = f64::INFINITY, "losses (viscous"),
+        (
+            |s| {
+                s.particles.frozen[4] = true;
+                s.particles.vel[4] = Vec3::new(0.0, 1.0, 0.0);
+            },
+            "frozen but moving",
+        ),
     ];
     for (spoil, msg) in cases {
         let mut s = base();
@@ -1220,7 +1229,7 @@ fn damped_lattice(seed: u64) -> Simulation {
 #[test]
 fn the_losses_by_mechanism_add_up_to_the_ledgers_residual() {
     let mut err = Vec::new();
-    for dt in [1e-4, 5e-5] {
+    for dt in [5e-5, 1.25e-5] {
         let mut sim = damped_lattice(3);
         sim.dt = dt;
         sim.prepare().unwrap();
@@ -1311,7 +1320,8 @@ fn a_plastic_collision_loses_the_closed_form_energy_and_nothing_else() {
 }
 
 /// Tracking is an observer: it changes no bit of the run. Its sums are the same for any thread
-/// count, and a restart carries them (and the flag), so the run continues bit for bit.
+/// count and prune reach, and a restart carries them (and the flag), so the run continues bit
+/// for bit.
 #[test]
 fn tracking_losses_changes_nothing_and_restarts_and_threads_keep_its_bits() {
     let mut plain = damped_lattice(4);
@@ -1340,6 +1350,14 @@ fn tracking_losses_changes_nothing_and_restarts_and_threads_keep_its_bits() {
     let bits = |s: &Simulation| s.losses.fields().map(f64::to_bits);
     assert_eq!(bits(&runs[0]), bits(&runs[1]));
     assert_eq!(bits(&runs[0]), bits(&resumed));
+    // nor does the prune reach matter: a contact that ends is booked before a prune can drop
+    // it (it once was not, when the prune came first)
+    let mut pruned = damped_lattice(4);
+    pruned.prune_skin = 1e-6;
+    pruned.track_losses = true;
+    pruned.run(300).unwrap();
+    assert!(pruned.prunes > 100, "{}", pruned.prunes);
+    assert_eq!(bits(&runs[0]), bits(&pruned));
     assert!(runs[0].losses.total() > 0.0);
 }
 
@@ -1392,4 +1410,102 @@ fn swelling_against_walls_books_the_plastic_loop_of_the_growth() {
         "{} {expected}",
         l.plastic
     );
+}
+
+/// A sphere meets a frozen one head on (linear spring, no damping): the frozen one acts as an
+/// infinite mass, so the sphere rebounds with -v0 after a contact of pi sqrt(m/k) (the
+/// harmonic half period with the sphere's whole mass, not the reduced one), and the frozen
+/// sphere does not move by a bit.
+#[test]
+fn a_sphere_rebounds_from_a_frozen_one_as_from_an_infinite_mass() {
+    let m = Material {
+        k1: 1.0e4,
+        k2: 1.0e4,
+        density: 1.0,
+        ..Default::default()
+    };
+    let mut sim =
+        Simulation::new(Vec3::ZERO, Vec3::new(6.0, 4.0, 4.0), [true; 3], 1e-5, 1).unwrap();
+    sim.add_species(m).unwrap();
+    let (a, v0) = (0.5, 0.2);
+    let pos = [Vec3::new(2.0, 2.0, 2.0), Vec3::new(3.02, 2.0, 2.0)];
+    let vel = [Vec3::ZERO, Vec3::new(-v0, 0.0, 0.0)];
+    let ids = sim
+        .add_particles(&pos, &[a, a], &[0, 0], Some(&vel))
+        .unwrap();
+    assert_eq!(sim.set_frozen(&ids[..1], true).unwrap(), 1);
+    let mass = 4.0 / 3.0 * std::f64::consts::PI * a * a * a;
+    let mut steps_in_contact = 0;
+    for _ in 0..20_000 {
+        sim.step_once().unwrap();
+        steps_in_contact += measure::contacts(&sim).len();
+    }
+    let p = &sim.particles;
+    let (f, free) = if p.id[0] == ids[0] { (0, 1) } else { (1, 0) };
+    assert!(p.frozen[f] && !p.frozen[free]);
+    assert_eq!(
+        p.pos[f].to_array().map(f64::to_bits),
+        pos[0].to_array().map(f64::to_bits)
+    );
+    assert_eq!((p.vel[f], p.omega[f]), (Vec3::ZERO, Vec3::ZERO));
+    let t_c = std::f64::consts::PI * (mass / m.k1).sqrt();
+    let measured = steps_in_contact as f64 * sim.dt;
+    assert!((measured - t_c).abs() < 2.0 * sim.dt, "{measured} {t_c}");
+    assert!((p.vel[free].x - v0).abs() < 1e-6 * v0, "{:?}", p.vel[free]);
+}
+
+/// A frozen base under a walled gas with gravity: the base stays put, threads and restarts
+/// keep every bit, and the flags follow the ids when particles are removed and added.
+#[test]
+fn frozen_particles_stay_put_for_any_thread_count_restart_and_edit() {
+    let make = |threads: usize| {
+        let mut s = walled_gas(8);
+        s.gravity = Vec3::new(0.0, 0.0, -20.0);
+        s.parallel_min_particles = 0;
+        s.set_threads(threads).unwrap();
+        let base: Vec<u64> = (0..s.particles.len())
+            .filter(|&i| s.particles.pos[i].z < 1.5)
+            .map(|i| s.particles.id[i])
+            .collect();
+        assert!(base.len() > 20);
+        s.set_frozen(&base, true).unwrap();
+        (s, base)
+    };
+    let (mut one, base) = make(1);
+    let (mut two, _) = make(2);
+    let at = |s: &Simulation, id: u64| s.particles.id.iter().position(|&x| x == id).unwrap();
+    let start: Vec<Vec3> = base
+        .iter()
+        .map(|&id| one.particles.pos[at(&one, id)])
+        .collect();
+    one.run(200).unwrap();
+    let (mut resumed, _) = restart::from_bytes(&restart::to_bytes(&one, b"")).unwrap();
+    one.run(200).unwrap();
+    resumed.run(200).unwrap();
+    two.run(400).unwrap();
+    assert_bits_equal(&one, &two);
+    assert_bits_equal(&one, &resumed);
+    for (k, &id) in base.iter().enumerate() {
+        let i = at(&one, id);
+        assert!(one.particles.frozen[i]);
+        assert_eq!(one.particles.pos[i], start[k], "frozen particle {id} moved");
+    }
+    let f: f64 = base
+        .iter()
+        .map(|&id| one.particles.force[at(&one, id)].norm())
+        .sum();
+    assert!(f > 0.0, "the gas rests on the base");
+    // edits: the flags stay with their particles
+    let gone: Vec<u64> = vec![base[0], one.particles.id[at(&one, base[1]) ^ 1]];
+    one.remove_particles(&gone).unwrap();
+    let added = one
+        .add_particles(&[Vec3::new(3.2, 2.3, 5.5)], &[0.3], &[0], None)
+        .unwrap();
+    one.run(20).unwrap();
+    for i in 0..one.particles.len() {
+        let id = one.particles.id[i];
+        let expect = base[1..].contains(&id) && !gone.contains(&id);
+        assert_eq!(one.particles.frozen[i], expect, "particle {id}");
+    }
+    assert!(!one.particles.frozen[at(&one, added[0])]);
 }

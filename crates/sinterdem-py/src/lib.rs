@@ -757,6 +757,14 @@ impl PySim {
     fn remove_particles(&mut self, py: Python<'_>, ids: Vec<u64>) -> PyResult<usize> {
         guard(py, || self.sim.remove_particles(&ids))
     }
+    fn set_frozen(&mut self, py: Python<'_>, ids: Vec<u64>, frozen: bool) -> PyResult<usize> {
+        guard(py, || self.sim.set_frozen(&ids, frozen))
+    }
+    /// One byte per particle, 1 where it is frozen.
+    fn frozen<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        let flags: Vec<u8> = self.sim.particles.frozen.iter().map(|&f| f as u8).collect();
+        PyBytes::new(py, &flags)
+    }
 
     fn n(&self) -> usize {
         self.sim.particles.len()
@@ -858,6 +866,7 @@ impl PySim {
     fn set_velocities(&mut self, py: Python<'_>, v: &[u8]) -> PyResult<()> {
         guard(py, || {
             let v = vec3s(v, "velocities")?;
+            frozen_at_rest(&self.sim, &v, "velocities")?;
             if set_checked(&mut self.sim.particles.vel, v, "velocities")? {
                 self.sim.invalidate_forces();
             }
@@ -867,6 +876,7 @@ impl PySim {
     fn set_angular_velocities(&mut self, py: Python<'_>, v: &[u8]) -> PyResult<()> {
         guard(py, || {
             let v = vec3s(v, "angular velocities")?;
+            frozen_at_rest(&self.sim, &v, "angular velocities")?;
             if set_checked(&mut self.sim.particles.omega, v, "angular velocities")? {
                 self.sim.invalidate_forces();
             }
@@ -1210,6 +1220,23 @@ impl PySim {
 }
 
 /// Replaces a per-particle array after checking it; returns whether anything changed.
+/// A frozen particle stays at rest: setting it moving is refused, naming it (before anything
+/// is written).
+fn frozen_at_rest(sim: &Simulation, v: &[Vec3], what: &str) -> Result<(), Error> {
+    match sim.particles.frozen_moving(v) {
+        Some(i) => Err(Error::Parameter {
+            name: format!("{what}[{i}]"),
+            value: format!(
+                "{:?} (particle id {}, frozen)",
+                v[i].to_array(),
+                sim.particles.id[i]
+            ),
+            allowed: "zero for a frozen particle (unfreeze it first)".into(),
+        }),
+        None => Ok(()),
+    }
+}
+
 fn set_checked(dst: &mut Vec<Vec3>, v: Vec<Vec3>, what: &str) -> Result<bool, Error> {
     if v.len() != dst.len() {
         return Err(state_err(format!(

@@ -5,8 +5,9 @@
 //! so the two can be checked against each other:
 //! - viscous: the dashpots' power, gamma_n v_n^2 dt for the normal one and gamma |v|^2 dt for
 //!   a spring that sticks (its elastic part stores what it is given, by the midpoint rule);
-//! - friction: a slipping spring's whole loss, its work -f . v dt less the change of its
-//!   energy (the dashpot inside the Coulomb cap included), and the springs' energy when a
+//! - friction: a slipping spring's whole loss, its work over the step (the trapezoidal rule,
+//!   the force a step ago taken as -k xi - gamma v of the spring before) less the change of
+//!   its energy (the dashpot inside the Coulomb cap included), and the springs' energy when a
 //!   contact ends;
 //! - plastic: the normal force's work along the un-/reloading line, by the trapezoidal rule
 //!   from the overlap a step ago (delta + v_n dt, less what growth added), less the change
@@ -15,7 +16,10 @@
 //! - background: the background damping's power, gamma_b |v|^2 + gamma_br a^2 |w|^2, times dt.
 //!
 //! Each is exact to rounding where its branch holds for the whole step; a step that changes
-//! branch (stick to slip, loading to unloading, contact to none) is booked to O(dt^2).
+//! branch (stick to slip, loading to unloading, contact to none) is booked to O(dt^2), with
+//! either sign: friction and plastic may have a negative step. So may the law itself give
+//! friction a negative step: a contact whose dashpot alone exceeds its Coulomb cap is reset to
+//! a spring that stores (gamma |v| - mu f_C)^2 / 2k, which no work supplied.
 use super::spring::rotate_into_plane;
 use super::{
     luding, peek_force, ContactGeometry, ContactHistory, NormalOut, RelativeMotion, SLIP_ROLLING,
@@ -121,27 +125,40 @@ pub fn contact_losses(
     l.plastic =
         0.5 * (f_old + c.normal.f_hys) * (g.delta - d_old) - (line_energy(&c.normal) - e_old);
 
-    // a spring: stick books its dashpot, slip its whole loss (work less the energy change)
-    let mut spring = |slip: bool, work: f64, gamma_v2: f64, e_before: f64, e_after: f64| {
+    // a spring: stick books its dashpot; slip its whole loss, the work of the force over the
+    // step by the trapezoidal rule (as the time scheme does it) less the change of its
+    // energy. The force a step ago is -k xi - gamma v of the spring before (what the law left
+    // it at, stick or slip) at this step's speed; zero before the contact formed, and the
+    // force now where the spring holds nothing (k = 0)
+    let fresh = !before.is_active();
+    let mut spring = |slip: bool, k: f64, f_work: [f64; 2], gamma_v2: f64, e: [f64; 2]| {
         if slip {
-            l.friction += work * dt - (e_after - e_before);
+            let [now, ago] = f_work;
+            let ago = if fresh {
+                0.0
+            } else if k == 0.0 {
+                now
+            } else {
+                ago
+            };
+            l.friction += 0.5 * (now + ago) * dt - (e[1] - e[0]);
         } else {
             l.viscous += gamma_v2 * dt;
         }
     };
-    let fresh = !before.is_active();
     if p.sliding {
         let xi0 = if fresh {
             Vec3::ZERO
         } else {
             rotate_into_plane(before.xi_t, n, g.r, g.inv_d)
         };
+        let f_ago = -(xi0 * p.k_s + v_t * p.gamma_t);
         spring(
             c.slipped & SLIP_SLIDING != 0,
-            -c.f_t.dot(v_t),
+            p.k_s,
+            [-c.f_t.dot(v_t), -f_ago.dot(v_t)],
             p.gamma_t * v_t.norm2(),
-            0.5 * p.k_s * xi0.norm2(),
-            0.5 * p.k_s * h.xi_t.norm2(),
+            [0.5 * p.k_s * xi0.norm2(), 0.5 * p.k_s * h.xi_t.norm2()],
         );
     }
     if p.rolling {
@@ -151,23 +168,25 @@ pub fn contact_losses(
             rotate_into_plane(before.xi_r, n, g.r, g.inv_d)
         };
         let v_r = n.cross(dw) * -g.d_star;
+        let f_ago = -(xi0 * p.k_r + v_r * p.gamma_r);
         spring(
             c.slipped & SLIP_ROLLING != 0,
-            -c.f_r.dot(v_r),
+            p.k_r,
+            [-c.f_r.dot(v_r), -f_ago.dot(v_r)],
             p.gamma_r * v_r.norm2(),
-            0.5 * p.k_r * xi0.norm2(),
-            0.5 * p.k_r * h.xi_r.norm2(),
+            [0.5 * p.k_r * xi0.norm2(), 0.5 * p.k_r * h.xi_r.norm2()],
         );
     }
     if p.torsion {
         let xi0 = if fresh { 0.0 } else { before.xi_o };
         let v_o = g.d_star * dw.dot(n);
+        let f_ago = -(xi0 * p.k_o + v_o * p.gamma_o);
         spring(
             c.slipped & SLIP_TORSION != 0,
-            -c.f_o * v_o,
+            p.k_o,
+            [-c.f_o * v_o, -f_ago * v_o],
             p.gamma_o * v_o * v_o,
-            0.5 * p.k_o * xi0 * xi0,
-            0.5 * p.k_o * h.xi_o * h.xi_o,
+            [0.5 * p.k_o * xi0 * xi0, 0.5 * p.k_o * h.xi_o * h.xi_o],
         );
     }
     l

@@ -24,7 +24,8 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// the half-step velocities back with it), and the particles' periodic image flags follow
 /// their inertia; older files give the file's dt and zero flags.
 /// 6: whether losses are tracked and the four losses so far (`contact::Losses`) follow the
-/// time step of the last force evaluation; older files load untracked, with zero losses.
+/// time step of the last force evaluation, and a frozen flag per particle follows the image
+/// flags; older files load untracked, with zero losses and no particle frozen.
 pub const VERSION: u32 = 6;
 
 struct W(Vec<u8>, u32);
@@ -341,6 +342,10 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         let flat: Vec<u32> = p.image.iter().flatten().map(|&c| c as u32).collect();
         w.u32s(&flat);
     }
+    if version >= 6 {
+        let flags: Vec<u8> = p.frozen.iter().map(|&f| f as u8).collect();
+        w.bytes(&flags);
+    }
     // the Verlet list with the history of its listed pairs (pruning is redone on reading)
     let (pl, cand) = (&sim.pairs, &sim.candidates);
     w.u32s(&cand.row_start);
@@ -518,6 +523,17 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     } else {
         vec![[0; 3]; n]
     };
+    p.frozen = if version >= 6 {
+        let flags = r.bytes()?;
+        if flags.len() != n || flags.iter().any(|&f| f > 1) {
+            return Err(Error::Restart(
+                "frozen flags: one 0 or 1 per particle".into(),
+            ));
+        }
+        flags.into_iter().map(|f| f == 1).collect()
+    } else {
+        vec![false; n]
+    };
     p.refresh_inverse();
     let lens = [
         p.species.len(),
@@ -560,6 +576,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
         }
         if !(p.pos[i].is_finite() && p.vel[i].is_finite() && p.omega[i].is_finite()) {
             return bad("position, velocity or angular velocity not finite", i);
+        }
+        if p.frozen[i] && (p.vel[i] != Vec3::ZERO || p.omega[i] != Vec3::ZERO) {
+            return bad("frozen but moving", i);
         }
     }
     let scalars = [
@@ -631,11 +650,21 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     sim.forces_at_half_step = r.u8()? != 0;
     sim.force_dt = if version >= 5 { r.f64()? } else { dt };
     if version >= 6 {
-        sim.track_losses = r.u8()? != 0;
+        sim.track_losses = match r.u8()? {
+            0 => false,
+            1 => true,
+            b => {
+                return Err(Error::Restart(format!(
+                    "loss tracking flag {b}: allowed 0 or 1"
+                )))
+            }
+        };
         let f = [r.f64()?, r.f64()?, r.f64()?, r.f64()?];
-        if !f.iter().all(|x| x.is_finite()) {
+        // viscous and background losses only grow; friction and plastic steps may be negative
+        if !(f.iter().all(|x| x.is_finite()) && f[0] >= 0.0 && f[3] >= 0.0) {
             return Err(Error::Restart(format!(
-                "losses (viscous, friction, plastic, background) {f:?}: each must be finite"
+                "losses (viscous, friction, plastic, background) {f:?}: each finite, viscous \
+                 and background >= 0"
             )));
         }
         sim.losses = Losses::from_fields(f);
