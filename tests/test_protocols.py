@@ -424,8 +424,14 @@ def test_a_signal_during_a_steps_operations_waits_for_them(tmp_path):
 
     sim.add_updater(first, sd.Periodic(10))
     sim.add_updater(lambda s: rows.append(("second", s.step)), sd.Periodic(10))
-    with pytest.raises(KeyboardInterrupt):
-        sim.run(100)
+    # Python installs its Ctrl-C handler only where SIGINT was not ignored at its start, and a
+    # shell's background job starts with it ignored (this test once failed there)
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sim.run(100)
+    finally:
+        signal.signal(signal.SIGINT, old)
     # both operations of step 20 ran, each once, and the interrupt came after them
     assert sim.step == 20
     assert rows == [("first", 10), ("second", 10), ("first", 20), ("second", 20)]
