@@ -79,3 +79,23 @@ def test_setting_a_frozen_particle_moving_is_refused_by_name_and_unfreeze_frees_
     assert sim.unfreeze(base) == 36 and not sim.frozen.any()
     sim.run(200)
     assert np.all(np.linalg.norm(sim.velocities[np.isin(sim.ids, base)], axis=1) > 0), "freed, it moves"
+
+
+def test_frozen_particles_neither_limit_the_time_step_nor_count_in_the_kinetic_stress():
+    mat = sd.Material(k1=1e4, k2=1e4, gamma_n=1.0, gamma_b=50.0, density=1.0)
+    sim = sd.Simulation(box=((0, 0, 0), (6, 6, 6)), dt=1e-4)
+    sim.add_species("big", mat)
+    sim.add_species("tiny", mat)
+    sim.add_particles([[1, 1, 1], [2.5, 1, 1]], 0.5, species="big", velocities=[[1, 0, 0], [1, 0, 0]])
+    t_big = sim.contact_duration()
+    tiny = sim.add_particles([[4, 4, 4], [5, 5, 5]], 0.05, species="tiny")
+    assert sim.contact_duration() < 0.05 * t_big, "free, the tiny pair sets t_c"
+    sim.freeze(tiny)
+    # frozen, they are an infinite mass against a big one: m_red = m, longer than two bigs'
+    assert sim.contact_duration() == t_big
+    sim.dt = t_big / 50
+    sim.run(10)  # once refused: t_c of the two frozen tiny ones, and their background damping
+    # the free particles move together: no velocity fluctuation, no kinetic stress
+    assert np.abs(sim.stress("kinetic")).max() < 1e-12
+    with pytest.raises(sd.ParameterError, match=r"ids\[0\].*2\^64"):
+        sim.freeze([2**64])

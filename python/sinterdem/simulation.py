@@ -296,9 +296,9 @@ def _particle_ids(ids) -> List[int]:
     for k, i in enumerate(items):
         if not isinstance(i, numbers.Integral) or isinstance(i, (bool, np.bool_)):
             raise bad(f"{i!r} ({type(i).__name__}) at position {k}")
-        if i < 0:
+        if not 0 <= i < 2**64:
             raise ParameterError(f"parameter 'ids[{k}]' = {int(i)} is invalid: allowed the id of a "
-                                 "particle in the simulation (its `ids`, all >= 0)")
+                                 "particle in the simulation (its `ids`, all >= 0 and < 2^64)")
     return [int(i) for i in items]
 
 
@@ -489,8 +489,12 @@ class Simulation:
         how many were not frozen before. A frozen particle is stopped and stays where it is:
         forces, torques and gravity no longer move it, while its contacts push on the others
         with their full law (a rough wall or a fixed base made of particles; it counts in the
-        stress and coordination like any other). Setting a frozen particle's velocity or spin
-        to anything but zero is refused. A restart keeps the flags."""
+        stress's contact part and coordination like any other; the kinetic stress is that of
+        the free particles). Setting a frozen particle's velocity or spin to anything but zero
+        is refused. Freezing a moving particle is an edit: the kinetic energy it had leaves
+        the ledger (it shows in `energies()['dissipated']`, not in `losses()`). The time-step
+        check counts a frozen particle as an infinite mass against a free one, and no pair of
+        frozen ones. A restart keeps the flags."""
         return self._core.set_frozen(_particle_ids(ids), True)
 
     def unfreeze(self, ids) -> int:

@@ -687,14 +687,22 @@ impl Simulation {
     // ------------------------------------------------------------------ time step
 
     /// Calls `f(material, m_red, what)` for the lightest pair of every kind that can form: two
-    /// particles of each pair of species (of one species only where it has two particles),
-    /// and a particle of each species with each wall (m_red = its mass).
+    /// free particles of each pair of species (of one species only where it has two), a free
+    /// particle of each species with a frozen one of each species and with each wall
+    /// (m_red = its mass).
     fn for_each_lightest_pair(&self, mut f: impl FnMut(&Material, f64, &dyn Fn() -> String)) {
+        // frozen particles never move: they bound no pair of their own, and against a free
+        // one they are an infinite mass (m_red = the free one's mass)
         let s = self.species.len();
+        let p = &self.particles;
         let mut m_min = vec![f64::INFINITY; s];
-        let mut count = vec![0usize; s];
-        for (i, &m) in self.particles.mass.iter().enumerate() {
-            let sp = self.particles.species[i] as usize;
+        let (mut count, mut frozen) = (vec![0usize; s], vec![false; s]);
+        for (i, &m) in p.mass.iter().enumerate() {
+            let sp = p.species[i] as usize;
+            if p.frozen[i] {
+                frozen[sp] = true;
+                continue;
+            }
             m_min[sp] = m_min[sp].min(m);
             count[sp] += 1;
         }
@@ -702,8 +710,13 @@ impl Simulation {
             if count[a] == 0 {
                 continue;
             }
-            for b in a..s {
-                if count[b] == 0 || (a == b && count[a] < 2) {
+            for b in 0..s {
+                if frozen[b] {
+                    f(&self.pair_material[a * s + b], m_min[a], &|| {
+                        format!("species {a} with a frozen particle of species {b}")
+                    });
+                }
+                if b < a || count[b] == 0 || (a == b && count[a] < 2) {
                     continue;
                 }
                 let (ma, mb) = (m_min[a], m_min[b]);
@@ -779,7 +792,8 @@ impl Simulation {
         }
         let p = &self.particles;
         let mut lightest: Vec<Option<usize>> = vec![None; self.species.len()];
-        for i in 0..p.len() {
+        // (a frozen particle's damping moves nothing)
+        for i in (0..p.len()).filter(|&i| !p.frozen[i]) {
             let s = p.species[i] as usize;
             if lightest[s].is_none_or(|k| p.mass[i] < p.mass[k]) {
                 lightest[s] = Some(i);

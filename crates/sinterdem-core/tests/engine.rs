@@ -1264,29 +1264,38 @@ fn the_losses_by_mechanism_add_up_to_the_ledgers_residual() {
     );
 }
 
-/// Two spheres meet head on without damping, friction or adhesion: they load on k1 to
-/// delta_max = v0 sqrt(m_red / k1) and unload on k*, so they part with e^2 = k1 / k* of their
-/// kinetic energy (Luding 2008), and the rest is the plastic loss.
-#[test]
-fn a_plastic_collision_loses_the_closed_form_energy_and_nothing_else() {
-    let m = Material {
+/// k1 < k2 with a plastic limit, nothing else: no damping, friction or adhesion.
+fn plastic_without_adhesion() -> Material {
+    Material {
         k1: 1.0e4,
         k2: 5.0e4,
         phi_f: 0.05,
         density: 1.0,
         ..Default::default()
-    };
-    let mut sim =
-        Simulation::new(Vec3::ZERO, Vec3::new(6.0, 4.0, 4.0), [true; 3], 2e-5, 1).unwrap();
+    }
+}
+
+/// Two spheres of radius 0.5 on the line y = z = 2 of a periodic 6 x 4 x 4 box, at x[k] with
+/// velocity v[k] along x.
+fn two_spheres(m: Material, dt: f64, x: [f64; 2], v: [f64; 2]) -> (Simulation, Vec<u64>) {
+    let mut sim = Simulation::new(Vec3::ZERO, Vec3::new(6.0, 4.0, 4.0), [true; 3], dt, 1).unwrap();
     sim.add_species(m).unwrap();
-    let (a, v0) = (0.5, 0.2);
-    let pos = [Vec3::new(1.95, 2.0, 2.0), Vec3::new(3.05, 2.0, 2.0)];
-    let vel = [
-        Vec3::new(v0 / 2.0, 0.0, 0.0),
-        Vec3::new(-v0 / 2.0, 0.0, 0.0),
-    ];
-    sim.add_particles(&pos, &[a, a], &[0, 0], Some(&vel))
+    let pos = x.map(|x| Vec3::new(x, 2.0, 2.0));
+    let vel = v.map(|v| Vec3::new(v, 0.0, 0.0));
+    let ids = sim
+        .add_particles(&pos, &[0.5, 0.5], &[0, 0], Some(&vel))
         .unwrap();
+    (sim, ids)
+}
+
+/// Two spheres meet head on without damping, friction or adhesion: they load on k1 to
+/// delta_max = v0 sqrt(m_red / k1) and unload on k*, so they part with e^2 = k1 / k* of their
+/// kinetic energy (Luding 2008), and the rest is the plastic loss.
+#[test]
+fn a_plastic_collision_loses_the_closed_form_energy_and_nothing_else() {
+    let m = plastic_without_adhesion();
+    let (a, v0) = (0.5, 0.2);
+    let (mut sim, _) = two_spheres(m, 2e-5, [1.95, 3.05], [v0 / 2.0, -v0 / 2.0]);
     sim.track_losses = true;
     let ke0 = measure::kinetic_energy(&sim).0;
     sim.run(50_000).unwrap();
@@ -1368,13 +1377,7 @@ fn tracking_losses_changes_nothing_and_restarts_and_threads_keep_its_bits() {
 /// (quadrature below; Phi at the final radius alone is 2e-3 lower).
 #[test]
 fn swelling_against_walls_books_the_plastic_loop_of_the_growth() {
-    let m = Material {
-        k1: 1.0e4,
-        k2: 5.0e4,
-        phi_f: 0.05,
-        density: 1.0,
-        ..Default::default()
-    };
+    let m = plastic_without_adhesion();
     let mut sim = Simulation::new(
         Vec3::ZERO,
         Vec3::new(1.0, 3.0, 3.0),
@@ -1424,15 +1427,9 @@ fn a_sphere_rebounds_from_a_frozen_one_as_from_an_infinite_mass() {
         density: 1.0,
         ..Default::default()
     };
-    let mut sim =
-        Simulation::new(Vec3::ZERO, Vec3::new(6.0, 4.0, 4.0), [true; 3], 1e-5, 1).unwrap();
-    sim.add_species(m).unwrap();
     let (a, v0) = (0.5, 0.2);
     let pos = [Vec3::new(2.0, 2.0, 2.0), Vec3::new(3.02, 2.0, 2.0)];
-    let vel = [Vec3::ZERO, Vec3::new(-v0, 0.0, 0.0)];
-    let ids = sim
-        .add_particles(&pos, &[a, a], &[0, 0], Some(&vel))
-        .unwrap();
+    let (mut sim, ids) = two_spheres(m, 1e-5, [2.0, 3.02], [0.0, -v0]);
     assert_eq!(sim.set_frozen(&ids[..1], true).unwrap(), 1);
     let mass = 4.0 / 3.0 * std::f64::consts::PI * a * a * a;
     let mut steps_in_contact = 0;

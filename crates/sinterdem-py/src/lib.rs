@@ -1219,7 +1219,6 @@ impl PySim {
     }
 }
 
-/// Replaces a per-particle array after checking it; returns whether anything changed.
 /// A frozen particle stays at rest: setting it moving is refused, naming it (before anything
 /// is written).
 fn frozen_at_rest(sim: &Simulation, v: &[Vec3], what: &str) -> Result<(), Error> {
@@ -1237,6 +1236,7 @@ fn frozen_at_rest(sim: &Simulation, v: &[Vec3], what: &str) -> Result<(), Error>
     }
 }
 
+/// Replaces a per-particle array after checking it; returns whether anything changed.
 fn set_checked(dst: &mut Vec<Vec3>, v: Vec<Vec3>, what: &str) -> Result<bool, Error> {
     if v.len() != dst.len() {
         return Err(state_err(format!(

@@ -89,6 +89,72 @@ fn line_energy(nf: &NormalOut) -> f64 {
     0.5 * nf.f_hys * nf.f_hys / nf.k
 }
 
+/// One of a contact's springs in the step: sticking, it books its dashpot (viscous); slipping,
+/// its whole loss (friction), the work of its force over the step by the trapezoidal rule (as
+/// the time scheme does it) less the change of its energy. The force a step ago is
+/// -k xi - gamma v of the spring before (what the law left it at, stick or slip) at this
+/// step's speed; zero before the contact formed, and the force now where the spring holds
+/// nothing (k = 0).
+struct Spring {
+    k: f64,
+    gamma: f64,
+    fresh: bool,
+    slip: bool,
+}
+
+impl Spring {
+    fn new(k: f64, gamma: f64, fresh: bool, slip: bool) -> Self {
+        Spring {
+            k,
+            gamma,
+            fresh,
+            slip,
+        }
+    }
+
+    /// (viscous, friction) from the work rates of the force now and a step ago, gamma |v|^2
+    /// and the spring's energy before and after.
+    fn loss(&self, work: [f64; 2], gamma_v2: f64, e: [f64; 2], dt: f64) -> (f64, f64) {
+        if !self.slip {
+            return (gamma_v2 * dt, 0.0);
+        }
+        let [now, ago] = work;
+        let ago = if self.fresh {
+            0.0
+        } else if self.k == 0.0 {
+            now
+        } else {
+            ago
+        };
+        (0.0, 0.5 * (now + ago) * dt - (e[1] - e[0]))
+    }
+
+    /// A spring in the tangent plane (sliding, rolling): the one before is turned with the
+    /// contact first, as the law turns it.
+    fn vector(
+        &self,
+        before: Vec3,
+        after: Vec3,
+        v: Vec3,
+        f: Vec3,
+        g: &ContactGeometry,
+        dt: f64,
+    ) -> (f64, f64) {
+        let xi0 = if self.fresh {
+            Vec3::ZERO
+        } else {
+            rotate_into_plane(before, g.n, g.r, g.inv_d)
+        };
+        let f_ago = -(xi0 * self.k + v * self.gamma);
+        self.loss(
+            [-f.dot(v), -f_ago.dot(v)],
+            self.gamma * v.norm2(),
+            [0.5 * self.k * xi0.norm2(), 0.5 * self.k * after.norm2()],
+            dt,
+        )
+    }
+}
+
 /// What a contact in touch dissipates in the evaluation of time step `dt` that starts from
 /// history `before` (the law is run on a copy: `before` and the state are left as they are).
 /// `grown`: the overlap that this step's radius growth added (0 without growth).
@@ -125,69 +191,33 @@ pub fn contact_losses(
     l.plastic =
         0.5 * (f_old + c.normal.f_hys) * (g.delta - d_old) - (line_energy(&c.normal) - e_old);
 
-    // a spring: stick books its dashpot; slip its whole loss, the work of the force over the
-    // step by the trapezoidal rule (as the time scheme does it) less the change of its
-    // energy. The force a step ago is -k xi - gamma v of the spring before (what the law left
-    // it at, stick or slip) at this step's speed; zero before the contact formed, and the
-    // force now where the spring holds nothing (k = 0)
     let fresh = !before.is_active();
-    let mut spring = |slip: bool, k: f64, f_work: [f64; 2], gamma_v2: f64, e: [f64; 2]| {
-        if slip {
-            let [now, ago] = f_work;
-            let ago = if fresh {
-                0.0
-            } else if k == 0.0 {
-                now
-            } else {
-                ago
-            };
-            l.friction += 0.5 * (now + ago) * dt - (e[1] - e[0]);
-        } else {
-            l.viscous += gamma_v2 * dt;
-        }
+    let mut book = |(viscous, friction): (f64, f64)| {
+        l.viscous += viscous;
+        l.friction += friction;
     };
+    let slipped = |bit: u8| c.slipped & bit != 0;
     if p.sliding {
-        let xi0 = if fresh {
-            Vec3::ZERO
-        } else {
-            rotate_into_plane(before.xi_t, n, g.r, g.inv_d)
-        };
-        let f_ago = -(xi0 * p.k_s + v_t * p.gamma_t);
-        spring(
-            c.slipped & SLIP_SLIDING != 0,
-            p.k_s,
-            [-c.f_t.dot(v_t), -f_ago.dot(v_t)],
-            p.gamma_t * v_t.norm2(),
-            [0.5 * p.k_s * xi0.norm2(), 0.5 * p.k_s * h.xi_t.norm2()],
-        );
+        let s = Spring::new(p.k_s, p.gamma_t, fresh, slipped(SLIP_SLIDING));
+        book(s.vector(before.xi_t, h.xi_t, v_t, c.f_t, g, dt));
     }
     if p.rolling {
-        let xi0 = if fresh {
-            Vec3::ZERO
-        } else {
-            rotate_into_plane(before.xi_r, n, g.r, g.inv_d)
-        };
         let v_r = n.cross(dw) * -g.d_star;
-        let f_ago = -(xi0 * p.k_r + v_r * p.gamma_r);
-        spring(
-            c.slipped & SLIP_ROLLING != 0,
-            p.k_r,
-            [-c.f_r.dot(v_r), -f_ago.dot(v_r)],
-            p.gamma_r * v_r.norm2(),
-            [0.5 * p.k_r * xi0.norm2(), 0.5 * p.k_r * h.xi_r.norm2()],
-        );
+        let s = Spring::new(p.k_r, p.gamma_r, fresh, slipped(SLIP_ROLLING));
+        book(s.vector(before.xi_r, h.xi_r, v_r, c.f_r, g, dt));
     }
     if p.torsion {
-        let xi0 = if fresh { 0.0 } else { before.xi_o };
+        // the spring along n turns with n: its signed length needs no rotation
         let v_o = g.d_star * dw.dot(n);
+        let s = Spring::new(p.k_o, p.gamma_o, fresh, slipped(SLIP_TORSION));
+        let xi0 = if fresh { 0.0 } else { before.xi_o };
         let f_ago = -(xi0 * p.k_o + v_o * p.gamma_o);
-        spring(
-            c.slipped & SLIP_TORSION != 0,
-            p.k_o,
+        book(s.loss(
             [-c.f_o * v_o, -f_ago * v_o],
             p.gamma_o * v_o * v_o,
             [0.5 * p.k_o * xi0 * xi0, 0.5 * p.k_o * h.xi_o * h.xi_o],
-        );
+            dt,
+        ));
     }
     l
 }
@@ -244,6 +274,16 @@ mod tests {
         )
     }
 
+    /// An active contact without adhesion at delta_max, its spring xi_t along x.
+    fn in_contact(delta_max: f64, xi_t: f64) -> ContactHistory {
+        ContactHistory {
+            active: true,
+            normal: NormalState { delta_max, kc: 0.0 },
+            xi_t: Vec3::new(xi_t, 0.0, 0.0),
+            ..Default::default()
+        }
+    }
+
     fn material() -> Material {
         Material {
             k1: 1.0e3,
@@ -265,15 +305,7 @@ mod tests {
     #[test]
     fn a_sticking_contact_on_its_unloading_line_loses_its_dashpots_power() {
         let p = ContactParams::from(&material());
-        let before = ContactHistory {
-            active: true,
-            normal: NormalState {
-                delta_max: 4.0e-5,
-                kc: 0.0,
-            },
-            xi_t: Vec3::new(1.0e-7, 0.0, 0.0),
-            ..Default::default()
-        };
+        let before = in_contact(4.0e-5, 1.0e-7);
         let (v_n, v_t, dt) = (1.0e-3, Vec3::new(0.0, 2.0e-3, 0.0), 1.0e-4);
         let m = RelativeMotion {
             v_i: v_t + Vec3::new(0.0, 0.0, v_n),
@@ -305,14 +337,7 @@ mod tests {
             ..Default::default()
         };
         // one slipping evaluation puts the spring at the cap
-        let mut h = ContactHistory {
-            active: true,
-            normal: NormalState {
-                delta_max: delta,
-                kc: 0.0,
-            },
-            ..Default::default()
-        };
+        let mut h = in_contact(delta, 0.0);
         luding(&geometry(delta), &m, &p, &mut h, dt);
         let l = contact_losses(&geometry(delta), &m, &p, &h, dt, 0.0);
         let f_n = 1.0e3 * delta;
@@ -336,14 +361,7 @@ mod tests {
         let p = ContactParams::from(&mat);
         let (d0, v_n, dt) = (2.0e-5, -0.1, 1.0e-4); // approaching: delta grows by 1e-5
         let d1 = d0 - v_n * dt;
-        let before = ContactHistory {
-            active: true,
-            normal: NormalState {
-                delta_max: d0,
-                kc: 0.0,
-            },
-            ..Default::default()
-        };
+        let before = in_contact(d0, 0.0);
         let m = RelativeMotion {
             v_i: Vec3::new(0.0, 0.0, v_n),
             ..Default::default()
@@ -369,15 +387,7 @@ mod tests {
             k2: 1.0e3,
             ..material()
         });
-        let before = ContactHistory {
-            active: true,
-            normal: NormalState {
-                delta_max: 1.0e-6,
-                kc: 0.0,
-            },
-            xi_t: Vec3::new(2.0e-7, 0.0, 0.0),
-            ..Default::default()
-        };
+        let before = in_contact(1.0e-6, 2.0e-7);
         let l = ended_contact_losses(&p, &before, -1.0e-7, 5.0e-3, 1.0e-3, 1.0e-4, 0.0);
         let springs = 0.5 * 1.0e3 * 4.0e-14;
         assert!((l.friction - springs).abs() < 1e-12 * springs, "{l:?}");

@@ -153,6 +153,29 @@ pub fn wall_work(sim: &Simulation) -> f64 {
     sim.walls.iter().map(|w| w.work).sum()
 }
 
+/// A particle's mass in the kinetic stress: frozen particles are part of the boundary, not of
+/// the moving sample (counted at rest against the sample's mean velocity, a frozen base once
+/// gave most of a flowing bed's kinetic stress).
+fn moving_mass(p: &crate::state::Particles, i: usize) -> f64 {
+    if p.frozen[i] {
+        0.0
+    } else {
+        p.mass[i]
+    }
+}
+
+/// The mass-weighted mean velocity of the free particles.
+fn mean_velocity(sim: &Simulation) -> Vec3 {
+    let (p, par_) = (&sim.particles, sim.threads() > 1);
+    let mtot = par::sum(p.len(), par_, 0.0, |i| moving_mass(p, i));
+    let mom = par::sum(p.len(), par_, Vec3::ZERO, |i| p.vel[i] * moving_mass(p, i));
+    if mtot > 0.0 {
+        mom / mtot
+    } else {
+        Vec3::ZERO
+    }
+}
+
 /// Stress tensor parts (contact, kinetic), Pa, positive in compression:
 /// sigma = (1/V) [sum_p m v' (x) v' + sum_c l_c (x) f_c], l = r_i - r_j for pairs and the
 /// centre-to-wall branch for wall contacts.
@@ -183,12 +206,10 @@ pub fn stress(sim: &Simulation) -> (Tensor, Tensor) {
             }
         }
     }
-    let mtot = par::sum(n, par_, 0.0, |i| p.mass[i]);
-    let mom = par::sum(n, par_, Vec3::ZERO, |i| p.vel[i] * p.mass[i]);
-    let vmean = if mtot > 0.0 { mom / mtot } else { Vec3::ZERO };
+    let vmean = mean_velocity(sim);
     let kinetic = par::sum(n, par_, T9::default(), |i| {
         let dv = p.vel[i] - vmean;
-        T9(dv.outer(dv * p.mass[i]))
+        T9(dv.outer(dv * moving_mass(p, i)))
     })
     .0;
     let scale = |t: Tensor| {
@@ -207,9 +228,9 @@ pub fn stress(sim: &Simulation) -> (Tensor, Tensor) {
 /// compressive positive), as (contact, kinetic) per particle. A pair contact's l (x) f splits at
 /// the contact point, the middle of the overlap: i takes l_i n (x) f and j takes l_j n (x) f,
 /// with l_i + l_j = |r_ij|; a wall contact goes to its particle. The kinetic part is
-/// m v' (x) v', v' relative to the whole sample's mean velocity. So the sum over any set of
-/// particles divided by the volume they fill is that region's stress, and the sums over all
-/// particles, divided by `volume`, are `stress` (to rounding). A particle's tensor is not
+/// m v' (x) v', v' relative to the free particles' mean velocity (frozen ones have none). So
+/// the sum over any set of particles divided by the volume they fill is that region's stress,
+/// and the sums over all particles, divided by `volume`, are `stress` (to rounding). A particle's tensor is not
 /// symmetrised: with friction its antisymmetric part is minus its contact torque (it is
 /// symmetric in rotational equilibrium); rolling and torsion couples are not in it.
 pub fn particle_stress(sim: &Simulation) -> (Vec<Tensor>, Vec<Tensor>) {
@@ -235,14 +256,11 @@ pub fn particle_stress(sim: &Simulation) -> (Vec<Tensor>, Vec<Tensor>) {
             }
         }
     }
-    let par_ = sim.threads() > 1;
-    let mtot = par::sum(n, par_, 0.0, |i| p.mass[i]);
-    let mom = par::sum(n, par_, Vec3::ZERO, |i| p.vel[i] * p.mass[i]);
-    let vmean = if mtot > 0.0 { mom / mtot } else { Vec3::ZERO };
+    let vmean = mean_velocity(sim);
     let kinetic = (0..n)
         .map(|i| {
             let dv = p.vel[i] - vmean;
-            dv.outer(dv * p.mass[i])
+            dv.outer(dv * moving_mass(p, i))
         })
         .collect();
     (contact, kinetic)
