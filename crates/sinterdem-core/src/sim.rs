@@ -1740,13 +1740,19 @@ impl Simulation {
         self.wall_forces(dt);
     }
 
+    /// How much this step's radius growth (`grow`, at its start) added to each radius, per
+    /// unit of the grown radius: a - a_before = a (1 - exp(-g_r dt)).
+    fn grown_per_radius(&self, dt: f64) -> f64 {
+        1.0 - (-self.growth_rate * dt).exp()
+    }
+
     /// What the contacts that end in this step lose (`ended_contact_losses`), pairs and walls,
     /// booked after the drift and before a rebuild or prune can drop them from the lists
     /// (so the sums do not depend on the prune reach).
     fn ended_losses(&self, dt: f64) -> Losses {
         let p = &self.particles;
         let (pl, n) = (&self.pairs, p.len());
-        let grown_per_radius = 1.0 - (-self.growth_rate * dt).exp();
+        let grown_per_radius = self.grown_per_radius(dt);
         let mut out = Losses::default();
         if pl.row_start.len() == n + 1 {
             let shifts = shift_table(&self.domain);
@@ -1804,8 +1810,7 @@ impl Simulation {
         let pl = &self.pairs;
         let shifts = shift_table(&self.domain);
         let parallel = self.parallel();
-        // the radii grew by this factor at the start of the step (`grow`)
-        let grown_per_radius = 1.0 - (-self.growth_rate * dt).exp();
+        let grown_per_radius = self.grown_per_radius(dt);
         let pairs = par::sum(p.len(), parallel, Losses::default(), |i| {
             let mut l = Losses::default();
             for k in pl.row(i) {
@@ -1845,9 +1850,9 @@ impl Simulation {
 
     /// Wall contacts: few, summed serially in a fixed order after the pairs.
     fn wall_forces(&mut self, dt: f64) {
+        let grown_per_radius = self.grown_per_radius(dt);
         let p = &mut self.particles;
         let tally = self.track_losses && dt > 0.0;
-        let grown_per_radius = 1.0 - (-self.growth_rate * dt).exp();
         for (w, wall) in self.walls.iter_mut().enumerate() {
             let list = &mut self.wall_lists[w];
             let point = wall.point();
