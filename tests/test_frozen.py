@@ -1,8 +1,10 @@
-"""Frozen particles (`Simulation.freeze`): immovable spheres that push on the others with their
-full contact law, like a rough wall. References: a bed resting on a frozen base under gravity
-(the base carries the bed's weight, m g summed, once the bed is at rest) and, in the core
-crate's tests, the head-on rebound from a frozen sphere (an infinite mass: -v0 after
-pi sqrt(m/k)) and the bits for 1 and 2 threads.
+"""Frozen particles (`Simulation.freeze`): spheres that are not integrated (at rest, or driven at
+a set velocity and spin) and push on the others with their full contact law, like a rough wall.
+References: a bed resting on a frozen base under gravity (the base carries the bed's weight,
+m g summed, once the bed is at rest); a driven base whose work closes the energy ledger
+against the losses booked by mechanism (independent code); and, in the core crate's tests,
+the head-on rebound from a frozen sphere (an infinite mass: -v0 after pi sqrt(m/k)), the free
+sphere's 2 v0 after a driven one hits it, and the bits for 1 and 2 threads and restarts.
 """
 import numpy as np
 import pytest
@@ -99,3 +101,68 @@ def test_frozen_particles_neither_limit_the_time_step_nor_count_in_the_kinetic_s
     assert np.abs(sim.stress("kinetic")).max() < 1e-12
     with pytest.raises(sd.ParameterError, match=r"ids\[0\].*2\^64"):
         sim.freeze([2**64])
+
+
+def test_a_driven_base_shears_the_bed_and_the_ledger_counts_its_work(tmp_path):
+    """The base moves at a set velocity and spin: it keeps them to the bit while the bed is
+    dragged along, and the drive's work balances the books (the residual against the losses
+    booked by mechanism, which share no code with it)."""
+    sim, base = bed()
+    sim.run(3000)  # the bed settles on the base first
+    v, w = np.array([0.2, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    assert sim.freeze(base, velocity=v, spin=w) == 36
+    sim.track_losses = True
+    e = sim.energies()
+    x0 = by_id(sim, sim.positions)[np.sort(base)]
+    sim.run(4000)
+    at = np.isin(sim.ids, base)
+    assert np.all(sim.velocities[at] == v) and np.all(sim.angular_velocities[at] == w)
+    moved = by_id(sim, sim.positions)[np.sort(base)] - x0
+    # (the base wraps through the periodic x boundary: compare modulo the box)
+    dx = (moved[:, 0] - v[0] * 4000 * sim.dt + 3.0) % 6.0 - 3.0
+    assert np.abs(dx).max() < 1e-9 and np.abs(moved[:, 1:]).max() == 0
+    free = ~sim.frozen
+    assert sim.velocities[free, 0].mean() > 0.05, "the bed is dragged along"
+    e1 = sim.energies()
+    assert e1["external_work"] - e["external_work"] == pytest.approx(sim.drive_work, rel=1e-12)
+    assert sim.drive_work > 10.0
+    booked = sum(e1[f"dissipated_{k}"] for k in ("viscous", "friction", "plastic", "background"))
+    # (when written: drive 83.443 J, residual 80.5615 J, booked 80.5605 J; the bed's mean
+    # velocity 0.20002 m/s)
+    assert booked == pytest.approx(e1["dissipated"] - e["dissipated"], rel=1e-4)
+    # the kinetic energy is the free particles'
+    m, vel = sim.masses[free], sim.velocities[free]
+    assert e1["kinetic_translation"] == pytest.approx(0.5 * np.sum(m * np.sum(vel**2, axis=1)), rel=1e-12)
+    sim.save(tmp_path / "r.sdr")
+    back = sd.Simulation.load(tmp_path / "r.sdr")
+    assert back.drive_work == sim.drive_work
+    back.run(100)
+    sim.run(100)
+    assert np.array_equal(back.positions, sim.positions) and back.drive_work == sim.drive_work
+
+
+def test_a_frozen_particles_motion_is_set_by_freeze_and_kept_by_the_arrays():
+    sim, base = bed()
+    rows = np.zeros((3, 3))
+    rows[:, 0] = [0.1, 0.2, 0.3]
+    assert sim.freeze(base[:3], velocity=rows) == 3
+    at = [int(np.flatnonzero(sim.ids == i)[0]) for i in base[:3]]
+    assert np.array_equal(sim.velocities[at], rows)
+    assert np.all(sim.angular_velocities[at] == 0)
+    # the arrays of all particles may be written back as they are, the free ones changed
+    v = sim.velocities
+    v[~sim.frozen] += 0.01
+    sim.velocities = v
+    v[at[1], 0] = 0.0
+    with pytest.raises(sd.ParameterError, match=r"velocities\[\d+\].*frozen.*0\.2.*freeze it again"):
+        sim.velocities = v
+    for bad, match in (([1.0, 2.0], r"'velocity'.*\(3, 3\)"), (np.ones((2, 3)), r"'velocity'")):
+        with pytest.raises(sd.ParameterError, match=match):
+            sim.freeze(base[:3], velocity=bad)
+    with pytest.raises(sd.ParameterError, match=r"spin\[1\].*finite"):
+        sim.freeze(base[:3], spin=[[0, 0, 0], [np.nan, 0, 0], [0, 0, 0]])
+    assert np.array_equal(sim.velocities[at], rows), "nothing changed"
+    # freezing again without a motion stops them; unfreezing keeps what they had
+    assert sim.freeze(base[:1]) == 0 and np.all(sim.velocities[at[0]] == 0)
+    assert sim.unfreeze(base[1:3]) == 2
+    assert np.array_equal(sim.velocities[at[1:]], rows[1:])

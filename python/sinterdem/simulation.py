@@ -275,6 +275,19 @@ def _view(b: bytes, dtype, cols: Optional[int] = None) -> np.ndarray:
     return a.reshape(-1, cols) if cols else a
 
 
+def _per_id(x, n: int, name: str) -> np.ndarray:
+    """A vector per id: zeros for None, one (3,) vector repeated, or an (n, 3) array."""
+    if x is None:
+        return np.zeros((n, 3))
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.shape == (3,):
+        return np.ascontiguousarray(np.broadcast_to(arr, (n, 3)))
+    if arr.shape != (n, 3):
+        raise ParameterError(f"'{name}' must be one (3,) vector or one row per id ({n}, 3), got "
+                             f"shape {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
 def _particle_ids(ids) -> List[int]:
     """Particle ids as a list of ints: one id or an iterable of them (a list, a set, a
     generator, a 1-D integer array; numpy integers mixed with ints)."""
@@ -484,22 +497,42 @@ class Simulation:
         nothing is removed."""
         return self._core.remove_particles(_particle_ids(ids))
 
-    def freeze(self, ids) -> int:
+    def freeze(self, ids, velocity=None, spin=None) -> int:
         """Freezes the particles with these ids (as `remove_particles` takes them) and returns
-        how many were not frozen before. A frozen particle is stopped and stays where it is:
-        forces, torques and gravity no longer move it, while its contacts push on the others
-        with their full law (a rough wall or a fixed base made of particles; it counts in the
-        stress's contact part and coordination like any other; the kinetic stress is that of
-        the free particles). Setting a frozen particle's velocity or spin to anything but zero
-        is refused. Freezing a moving particle is an edit: the kinetic energy it had leaves
-        the ledger (it shows in `energies()['dissipated']`, not in `losses()`). The time-step
-        check counts a frozen particle as an infinite mass against a free one, and no pair of
-        frozen ones. A restart keeps the flags."""
-        return self._core.set_frozen(_particle_ids(ids), True)
+        how many were not frozen before. A frozen particle is not integrated: forces, torques
+        and gravity no longer change its motion, while its contacts push on the others with
+        their full law (a rough wall or a fixed base made of particles; it counts in the
+        stress's contact part and coordination like any other; the kinetic stress and the
+        kinetic energy are those of the free particles). By default it is stopped and stays
+        where it is. With `velocity` (m/s) and `spin` (rad/s), one (3,) vector for all or one
+        row per id, it moves at them instead (a plate that shears or an indenter made of
+        particles; MercuryDPM's fixed particles with a velocity, LAMMPS's fix move linear): it
+        goes through periodic boundaries and may leave a closed box (an error, as for any
+        particle), and the work its drive does against the force and torque on it enters
+        `energies()['external_work']` (also `drive_work`). Setting a frozen particle's
+        velocity or spin through `velocities` or `angular_velocities` to anything but the
+        value it was frozen with is refused; freeze it again to change it. Freezing a moving
+        particle is an edit: the kinetic energy it had leaves the ledger (it shows in
+        `energies()['dissipated']`, not in `losses()`). The time-step check counts a frozen
+        particle as an infinite mass against a free one, and no pair of frozen ones. A
+        restart keeps the flags and the motions."""
+        ids = _particle_ids(ids)
+        if velocity is None and spin is None:
+            return self._core.set_frozen(ids, True)
+        rows = [_per_id(x, len(ids), name) for x, name in ((velocity, "velocity"), (spin, "spin"))]
+        return self._core.set_frozen_motion(ids, rows[0].tobytes(), rows[1].tobytes())
 
     def unfreeze(self, ids) -> int:
-        """Frees frozen particles (they move again, from rest); returns how many changed."""
+        """Frees frozen particles; returns how many changed. They move on from the velocity
+        and spin they had: from rest, or from the motion they were frozen with."""
         return self._core.set_frozen(_particle_ids(ids), False)
+
+    @property
+    def drive_work(self) -> float:
+        """Work done on the rest by the drives of moving frozen particles since the start, J:
+        minus the force and torque on them along their motion, by the trapezoidal rule over
+        each step (part of `energies()['external_work']`)."""
+        return self._core.drive_work()
 
     @property
     def frozen(self) -> np.ndarray:
@@ -810,7 +843,8 @@ class Simulation:
     def energies(self) -> Dict[str, float]:
         """The energy ledger, J: kinetic (translation, rotation), elastic (contacts), gravity
         (at the unwrapped positions, so falling through a periodic boundary is no loss),
-        work done by the walls, and dissipated = work - change of the others: a residual,
+        work done by the walls and by the drives of moving frozen particles (`freeze`; the
+        kinetic energy is the free particles'), and dissipated = work - change of the others: a residual,
         which balances the books by definition. It counts plastic, frictional and viscous
         losses together, and whatever else changes the energy outside the equations of
         motion: an edit of velocities, positions or radii, and radius growth (the elastic

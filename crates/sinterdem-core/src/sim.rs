@@ -97,6 +97,10 @@ pub struct Simulation {
     provisional: Option<Provisional>,
     /// Energy put in by walls and gravity, for the ledger, J.
     pub gravity_work: f64,
+    /// Work done on the rest by frozen particles that move (at the velocity and spin they were
+    /// given, `set_frozen_motion`), J: what keeps them moving against the force and torque on
+    /// them, by the trapezoidal rule (a share at each half kick), as a wall's work is booked.
+    pub drive_work: f64,
     /// Whether each time step books its dissipation by mechanism into `losses` (off by
     /// default: it evaluates the law a second time for every contact).
     pub track_losses: bool,
@@ -175,6 +179,7 @@ impl Simulation {
             force_dt: 0.0,
             provisional: None,
             gravity_work: 0.0,
+            drive_work: 0.0,
             track_losses: false,
             losses: Losses::default(),
             threads: 1,
@@ -638,6 +643,16 @@ impl Simulation {
     /// The particles with these ids, as a flag per storage index; an id not in the
     /// simulation is refused by name.
     fn selected(&self, ids: &[u64]) -> Result<Vec<bool>> {
+        let mut chosen = vec![false; self.particles.len()];
+        for i in self.indices(ids)? {
+            chosen[i] = true;
+        }
+        Ok(chosen)
+    }
+
+    /// The storage index of each of these ids, in their order; an id not in the simulation is
+    /// refused by name.
+    fn indices(&self, ids: &[u64]) -> Result<Vec<usize>> {
         let index: std::collections::HashMap<u64, usize> = self
             .particles
             .id
@@ -645,43 +660,102 @@ impl Simulation {
             .enumerate()
             .map(|(i, &id)| (id, i))
             .collect();
-        let mut chosen = vec![false; self.particles.len()];
-        for (k, id) in ids.iter().enumerate() {
-            match index.get(id) {
-                Some(&i) => chosen[i] = true,
-                None => {
-                    return Err(Error::Parameter {
-                        name: format!("ids[{k}]"),
-                        value: id.to_string(),
-                        allowed: "the id of a particle in the simulation (its `ids`)".into(),
-                    })
-                }
-            }
-        }
-        Ok(chosen)
+        ids.iter()
+            .enumerate()
+            .map(|(k, id)| {
+                index.get(id).copied().ok_or_else(|| Error::Parameter {
+                    name: format!("ids[{k}]"),
+                    value: id.to_string(),
+                    allowed: "the id of a particle in the simulation (its `ids`)".into(),
+                })
+            })
+            .collect()
     }
 
     /// Freezes (or frees) the particles with these ids; returns how many changed. A frozen
     /// particle is stopped (velocity and spin set to zero) and stays where it is: forces,
     /// torques and gravity no longer move it, while its contacts push on the others (a rough
-    /// wall of particles). Freed, it moves again from rest.
+    /// wall of particles). Freed, it moves on from the velocity and spin it had (from rest,
+    /// unless `set_frozen_motion` gave it some).
     pub fn set_frozen(&mut self, ids: &[u64], frozen: bool) -> Result<usize> {
+        if frozen {
+            let zero = vec![Vec3::ZERO; ids.len()];
+            return self.set_frozen_motion(ids, &zero, &zero);
+        }
         let chosen = self.selected(ids)?;
         let p = &mut self.particles;
         let mut changed = 0;
         for (i, _) in chosen.iter().enumerate().filter(|(_, &c)| c) {
-            changed += (p.frozen[i] != frozen) as usize;
-            p.frozen[i] = frozen;
-            if frozen {
-                p.vel[i] = Vec3::ZERO;
-                p.omega[i] = Vec3::ZERO;
-            }
+            changed += p.frozen[i] as usize;
+            p.frozen[i] = false;
         }
         p.refresh_inverse();
         if changed > 0 {
             self.invalidate_forces();
         }
         Ok(changed)
+    }
+
+    /// Freezes the particles with these ids and gives each the velocity (m/s) and spin (rad/s)
+    /// at the same place in `vel` and `omega`: they move at it from now on, whatever acts on
+    /// them (a rough wall that shears, an indenter, a plate of particles), and the work that
+    /// takes is booked in `drive_work`. Returns how many were not frozen before. Lengths other
+    /// than that of `ids`, values that are not finite and unknown ids are refused by name
+    /// before anything changes.
+    pub fn set_frozen_motion(
+        &mut self,
+        ids: &[u64],
+        vel: &[Vec3],
+        omega: &[Vec3],
+    ) -> Result<usize> {
+        for (name, v) in [("velocity", vel), ("spin", omega)] {
+            if v.len() != ids.len() {
+                return Err(Error::Parameter {
+                    name: name.into(),
+                    value: format!("{} values", v.len()),
+                    allowed: format!("one per id: {}", ids.len()),
+                });
+            }
+            if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+                return Err(Error::Parameter {
+                    name: format!("{name}[{k}]"),
+                    value: format!("{:?}", v[k].to_array()),
+                    allowed: "finite numbers".into(),
+                });
+            }
+        }
+        let at = self.indices(ids)?;
+        let p = &mut self.particles;
+        let (mut frozen_now, mut edited) = (vec![false; p.len()], false);
+        for (k, &i) in at.iter().enumerate() {
+            frozen_now[i] |= !p.frozen[i];
+            edited |= !p.frozen[i] || p.vel[i] != vel[k] || p.omega[i] != omega[k];
+            p.frozen[i] = true;
+            p.vel[i] = vel[k];
+            p.omega[i] = omega[k];
+        }
+        p.refresh_inverse();
+        // (what changes nothing keeps the last forces: the same bits as no call)
+        if edited {
+            self.invalidate_forces();
+        }
+        Ok(frozen_now.iter().filter(|&&c| c).count())
+    }
+
+    /// Whether any frozen particle moves (its drive then does work, `drive_work`).
+    pub fn any_frozen_moving(&self) -> bool {
+        let p = &self.particles;
+        (0..p.len()).any(|i| p.frozen[i] && (p.vel[i] != Vec3::ZERO || p.omega[i] != Vec3::ZERO))
+    }
+
+    /// The power the frozen particles' forces and torques deliver along their motion,
+    /// sum of F . v + T . omega over them, W (the drive's is its negative).
+    fn frozen_power(&self) -> f64 {
+        let p = &self.particles;
+        (0..p.len())
+            .filter(|&i| p.frozen[i])
+            .map(|i| p.force[i].dot(p.vel[i]) + p.torque[i].dot(p.omega[i]))
+            .sum()
     }
 
     // ------------------------------------------------------------------ time step
@@ -914,12 +988,14 @@ impl Simulation {
         keep_going: &mut (impl FnMut(&Simulation) -> bool + Send),
         fuse_kicks: bool,
     ) -> Result<()> {
-        // gravity's work is booked after each half kick, so with gravity every kick stays apart
-        let fuse = fuse_kicks && self.gravity == Vec3::ZERO;
+        // gravity's and the drive's work are booked at each half kick, so with either every
+        // kick stays apart (a frozen particle's velocity and spin stay as they are in a run)
+        let driven = self.any_frozen_moving();
+        let fuse = fuse_kicks && self.gravity == Vec3::ZERO && !driven;
         let mut pending = false;
         for s in 0..steps {
             let defer = fuse && s + 1 < steps;
-            self.step(pending, defer)?;
+            self.step(pending, defer, driven)?;
             pending = defer;
             if !keep_going(self) {
                 break;
@@ -981,19 +1057,26 @@ impl Simulation {
 
     /// One velocity-Verlet step: half kick, drift, boundaries, (rebuild), forces, half kick.
     pub fn step_once(&mut self) -> Result<()> {
-        self.step(false, false)
+        let driven = self.any_frozen_moving();
+        self.step(false, false, driven)
     }
 
     /// A step whose closing half kick waits (`defer`) for the next step, which then gives both
     /// half kicks in its first pass (`pending`): v + h a + h a, the same operations in the same
     /// order as two passes, one pass over the particles less. Only `run` uses it, which no
     /// one observes between its steps; any error leaves the state as `step_once` would.
-    fn step(&mut self, pending: bool, defer: bool) -> Result<()> {
+    /// `driven`: some frozen particle moves (`any_frozen_moving`), so each half kick books the
+    /// drive's work.
+    fn step(&mut self, pending: bool, defer: bool, driven: bool) -> Result<()> {
         if !pending {
             self.with_team(|s| s.prepare_here(false))?;
         }
         self.commit_provisional();
         let dt = self.dt;
+        if driven {
+            // the opening half kick's share, from the forces it uses up (and clears)
+            self.drive_work -= 0.5 * dt * self.frozen_power();
+        }
         let parallel = self.parallel();
         let n = self.particles.len();
         // half kick, drift, and the largest displacements since the list was built and since
@@ -1097,6 +1180,9 @@ impl Simulation {
         self.book_wall_moves();
         if !defer {
             self.kick(0.5 * dt);
+            if driven {
+                self.drive_work -= 0.5 * dt * self.frozen_power();
+            }
         }
         self.step += 1;
         Ok(())

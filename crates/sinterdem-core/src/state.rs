@@ -22,8 +22,9 @@ pub struct Particles {
     /// each axis (`pos + image L` is its unwrapped position; gravity's energy and displacements
     /// across periodic boundaries use it).
     pub image: Vec<[i32; 3]>,
-    /// Frozen particles do not move: at rest, their 1/mass and 1/inertia 0, so that no force,
-    /// torque or gravity moves them, while they push on the others like a rough wall.
+    /// Frozen particles are not integrated: their 1/mass and 1/inertia are 0, so no force,
+    /// torque or gravity changes their velocity and spin (zero, or what they were frozen with),
+    /// while they push on the others like a rough wall, still or moving.
     pub frozen: Vec<bool>,
 }
 
@@ -53,9 +54,11 @@ impl Particles {
             .extend((0..n).map(|i| if free(i) { 1.0 / self.inertia[i] } else { 0.0 }));
     }
 
-    /// The first frozen particle that `vel` would set moving, if any.
-    pub fn frozen_moving(&self, vel: &[Vec3]) -> Option<usize> {
-        (0..self.len().min(vel.len())).find(|&i| self.frozen[i] && vel[i] != Vec3::ZERO)
+    /// The first frozen particle whose velocity (or spin) `now` would change to `new`, if
+    /// any: a frozen particle keeps the motion it was frozen with.
+    pub fn frozen_changed(&self, new: &[Vec3], now: &[Vec3]) -> Option<usize> {
+        let n = self.len().min(new.len()).min(now.len());
+        (0..n).find(|&i| self.frozen[i] && new[i] != now[i])
     }
 
     /// Reorders every array by `perm` (new index -> old index), reusing `scratch` buffers.

@@ -1046,11 +1046,8 @@ fn a_restart_with_impossible_values_is_refused_by_name() {
         (|s| s.losses.viscous = -5.0, "viscous and background >= 0"),
         (|s| s.losses.plastic = f64::INFINITY, "losses (viscous"),
         (
-            |s| {
-                s.particles.frozen[4] = true;
-                s.particles.vel[4] = Vec3::new(0.0, 1.0, 0.0);
-            },
-            "frozen but moving",
+            |s| s.drive_work = f64::NAN,
+            "drive work NaN: a finite number",
         ),
     ];
     for (spoil, msg) in cases {
@@ -1201,7 +1198,7 @@ fn the_particles_shares_of_the_stress_add_up_to_the_samples() {
 fn residual_dissipation(sim: &Simulation, e0: f64) -> f64 {
     let (t, r) = measure::kinetic_energy(sim);
     let stored = t + r + measure::elastic_energy_total(sim) + measure::gravity_energy(sim);
-    e0 + measure::wall_work(sim) - stored
+    e0 + measure::external_work(sim) - stored
 }
 
 fn stored_energy(sim: &Simulation) -> f64 {
@@ -1505,4 +1502,117 @@ fn frozen_particles_stay_put_for_any_thread_count_restart_and_edit() {
         assert_eq!(one.particles.frozen[i], expect, "particle {id}");
     }
     assert!(!one.particles.frozen[at(&one, added[0])]);
+}
+
+/// A frozen sphere driven at v0 meets a free one at rest head on (linear spring, no damping):
+/// an infinite mass at v0, so the free sphere leaves at 2 v0 after a contact of pi sqrt(m/k),
+/// the driven one keeps v0 to the bit, and the drive has done the work the free sphere
+/// carries away, 2 m v0^2, which the ledger counts as external work (no residual).
+#[test]
+fn a_driven_frozen_sphere_pushes_as_an_infinite_mass_moving_at_its_velocity() {
+    let m = Material {
+        k1: 1.0e4,
+        k2: 1.0e4,
+        density: 1.0,
+        ..Default::default()
+    };
+    let (a, v0) = (0.5, 0.2);
+    let (mut sim, ids) = two_spheres(m, 1e-5, [2.0, 3.02], [0.0, 0.0]);
+    let v = [Vec3::new(v0, 0.0, 0.0)];
+    assert_eq!(
+        sim.set_frozen_motion(&ids[..1], &v, &[Vec3::ZERO]).unwrap(),
+        1
+    );
+    assert!(sim.any_frozen_moving());
+    sim.prepare().unwrap();
+    let e0 = stored_energy(&sim);
+    assert_eq!(e0, 0.0, "a frozen particle's kinetic energy is its drive's");
+    let mut steps_in_contact = 0;
+    for _ in 0..15_000 {
+        sim.step_once().unwrap();
+        steps_in_contact += measure::contacts(&sim).len();
+    }
+    let p = &sim.particles;
+    let (f, free) = if p.id[0] == ids[0] { (0, 1) } else { (1, 0) };
+    assert_eq!(
+        (p.vel[f], p.omega[f]),
+        (Vec3::new(v0, 0.0, 0.0), Vec3::ZERO)
+    );
+    assert!((p.pos[f].x - (2.0 + v0 * sim.time)).abs() < 1e-10);
+    let mass = 4.0 / 3.0 * std::f64::consts::PI * a * a * a;
+    let t_c = std::f64::consts::PI * (mass / m.k1).sqrt();
+    let measured = steps_in_contact as f64 * sim.dt;
+    assert!((measured - t_c).abs() < 2.0 * sim.dt, "{measured} {t_c}");
+    assert!(measure::contacts(&sim).is_empty());
+    assert!(
+        (p.vel[free].x - 2.0 * v0).abs() < 1e-6 * v0,
+        "{:?}",
+        p.vel[free]
+    );
+    let w = 2.0 * mass * v0 * v0;
+    assert!(
+        (sim.drive_work - w).abs() < 1e-6 * w,
+        "{} {w}",
+        sim.drive_work
+    );
+    // -3.8e-9 of 4.2e-2 when written: the scheme's error over the collision
+    let res = residual_dissipation(&sim, e0);
+    assert!(res.abs() < 1e-6 * w, "residual {res} of {w}");
+}
+
+/// The damped walled lattice under gravity with its top layer frozen and driven (sliding,
+/// sinking and spinning: a rough plate that shears the bed): the ledger with the drive's work
+/// still equals the losses booked by mechanism, closer at a smaller dt, and threads and a
+/// restart keep every bit, the drive's work included.
+#[test]
+fn a_driven_plate_of_frozen_particles_keeps_the_ledger_and_the_bits() {
+    let make = |dt: f64, threads: usize| {
+        let mut sim = damped_lattice(3);
+        sim.dt = dt;
+        sim.parallel_min_particles = 0;
+        sim.set_threads(threads).unwrap();
+        let p = &sim.particles;
+        let top = (0..p.len()).map(|i| p.pos[i].z).fold(f64::MIN, f64::max);
+        let plate: Vec<u64> = (0..p.len())
+            .filter(|&i| p.pos[i].z > top - 0.5)
+            .map(|i| p.id[i])
+            .collect();
+        assert!(plate.len() > 20, "{}", plate.len());
+        let v = vec![Vec3::new(1.0, 0.0, -0.1); plate.len()];
+        let w = vec![Vec3::new(0.0, 2.0, 0.0); plate.len()];
+        sim.set_frozen_motion(&plate, &v, &w).unwrap();
+        sim.prepare().unwrap();
+        sim
+    };
+    let mut err = Vec::new();
+    for dt in [5e-5, 1.25e-5] {
+        let mut sim = make(dt, 1);
+        let e0 = stored_energy(&sim);
+        sim.track_losses = true;
+        sim.run((0.03 / dt) as u64).unwrap();
+        let res = residual_dissipation(&sim, e0);
+        assert!(
+            sim.drive_work > 0.05 * res,
+            "the plate works: {} of {res}",
+            sim.drive_work
+        );
+        // 1.5e-4 and 5.2e-5 when written (the drive's work 60.5 of a residual of 178)
+        let rel = (sim.losses.total() - res).abs() / res;
+        assert!(rel < 1.5e-3, "dt {dt}: {:?} against {res}", sim.losses);
+        err.push(rel);
+    }
+    assert!(err[1] < 0.6 * err[0], "{err:?}");
+    let mut one = make(5e-5, 1);
+    let mut two = make(5e-5, 2);
+    one.run(150).unwrap();
+    let (mut resumed, _) = restart::from_bytes(&restart::to_bytes(&one, b"")).unwrap();
+    for s in [&mut one, &mut resumed] {
+        s.run(150).unwrap();
+    }
+    two.run(300).unwrap();
+    for other in [&two, &resumed] {
+        assert_bits_equal(&one, other);
+        assert_eq!(one.drive_work.to_bits(), other.drive_work.to_bits());
+    }
+    assert!(one.drive_work != 0.0);
 }

@@ -760,6 +760,23 @@ impl PySim {
     fn set_frozen(&mut self, py: Python<'_>, ids: Vec<u64>, frozen: bool) -> PyResult<usize> {
         guard(py, || self.sim.set_frozen(&ids, frozen))
     }
+    /// Freezes these particles at the given velocities and spins (one per id, flat float64).
+    fn set_frozen_motion(
+        &mut self,
+        py: Python<'_>,
+        ids: Vec<u64>,
+        vel: &[u8],
+        omega: &[u8],
+    ) -> PyResult<usize> {
+        guard(py, || {
+            let (v, w) = (vec3s(vel, "velocity")?, vec3s(omega, "spin")?);
+            self.sim.set_frozen_motion(&ids, &v, &w)
+        })
+    }
+    /// Work done on the rest by the drives of moving frozen particles, J.
+    fn drive_work(&self) -> f64 {
+        self.sim.drive_work
+    }
     /// One byte per particle, 1 where it is frozen.
     fn frozen<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
         let flags: Vec<u8> = self.sim.particles.frozen.iter().map(|&f| f as u8).collect();
@@ -866,7 +883,7 @@ impl PySim {
     fn set_velocities(&mut self, py: Python<'_>, v: &[u8]) -> PyResult<()> {
         guard(py, || {
             let v = vec3s(v, "velocities")?;
-            frozen_at_rest(&self.sim, &v, "velocities")?;
+            frozen_kept(&self.sim, &v, &self.sim.particles.vel, "velocities")?;
             if set_checked(&mut self.sim.particles.vel, v, "velocities")? {
                 self.sim.invalidate_forces();
             }
@@ -876,7 +893,12 @@ impl PySim {
     fn set_angular_velocities(&mut self, py: Python<'_>, v: &[u8]) -> PyResult<()> {
         guard(py, || {
             let v = vec3s(v, "angular velocities")?;
-            frozen_at_rest(&self.sim, &v, "angular velocities")?;
+            frozen_kept(
+                &self.sim,
+                &v,
+                &self.sim.particles.omega,
+                "angular velocities",
+            )?;
             if set_checked(&mut self.sim.particles.omega, v, "angular velocities")? {
                 self.sim.invalidate_forces();
             }
@@ -1086,9 +1108,10 @@ impl PySim {
     fn gravity_energy(&self) -> f64 {
         measure::gravity_energy(&self.sim)
     }
-    /// Work done on the particles by the walls, J (gravity enters as potential energy).
+    /// Work done on the free particles by the walls and by moving frozen particles, J (gravity
+    /// enters as potential energy).
     fn external_work(&self) -> f64 {
-        measure::wall_work(&self.sim)
+        measure::external_work(&self.sim)
     }
     /// (contact part, kinetic part) of the stress tensor, row-major, Pa.
     fn stress(&mut self, py: Python<'_>) -> PyResult<(Vec<f64>, Vec<f64>)> {
@@ -1219,10 +1242,11 @@ impl PySim {
     }
 }
 
-/// A frozen particle stays at rest: setting it moving is refused, naming it (before anything
-/// is written).
-fn frozen_at_rest(sim: &Simulation, v: &[Vec3], what: &str) -> Result<(), Error> {
-    match sim.particles.frozen_moving(v) {
+/// A frozen particle keeps the velocity and spin it was frozen with (`set_frozen_motion`):
+/// changing them through the arrays of all particles is refused, naming it (before anything is
+/// written), so that an edit of the free particles' velocities cannot set a base moving.
+fn frozen_kept(sim: &Simulation, v: &[Vec3], now: &[Vec3], what: &str) -> Result<(), Error> {
+    match sim.particles.frozen_changed(v, now) {
         Some(i) => Err(Error::Parameter {
             name: format!("{what}[{i}]"),
             value: format!(
@@ -1230,7 +1254,11 @@ fn frozen_at_rest(sim: &Simulation, v: &[Vec3], what: &str) -> Result<(), Error>
                 v[i].to_array(),
                 sim.particles.id[i]
             ),
-            allowed: "zero for a frozen particle (unfreeze it first)".into(),
+            allowed: format!(
+                "{:?}, the value it was frozen with (freeze it again with a velocity or spin \
+                 to change that, or unfreeze it)",
+                now[i].to_array()
+            ),
         }),
         None => Ok(()),
     }

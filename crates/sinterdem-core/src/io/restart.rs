@@ -26,7 +26,9 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// 6: whether losses are tracked and the four losses so far (`contact::Losses`) follow the
 /// time step of the last force evaluation, and a frozen flag per particle follows the image
 /// flags; older files load untracked, with zero losses and no particle frozen.
-pub const VERSION: u32 = 6;
+/// 7: the drive's work on moving frozen particles (`Simulation::drive_work`) follows the
+/// losses, and a frozen particle may move (version 6 refused one that did); older files give 0.
+pub const VERSION: u32 = 7;
 
 struct W(Vec<u8>, u32);
 impl W {
@@ -370,6 +372,9 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         w.u8(sim.track_losses as u8);
         sim.losses.fields().iter().for_each(|&x| w.f64(x));
     }
+    if version >= 7 {
+        w.f64(sim.drive_work);
+    }
     w.bytes(meta);
 
     let payload = w.0;
@@ -577,8 +582,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
         if !(p.pos[i].is_finite() && p.vel[i].is_finite() && p.omega[i].is_finite()) {
             return bad("position, velocity or angular velocity not finite", i);
         }
-        if p.frozen[i] && (p.vel[i] != Vec3::ZERO || p.omega[i] != Vec3::ZERO) {
-            return bad("frozen but moving", i);
+        if version < 7 && p.frozen[i] && (p.vel[i] != Vec3::ZERO || p.omega[i] != Vec3::ZERO) {
+            return bad("frozen but moving (format 6 has no drive work)", i);
         }
     }
     let scalars = [
@@ -668,6 +673,15 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
             )));
         }
         sim.losses = Losses::from_fields(f);
+    }
+    if version >= 7 {
+        sim.drive_work = r.f64()?;
+        if !sim.drive_work.is_finite() {
+            return Err(Error::Restart(format!(
+                "drive work {}: a finite number",
+                sim.drive_work
+            )));
+        }
     }
     let meta = r.bytes()?;
     if r.at != payload.len() {

@@ -82,15 +82,17 @@ pub fn volume(sim: &Simulation) -> f64 {
     (0..3).map(|k| sim.extent(k)).product()
 }
 
-/// Translational and rotational kinetic energy, J.
+/// Translational and rotational kinetic energy of the free particles, J (a frozen particle's
+/// is the drive's: constant while it moves, zero at rest; the ledger counts its drive's work).
 pub fn kinetic_energy(sim: &Simulation) -> (f64, f64) {
     let _team = sim.enter_team();
     let p = &sim.particles;
     let t = par::sum(p.len(), sim.threads() > 1, 0.0, |i| {
-        0.5 * p.mass[i] * p.vel[i].norm2()
+        0.5 * moving_mass(p, i) * p.vel[i].norm2()
     });
     let r = par::sum(p.len(), sim.threads() > 1, 0.0, |i| {
-        0.5 * p.inertia[i] * p.omega[i].norm2()
+        let inertia = if p.frozen[i] { 0.0 } else { p.inertia[i] };
+        0.5 * inertia * p.omega[i].norm2()
     });
     (t, r)
 }
@@ -153,8 +155,15 @@ pub fn wall_work(sim: &Simulation) -> f64 {
     sim.walls.iter().map(|w| w.work).sum()
 }
 
-/// A particle's mass in the kinetic stress: frozen particles are part of the boundary, not of
-/// the moving sample (counted at rest against the sample's mean velocity, a frozen base once
+/// Work done on the free particles from outside since the start, J: by the walls and by the
+/// drives of moving frozen particles (`Simulation::drive_work`); gravity enters the ledger as
+/// potential energy instead.
+pub fn external_work(sim: &Simulation) -> f64 {
+    wall_work(sim) + sim.drive_work
+}
+
+/// A particle's mass in the kinetic stress and energy: frozen particles are part of the
+/// boundary, not of the moving sample (counted at rest against the sample's mean velocity, a frozen base once
 /// gave most of a flowing bed's kinetic stress).
 fn moving_mass(p: &crate::state::Particles, i: usize) -> f64 {
     if p.frozen[i] {
