@@ -891,3 +891,32 @@ def test_gravity_through_a_periodic_boundary_keeps_the_ledger(tmp_path):
     sim.save(tmp_path / "g.restart")
     back = sd.Simulation.load(tmp_path / "g.restart")
     assert np.array_equal(back.images, sim.images) and back.energies()["gravity"] == e["gravity"]
+
+
+def test_tilted_walls_bound_the_volume_as_their_planes_cut_the_box():
+    """The sample's volume is the box (narrowed by opposite axis-aligned walls) cut by each
+    tilted wall; closed forms: y + z <= 9 in a 10^3 box leaves 10 * 9^2 / 2, and a hopper's
+    two walls, z >= 2 |x - 2| + 0.5 between walls at z = 0.5 and 3.5 in a 4^3 box, a prism of
+    a triangle 3 high and 3 wide, 4 deep."""
+    m = sd.Material(k1=1e4, k2=1e4, density=1.0)
+    sim = sd.Simulation(box=((0, 0, 0), (10, 10, 10)), dt=1e-4, periodic=(True, False, False))
+    sim.add_species("g", m)
+    sim.add_particles([[5.0, 4.0, 1.0]], [0.5])
+    sim.add_wall((0, 0, 1), (0, 0, 0), m, name="floor")
+    assert sim.volume() == 1000.0
+    sim.add_wall((0, -1, -1), (0, 0, 9.0), m, name="tilted")
+    assert sim.volume() == pytest.approx(405.0, rel=1e-12)
+    a3 = 4.0 / 3.0 * math.pi * 0.5**3
+    assert sim.volume_fraction() == pytest.approx(a3 / 405.0, rel=1e-12)
+    hop = sd.Simulation(box=((0, 0, 0), (4, 4, 4)), dt=1e-4, periodic=(False, True, False))
+    hop.add_species("g", m)
+    hop.add_particles([[2.0, 1.0, 2.5], [2.0, 3.0, 2.5]], [0.3, 0.3], velocities=[[0, 0, 0.2], [0, 0, -0.2]])
+    hop.add_wall((0, 0, 1), (0, 0, 0.5), m)
+    hop.add_wall((0, 0, -1), (0, 0, 3.5), m)
+    assert hop.volume() == pytest.approx(4 * 4 * 3.0, rel=1e-12)
+    hop.add_wall((-2, 0, 1), (2, 0, 0.5), m)
+    hop.add_wall((2, 0, 1), (2, 0, 0.5), m)
+    assert hop.volume() == pytest.approx(0.5 * 3.0 * 3.0 * 4.0, rel=1e-12)
+    # the stress divides by that volume: the kinetic part of two spheres at +-v, 2 m v^2 / V
+    mass = 4.0 / 3.0 * math.pi * 0.3**3
+    assert hop.stress("kinetic")[2, 2] == pytest.approx(2 * mass * 0.2**2 / 18.0, rel=1e-12)

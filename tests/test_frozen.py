@@ -109,7 +109,7 @@ def test_a_driven_base_shears_the_bed_and_the_ledger_counts_its_work(tmp_path):
     booked by mechanism, which share no code with it)."""
     sim, base = bed()
     sim.run(3000)  # the bed settles on the base first
-    v, w = np.array([0.2, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    v, w = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
     assert sim.freeze(base, velocity=v, spin=w) == 36
     sim.track_losses = True
     e = sim.energies()
@@ -119,16 +119,17 @@ def test_a_driven_base_shears_the_bed_and_the_ledger_counts_its_work(tmp_path):
     assert np.all(sim.velocities[at] == v) and np.all(sim.angular_velocities[at] == w)
     moved = by_id(sim, sim.positions)[np.sort(base)] - x0
     # (the base wraps through the periodic x boundary: compare modulo the box)
+    assert np.count_nonzero(sim.images[at, 0]) >= 6, "some of the base has wrapped"
     dx = (moved[:, 0] - v[0] * 4000 * sim.dt + 3.0) % 6.0 - 3.0
     assert np.abs(dx).max() < 1e-9 and np.abs(moved[:, 1:]).max() == 0
     free = ~sim.frozen
-    assert sim.velocities[free, 0].mean() > 0.05, "the bed is dragged along"
+    assert sim.velocities[free, 0].mean() > 0.3, "the bed is dragged along"
     e1 = sim.energies()
     assert e1["external_work"] - e["external_work"] == pytest.approx(sim.drive_work, rel=1e-12)
-    assert sim.drive_work > 10.0
+    assert sim.drive_work > 100.0
     booked = sum(e1[f"dissipated_{k}"] for k in ("viscous", "friction", "plastic", "background"))
-    # (when written: drive 83.443 J, residual 80.5615 J, booked 80.5605 J; the bed's mean
-    # velocity 0.20002 m/s)
+    # (when written: drive 481.95 J, residual 423.113 J, booked 423.106 J; the bed's mean
+    # velocity 0.62 m/s, 6 of the base wrapped)
     assert booked == pytest.approx(e1["dissipated"] - e["dissipated"], rel=1e-4)
     # the kinetic energy is the free particles'
     m, vel = sim.masses[free], sim.velocities[free]
@@ -162,6 +163,14 @@ def test_a_frozen_particles_motion_is_set_by_freeze_and_kept_by_the_arrays():
     with pytest.raises(sd.ParameterError, match=r"spin\[1\].*finite"):
         sim.freeze(base[:3], spin=[[0, 0, 0], [np.nan, 0, 0], [0, 0, 0]])
     assert np.array_equal(sim.velocities[at], rows), "nothing changed"
+    # a wrong length is named as such, whatever is frozen
+    with pytest.raises(sd.StateError, match=r"velocities: \d+ rows for \d+ particles"):
+        sim.velocities = v[1:]
+    # a spin alone: the velocity left out is zero (the docstring's promise)
+    sim.freeze(base[2:3], velocity=rows[2], spin=[0, 0, 1.0])
+    sim.freeze(base[2:3], spin=[0, 0, 2.0])
+    assert np.all(sim.velocities[at[2]] == 0) and np.all(sim.angular_velocities[at[2]] == [0, 0, 2.0])
+    sim.freeze(base[2:3], velocity=rows[2])
     # freezing again without a motion stops them; unfreezing keeps what they had
     assert sim.freeze(base[:1]) == 0 and np.all(sim.velocities[at[0]] == 0)
     assert sim.unfreeze(base[1:3]) == 2

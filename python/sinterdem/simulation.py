@@ -505,7 +505,8 @@ class Simulation:
         stress's contact part and coordination like any other; the kinetic stress and the
         kinetic energy are those of the free particles). By default it is stopped and stays
         where it is. With `velocity` (m/s) and `spin` (rad/s), one (3,) vector for all or one
-        row per id, it moves at them instead (a plate that shears or an indenter made of
+        row per id (an id given twice takes its last row; one of the two left out is zero,
+        also for a particle frozen moving before), it moves at them instead (a plate that shears or an indenter made of
         particles; MercuryDPM's fixed particles with a velocity, LAMMPS's fix move linear): it
         goes through periodic boundaries and may leave a closed box (an error, as for any
         particle), and the work its drive does against the force and torque on it enters
@@ -513,7 +514,9 @@ class Simulation:
         velocity or spin through `velocities` or `angular_velocities` to anything but the
         value it was frozen with is refused; freeze it again to change it. Freezing a moving
         particle is an edit: the kinetic energy it had leaves the ledger (it shows in
-        `energies()['dissipated']`, not in `losses()`). The time-step check counts a frozen
+        `energies()['dissipated']`, not in `losses()`); so is changing a frozen particle's
+        motion (the forces are evaluated anew at it) and unfreezing a moving one (its kinetic
+        energy enters the ledger). The time-step check counts a frozen
         particle as an infinite mass against a free one, and no pair of frozen ones. A
         restart keeps the flags and the motions."""
         ids = _particle_ids(ids)
@@ -524,14 +527,47 @@ class Simulation:
 
     def unfreeze(self, ids) -> int:
         """Frees frozen particles; returns how many changed. They move on from the velocity
-        and spin they had: from rest, or from the motion they were frozen with."""
+        and spin they had: from rest, or from the motion they were frozen with (its kinetic
+        energy then enters the ledger, an edit)."""
         return self._core.set_frozen(_particle_ids(ids), False)
+
+    def set_external_force(self, ids, force=None, torque=None) -> int:
+        """Sets a constant external force (N) and torque (N m) on the particles with these ids
+        (as `remove_particles` takes them), one (3,) vector for all or one row per id; they
+        replace what was set before, and None or zero removes it. For a point load, a body
+        force of one's own (magnetic, electrostatic, buoyancy), or forces from a fluid solver
+        set between runs (LAMMPS's fix addforce, YADE's permanent forces). They act from the
+        next step on, with the contact forces, gravity and damping; their work (at the
+        half-step velocities the drift uses, exact for a constant force) enters
+        `energies()['external_work']` (also `external_force_work`). Returns how many particles
+        carry an external force or torque afterwards. Restarts keep them."""
+        ids = _particle_ids(ids)
+        rows = [_per_id(x, len(ids), name) for x, name in ((force, "force"), (torque, "torque"))]
+        return self._core.set_external_force(ids, rows[0].tobytes(), rows[1].tobytes())
+
+    @property
+    def external_forces(self) -> np.ndarray:
+        """(N, 3) external forces, N, in the storage order (`set_external_force`; zeros where
+        none is set)."""
+        return _view(self._core.external_forces()[0], np.float64, 3)
+
+    @property
+    def external_torques(self) -> np.ndarray:
+        """(N, 3) external torques, N m, in the storage order (`set_external_force`)."""
+        return _view(self._core.external_forces()[1], np.float64, 3)
+
+    @property
+    def external_force_work(self) -> float:
+        """Work done by the external forces and torques since the start, J (part of
+        `energies()['external_work']`)."""
+        return self._core.external_force_work()
 
     @property
     def drive_work(self) -> float:
-        """Work done on the rest by the drives of moving frozen particles since the start, J:
-        minus the force and torque on them along their motion, by the trapezoidal rule over
-        each step (part of `energies()['external_work']`)."""
+        """Work done by the drives of moving frozen particles since the start, J: minus the
+        force and torque on them along their motion (their contacts', and gravity and
+        background damping on them), by the trapezoidal rule over each step (part of
+        `energies()['external_work']`)."""
         return self._core.drive_work()
 
     @property
@@ -843,8 +879,9 @@ class Simulation:
     def energies(self) -> Dict[str, float]:
         """The energy ledger, J: kinetic (translation, rotation), elastic (contacts), gravity
         (at the unwrapped positions, so falling through a periodic boundary is no loss),
-        work done by the walls and by the drives of moving frozen particles (`freeze`; the
-        kinetic energy is the free particles'), and dissipated = work - change of the others: a residual,
+        work done by the walls, by the drives of moving frozen particles (`freeze`; the
+        kinetic energy is the free particles') and by external forces (`set_external_force`),
+        and dissipated = work - change of the others: a residual,
         which balances the books by definition. It counts plastic, frictional and viscous
         losses together, and whatever else changes the energy outside the equations of
         motion: an edit of velocities, positions or radii, and radius growth (the elastic
@@ -939,8 +976,9 @@ class Simulation:
         return float(np.trace(self.stress())) / 3.0
 
     def volume(self) -> float:
-        """Sample volume: between opposite axis-aligned walls, else the box length, per axis,
-        m^3 (a tilted wall does not bound it; one wall alone neither, as over a gravity bed)."""
+        """Sample volume, m^3: per axis between opposite axis-aligned walls, else the box
+        (one such wall alone does not bound it, as over a gravity bed), cut by every tilted
+        wall's plane (a hopper's sides, an incline), on the side its normal points to."""
         return self._core.volume()
 
     def volume_fraction(self) -> float:

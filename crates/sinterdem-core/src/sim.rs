@@ -101,6 +101,10 @@ pub struct Simulation {
     /// given, `set_frozen_motion`), J: what keeps them moving against the force and torque on
     /// them, by the trapezoidal rule (a share at each half kick), as a wall's work is booked.
     pub drive_work: f64,
+    /// Work done by the particles' external forces and torques (`set_external_force`), J:
+    /// F . v dt + T . omega dt at the half-step velocities, the drift's own, so a constant
+    /// force's work is its force times the displacement.
+    pub external_force_work: f64,
     /// Whether each time step books its dissipation by mechanism into `losses` (off by
     /// default: it evaluates the law a second time for every contact).
     pub track_losses: bool,
@@ -180,6 +184,7 @@ impl Simulation {
             provisional: None,
             gravity_work: 0.0,
             drive_work: 0.0,
+            external_force_work: 0.0,
             track_losses: false,
             losses: Losses::default(),
             threads: 1,
@@ -428,6 +433,10 @@ impl Simulation {
             p.pos.push(self.domain.wrap(pos[i]));
             p.image.push([0; 3]);
             p.frozen.push(false);
+            if p.has_external_forces() {
+                p.ext_force.push(Vec3::ZERO);
+                p.ext_torque.push(Vec3::ZERO);
+            }
             p.vel.push(vel.map_or(Vec3::ZERO, |v| v[i]));
             p.omega.push(Vec3::ZERO);
             p.force.push(Vec3::ZERO);
@@ -708,22 +717,7 @@ impl Simulation {
         vel: &[Vec3],
         omega: &[Vec3],
     ) -> Result<usize> {
-        for (name, v) in [("velocity", vel), ("spin", omega)] {
-            if v.len() != ids.len() {
-                return Err(Error::Parameter {
-                    name: name.into(),
-                    value: format!("{} values", v.len()),
-                    allowed: format!("one per id: {}", ids.len()),
-                });
-            }
-            if let Some(k) = v.iter().position(|x| !x.is_finite()) {
-                return Err(Error::Parameter {
-                    name: format!("{name}[{k}]"),
-                    value: format!("{:?}", v[k].to_array()),
-                    allowed: "finite numbers".into(),
-                });
-            }
-        }
+        check_per_id(ids, &[("velocity", vel), ("spin", omega)])?;
         let at = self.indices(ids)?;
         let p = &mut self.particles;
         let (mut frozen_now, mut edited) = (vec![false; p.len()], false);
@@ -740,6 +734,41 @@ impl Simulation {
             self.invalidate_forces();
         }
         Ok(frozen_now.iter().filter(|&&c| c).count())
+    }
+
+    /// Sets a constant external force (N) and torque (N m) on the particles with these ids,
+    /// one of each per id (they replace what was set before; zero removes it): a point load,
+    /// a body force of one's own, a coupling to a fluid solver between runs. Their work is
+    /// booked in `external_force_work`. Returns how many particles carry an external force or
+    /// torque afterwards. Lengths other than that of `ids`, values that are not finite and
+    /// unknown ids are refused by name before anything changes.
+    pub fn set_external_force(
+        &mut self,
+        ids: &[u64],
+        force: &[Vec3],
+        torque: &[Vec3],
+    ) -> Result<usize> {
+        check_per_id(ids, &[("force", force), ("torque", torque)])?;
+        let at = self.indices(ids)?;
+        let p = &mut self.particles;
+        if !p.has_external_forces() {
+            p.ext_force = vec![Vec3::ZERO; p.len()];
+            p.ext_torque = vec![Vec3::ZERO; p.len()];
+        }
+        for (k, &i) in at.iter().enumerate() {
+            p.ext_force[i] = force[k];
+            p.ext_torque[i] = torque[k];
+        }
+        let loaded = (0..p.len())
+            .filter(|&i| p.ext_force[i] != Vec3::ZERO || p.ext_torque[i] != Vec3::ZERO)
+            .count();
+        if loaded == 0 {
+            // none left: no array, no pass in the time step
+            p.ext_force = Vec::new();
+            p.ext_torque = Vec::new();
+        }
+        self.invalidate_forces();
+        Ok(loaded)
     }
 
     /// Whether any frozen particle moves (its drive then does work, `drive_work`).
@@ -765,8 +794,8 @@ impl Simulation {
     /// particle of each species with a frozen one of each species and with each wall
     /// (m_red = its mass).
     fn for_each_lightest_pair(&self, mut f: impl FnMut(&Material, f64, &dyn Fn() -> String)) {
-        // frozen particles never move: they bound no pair of their own, and against a free
-        // one they are an infinite mass (m_red = the free one's mass)
+        // frozen particles are not integrated: they bound no pair of their own, and against a
+        // free one they are an infinite mass (m_red = the free one's mass)
         let s = self.species.len();
         let p = &self.particles;
         let mut m_min = vec![f64::INFINITY; s];
@@ -1116,6 +1145,14 @@ impl Simulation {
             })
         };
         self.gravity_half_kick_work(0.5 * dt);
+        if self.particles.has_external_forces() {
+            // at the half-step velocities, which the drift used (also after fused kicks)
+            let p = &self.particles;
+            let power: f64 = (0..p.len())
+                .map(|i| p.ext_force[i].dot(p.vel[i]) + p.ext_torque[i].dot(p.omega[i]))
+                .sum();
+            self.external_force_work += dt * power;
+        }
         if !dmax2.is_finite() {
             let (p, r) = (&self.particles, &self.pos_ref);
             // (a displacement so large that its square overflows counts too)
@@ -1805,10 +1842,12 @@ impl Simulation {
                 });
             }
         }
-        // background damping and gravity (a pass only when there is any)
+        // background damping, gravity and external forces (a pass only when there is any)
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);
         let damped = mats.iter().any(|m| m.gamma_b > 0.0 || m.gamma_br > 0.0);
-        if !damped && g == Vec3::ZERO {
+        let (ext_f, ext_t) = (&p.ext_force, &p.ext_torque);
+        let external = !ext_f.is_empty();
+        if !damped && g == Vec3::ZERO && !external {
             return self.wall_forces(dt);
         }
         par::for_each_index(n, parallel, 4096, |j| {
@@ -1822,6 +1861,10 @@ impl Simulation {
                 *tp -= omega[j] * (m.gamma_br * radius[j] * radius[j]);
             }
             *fp += g * mass[j];
+            if external {
+                *fp += ext_f[j];
+                *tp += ext_t[j];
+            }
         });
         self.wall_forces(dt);
     }
@@ -1992,6 +2035,27 @@ pub fn contact_duration_of(k2: f64, gamma_n: f64, m_red: f64) -> f64 {
         } else {
             (k2 / m_red).sqrt()
         }
+}
+
+/// Vectors given one per id: each list as long as `ids`, every value finite.
+fn check_per_id(ids: &[u64], lists: &[(&str, &[Vec3])]) -> Result<()> {
+    for &(name, v) in lists {
+        if v.len() != ids.len() {
+            return Err(Error::Parameter {
+                name: name.into(),
+                value: format!("{} values", v.len()),
+                allowed: format!("one per id: {}", ids.len()),
+            });
+        }
+        if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+            return Err(Error::Parameter {
+                name: format!("{name}[{k}]"),
+                value: format!("{:?}", v[k].to_array()),
+                allowed: "finite numbers".into(),
+            });
+        }
+    }
+    Ok(())
 }
 
 fn validate_motion(m: &WallMotion) -> Result<()> {

@@ -26,6 +26,11 @@ pub struct Particles {
     /// torque or gravity changes their velocity and spin (zero, or what they were frozen with),
     /// while they push on the others like a rough wall, still or moving.
     pub frozen: Vec<bool>,
+    /// A constant external force and torque on each particle, N and N m
+    /// (`Simulation::set_external_force`): empty while none is set, so that a run without
+    /// them carries no array and no pass over one.
+    pub ext_force: Vec<Vec3>,
+    pub ext_torque: Vec<Vec3>,
 }
 
 impl Particles {
@@ -81,6 +86,15 @@ impl Particles {
         apply(&mut self.inv_inertia, perm);
         apply(&mut self.image, perm);
         apply(&mut self.frozen, perm);
+        if !self.ext_force.is_empty() {
+            apply(&mut self.ext_force, perm);
+            apply(&mut self.ext_torque, perm);
+        }
+    }
+
+    /// Whether any particle has an external force or torque (`ext_force`).
+    pub fn has_external_forces(&self) -> bool {
+        !self.ext_force.is_empty()
     }
 
     /// Unwrapped position of particle i (`image`).

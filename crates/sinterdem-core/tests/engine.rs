@@ -1057,6 +1057,17 @@ fn a_restart_with_impossible_values_is_refused_by_name() {
         assert!(err.to_string().contains(msg), "{err}");
     }
     assert!(restart::from_bytes(&restart::to_bytes(&base(), b"")).is_ok());
+    // format 6 has no drive work: a frozen particle in it is at rest, or the file is refused
+    let mut s = base();
+    let id = [s.particles.id[4]];
+    s.set_frozen(&id, true).unwrap();
+    s.drive_work = 3.0;
+    let (back, _) = restart::from_bytes(&restart::to_bytes_in(&s, b"", 6)).unwrap();
+    assert!(back.particles.frozen[4] && back.drive_work == 0.0);
+    s.set_frozen_motion(&id, &[Vec3::new(0.0, 1.0, 0.0)], &[Vec3::ZERO])
+        .unwrap();
+    let err = restart::from_bytes(&restart::to_bytes_in(&s, b"", 6)).unwrap_err();
+    assert!(err.to_string().contains("frozen but moving"), "{err}");
 }
 
 #[test]
@@ -1615,4 +1626,111 @@ fn a_driven_plate_of_frozen_particles_keeps_the_ledger_and_the_bits() {
         assert_eq!(one.drive_work.to_bits(), other.drive_work.to_bits());
     }
     assert!(one.drive_work != 0.0);
+}
+
+/// A constant external force and torque on a lone sphere: velocity Verlet integrates a
+/// constant acceleration exactly, so x = x0 + F t^2 / 2m, v = F t / m and omega = T t / I (to
+/// rounding), and the force's booked work is F . (x - x0) + the torque's 1/2 I omega^2: the
+/// ledger's residual vanishes.
+#[test]
+fn an_external_force_accelerates_a_sphere_as_in_closed_form_and_books_its_work() {
+    let m = Material {
+        density: 2.0,
+        ..Default::default()
+    };
+    let (mut sim, ids) = two_spheres(m, 1e-3, [1.0, 4.0], [0.0, 0.0]);
+    let (f, t) = (Vec3::new(0.3, -0.2, 0.1), Vec3::new(0.0, 0.05, 0.0));
+    assert_eq!(sim.set_external_force(&ids[..1], &[f], &[t]).unwrap(), 1);
+    sim.prepare().unwrap();
+    let e0 = stored_energy(&sim);
+    let x0 = Vec3::new(1.0, 2.0, 2.0);
+    sim.run(500).unwrap();
+    let p = &sim.particles;
+    let (k, other) = if p.id[0] == ids[0] { (0, 1) } else { (1, 0) };
+    let time = sim.time;
+    let x = x0 + f * (0.5 * time * time / p.mass[k]);
+    assert!((p.pos[k] - x).norm() < 1e-12, "{:?} {x:?}", p.pos[k]);
+    assert!((p.vel[k] - f * (time / p.mass[k])).norm() < 1e-12);
+    assert!((p.omega[k] - t * (time / p.inertia[k])).norm() < 1e-12);
+    assert_eq!((p.vel[other], p.pos[other].x), (Vec3::ZERO, 4.0));
+    let w = f.dot(x - x0) + 0.5 * p.inertia[k] * p.omega[k].norm2();
+    assert!((sim.external_force_work - w).abs() < 1e-12 * w);
+    assert!(residual_dissipation(&sim, e0).abs() < 1e-12 * w);
+    // zero everywhere removes the arrays
+    assert_eq!(
+        sim.set_external_force(&ids[..1], &[Vec3::ZERO], &[Vec3::ZERO])
+            .unwrap(),
+        0
+    );
+    assert!(!sim.particles.has_external_forces());
+    let err = sim
+        .set_external_force(&ids, &[f, Vec3::new(f64::NAN, 0.0, 0.0)], &[t, t])
+        .unwrap_err();
+    assert!(err.to_string().contains("force[1]"), "{err}");
+}
+
+/// External forces press part of the damped walled lattice down and sideways: the residual
+/// equals the losses booked by mechanism, and threads, a restart and a removal keep every bit
+/// and each force with its particle.
+#[test]
+fn external_forces_keep_the_ledger_the_bits_and_their_particles() {
+    let make = |threads: usize| {
+        let mut sim = damped_lattice(5);
+        sim.dt = 2.5e-5;
+        sim.parallel_min_particles = 0;
+        sim.set_threads(threads).unwrap();
+        let ids: Vec<u64> = sim
+            .particles
+            .id
+            .iter()
+            .copied()
+            .filter(|i| i % 3 == 0)
+            .collect();
+        let f: Vec<Vec3> = ids
+            .iter()
+            .map(|&i| Vec3::new(40.0 + 10.0 * (i % 5) as f64, 0.0, -60.0))
+            .collect();
+        let t = vec![Vec3::new(0.0, 0.0, 8.0); ids.len()];
+        assert_eq!(sim.set_external_force(&ids, &f, &t).unwrap(), ids.len());
+        sim.prepare().unwrap();
+        (sim, ids, f)
+    };
+    let (mut sim, _, _) = make(1);
+    let e0 = stored_energy(&sim);
+    sim.track_losses = true;
+    sim.run(1200).unwrap();
+    let res = residual_dissipation(&sim, e0);
+    assert!(
+        sim.external_force_work > 0.5 * res,
+        "{} {res}",
+        sim.external_force_work
+    );
+    // 8.8e-5 when written (the forces' work 349.7 J, the residual 244.7 J)
+    let rel = (sim.losses.total() - res).abs() / res;
+    assert!(rel < 1e-3, "{:?} against {res}", sim.losses);
+    let (mut one, ids, f) = make(1);
+    let (mut two, _, _) = make(2);
+    one.run(150).unwrap();
+    let (mut resumed, _) = restart::from_bytes(&restart::to_bytes(&one, b"")).unwrap();
+    for s in [&mut one, &mut resumed] {
+        s.run(150).unwrap();
+    }
+    two.run(300).unwrap();
+    for other in [&two, &resumed] {
+        assert_bits_equal(&one, other);
+        assert_eq!(
+            one.external_force_work.to_bits(),
+            other.external_force_work.to_bits()
+        );
+    }
+    one.remove_particles(&[ids[0], 1]).unwrap();
+    one.run(10).unwrap();
+    let p = &one.particles;
+    for i in 0..p.len() {
+        let want = match ids.iter().position(|&x| x == p.id[i]) {
+            Some(k) => f[k],
+            None => Vec3::ZERO,
+        };
+        assert_eq!(p.ext_force[i], want, "particle {}", p.id[i]);
+    }
 }

@@ -777,6 +777,34 @@ impl PySim {
     fn drive_work(&self) -> f64 {
         self.sim.drive_work
     }
+    /// Sets these particles' external forces and torques (one per id, flat float64).
+    fn set_external_force(
+        &mut self,
+        py: Python<'_>,
+        ids: Vec<u64>,
+        force: &[u8],
+        torque: &[u8],
+    ) -> PyResult<usize> {
+        guard(py, || {
+            let (f, t) = (vec3s(force, "force")?, vec3s(torque, "torque")?);
+            self.sim.set_external_force(&ids, &f, &t)
+        })
+    }
+    /// (external forces, external torques) in the storage order, flat float64 (zeros where
+    /// none is set).
+    fn external_forces<'py>(&self, py: Python<'py>) -> (Bound<'py, PyBytes>, Bound<'py, PyBytes>) {
+        let p = &self.sim.particles;
+        if p.has_external_forces() {
+            (bytes_vec3(py, &p.ext_force), bytes_vec3(py, &p.ext_torque))
+        } else {
+            let zero = vec![Vec3::ZERO; p.len()];
+            (bytes_vec3(py, &zero), bytes_vec3(py, &zero))
+        }
+    }
+    /// Work done by the external forces and torques, J.
+    fn external_force_work(&self) -> f64 {
+        self.sim.external_force_work
+    }
     /// One byte per particle, 1 where it is frozen.
     fn frozen<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
         let flags: Vec<u8> = self.sim.particles.frozen.iter().map(|&f| f as u8).collect();
@@ -1246,6 +1274,9 @@ impl PySim {
 /// changing them through the arrays of all particles is refused, naming it (before anything is
 /// written), so that an edit of the free particles' velocities cannot set a base moving.
 fn frozen_kept(sim: &Simulation, v: &[Vec3], now: &[Vec3], what: &str) -> Result<(), Error> {
+    if v.len() != now.len() {
+        return Ok(()); // (`set_checked` names the wrong length)
+    }
     match sim.particles.frozen_changed(v, now) {
         Some(i) => Err(Error::Parameter {
             name: format!("{what}[{i}]"),
@@ -1255,8 +1286,8 @@ fn frozen_kept(sim: &Simulation, v: &[Vec3], now: &[Vec3], what: &str) -> Result
                 sim.particles.id[i]
             ),
             allowed: format!(
-                "{:?}, the value it was frozen with (freeze it again with a velocity or spin \
-                 to change that, or unfreeze it)",
+                "{:?}, the value it was frozen with (to change it, freeze it again with both \
+                 its velocity and its spin: one left out is zero; or unfreeze it)",
                 now[i].to_array()
             ),
         }),

@@ -26,8 +26,10 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// 6: whether losses are tracked and the four losses so far (`contact::Losses`) follow the
 /// time step of the last force evaluation, and a frozen flag per particle follows the image
 /// flags; older files load untracked, with zero losses and no particle frozen.
-/// 7: the drive's work on moving frozen particles (`Simulation::drive_work`) follows the
-/// losses, and a frozen particle may move (version 6 refused one that did); older files give 0.
+/// 7: the drive's work on moving frozen particles (`Simulation::drive_work`) and the work of
+/// external forces follow the losses, the external forces and torques (none, or one of each per
+/// particle) follow the frozen flags, and a frozen particle may move (version 6 refused one
+/// that did); older files give zero work and no external force.
 pub const VERSION: u32 = 7;
 
 struct W(Vec<u8>, u32);
@@ -348,6 +350,10 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         let flags: Vec<u8> = p.frozen.iter().map(|&f| f as u8).collect();
         w.bytes(&flags);
     }
+    if version >= 7 {
+        w.v3s(&p.ext_force);
+        w.v3s(&p.ext_torque);
+    }
     // the Verlet list with the history of its listed pairs (pruning is redone on reading)
     let (pl, cand) = (&sim.pairs, &sim.candidates);
     w.u32s(&cand.row_start);
@@ -374,6 +380,7 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     }
     if version >= 7 {
         w.f64(sim.drive_work);
+        w.f64(sim.external_force_work);
     }
     w.bytes(meta);
 
@@ -539,6 +546,25 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     } else {
         vec![false; n]
     };
+    if version >= 7 {
+        p.ext_force = r.v3s()?;
+        p.ext_torque = r.v3s()?;
+        let (lf, lt) = (p.ext_force.len(), p.ext_torque.len());
+        if lf != lt || !(lf == 0 || lf == n) {
+            return Err(Error::Restart(format!(
+                "{lf} external forces and {lt} torques for {n} particles: none, or one of \
+                 each per particle"
+            )));
+        }
+        if let Some(i) =
+            (0..lf).find(|&i| !(p.ext_force[i].is_finite() && p.ext_torque[i].is_finite()))
+        {
+            return Err(Error::Restart(format!(
+                "particle {i} (id {}): external force or torque not finite",
+                p.id.get(i).copied().unwrap_or(0)
+            )));
+        }
+    }
     p.refresh_inverse();
     let lens = [
         p.species.len(),
@@ -676,11 +702,14 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     }
     if version >= 7 {
         sim.drive_work = r.f64()?;
-        if !sim.drive_work.is_finite() {
-            return Err(Error::Restart(format!(
-                "drive work {}: a finite number",
-                sim.drive_work
-            )));
+        sim.external_force_work = r.f64()?;
+        for (name, x) in [
+            ("drive work", sim.drive_work),
+            ("external force work", sim.external_force_work),
+        ] {
+            if !x.is_finite() {
+                return Err(Error::Restart(format!("{name} {x}: a finite number")));
+            }
         }
     }
     let meta = r.bytes()?;

@@ -10,6 +10,8 @@ use crate::par;
 use crate::sim::Simulation;
 use crate::vec3::Vec3;
 
+pub mod polytope;
+
 pub type Tensor = [[f64; 3]; 3];
 
 /// Velocity and spin of particle i when the last forces were evaluated: after a time step the
@@ -76,10 +78,26 @@ impl std::ops::Add for T9 {
     }
 }
 
-/// Volume of the sample: per axis the distance between the two walls normal to it, else the
-/// box length.
+/// Volume of the sample: the box spanned per axis by the two walls normal to it, else by the
+/// box, cut by every tilted wall (the side its normal points to).
 pub fn volume(sim: &Simulation) -> f64 {
-    (0..3).map(|k| sim.extent(k)).product()
+    let cuts: Vec<polytope::HalfSpace> = sim
+        .walls
+        .iter()
+        .filter(|w| w.axis().is_none())
+        .map(|w| polytope::HalfSpace {
+            normal: w.normal,
+            offset: w.normal.dot(w.point()),
+        })
+        .collect();
+    if cuts.is_empty() {
+        // the product, as before tilted walls cut it: the same bits
+        return (0..3).map(|k| sim.extent(k)).product();
+    }
+    let bounds: [(f64, f64); 3] = std::array::from_fn(|k| sim.sample_bounds(k));
+    let lo = Vec3::from_array(bounds.map(|b| b.0));
+    let hi = Vec3::from_array(bounds.map(|b| b.1));
+    polytope::cut_box_volume(lo, hi, &cuts)
 }
 
 /// Translational and rotational kinetic energy of the free particles, J (a frozen particle's
@@ -155,11 +173,12 @@ pub fn wall_work(sim: &Simulation) -> f64 {
     sim.walls.iter().map(|w| w.work).sum()
 }
 
-/// Work done on the free particles from outside since the start, J: by the walls and by the
-/// drives of moving frozen particles (`Simulation::drive_work`); gravity enters the ledger as
-/// potential energy instead.
+/// Work done from outside since the start, J: by the walls, by the drives of moving frozen
+/// particles (`Simulation::drive_work`, which pay for gravity and background damping on them
+/// too) and by external forces
+/// (`Simulation::external_force_work`); gravity enters the ledger as potential energy instead.
 pub fn external_work(sim: &Simulation) -> f64 {
-    wall_work(sim) + sim.drive_work
+    wall_work(sim) + sim.drive_work + sim.external_force_work
 }
 
 /// A particle's mass in the kinetic stress and energy: frozen particles are part of the
