@@ -733,3 +733,89 @@ def test_a_whole_float_is_an_integer_key(tmp_path):
     cfg = load_config(p)
     assert cfg["packing"]["count"] == 300 and isinstance(cfg["packing"]["count"], int)
     assert validate(copy.deepcopy(dict(cfg)), base_dir=tmp_path) == cfg
+
+
+# A gravity bed on a floor: a stage freezes its bottom and drives a plate of its top across,
+# another loads the middle; unfreeze, freeze and load by boxes of particle centres.
+PLATE = """
+seed = 2
+dt = 2e-4
+gravity = [0.0, 0.0, -10.0]
+
+[box]
+lo = [0.0, 0.0, 0.0]
+hi = [6.0, 6.0, 8.0]
+periodic = [true, true, false]
+
+[materials.grain]
+k1 = 1e4
+k2 = 2e4
+phi_f = 0.01
+k_s = 2e3
+mu_s = 0.5
+gamma_n = 5.0
+gamma_t = 1.0
+gamma_b = 5.0
+density = 1.0
+
+[[species]]
+name = "g"
+material = "grain"
+
+[packing]
+kind = "cubic_lattice"
+lattice = [6, 6, 4]
+spacing = 1.0
+radii = { distribution = "uniform", min = 0.48, max = 0.49 }
+
+[[wall]]
+name = "floor"
+face = "z-"
+
+[[stage]]
+name = "settle"
+steps = 2000
+
+[[stage]]
+name = "shear"
+steps = 2000
+freeze = [{ lo = [-1.0, -1.0, -1.0], hi = [7.0, 7.0, 1.0] },
+          { lo = [-1.0, -1.0, 3.0], hi = [7.0, 7.0, 9.0], velocity = [0.5, 0.0, 0.0], spin = [0.0, 1.0, 0.0] }]
+load = [{ lo = [-1.0, -1.0, 1.0], hi = [7.0, 7.0, 2.0], force = [0.0, 0.0, -1.0] }]
+
+[[stage]]
+name = "release"
+steps = 500
+unfreeze = [{ lo = [-1.0, -1.0, 3.0], hi = [7.0, 7.0, 9.0] }]
+load = [{ lo = [-1.0, -1.0, -1.0], hi = [7.0, 7.0, 9.0] }, { lo = [0.0, 0.0, 20.0], hi = [1.0, 1.0, 21.0] }]
+
+[output]
+thermo = 500
+vtk = 0
+"""
+
+
+def test_stages_freeze_drive_load_and_unfreeze_particles_by_boxes(tmp_path):
+    p = small_cfg(tmp_path, PLATE, "plate.toml")
+    cfg = load_config(p)
+    assert cfg["stage"][1]["freeze"][0]["velocity"] == [0.0, 0.0, 0.0], "default: at rest"
+    with pytest.warns(UserWarning, match=r"stage\[2\]\.load\[1\]: no particle centre in the box"):
+        run_case(cfg, tmp_path / "run", progress=False)
+    shear = Simulation.load(tmp_path / "run" / "2_shear.restart")
+    z = shear.positions[:, 2]
+    base, plate = z < 1.0, z > 3.0
+    assert base.sum() == 36 and plate.sum() == 36
+    assert np.array_equal(shear.frozen, base | plate)
+    assert np.all(shear.velocities[plate] == [0.5, 0, 0]) and np.all(shear.velocities[base] == 0)
+    # (the loaded layer rests on the frozen base: its loads do little work, -2.9e-5 J when
+    # written, against the plate's 18 J)
+    assert shear.drive_work > 1.0 and shear.external_force_work != 0.0
+    loaded = np.all(shear.external_forces == [0, 0, -1.0], axis=1)
+    assert np.array_equal(loaded, (z >= 1.0) & (z < 2.0)) and loaded.sum() == 36
+    end = Simulation.load(tmp_path / "run" / "3_release.restart")
+    assert end.frozen.sum() == 36 and not end.external_forces.any()
+    thermo, _ = read_csv(tmp_path / "run" / "thermo.csv")
+    assert thermo["W_ext"][-1] > 0
+    # hi above lo, per axis, by name
+    with pytest.raises(ConfigError, match=r"stage\[1\]\.load\[0\]\.hi\[2\]: 1\.0 is invalid: allowed > "):
+        load_config(small_cfg(tmp_path, PLATE.replace("hi = [7.0, 7.0, 2.0]", "hi = [7.0, 7.0, 1.0]"), "bad.toml"))

@@ -21,6 +21,7 @@ import math
 import os
 import re
 import time
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Tuple, Union
@@ -291,6 +292,32 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                                                             "(background damping, and its contacts with itself)"),
         "pair_material": Key("table[]:pair_material", description="change pair materials (as Simulation.set_pair_material)"),
         "heal": Key("table:heal", description="self-healing at the stage start (and every N steps)"),
+        "unfreeze": Key("table[]:region", description="free the frozen particles whose centres lie in a box "
+                                                      "(before freeze and load)"),
+        "freeze": Key("table[]:freeze", description="freeze the particles whose centres lie in a box: a base "
+                                                    "or a plate at rest, or driven at a set velocity and spin"),
+        "load": Key("table[]:load", description="set a constant external force and torque on the particles "
+                                                "whose centres lie in a box (replacing what they had)"),
+    },
+    "region": {
+        "lo": Key("float[3]", True, unit="m", description="lower corner; a particle is in the box when lo <= "
+                                                          "its centre < hi"),
+        "hi": Key("float[3]", True, unit="m", description="upper corner, each > lo"),
+    },
+    "freeze": {
+        "lo": Key("float[3]", True, unit="m", description="lower corner; a particle is in the box when lo <= "
+                                                          "its centre < hi"),
+        "hi": Key("float[3]", True, unit="m", description="upper corner, each > lo"),
+        "velocity": Key("float[3]", False, [0.0, 0.0, 0.0], unit="m/s",
+                        description="the velocity they move at (Simulation.freeze)"),
+        "spin": Key("float[3]", False, [0.0, 0.0, 0.0], unit="rad/s", description="the spin they keep"),
+    },
+    "load": {
+        "lo": Key("float[3]", True, unit="m", description="lower corner; a particle is in the box when lo <= "
+                                                          "its centre < hi"),
+        "hi": Key("float[3]", True, unit="m", description="upper corner, each > lo"),
+        "force": Key("float[3]", False, [0.0, 0.0, 0.0], unit="N", description="the force on each of them"),
+        "torque": Key("float[3]", False, [0.0, 0.0, 0.0], unit="N m", description="the torque on each of them"),
     },
     "stop": {
         "quantity": Key("str", True, range=QUANTITIES,
@@ -365,13 +392,27 @@ SECTION_DOCS: Dict[str, Tuple[str, str]] = {
     "radii": ("`[packing.radii]`", "Radii drawn by number from a distribution (seeded by `seed`)."),
     "wall": ("`[[wall]]`", "Planar walls; give `face`, or `normal` and `point`."),
     "motion": ("Wall motion (`motion = {kind = ...}`)", "Keys marked with a condition belong only to that kind."),
-    "stage": ("`[[stage]]`", "Stages run in order. The changes (dt, growth_rate, gravity, walls, materials, heal) "
+    "stage": ("`[[stage]]`", "Stages run in order. The changes (dt, growth_rate, gravity, walls, materials, "
+                             "unfreeze, freeze, load, heal) "
                              "apply at the stage start; then the stage runs `steps` steps, or until `stop` is met "
                              "(checked every `stop.check_every` steps) or `max_steps` have passed."),
     "stop": ("Stop criterion (`stop = {quantity = ..., below = ...}`)", "Give `below` or `above`."),
     "stage_wall": ("Stage wall changes (`[stage.walls.<name>]`)", "Applied at the stage start; `*` means every wall."),
     "heal": ("Self-healing (`heal = {...}`)", "Sets the adhesion stiffness kc of existing contacts "
                                               "(history kept), at the stage start and optionally every N steps."),
+    "region": ("Stage unfreezing (`[[stage.unfreeze]]`)", "The frozen particles whose centres lie in the box at "
+                                                          "the stage start move again, from the velocity and spin "
+                                                          "they had."),
+    "freeze": ("Stage freezing (`[[stage.freeze]]`)", "The particles whose centres lie in the box at the stage "
+                                                      "start are frozen (`Simulation.freeze`): at rest, or moving "
+                                                      "at `velocity` and `spin`, whatever acts on them; the "
+                                                      "drive's work enters the energy ledger (W_ext). A box with "
+                                                      "no particle centre in it warns."),
+    "load": ("Stage loads (`[[stage.load]]`)", "The particles whose centres lie in the box at the stage start "
+                                               "carry a constant external force and torque from then on "
+                                               "(`Simulation.set_external_force`; zero removes them); their "
+                                               "work enters the energy ledger (W_ext). A box with no particle "
+                                               "centre in it warns."),
     "output": ("`[output]`", ""),
 }
 
@@ -804,6 +845,12 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
         pairs(st.get("pair_material"), f"{p}.pair_material")
         if "heal" in st and ("kc" in st["heal"]) == ("kc_k2" in st["heal"]):
             err(f"{p}.heal.kc", "give exactly one of kc (N/m) or kc_k2")
+        for kind in ("unfreeze", "freeze", "load"):
+            for j, reg in enumerate(st.get(kind) or []):
+                for a in range(3):
+                    if not reg["hi"][a] > reg["lo"][a]:
+                        err(f"{p}.{kind}[{j}].hi[{a}]", f"{reg['hi'][a]!r} is invalid: allowed > "
+                            f"{p}.{kind}[{j}].lo[{a}] = {reg['lo'][a]!r} (m)")
     if "directory" in cfg["output"]:
         d = _resolve(cfg["output"]["directory"], base_dir)
         if d is None:
@@ -1247,6 +1294,20 @@ def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Ma
                 w.set_material(mats.get(ch["material"], _join(_join(f"{p}.walls", wn), "material")))
             if "area" in ch:
                 w.area = ch["area"]
+    for kind in ("unfreeze", "freeze", "load"):
+        for j, reg in enumerate(st.get(kind) or []):
+            pos = sim.positions
+            inside = np.all((pos >= reg["lo"]) & (pos < reg["hi"]), axis=1)
+            ids = sim.ids[inside]
+            if not len(ids):
+                warnings.warn(f"{p}.{kind}[{j}]: no particle centre in the box {reg['lo']} - {reg['hi']}",
+                              stacklevel=2)
+            if kind == "unfreeze":
+                sim.unfreeze(ids)
+            elif kind == "freeze":
+                sim.freeze(ids, velocity=reg["velocity"], spin=reg["spin"])
+            else:
+                sim.set_external_force(ids, force=reg["force"], torque=reg["torque"])
     if st.get("strain_reference"):
         case["L0"] = [sim.extent(a) for a in range(3)]
     if "heal" in st:
@@ -1662,7 +1723,7 @@ def schema_markdown() -> str:
     """The config reference (docs/config.md) generated from SCHEMA."""
     parts = [_INTRO]
     order = ["", "box", "species", "material", "ratios", "pair_material", "packing", "component", "radii", "wall",
-             "motion", "stage", "stop", "stage_wall", "heal", "output"]
+             "motion", "stage", "stop", "stage_wall", "heal", "region", "freeze", "load", "output"]
     assert set(order) == set(SCHEMA)
     for sec in order:
         title, text = SECTION_DOCS[sec]

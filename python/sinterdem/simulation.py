@@ -534,7 +534,9 @@ class Simulation:
     def set_external_force(self, ids, force=None, torque=None) -> int:
         """Sets a constant external force (N) and torque (N m) on the particles with these ids
         (as `remove_particles` takes them), one (3,) vector for all or one row per id; they
-        replace what was set before, and None or zero removes it. For a point load, a body
+        replace what was set before (the last forces change by the difference: no contact is
+        evaluated anew, so setting the same loads changes nothing), and None or zero removes
+        it. For a point load, a body
         force of one's own (magnetic, electrostatic, buoyancy), or forces from a fluid solver
         set between runs (LAMMPS's fix addforce, YADE's permanent forces). They act from the
         next step on, with the contact forces, gravity and damping; their work (at the
@@ -565,8 +567,8 @@ class Simulation:
     @property
     def drive_work(self) -> float:
         """Work done by the drives of moving frozen particles since the start, J: minus the
-        force and torque on them along their motion (their contacts', and gravity and
-        background damping on them), by the trapezoidal rule over each step (part of
+        force and torque on them along their motion (their contacts', and gravity,
+        background damping and external forces on them), by the trapezoidal rule over each step (part of
         `energies()['external_work']`)."""
         return self._core.drive_work()
 

@@ -10,6 +10,7 @@ use crate::contact::{
 use crate::error::{param, Error, Result};
 use crate::integrate;
 use crate::material::{ContactParams, Material};
+use crate::measure::polytope;
 use crate::neighbor::history::{HistoryPtr, HistoryStore};
 use crate::neighbor::pairs::{shift_table, Candidates, PruneInput, RebuildInput};
 use crate::neighbor::{CellGrid, PairList, WallList};
@@ -634,6 +635,7 @@ impl Simulation {
             new_index[o as usize] = k as u32;
         }
         self.particles.permute(&keep);
+        self.particles.drop_unused_external_forces();
         self.pairs.remove_particles(&new_index);
         self.candidates.remove_particles(&new_index);
         for list in &mut self.wall_lists {
@@ -739,8 +741,9 @@ impl Simulation {
     /// Sets a constant external force (N) and torque (N m) on the particles with these ids,
     /// one of each per id (they replace what was set before; zero removes it): a point load,
     /// a body force of one's own, a coupling to a fluid solver between runs. Their work is
-    /// booked in `external_force_work`. Returns how many particles carry an external force or
-    /// torque afterwards. Lengths other than that of `ids`, values that are not finite and
+    /// booked in `external_force_work`. The forces of the last evaluation change by the loads'
+    /// change (no contact is evaluated anew, so setting the same loads changes nothing). Returns
+    /// how many particles carry an external force or torque afterwards. Lengths other than that of `ids`, values that are not finite and
     /// unknown ids are refused by name before anything changes.
     pub fn set_external_force(
         &mut self,
@@ -750,25 +753,27 @@ impl Simulation {
     ) -> Result<usize> {
         check_per_id(ids, &[("force", force), ("torque", torque)])?;
         let at = self.indices(ids)?;
+        let valid = self.forces_valid;
         let p = &mut self.particles;
         if !p.has_external_forces() {
             p.ext_force = vec![Vec3::ZERO; p.len()];
             p.ext_torque = vec![Vec3::ZERO; p.len()];
         }
         for (k, &i) in at.iter().enumerate() {
+            if valid {
+                // the contacts' forces stand: the last evaluation changes by the loads' change
+                // alone (re-evaluating every contact for it would advance no spring, but cost a
+                // pass and move the bits of a coupling that sets the same loads every step)
+                p.force[i] += force[k] - p.ext_force[i];
+                p.torque[i] += torque[k] - p.ext_torque[i];
+            }
             p.ext_force[i] = force[k];
             p.ext_torque[i] = torque[k];
         }
-        let loaded = (0..p.len())
+        p.drop_unused_external_forces();
+        Ok((0..p.ext_force.len())
             .filter(|&i| p.ext_force[i] != Vec3::ZERO || p.ext_torque[i] != Vec3::ZERO)
-            .count();
-        if loaded == 0 {
-            // none left: no array, no pass in the time step
-            p.ext_force = Vec::new();
-            p.ext_torque = Vec::new();
-        }
-        self.invalidate_forces();
-        Ok(loaded)
+            .count())
     }
 
     /// Whether any frozen particle moves (its drive then does work, `drive_work`).
@@ -1279,12 +1284,7 @@ impl Simulation {
             }
             return area;
         }
-        let poly = self.wall_polygon(w);
-        let mut twice = Vec3::ZERO;
-        for k in 0..poly.len() {
-            twice += poly[k].cross(poly[(k + 1) % poly.len()]);
-        }
-        0.5 * twice.dot(wall.normal).abs()
+        polytope::area(&self.wall_polygon(w), wall.normal)
     }
 
     /// The sample's bounds along an axis: the two walls normal to it, else the box.
@@ -1326,41 +1326,16 @@ impl Simulation {
             Vec3::from_array(std::array::from_fn(|k| bounds[k].0)),
             Vec3::from_array(std::array::from_fn(|k| bounds[k].1)),
         );
-        // a square on the plane larger than the box, then cut by the box's six faces
+        // a square on the plane larger than the box, then cut by the box's six faces (an
+        // axis-aligned wall is cut along the other two axes only: its own is its plane)
         let centre = (lo + hi) * 0.5;
         let centre = centre - n * (centre - wall.point()).dot(n);
-        let k = (0..3)
-            .min_by(|&a, &b| n.get(a).abs().total_cmp(&n.get(b).abs()))
-            .unwrap_or(0);
-        let mut e = Vec3::ZERO;
-        e.set(k, 1.0);
-        let u = n.cross(e);
-        let u = u / u.norm();
-        let v = n.cross(u);
-        let h = 2.0 * (hi - lo).norm();
-        let mut poly: Vec<Vec3> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
-            .iter()
-            .map(|&(a, b)| centre + u * (a * h) + v * (b * h))
-            .collect();
-        // (an axis-aligned wall is cut along the other two axes only: its own is its plane)
+        let mut poly = polytope::square_about(n, centre, 2.0 * (hi - lo).norm());
         for axis in (0..3).filter(|&k| wall.axis() != Some(k)) {
-            for (bound, keep_above) in [(lo.get(axis), true), (hi.get(axis), false)] {
-                let inside = |p: Vec3| (p.get(axis) >= bound) == keep_above || p.get(axis) == bound;
-                let mut out = Vec::with_capacity(poly.len() + 1);
-                for i in 0..poly.len() {
-                    let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
-                    if inside(a) {
-                        out.push(a);
-                    }
-                    if inside(a) != inside(b) {
-                        let t = (bound - a.get(axis)) / (b.get(axis) - a.get(axis));
-                        let mut x = a + (b - a) * t;
-                        x.set(axis, bound);
-                        out.push(x);
-                    }
-                }
-                poly = out;
-            }
+            let mut e = Vec3::ZERO;
+            e.set(axis, 1.0);
+            poly = polytope::clip(&poly, e, lo.get(axis));
+            poly = polytope::clip(&poly, -e, -hi.get(axis));
         }
         // a plane through a corner or along an edge of the box leaves repeated corners, or
         // a cut of no area: keep each corner once, and none for no area
@@ -1374,11 +1349,7 @@ impl Simulation {
         while corners.len() > 1 && (corners[0] - corners[corners.len() - 1]).norm() <= tol {
             corners.pop();
         }
-        let mut twice = Vec3::ZERO;
-        for k in 0..corners.len() {
-            twice += corners[k].cross(corners[(k + 1) % corners.len()]);
-        }
-        if corners.len() < 3 || twice.dot(n).abs() <= tol * tol {
+        if corners.len() < 3 || 2.0 * polytope::area(&corners, n) <= tol * tol {
             corners.clear();
         }
         corners

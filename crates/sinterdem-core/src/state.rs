@@ -92,6 +92,15 @@ impl Particles {
         }
     }
 
+    /// Drops the external force arrays when every entry is zero (no pass over them then).
+    pub fn drop_unused_external_forces(&mut self) {
+        let zero = |v: &[Vec3]| v.iter().all(|x| *x == Vec3::ZERO);
+        if zero(&self.ext_force) && zero(&self.ext_torque) {
+            self.ext_force = Vec::new();
+            self.ext_torque = Vec::new();
+        }
+    }
+
     /// Whether any particle has an external force or torque (`ext_force`).
     pub fn has_external_forces(&self) -> bool {
         !self.ext_force.is_empty()

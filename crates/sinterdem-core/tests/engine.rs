@@ -1723,6 +1723,13 @@ fn external_forces_keep_the_ledger_the_bits_and_their_particles() {
             other.external_force_work.to_bits()
         );
     }
+    // setting the same loads again between runs changes no bit (no contact is evaluated anew)
+    let (mut again, _, _) = make(1);
+    again.run(150).unwrap();
+    let t = vec![Vec3::new(0.0, 0.0, 8.0); ids.len()];
+    again.set_external_force(&ids, &f, &t).unwrap();
+    again.run(150).unwrap();
+    assert_bits_equal(&one, &again);
     one.remove_particles(&[ids[0], 1]).unwrap();
     one.run(10).unwrap();
     let p = &one.particles;
@@ -1733,4 +1740,7 @@ fn external_forces_keep_the_ledger_the_bits_and_their_particles() {
         };
         assert_eq!(p.ext_force[i], want, "particle {}", p.id[i]);
     }
+    // with every loaded particle removed, the arrays go
+    one.remove_particles(&ids[1..]).unwrap();
+    assert!(!one.particles.has_external_forces());
 }

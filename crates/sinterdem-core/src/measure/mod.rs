@@ -174,8 +174,8 @@ pub fn wall_work(sim: &Simulation) -> f64 {
 }
 
 /// Work done from outside since the start, J: by the walls, by the drives of moving frozen
-/// particles (`Simulation::drive_work`, which pay for gravity and background damping on them
-/// too) and by external forces
+/// particles (`Simulation::drive_work`, which pay for gravity, background damping and
+/// external forces on them too) and by external forces
 /// (`Simulation::external_force_work`); gravity enters the ledger as potential energy instead.
 pub fn external_work(sim: &Simulation) -> f64 {
     wall_work(sim) + sim.drive_work + sim.external_force_work

@@ -1,9 +1,11 @@
 //! The volume of a box cut by planes (tilted walls): a convex polytope, measured from its
-//! vertices. Every vertex is where three of the bounding planes meet and no plane excludes it;
-//! each face's vertices, in order about its normal, give its area A_f, and the volume is
-//! sum over the faces of A_f h_f / 3 (pyramids on the faces with a common apex c, h_f the
-//! signed height of c above face f). A few planes at most, so the cubic enumeration costs
-//! nothing next to one time step.
+//! faces. Each bounding plane's face is a square on that plane, larger than the box, clipped by
+//! every other plane (Sutherland-Hodgman: each cut is interpolated along an edge, never solved
+//! from three planes, so nearly parallel planes cost no accuracy), in coordinates about the
+//! box's centre c (a box far from the origin loses nothing to cancellation). With the face of
+//! n . x >= d of area A_f, the pyramid on it with apex c has height n . c - d (signed: c may lie
+//! outside), and the volume is the sum of A_f (n . c - d) / 3. A few planes at most, so this
+//! costs nothing next to one time step.
 use crate::vec3::Vec3;
 
 /// A half-space n . x >= d (n a unit vector pointing inside).
@@ -16,78 +18,47 @@ pub struct HalfSpace {
 /// Volume of the box [lo, hi] within every half-space of `cuts`, m^3 (0 when they leave
 /// nothing of it).
 pub fn cut_box_volume(lo: Vec3, hi: Vec3, cuts: &[HalfSpace]) -> f64 {
-    let mut planes: Vec<HalfSpace> = Vec::with_capacity(6 + cuts.len());
+    let centre = (lo + hi) * 0.5;
+    let half = (hi - lo) * 0.5;
+    let diag = 2.0 * half.norm();
+    // the planes about the centre: n . y >= d - n . c for y = x - c
+    let mut planes: Vec<(Vec3, f64)> = Vec::with_capacity(6 + cuts.len());
     for k in 0..3 {
         let mut e = Vec3::ZERO;
         e.set(k, 1.0);
-        planes.push(HalfSpace {
-            normal: e,
-            offset: lo.get(k),
-        });
-        planes.push(HalfSpace {
-            normal: -e,
-            offset: -hi.get(k),
-        });
+        planes.push((e, -half.get(k)));
+        planes.push((-e, -half.get(k)));
     }
-    planes.extend_from_slice(cuts);
-    let scale = (hi - lo).norm();
-    let tol = 1e-12 * scale.max(f64::MIN_POSITIVE);
-    let inside = |x: Vec3| planes.iter().all(|h| h.normal.dot(x) >= h.offset - tol);
-    // the vertices, each with the planes it lies on
-    let mut vertices: Vec<Vec3> = Vec::new();
-    let m = planes.len();
-    for a in 0..m {
-        for b in a + 1..m {
-            for c in b + 1..m {
-                if let Some(x) = meet(&planes[a], &planes[b], &planes[c]) {
-                    if inside(x) && vertices.iter().all(|v| (*v - x).norm() > tol) {
-                        vertices.push(x);
-                    }
+    for h in cuts {
+        let plane = (h.normal, h.offset - h.normal.dot(centre));
+        // a plane given twice (to rounding) bounds one face, not two half-kept ones
+        let same = |q: &(Vec3, f64)| {
+            (q.0 - plane.0).norm() <= 1e-12 && (q.1 - plane.1).abs() <= 1e-12 * diag
+        };
+        if !planes.iter().any(same) {
+            planes.push(plane);
+        }
+    }
+    let mut volume = 0.0;
+    for (f, &(n, d)) in planes.iter().enumerate() {
+        let mut poly = square_about(n, n * d, diag);
+        for (g, &(m, e)) in planes.iter().enumerate() {
+            if g != f {
+                poly = clip(&poly, m, e);
+                if poly.is_empty() {
+                    break;
                 }
             }
         }
-    }
-    if vertices.len() < 4 {
-        return 0.0;
-    }
-    let apex = vertices.iter().fold(Vec3::ZERO, |s, &v| s + v) / vertices.len() as f64;
-    let mut volume = 0.0;
-    for (f, h) in planes.iter().enumerate() {
-        let on: Vec<Vec3> = vertices
-            .iter()
-            .copied()
-            .filter(|&x| (h.normal.dot(x) - h.offset).abs() <= tol)
-            .collect();
-        // a plane that coincides with an earlier one bounds the same face once
-        let repeated = planes[..f]
-            .iter()
-            .any(|g| (g.normal - h.normal).norm() <= 1e-12 && (g.offset - h.offset).abs() <= tol);
-        if on.len() < 3 || repeated {
-            continue;
-        }
-        let area = face_area(&on, h.normal);
-        let height = h.normal.dot(apex) - h.offset;
-        volume += area * height / 3.0;
+        volume += area(&poly, n) * -d / 3.0;
     }
     volume.max(0.0)
 }
 
-/// The point where three planes meet (Cramer's rule), if they meet in one.
-fn meet(a: &HalfSpace, b: &HalfSpace, c: &HalfSpace) -> Option<Vec3> {
-    let bc = b.normal.cross(c.normal);
-    let det = a.normal.dot(bc);
-    if det.abs() < 1e-12 {
-        return None;
-    }
-    let x =
-        (bc * a.offset + c.normal.cross(a.normal) * b.offset + a.normal.cross(b.normal) * c.offset)
-            / det;
-    x.is_finite().then_some(x)
-}
-
-/// Area of the convex polygon with these corners (in any order) on a plane with normal n.
-fn face_area(corners: &[Vec3], n: Vec3) -> f64 {
-    let centre = corners.iter().fold(Vec3::ZERO, |s, &v| s + v) / corners.len() as f64;
+/// A square of half-side `s` about the point q on a plane with unit normal n, its corners
+/// counter-clockwise about n (about the point of the plane nearest a box's centre, it covers
+/// all of the box that the plane cuts when s is the box's diagonal).
+pub(crate) fn square_about(n: Vec3, q: Vec3, s: f64) -> Vec<Vec3> {
     let k = (0..3)
         .min_by(|&a, &b| n.get(a).abs().total_cmp(&n.get(b).abs()))
         .unwrap_or(0);
@@ -96,14 +67,44 @@ fn face_area(corners: &[Vec3], n: Vec3) -> f64 {
     let u = n.cross(e);
     let u = u / u.norm();
     let v = n.cross(u);
-    let mut ring: Vec<(f64, Vec3)> = corners
+    [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
         .iter()
-        .map(|&x| ((x - centre).dot(v).atan2((x - centre).dot(u)), x))
-        .collect();
-    ring.sort_by(|a, b| a.0.total_cmp(&b.0));
+        .map(|&(a, b)| q + u * (a * s) + v * (b * s))
+        .collect()
+}
+
+/// The part of a convex polygon where m . y >= e (a point on the line counts as inside; the
+/// cut of a plane normal to an axis gets that coordinate exactly).
+pub(crate) fn clip(poly: &[Vec3], m: Vec3, e: f64) -> Vec<Vec3> {
+    let axis = (0..3).find(|&k| m.get(k).abs() == 1.0);
+    let mut out = Vec::with_capacity(poly.len() + 1);
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        let (da, db) = (m.dot(a) - e, m.dot(b) - e);
+        if da >= 0.0 {
+            out.push(a);
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            // (an edge nearly along the plane lies nearly in it: any point of it will do)
+            let t = (da / (da - db)).clamp(0.0, 1.0);
+            let mut x = a + (b - a) * t;
+            if let Some(k) = axis {
+                x.set(k, e * m.get(k));
+            }
+            out.push(x);
+        }
+    }
+    if out.len() < 3 {
+        out.clear();
+    }
+    out
+}
+
+/// Area of a planar polygon with normal n (its corners in order, either way round).
+pub(crate) fn area(poly: &[Vec3], n: Vec3) -> f64 {
     let mut twice = Vec3::ZERO;
-    for i in 0..ring.len() {
-        twice += ring[i].1.cross(ring[(i + 1) % ring.len()].1);
+    for i in 0..poly.len() {
+        twice += poly[i].cross(poly[(i + 1) % poly.len()]);
     }
     0.5 * twice.dot(n).abs()
 }
@@ -149,6 +150,87 @@ mod tests {
             24.0
         ));
         assert_eq!(cut_box_volume(lo, hi, &[cut([1.0, 1.0, 1.0], 10.0)]), 0.0);
+    }
+
+    #[test]
+    fn nearly_parallel_planes_and_boxes_far_from_the_origin_keep_their_volume() {
+        // an incline through the centre, twice, 1e-12 to 1e-3 rad apart: the volume of either
+        let (lo, hi) = (Vec3::new(0.0, 0.0, 0.0), Vec3::new(2.0, 3.0, 4.0));
+        let c = (lo + hi) * 0.5;
+        for angle in [0.0, 1.5e-12, 5e-12, 1e-9, 1e-6, 1e-5, 1e-4, 1e-3] {
+            let a = cut([-0.5, 0.0, 0.75_f64.sqrt()], 0.0);
+            let (s, co) = (f64::sin(angle), f64::cos(angle));
+            let n = Vec3::new(
+                a.normal.x * co - a.normal.z * s,
+                0.0,
+                a.normal.x * s + a.normal.z * co,
+            );
+            let planes = [a, cut(n.to_array(), 0.0)].map(|h| HalfSpace {
+                normal: h.normal,
+                offset: h.normal.dot(c),
+            });
+            let v = cut_box_volume(lo, hi, &planes);
+            // both through the centre: at most the sliver between them off the half box
+            // (the wedge between them is 2 angle here: 3.0e-12 at 1.5e-12 rad when written,
+            // where the vertex enumeration this replaced gave 13.08)
+            assert!(v <= 12.0 && 12.0 - v < 1e-13 + 2.01 * angle, "{angle}: {v}");
+        }
+        // the same cut of a box at 1e5 m and at the origin
+        for shift in [0.0, 1e5, 1e6] {
+            let o = Vec3::new(shift, shift, shift);
+            let h = cut([1.0, 1.0, 1.0], 0.0);
+            let h = HalfSpace {
+                normal: h.normal,
+                offset: h.normal.dot(o + Vec3::new(1.0, 1.5, 2.0)),
+            };
+            let v = cut_box_volume(lo + o, hi + o, &[h]);
+            // (12 to every digit when written, at 1e5 m too, where it once gave 10.27)
+            assert!((v - 12.0).abs() < 1e-12 * (1.0 + shift), "{shift}: {v}");
+        }
+    }
+
+    /// Random sets of one to three planes through the box against a Monte Carlo count of the
+    /// points they keep (200 000 points a set: within five standard errors).
+    #[test]
+    fn random_cuts_agree_with_a_monte_carlo_count() {
+        let (lo, hi) = (Vec3::new(-1.0, 0.5, 2.0), Vec3::new(1.5, 2.0, 2.7));
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut uniform = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let box_v = cut_box_volume(lo, hi, &[]);
+        for set in 0..24 {
+            let cuts: Vec<HalfSpace> = (0..1 + set % 3)
+                .map(|_| {
+                    let n = Vec3::new(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5);
+                    let at =
+                        lo + (hi - lo) * 0.25 + Vec3::new(uniform(), uniform(), uniform()) * 0.5;
+                    cut(n.to_array(), n.dot(at))
+                })
+                .collect();
+            let v = cut_box_volume(lo, hi, &cuts);
+            let samples = 200_000;
+            let kept = (0..samples)
+                .filter(|_| {
+                    let x = Vec3::new(
+                        lo.x + (hi.x - lo.x) * uniform(),
+                        lo.y + (hi.y - lo.y) * uniform(),
+                        lo.z + (hi.z - lo.z) * uniform(),
+                    );
+                    cuts.iter().all(|h| h.normal.dot(x) >= h.offset)
+                })
+                .count();
+            let p = kept as f64 / samples as f64;
+            let sigma = box_v * (p * (1.0 - p) / samples as f64).sqrt();
+            assert!(
+                (v - p * box_v).abs() < 5.0 * sigma + 1e-12,
+                "set {set}: {v} against {} +- {sigma}",
+                p * box_v
+            );
+        }
     }
 
     #[test]
