@@ -742,9 +742,10 @@ impl Simulation {
     /// one of each per id (they replace what was set before; zero removes it): a point load,
     /// a body force of one's own, a coupling to a fluid solver between runs. Their work is
     /// booked in `external_force_work`. The forces of the last evaluation change by the loads'
-    /// change (no contact is evaluated anew, so setting the same loads changes nothing). Returns
-    /// how many particles carry an external force or torque afterwards. Lengths other than that of `ids`, values that are not finite and
-    /// unknown ids are refused by name before anything changes.
+    /// change (no contact is evaluated anew, so setting the same loads changes nothing).
+    /// Returns how many particles carry an external force or torque afterwards. Lengths other
+    /// than that of `ids`, values that are not finite and unknown ids are refused by name
+    /// before anything changes.
     pub fn set_external_force(
         &mut self,
         ids: &[u64],

@@ -1429,34 +1429,72 @@ fn swelling_against_walls_books_the_plastic_loop_of_the_growth() {
 /// sphere does not move by a bit.
 #[test]
 fn a_sphere_rebounds_from_a_frozen_one_as_from_an_infinite_mass() {
+    let v0 = 0.2;
+    let c = collide_with_frozen(0.0, -v0, 20_000);
+    let p = &c.sim.particles;
+    assert!(p.frozen[c.frozen] && !p.frozen[c.free]);
+    assert_eq!(
+        p.pos[c.frozen].to_array().map(f64::to_bits),
+        Vec3::new(2.0, 2.0, 2.0).to_array().map(f64::to_bits)
+    );
+    assert_eq!(
+        (p.vel[c.frozen], p.omega[c.frozen]),
+        (Vec3::ZERO, Vec3::ZERO)
+    );
+    let v = p.vel[c.free];
+    assert!((v.x - v0).abs() < 1e-6 * v0, "{v:?}");
+}
+
+/// Two spheres of radius 0.5 at x = 2 and 3.02 (linear spring k = 1e4, no damping), the
+/// first frozen at `v_frozen` along x, the second free at `v_free`, after `steps` steps of
+/// 1e-5 s: the time they were in contact is checked against the half period of the free
+/// sphere's whole mass, pi sqrt(m/k) (the frozen one is an infinite mass).
+struct FrozenCollision {
+    sim: Simulation,
+    frozen: usize,
+    free: usize,
+    mass: f64,
+    e0: f64,
+}
+
+fn collide_with_frozen(v_frozen: f64, v_free: f64, steps: u64) -> FrozenCollision {
     let m = Material {
         k1: 1.0e4,
         k2: 1.0e4,
         density: 1.0,
         ..Default::default()
     };
-    let (a, v0) = (0.5, 0.2);
-    let pos = [Vec3::new(2.0, 2.0, 2.0), Vec3::new(3.02, 2.0, 2.0)];
-    let (mut sim, ids) = two_spheres(m, 1e-5, [2.0, 3.02], [0.0, -v0]);
-    assert_eq!(sim.set_frozen(&ids[..1], true).unwrap(), 1);
-    let mass = 4.0 / 3.0 * std::f64::consts::PI * a * a * a;
+    let (mut sim, ids) = two_spheres(m, 1e-5, [2.0, 3.02], [0.0, v_free]);
+    let v = [Vec3::new(v_frozen, 0.0, 0.0)];
+    assert_eq!(
+        sim.set_frozen_motion(&ids[..1], &v, &[Vec3::ZERO]).unwrap(),
+        1
+    );
+    sim.prepare().unwrap();
+    let e0 = stored_energy(&sim);
     let mut steps_in_contact = 0;
-    for _ in 0..20_000 {
+    for _ in 0..steps {
         sim.step_once().unwrap();
         steps_in_contact += measure::contacts(&sim).len();
     }
-    let p = &sim.particles;
-    let (f, free) = if p.id[0] == ids[0] { (0, 1) } else { (1, 0) };
-    assert!(p.frozen[f] && !p.frozen[free]);
-    assert_eq!(
-        p.pos[f].to_array().map(f64::to_bits),
-        pos[0].to_array().map(f64::to_bits)
-    );
-    assert_eq!((p.vel[f], p.omega[f]), (Vec3::ZERO, Vec3::ZERO));
+    assert!(measure::contacts(&sim).is_empty(), "they have parted");
+    let mass = 4.0 / 3.0 * std::f64::consts::PI * 0.5f64.powi(3);
     let t_c = std::f64::consts::PI * (mass / m.k1).sqrt();
     let measured = steps_in_contact as f64 * sim.dt;
     assert!((measured - t_c).abs() < 2.0 * sim.dt, "{measured} {t_c}");
-    assert!((p.vel[free].x - v0).abs() < 1e-6 * v0, "{:?}", p.vel[free]);
+    let frozen = sim
+        .particles
+        .id
+        .iter()
+        .position(|&id| id == ids[0])
+        .unwrap();
+    FrozenCollision {
+        sim,
+        frozen,
+        free: 1 - frozen,
+        mass,
+        e0,
+    }
 }
 
 /// A frozen base under a walled gas with gravity: the base stays put, threads and restarts
@@ -1521,53 +1559,28 @@ fn frozen_particles_stay_put_for_any_thread_count_restart_and_edit() {
 /// carries away, 2 m v0^2, which the ledger counts as external work (no residual).
 #[test]
 fn a_driven_frozen_sphere_pushes_as_an_infinite_mass_moving_at_its_velocity() {
-    let m = Material {
-        k1: 1.0e4,
-        k2: 1.0e4,
-        density: 1.0,
-        ..Default::default()
-    };
-    let (a, v0) = (0.5, 0.2);
-    let (mut sim, ids) = two_spheres(m, 1e-5, [2.0, 3.02], [0.0, 0.0]);
-    let v = [Vec3::new(v0, 0.0, 0.0)];
+    let v0 = 0.2;
+    let c = collide_with_frozen(v0, 0.0, 15_000);
     assert_eq!(
-        sim.set_frozen_motion(&ids[..1], &v, &[Vec3::ZERO]).unwrap(),
-        1
+        c.e0, 0.0,
+        "a frozen particle's kinetic energy is its drive's"
     );
-    assert!(sim.any_frozen_moving());
-    sim.prepare().unwrap();
-    let e0 = stored_energy(&sim);
-    assert_eq!(e0, 0.0, "a frozen particle's kinetic energy is its drive's");
-    let mut steps_in_contact = 0;
-    for _ in 0..15_000 {
-        sim.step_once().unwrap();
-        steps_in_contact += measure::contacts(&sim).len();
-    }
-    let p = &sim.particles;
-    let (f, free) = if p.id[0] == ids[0] { (0, 1) } else { (1, 0) };
+    let (sim, p) = (&c.sim, &c.sim.particles);
     assert_eq!(
-        (p.vel[f], p.omega[f]),
+        (p.vel[c.frozen], p.omega[c.frozen]),
         (Vec3::new(v0, 0.0, 0.0), Vec3::ZERO)
     );
-    assert!((p.pos[f].x - (2.0 + v0 * sim.time)).abs() < 1e-10);
-    let mass = 4.0 / 3.0 * std::f64::consts::PI * a * a * a;
-    let t_c = std::f64::consts::PI * (mass / m.k1).sqrt();
-    let measured = steps_in_contact as f64 * sim.dt;
-    assert!((measured - t_c).abs() < 2.0 * sim.dt, "{measured} {t_c}");
-    assert!(measure::contacts(&sim).is_empty());
-    assert!(
-        (p.vel[free].x - 2.0 * v0).abs() < 1e-6 * v0,
-        "{:?}",
-        p.vel[free]
-    );
-    let w = 2.0 * mass * v0 * v0;
+    assert!((p.pos[c.frozen].x - (2.0 + v0 * sim.time)).abs() < 1e-10);
+    let v = p.vel[c.free];
+    assert!((v.x - 2.0 * v0).abs() < 1e-6 * v0, "{v:?}");
+    let w = 2.0 * c.mass * v0 * v0;
     assert!(
         (sim.drive_work - w).abs() < 1e-6 * w,
         "{} {w}",
         sim.drive_work
     );
     // -3.8e-9 of 4.2e-2 when written: the scheme's error over the collision
-    let res = residual_dissipation(&sim, e0);
+    let res = residual_dissipation(sim, c.e0);
     assert!(res.abs() < 1e-6 * w, "residual {res} of {w}");
 }
 
@@ -1598,23 +1611,38 @@ fn a_driven_plate_of_frozen_particles_keeps_the_ledger_and_the_bits() {
     let mut err = Vec::new();
     for dt in [5e-5, 1.25e-5] {
         let mut sim = make(dt, 1);
-        let e0 = stored_energy(&sim);
-        sim.track_losses = true;
-        sim.run((0.03 / dt) as u64).unwrap();
-        let res = residual_dissipation(&sim, e0);
+        let (res, rel) = tally_against_residual(&mut sim, (0.03 / dt) as u64);
         assert!(
             sim.drive_work > 0.05 * res,
             "the plate works: {} of {res}",
             sim.drive_work
         );
         // 1.5e-4 and 5.2e-5 when written (the drive's work 60.5 of a residual of 178)
-        let rel = (sim.losses.total() - res).abs() / res;
         assert!(rel < 1.5e-3, "dt {dt}: {:?} against {res}", sim.losses);
         err.push(rel);
     }
     assert!(err[1] < 0.6 * err[0], "{err:?}");
-    let mut one = make(5e-5, 1);
-    let mut two = make(5e-5, 2);
+    let (one, others) = one_two_and_resumed(|threads| make(5e-5, threads));
+    for other in &others {
+        assert_eq!(one.drive_work.to_bits(), other.drive_work.to_bits());
+    }
+    assert!(one.drive_work != 0.0);
+}
+
+/// Runs `steps` with the loss tally on from a prepared state; returns the ledger's residual
+/// and the tally's relative gap to it.
+fn tally_against_residual(sim: &mut Simulation, steps: u64) -> (f64, f64) {
+    let e0 = stored_energy(sim);
+    sim.track_losses = true;
+    sim.run(steps).unwrap();
+    let res = residual_dissipation(sim, e0);
+    (res, (sim.losses.total() - res).abs() / res)
+}
+
+/// 300 steps with one thread, with two, and with one resumed from a restart after 150: all
+/// the same bits. Returns the first and the other two.
+fn one_two_and_resumed(make: impl Fn(usize) -> Simulation) -> (Simulation, [Simulation; 2]) {
+    let (mut one, mut two) = (make(1), make(2));
     one.run(150).unwrap();
     let (mut resumed, _) = restart::from_bytes(&restart::to_bytes(&one, b"")).unwrap();
     for s in [&mut one, &mut resumed] {
@@ -1623,9 +1651,8 @@ fn a_driven_plate_of_frozen_particles_keeps_the_ledger_and_the_bits() {
     two.run(300).unwrap();
     for other in [&two, &resumed] {
         assert_bits_equal(&one, other);
-        assert_eq!(one.drive_work.to_bits(), other.drive_work.to_bits());
     }
-    assert!(one.drive_work != 0.0);
+    (one, [two, resumed])
 }
 
 /// A constant external force and torque on a lone sphere: velocity Verlet integrates a
@@ -1695,29 +1722,17 @@ fn external_forces_keep_the_ledger_the_bits_and_their_particles() {
         sim.prepare().unwrap();
         (sim, ids, f)
     };
-    let (mut sim, _, _) = make(1);
-    let e0 = stored_energy(&sim);
-    sim.track_losses = true;
-    sim.run(1200).unwrap();
-    let res = residual_dissipation(&sim, e0);
+    let (mut sim, ids, f) = make(1);
+    let (res, rel) = tally_against_residual(&mut sim, 1200);
     assert!(
         sim.external_force_work > 0.5 * res,
         "{} {res}",
         sim.external_force_work
     );
     // 8.8e-5 when written (the forces' work 349.7 J, the residual 244.7 J)
-    let rel = (sim.losses.total() - res).abs() / res;
     assert!(rel < 1e-3, "{:?} against {res}", sim.losses);
-    let (mut one, ids, f) = make(1);
-    let (mut two, _, _) = make(2);
-    one.run(150).unwrap();
-    let (mut resumed, _) = restart::from_bytes(&restart::to_bytes(&one, b"")).unwrap();
-    for s in [&mut one, &mut resumed] {
-        s.run(150).unwrap();
-    }
-    two.run(300).unwrap();
-    for other in [&two, &resumed] {
-        assert_bits_equal(&one, other);
+    let (mut one, others) = one_two_and_resumed(|threads| make(threads).0);
+    for other in &others {
         assert_eq!(
             one.external_force_work.to_bits(),
             other.external_force_work.to_bits()
