@@ -83,3 +83,28 @@ def test_external_forces_are_set_per_id_and_bad_values_are_refused_by_name():
     assert not sim.external_forces.any() and not sim.external_torques.any()
     sim.run(10)
     assert sim.external_force_work == 0.0
+
+
+def test_loads_set_after_a_compute_leave_no_trace_and_restart_exactly(tmp_path):
+    """A compute on an edited state evaluates its forces provisionally; loads set after it are
+    an edit that puts that evaluation back (a review found the restart then differed from the
+    continued run in the last bits, and the compute left a trace)."""
+    def state(compute):
+        sim = bed()
+        top = sim.ids[sim.positions[:, 2] > 1.5]
+        sim.set_external_force(top, force=[12.345678, -7.1, -31.7], torque=[0.01, 0.02, 0.03])
+        sim.run(300)
+        sim.velocities = np.zeros_like(sim.velocities)
+        if compute:
+            sim.stress()
+        sim.set_external_force(top, force=[-3.3333, 29.1, 5.55], torque=[0.3, 0.1, 0.2])
+        return sim
+
+    a, b = state(True), state(False)
+    a.save(tmp_path / "a.sdr")
+    back = sd.Simulation.load(tmp_path / "a.sdr")
+    for s in (a, b, back):
+        s.run(1)
+    # (at rest, a last-bit difference in the forces shows in the velocities after one step)
+    assert np.array_equal(a.velocities, b.velocities), "the compute left a trace"
+    assert np.array_equal(a.velocities, back.velocities), "the restart is not the run"

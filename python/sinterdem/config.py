@@ -402,7 +402,7 @@ SECTION_DOCS: Dict[str, Tuple[str, str]] = {
                                               "(history kept), at the stage start and optionally every N steps."),
     "region": ("Stage unfreezing (`[[stage.unfreeze]]`)", "The frozen particles whose centres lie in the box at "
                                                           "the stage start move again, from the velocity and spin "
-                                                          "they had."),
+                                                          "they had. A box with no particle centre in it warns."),
     "freeze": ("Stage freezing (`[[stage.freeze]]`)", "The particles whose centres lie in the box at the stage "
                                                       "start are frozen (`Simulation.freeze`): at rest, or moving "
                                                       "at `velocity` and `spin`, whatever acts on them; the "

@@ -754,7 +754,22 @@ impl Simulation {
     ) -> Result<usize> {
         check_per_id(ids, &[("force", force), ("torque", torque)])?;
         let at = self.indices(ids)?;
-        let valid = self.forces_valid;
+        let p = &self.particles;
+        let now = |i: usize| match p.has_external_forces() {
+            true => (p.ext_force[i], p.ext_torque[i]),
+            false => (Vec3::ZERO, Vec3::ZERO),
+        };
+        let changed = at
+            .iter()
+            .enumerate()
+            .any(|(k, &i)| now(i) != (force[k], torque[k]));
+        // the last forces take the loads' change as it is, unless they are a compute's
+        // provisional evaluation, which an edit puts back (then they are evaluated anew)
+        let valid = self.forces_valid && self.provisional.is_none();
+        if changed && !valid {
+            self.invalidate_forces();
+        }
+        let valid = valid && changed;
         let p = &mut self.particles;
         if !p.has_external_forces() {
             p.ext_force = vec![Vec3::ZERO; p.len()];
@@ -1340,7 +1355,13 @@ impl Simulation {
         }
         // a plane through a corner or along an edge of the box leaves repeated corners, or
         // a cut of no area: keep each corner once, and none for no area
-        let tol = 1e-12 * (hi - lo).norm();
+        // (a corner interpolated far from the origin is rounded to some ulps of its coordinates)
+        let far = lo
+            .to_array()
+            .iter()
+            .chain(&hi.to_array())
+            .fold(0.0f64, |m, x| m.max(x.abs()));
+        let tol = 1e-12 * (hi - lo).norm() + 1.5e-14 * far;
         let mut corners: Vec<Vec3> = Vec::with_capacity(poly.len());
         for p in poly {
             if corners.last().is_none_or(|q| (p - *q).norm() > tol) {

@@ -905,6 +905,42 @@ fn wall_polygon_and_area_of_tilted_and_axis_aligned_walls() {
     assert_eq!(sim.wall_area(w), 3.0);
 }
 
+/// A tilted wall's polygon and area far from the origin are those at the origin: each corner
+/// once, the area to rounding (a review found the area off by 1e-5 at 1e6 m and 0.12 at 1e8 m,
+/// summed about the origin, and a corner twice at 1e6 m).
+#[test]
+fn a_tilted_walls_cut_is_the_same_far_from_the_origin() {
+    let cut = |shift: f64, normal: Vec3, through: Vec3| {
+        let o = Vec3::new(shift, shift, shift);
+        let (lo, hi) = (Vec3::new(-1.0, 0.5, 2.0) + o, Vec3::new(1.5, 2.0, 2.7) + o);
+        let mut sim = Simulation::new(lo, hi, [false; 3], 1.0e-4, 1).unwrap();
+        sim.add_species(material()).unwrap();
+        let w = sim
+            .add_wall(normal, lo + through, WallMotion::Fixed, material())
+            .unwrap();
+        (sim.wall_polygon(w).len(), sim.wall_area(w))
+    };
+    let centre = Vec3::new(1.25, 0.75, 0.35);
+    for (normal, through) in [
+        (Vec3::new(0.3, 0.2, 1.0), centre),
+        (Vec3::new(1.0, 1.0, 1.0), Vec3::new(2.5, 0.0, 0.0)),
+        (Vec3::new(1.0, 1.0, 1.0), Vec3::new(1.0, 0.0, 0.0)),
+    ] {
+        let (corners, area) = cut(0.0, normal, through);
+        assert!(area > 0.0 && corners >= 3);
+        for shift in [1e5, 1e6, 1e8] {
+            let (c, a) = cut(shift, normal, through);
+            assert_eq!(c, corners, "{shift} {normal:?}");
+            // (at most 2.5e-12, 1.5e-10 and 4.4e-8 at 1e5, 1e6 and 1e8 m when written: the
+            // corners' own rounding, some ulps of the coordinates)
+            assert!(
+                (a - area).abs() < (1e-15 * shift + 1e-12) * area,
+                "{shift}: {a} against {area}"
+            );
+        }
+    }
+}
+
 /// A periodic lattice of spacing 0.95 with radii 0.48-0.52 (neighbours overlap), after `steps` steps.
 fn dense_gas_after(seed: u64, steps: u64) -> Simulation {
     let mut s = gas(

@@ -100,11 +100,15 @@ pub(crate) fn clip(poly: &[Vec3], m: Vec3, e: f64) -> Vec<Vec3> {
     out
 }
 
-/// Area of a planar polygon with normal n (its corners in order, either way round).
+/// Area of a planar polygon with normal n (its corners in order, either way round), summed
+/// about its first corner (a polygon far from the origin loses nothing to cancellation).
 pub(crate) fn area(poly: &[Vec3], n: Vec3) -> f64 {
+    let Some(&o) = poly.first() else {
+        return 0.0;
+    };
     let mut twice = Vec3::ZERO;
-    for i in 0..poly.len() {
-        twice += poly[i].cross(poly[(i + 1) % poly.len()]);
+    for i in 1..poly.len().saturating_sub(1) {
+        twice += (poly[i] - o).cross(poly[i + 1] - o);
     }
     0.5 * twice.dot(n).abs()
 }
