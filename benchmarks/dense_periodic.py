@@ -65,6 +65,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--seed", type=int, default=20240611)
     ap.add_argument("--skin", type=float, default=0.1, help="Verlet skin (the peers use 0.1)")
     ap.add_argument("--pack", type=Path, default=DEFAULT_PACK)
+    ap.add_argument("--strain-rate", type=float, default=0.0,
+                    help="isotropic true strain rate of the box, 1/s (not the shared problem: what a "
+                         "deforming box costs; 0, the default, keeps the box)")
     a = ap.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -74,6 +77,8 @@ def main(argv=None) -> dict:
     sim.add_species("grain", materials(a.contact))
     rng = np.random.default_rng(a.seed)
     sim.add_particles(pos, rad, velocities=rng.normal(0.0, 0.01, size=pos.shape))
+    if a.strain_rate:
+        sim.strain_rate = (a.strain_rate,) * 3
     sim.prepare()
     contacts_start = sim._core.n_contacts()
     setup = time.perf_counter() - t0
@@ -90,6 +95,7 @@ def main(argv=None) -> dict:
         "particles": n,
         "steps": a.steps,
         "threads": a.threads,
+        "strain_rate": a.strain_rate,
         "ns_per_particle_step": wall / (n * a.steps) * 1e9,
         "ns_per_particle_step_cpu": cpu / (n * a.steps) * 1e9,
         "wall_s": wall,

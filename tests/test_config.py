@@ -819,3 +819,20 @@ def test_stages_freeze_drive_load_and_unfreeze_particles_by_boxes(tmp_path):
     # hi above lo, per axis, by name
     with pytest.raises(ConfigError, match=r"stage\[1\]\.load\[0\]\.hi\[2\]: 1\.0 is invalid: allowed > "):
         load_config(small_cfg(tmp_path, PLATE.replace("hi = [7.0, 7.0, 2.0]", "hi = [7.0, 7.0, 1.0]"), "bad.toml"))
+
+
+def test_stages_deform_the_periodic_box_at_their_strain_rates(tmp_path):
+    text = (ROOT / "examples" / "periodic_compression.toml").read_text()
+    text = text.replace("steps = 10000", "steps = 1000").replace("steps = 2000", "steps = 500")
+    cfg = load_config(small_cfg(tmp_path, text, "pc.toml"))
+    run_case(cfg, tmp_path / "run", progress=False)
+    iso = Simulation.load(tmp_path / "run" / "1_isotropic.restart")
+    uni = Simulation.load(tmp_path / "run" / "2_uniaxial.restart")
+    hold = Simulation.load(tmp_path / "run" / "3_hold.restart")
+    assert np.array_equal(uni.strain_rate, [0, 0, -0.3]) and not hold.strain_rate.any()
+    side = lambda s: s.box[1] - s.box[0]  # noqa: E731
+    assert side(iso) == pytest.approx([9 * np.exp(-0.3 * 0.1)] * 3, rel=1e-12)
+    assert side(hold) == pytest.approx(9 * np.exp(-0.03) * np.exp([0, 0, -0.015]), rel=1e-12)
+    assert hold.box_work == uni.box_work, "no work while the box holds"
+    thermo, _ = read_csv(tmp_path / "run" / "thermo.csv")
+    assert thermo["strain_z"][-1] == pytest.approx(1 - np.exp(-0.045), rel=1e-9)

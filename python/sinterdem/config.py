@@ -287,6 +287,9 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                          description="change the time step to dt_factor t_c (above 0.1 only with allow_large_dt)"),
         "growth_rate": Key("float", unit="1/s", description="change the radius growth rate"),
         "gravity": Key("float[3]", unit="m/s^2", description="change gravity"),
+        "strain_rate": Key("float[3]", unit="1/s",
+                           description="deform the periodic box from this stage on: the true strain rate of each "
+                                       "axis (negative compresses; 0 along bounded axes; `Simulation.strain_rate`)"),
         "walls": Key("map:stage_wall", description="changes of walls by name ('*': every wall, before named ones)"),
         "species_material": Key("map:material", description="change a species' material by species name "
                                                             "(background damping, and its contacts with itself)"),
@@ -1277,6 +1280,8 @@ def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Ma
         sim.growth_rate = st["growth_rate"]
     if "gravity" in st:
         sim.gravity = st["gravity"]
+    if "strain_rate" in st:
+        sim.strain_rate = st["strain_rate"]
     for sn, spec in (st.get("species_material") or {}).items():
         m = mats.get(spec, _join(f"{p}.species_material", sn))
         k = sim._species_index(sn)

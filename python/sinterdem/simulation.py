@@ -565,6 +565,34 @@ class Simulation:
         return self._core.external_force_work()
 
     @property
+    def strain_rate(self) -> np.ndarray:
+        """(3,) true strain rate of the box per axis, 1/s: while it is nonzero the periodic box
+        deforms, each length L' = e L (L = L_0 exp(e t); negative compresses), and every
+        position with it, affinely about the box's lower corner (as LAMMPS's `fix deform ...
+        remap x` or MercuryDPM's deforming periodic box; YADE's Peri cell). Velocities stay the
+        particles' own, relative to that flow: each contact's dashpots and springs see the
+        flow's part of its relative velocity too, and the kinetic energy and stress are those
+        of the motion relative to the flow. The flow's own inertia (forces of order m e v) is
+        left out, as in quasi-static periodic compression: keep e t_c small. Only periodic
+        axes deform; walls (whose planes contain the periodic axes) stretch with the box,
+        their surface moving with the flow and their area following the box, so a servo wall
+        keeps its stress while the sample is squeezed sideways. Setting a new rate makes the next step
+        evaluate the forces anew (their dashpots change). Its work is `box_work`; restarts
+        keep rate and work. Set it between runs to control the stress (`box_servo`)."""
+        return np.array(self._core.strain_rate())
+
+    @strain_rate.setter
+    def strain_rate(self, rate) -> None:
+        self._core.set_strain_rate(_vec3("strain_rate", rate))
+
+    @property
+    def box_work(self) -> float:
+        """Work done on the particles by the box's deformation since the start, J: minus the
+        sum over contacts of f . (e (x) r) dt, by the trapezoidal rule (part of
+        `energies()['external_work']`): V sigma : e dt for the contact stress."""
+        return self._core.box_work()
+
+    @property
     def drive_work(self) -> float:
         """Work done by the drives of moving frozen particles since the start, J: minus the
         force and torque on them along their motion (their contacts', and gravity,
@@ -646,6 +674,52 @@ class Simulation:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    def box_servo(self, target, steps: int, max_rate: float, every: int = 50, gain=None) -> np.ndarray:
+        """Drives the periodic box towards a normal stress (Pa, compressive positive; one
+        number for all three axes, or one per axis, None for an axis whose length stays):
+        `steps` steps in runs of `every`, after each of which every servoed axis gets the
+        strain rate gain (sigma_kk - target_k), clipped to +-`max_rate` (1/s), so a sample
+        below its target is compressed and one above it expands. The default gain,
+        max_rate / |target|, gives the full rate at an error of the whole target; the rate
+        is left at its last value (set `strain_rate = 0` to hold the box). Its work is
+        `box_work`. Keep max_rate t_c small (quasi-static) and `every` short against the
+        sample's response. Returns the stress's diagonal at the end."""
+        steps, every = _count("steps", steps), _count("every", every)
+        if every < 1:
+            raise ParameterError(f"parameter 'every' = {every} is invalid: allowed a whole number >= 1")
+        rate_max = float(max_rate)
+        if not (np.isfinite(rate_max) and rate_max > 0.0):
+            raise ParameterError(f"parameter 'max_rate' = {max_rate!r} is invalid: allowed a finite number > 0 (1/s)")
+        goals = list(target) if np.ndim(target) else [target] * 3
+        if len(goals) != 3:
+            raise ParameterError(f"parameter 'target' = {target!r} is invalid: allowed one number or three (None: not servoed)")
+        per = self.box[2]
+        for k, g in enumerate(goals):
+            if g is None:
+                continue
+            if not np.isfinite(float(g)):
+                raise ParameterError(f"parameter 'target[{k}]' = {g!r} is invalid: allowed a finite number (Pa) or None")
+            if not per[k]:
+                raise ParameterError(f"parameter 'target[{k}]' = {g!r} is invalid: allowed None (axis {k} is bounded: use a servo wall)")
+        scale = max((abs(float(g)) for g in goals if g is not None), default=0.0)
+        if gain is None:
+            if scale == 0.0:
+                raise ParameterError("parameter 'gain' = None is invalid: allowed a number > 0 (1/(Pa s)) when every target is 0")
+            gain = rate_max / scale
+        gain = float(gain)
+        if not (np.isfinite(gain) and gain > 0.0):
+            raise ParameterError(f"parameter 'gain' = {gain!r} is invalid: allowed a finite number > 0 (1/(Pa s))")
+        done = 0
+        while done < steps:
+            sigma = np.diag(self.stress())
+            rate = [0.0 if g is None else float(np.clip(gain * (sigma[k] - float(g)), -rate_max, rate_max))
+                    for k, g in enumerate(goals)]
+            self.strain_rate = rate
+            chunk = min(every, steps - done)
+            self.run(chunk)
+            done += chunk
+        return np.diag(self.stress())
 
     def run(self, steps: int, signal_check: int = 1000) -> None:
         """Advances `steps` steps (GIL released in the core), running triggered operations.

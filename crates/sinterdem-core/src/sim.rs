@@ -106,6 +106,22 @@ pub struct Simulation {
     /// F . v dt + T . omega dt at the half-step velocities, the drift's own, so a constant
     /// force's work is its force times the displacement.
     pub external_force_work: f64,
+    /// True strain rate of each periodic axis, 1/s (`set_strain_rate`): the box deforms
+    /// affinely, L' = e L, and the velocities are the particles' own, relative to that flow.
+    pub(crate) strain_rate: Vec3,
+    /// Work done on the particles by the box's deformation, J: -sum over contacts of
+    /// f . (e (x) r) dt, by the trapezoidal rule (the deformation strains every contact).
+    pub box_work: f64,
+    /// sum over contacts of f (x) r, component by component, at the last force evaluation
+    /// while the box deforms (its work's trapezoidal rule needs the one before).
+    pub(crate) box_virial: Vec3,
+    /// The box lengths when the list was built and pruned (the deformation since then moves
+    /// every pair apart or together), and the largest radius at the build.
+    pub(crate) len_ref: Vec3,
+    len_prune: Vec3,
+    pub(crate) a_max_ref: f64,
+    /// Per slab, its contacts' f (x) r while the box deforms (summed in slab order).
+    slab_virial: Vec<Vec3>,
     /// Whether each time step books its dissipation by mechanism into `losses` (off by
     /// default: it evaluates the law a second time for every contact).
     pub track_losses: bool,
@@ -186,6 +202,13 @@ impl Simulation {
             gravity_work: 0.0,
             drive_work: 0.0,
             external_force_work: 0.0,
+            strain_rate: Vec3::ZERO,
+            box_work: 0.0,
+            box_virial: Vec3::ZERO,
+            len_ref: Vec3::ZERO,
+            len_prune: Vec3::ZERO,
+            a_max_ref: 0.0,
+            slab_virial: Vec::new(),
             track_losses: false,
             losses: Losses::default(),
             threads: 1,
@@ -314,6 +337,7 @@ impl Simulation {
         if self.species.is_empty() {
             return Err(Error::State("add a species before adding walls".into()));
         }
+
         // a plane tilted towards a periodic axis is not periodic itself: a particle wrapping
         // across that axis would land deep behind it and be fired out
         let unit = normal / nn;
@@ -792,6 +816,63 @@ impl Simulation {
             .count())
     }
 
+    /// Deforms the periodic box from the next step on: each periodic axis's length changes at
+    /// the true strain rate e_k (L' = e_k L, so L = L_0 exp(e_k t); negative compresses), and
+    /// every position with it, affinely about the box's lower corner. Velocities stay the
+    /// particles' own, relative to the affine flow: each contact sees the flow's part of its
+    /// relative velocity, e (x) r_ij, in its dashpots and springs, and the kinetic energy and
+    /// stress are those of the motion relative to the flow. The flow's inertia (forces of
+    /// order m e v) is left out, as it is in quasi-static periodic compression. Its work is
+    /// `box_work`. A rate changes the contacts' dashpot forces, so the next step first
+    /// evaluates them anew. Bounded axes have walls instead, and a rate along one is refused.
+    /// Walls (whose planes contain every periodic axis) stretch with the box: their surface
+    /// moves with the flow, so a wall contact sees the particle's own velocity, and a wall's
+    /// area follows the box.
+    pub fn set_strain_rate(&mut self, rate: Vec3) -> Result<()> {
+        if !rate.is_finite() {
+            return Err(Error::Parameter {
+                name: "strain_rate".into(),
+                value: format!("{:?}", rate.to_array()),
+                allowed: "finite numbers (1/s)".into(),
+            });
+        }
+        if let Some(k) = (0..3).find(|&k| rate.get(k) != 0.0 && !self.domain.periodic[k]) {
+            return Err(Error::Parameter {
+                name: format!("strain_rate[{k}]"),
+                value: format!("{}", rate.get(k)),
+                allowed: format!(
+                    "0: axis {k} is bounded (move a wall instead); only periodic axes deform"
+                ),
+            });
+        }
+        if rate != self.strain_rate {
+            self.invalidate_forces();
+            self.strain_rate = rate;
+        }
+        Ok(())
+    }
+
+    /// The box's true strain rate per axis, 1/s (`set_strain_rate`).
+    pub fn strain_rate(&self) -> Vec3 {
+        self.strain_rate
+    }
+
+    /// Whether the box deforms (`set_strain_rate`).
+    pub fn box_deforms(&self) -> bool {
+        self.strain_rate != Vec3::ZERO
+    }
+
+    /// v plus the flow's part of the relative velocity of two points r apart while the box
+    /// deforms (v itself, bit for bit, while it does not).
+    #[inline]
+    pub(crate) fn plus_flow(&self, v: Vec3, r: Vec3) -> Vec3 {
+        let e = self.strain_rate;
+        if e == Vec3::ZERO {
+            return v;
+        }
+        v + Vec3::new(e.x * r.x, e.y * r.y, e.z * r.z)
+    }
+
     /// Whether any frozen particle moves (its drive then does work, `drive_work`).
     pub fn any_frozen_moving(&self) -> bool {
         let p = &self.particles;
@@ -1194,6 +1275,10 @@ impl Simulation {
             });
         }
         self.time += dt;
+        let deforms = self.box_deforms();
+        if deforms {
+            self.deform_box(dt);
+        }
         self.move_walls();
         if self.growth_rate != 0.0 {
             self.grow(dt);
@@ -1214,7 +1299,22 @@ impl Simulation {
             .zip(&self.wall_ref)
             .map(|(w, r)| (w.offset - r).abs())
             .fold(0.0, f64::max);
-        if 2.0 * (dmax2.sqrt() + dr_max) + dw_max >= self.skin {
+        // a deforming box moves every pair by its strain since the build: a pair beyond the
+        // reach comes closer by at most (1 - the smallest stretch) times its distance
+        let closer = |since: Vec3| {
+            let l = self.domain.lengths();
+            (0..3)
+                .map(|k| 1.0 - l.get(k) / since.get(k))
+                .fold(0.0, f64::max)
+        };
+        let (strain_built, strain_pruned) = match deforms {
+            true => (closer(self.len_ref), closer(self.len_prune)),
+            false => (0.0, 0.0),
+        };
+        let a_max = self.a_max_ref + dr_max;
+        if 2.0 * (dmax2.sqrt() + dr_max) + dw_max + strain_built * (2.0 * a_max + self.skin)
+            >= self.skin
+        {
             if let Err(e) = self.rebuild_at(self.step + 1) {
                 // the state is in the middle of this step: count it, so time = step dt holds
                 self.step += 1;
@@ -1228,13 +1328,20 @@ impl Simulation {
             } else {
                 0.0
             };
-            if 2.0 * (dprune2.sqrt() + dr_prune) >= self.pruned_reach {
+            let reach = self.pruned_reach;
+            if 2.0 * (dprune2.sqrt() + dr_prune) + strain_pruned * (2.0 * a_max + reach) >= reach {
                 self.adapt_prune_fraction();
                 self.prune();
             }
         }
+        let virial_before = self.box_virial;
         self.compute_forces(dt, true);
         self.forces_valid = true;
+        if deforms {
+            // the contacts' f (x) r before and after the step's stretch, by the trapezoidal rule
+            let e = self.strain_rate;
+            self.box_work -= 0.5 * dt * e.dot(virial_before + self.box_virial);
+        }
         self.book_wall_moves();
         if !defer {
             self.kick(0.5 * dt);
@@ -1244,6 +1351,42 @@ impl Simulation {
         }
         self.step += 1;
         Ok(())
+    }
+
+    /// One step's stretch of a deforming box: the lengths by exp(e dt), and every position (and
+    /// the list's reference positions, so that their difference stays the particles' own
+    /// displacement) affinely about the lower corner.
+    fn deform_box(&mut self, dt: f64) {
+        // (an axis that does not deform keeps its bits: lo + (x - lo) need not be x)
+        let mut axes = [None; 3];
+        for (k, a) in axes.iter_mut().enumerate() {
+            let e = self.strain_rate.get(k);
+            if e != 0.0 {
+                let (lo, stretch) = (self.domain.lo.get(k), (e * dt).exp());
+                let l = self.domain.length(k);
+                self.domain.hi.set(k, lo + l * stretch);
+                *a = Some((lo, stretch));
+            }
+        }
+        let map = move |x: &mut Vec3| {
+            for (k, a) in axes.iter().enumerate() {
+                if let Some((lo, stretch)) = *a {
+                    x.set(k, lo + (x.get(k) - lo) * stretch);
+                }
+            }
+        };
+        let parallel = self.parallel();
+        for v in [
+            &mut self.particles.pos,
+            &mut self.pos_ref,
+            &mut self.pos_prune,
+        ] {
+            let ptr = SyncPtr(v.as_mut_ptr());
+            par::for_each_index(v.len(), parallel, 4096, |i| unsafe {
+                // SAFETY: one index per call
+                map(&mut *ptr.get().add(i))
+            });
+        }
     }
 
     fn kick(&mut self, h: f64) {
@@ -1535,6 +1678,8 @@ impl Simulation {
         self.radius_ref.clear();
         self.radius_ref.extend_from_slice(&self.particles.radius);
         self.wall_ref = self.walls.iter().map(|w| w.offset).collect();
+        self.len_ref = self.domain.lengths();
+        self.a_max_ref = a_max;
         self.rebuilds += 1;
         self.list_valid = true;
         // the rebuild pruned the list
@@ -1632,6 +1777,7 @@ impl Simulation {
         self.last_prune_step = self.step;
         self.pos_prune.clone_from(&self.particles.pos);
         self.radius_prune.clone_from(&self.particles.radius);
+        self.len_prune = self.domain.lengths();
         self.prunes += 1;
     }
 
@@ -1681,6 +1827,16 @@ impl Simulation {
         // Slabs of one colour touch disjoint particles and run in parallel; the colours run in
         // a fixed order, so every particle sums its pairs in the same order for any thread count.
         let prefetch = n >= lanes::PREFETCH_FROM;
+        // a deforming box: every batch through the batch's copy, which takes the flow's part of
+        // the relative velocity, and each slab sums its contacts' f (x) r (the box's work)
+        let rate = self.strain_rate;
+        let deforms = rate != Vec3::ZERO;
+        let n_slabs = pl.slab_start.len().saturating_sub(1);
+        if deforms {
+            self.slab_virial.clear();
+            self.slab_virial.resize(n_slabs, Vec3::ZERO);
+        }
+        let slab_virial = SyncPtr(self.slab_virial.as_mut_ptr());
         // `b` and `ix`: one per thread, reused from slab to slab (each batch overwrites what it
         // reads; zeroing the 11 KB for every slab cost 6 % of the instructions at 1728
         // particles)
@@ -1697,6 +1853,7 @@ impl Simulation {
             }
             // i's share is summed over its row and added once, j's goes straight to j
             let mut row = lanes::RowSum::default();
+            let mut virial = Vec3::ZERO;
             let mut kb = k0;
             while kb < k1 {
                 let m = LANES.min(k1 - kb);
@@ -1709,7 +1866,7 @@ impl Simulation {
                 let uniform = lanes::index(isa, &entry[kb..kb + m], &pair_i[kb..kb + m], ix);
                 let p = &params[param as usize];
                 let parts = Parts::of(p);
-                if uniform && m == LANES {
+                if uniform && m == LANES && !deforms {
                     // SAFETY: the entries of rows r0..r1 belong to this slab alone; the list was
                     // built for these arrays: i, j < n, image < 27
                     unsafe {
@@ -1733,6 +1890,9 @@ impl Simulation {
                         lanes::fill(isa, &src, ix, b);
                         hist.load(kb, m, fields, b);
                     }
+                    if deforms {
+                        lanes::add_flow(b, m, rate);
+                    }
                     if uniform {
                         lanes::run(isa, parts, b, p, dt);
                     } else {
@@ -1745,6 +1905,9 @@ impl Simulation {
                 }
                 // pairs out of contact add nothing
                 let touching = b.touching & (u32::MAX >> (32 - m));
+                if deforms {
+                    virial += lanes::virial(b, touching);
+                }
                 // SAFETY: i lies in this slab, j in this slab or its neighbours, which no other
                 // slab running now touches
                 unsafe {
@@ -1754,6 +1917,10 @@ impl Simulation {
             }
             // SAFETY: as above
             unsafe { row.flush(force.get(), torque.get()) };
+            if deforms {
+                // SAFETY: one slab, one element; s < n_slabs
+                unsafe { *slab_virial.get().add(s) = virial };
+            }
         };
         let pairs = &pl.slab_pairs;
         let ns = pairs.len();
@@ -1835,6 +2002,10 @@ impl Simulation {
                 });
             }
         }
+        if deforms {
+            // in slab order, whatever thread summed each slab
+            self.box_virial = self.slab_virial.iter().fold(Vec3::ZERO, |a, &v| a + v);
+        }
         // background damping, gravity and external forces (a pass only when there is any)
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);
         let damped = mats.iter().any(|m| m.gamma_b > 0.0 || m.gamma_br > 0.0);
@@ -1889,7 +2060,7 @@ impl Simulation {
                         continue;
                     }
                     let d = r.norm();
-                    let v_n = (p.vel[i] - p.vel[j]).dot(r) / d;
+                    let v_n = self.plus_flow(p.vel[i] - p.vel[j], r).dot(r) / d;
                     l += ended_contact_losses(
                         &self.pair_params[en.param as usize],
                         &pl.hist.get(k),
@@ -1945,7 +2116,7 @@ impl Simulation {
                 // (contacts that end in this step were booked before the list changed)
                 if let Some(g) = sphere_sphere(r, p.radius[i], p.radius[j]) {
                     let m = RelativeMotion {
-                        v_i: p.vel[i],
+                        v_i: self.plus_flow(p.vel[i], r),
                         v_j: p.vel[j],
                         w_i: p.omega[i],
                         w_j: p.omega[j],

@@ -1071,7 +1071,7 @@ fn a_restart_with_impossible_values_is_refused_by_name() {
     // a valid checksum over values no run makes: each refused, naming what is wrong
     let base = || dense_gas_after(5, 5);
     type Spoil = fn(&mut Simulation);
-    let cases: [(Spoil, &str); 7] = [
+    let cases: [(Spoil, &str); 8] = [
         (
             |s| s.particles.radius[3] = -0.5,
             "radius not a finite number > 0",
@@ -1085,6 +1085,7 @@ fn a_restart_with_impossible_values_is_refused_by_name() {
             |s| s.drive_work = f64::NAN,
             "drive work NaN: a finite number",
         ),
+        (|s| s.box_work = f64::INFINITY, "box work inf and virial"),
     ];
     for (spoil, msg) in cases {
         let mut s = base();
@@ -1104,6 +1105,13 @@ fn a_restart_with_impossible_values_is_refused_by_name() {
         .unwrap();
     let err = restart::from_bytes(&restart::to_bytes_in(&s, b"", 6)).unwrap_err();
     assert!(err.to_string().contains("frozen but moving"), "{err}");
+    // format 7 has no deforming box: it loads with a box that keeps its shape
+    let mut s = base();
+    s.set_strain_rate(Vec3::new(-0.5, 0.0, 0.0)).unwrap();
+    let (back, _) = restart::from_bytes(&restart::to_bytes_in(&s, b"", 7)).unwrap();
+    assert!(!back.box_deforms() && back.box_work == 0.0);
+    let (back, _) = restart::from_bytes(&restart::to_bytes(&s, b"")).unwrap();
+    assert_eq!(back.strain_rate(), Vec3::new(-0.5, 0.0, 0.0));
 }
 
 #[test]
@@ -1794,4 +1802,221 @@ fn external_forces_keep_the_ledger_the_bits_and_their_particles() {
     // with every loaded particle removed, the arrays go
     one.remove_particles(&ids[1..]).unwrap();
     assert!(!one.particles.has_external_forces());
+}
+
+// ------------------------------------------------------------------ a deforming periodic box
+
+/// A simple cubic lattice of touching spheres (radius 1/2, spacing 1), 4 x 4 x 4 in a periodic
+/// box, frictionless elastic contacts with a normal dashpot.
+fn cubic_lattice(k: f64, gamma_n: f64) -> Simulation {
+    let mut sim =
+        Simulation::new(Vec3::ZERO, Vec3::new(4.0, 4.0, 4.0), [true; 3], 1e-4, 1).unwrap();
+    sim.add_species(Material {
+        k1: k,
+        k2: k,
+        kc: 0.0,
+        gamma_n,
+        coulomb: CoulombLimit::AbsNormalForce,
+        ..Default::default()
+    })
+    .unwrap();
+    let mut pos = Vec::new();
+    for x in 0..4 {
+        for y in 0..4 {
+            for z in 0..4 {
+                pos.push(Vec3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5));
+            }
+        }
+    }
+    let n = pos.len();
+    sim.add_particles(&pos, &vec![0.5; n], &vec![0; n], None)
+        .unwrap();
+    sim
+}
+
+/// Compressed affinely, the lattice stays a lattice (each sphere's contacts balance), so each
+/// of its 3N contacts carries f = k delta - gamma_n v_n with delta = 1 - d, d = exp(e t) and
+/// v_n = e d (the flow's relative velocity along the contact), and the stress is f / d^2 on
+/// each axis; the box's work is what the springs store plus what the dashpots took.
+#[test]
+fn a_cubic_lattice_compressed_affinely_has_the_closed_form_force_stress_and_work() {
+    let (k, gamma, e) = (1.0e4, 2.0, -0.01);
+    let mut sim = cubic_lattice(k, gamma);
+    sim.set_strain_rate(Vec3::new(e, e, e)).unwrap();
+    sim.prepare().unwrap();
+    let e0 = stored_energy(&sim);
+    sim.track_losses = true;
+    let steps = 1000;
+    sim.run(steps).unwrap();
+    let t = steps as f64 * sim.dt;
+    let d = (e * t).exp();
+    for kx in 0..3 {
+        let l = sim.domain.length(kx);
+        assert!((l - 4.0 * d).abs() < 1e-13, "axis {kx}: {l} vs {}", 4.0 * d);
+    }
+    let f = k * (1.0 - d) - gamma * e * d;
+    let contacts = measure::contacts(&sim);
+    assert_eq!(contacts.len(), 3 * 64);
+    for c in &contacts {
+        assert!((c.f_n - f).abs() < 1e-9 * f, "{} vs {f}", c.f_n);
+    }
+    let (sc, sk) = measure::stress(&sim);
+    for a in 0..3 {
+        assert!((sc[a][a] - f / (d * d)).abs() < 1e-9 * f, "{:?}", sc);
+        assert!(sk[a][a].abs() < 1e-12 * f);
+    }
+    // the lattice's own velocities stay at rounding level
+    let vmax = sim
+        .particles
+        .vel
+        .iter()
+        .map(|v| v.norm())
+        .fold(0.0, f64::max);
+    assert!(vmax < 1e-12, "{vmax}");
+    // work: elastic energy 3N k delta^2/2 plus the dashpots' integral of gamma (e d)^2
+    let stored = 192.0 * 0.5 * k * (1.0 - d) * (1.0 - d);
+    let viscous = 192.0 * gamma * e * e * (d * d - 1.0) / (2.0 * e);
+    let w = sim.box_work;
+    assert!(
+        (w - (stored + viscous)).abs() < 1e-4 * (stored + viscous),
+        "box work {w} against {stored} + {viscous}"
+    );
+    // (7e-6 and 5e-4 when written: the residual and the tally by the scheme's error)
+    let res = residual_dissipation(&sim, e0);
+    assert!(
+        (res - sim.losses.viscous).abs() < 1e-3 * viscous,
+        "{res} vs {:?}",
+        sim.losses
+    );
+    assert!((sim.losses.viscous - viscous).abs() < 1e-5 * viscous);
+}
+
+/// Compressed along x and z and stretched along y, fast (every rebuild and prune sees the
+/// strain since the last one): the contacts are those of an O(N^2) minimum-image search.
+#[test]
+fn a_deforming_box_keeps_the_contact_set_of_a_brute_force_search() {
+    let mut sim = gas(
+        [true; 3],
+        [7.3, 7.3, 7.3],
+        0.91,
+        (0.25, 0.45),
+        1.0,
+        5,
+        false,
+    );
+    sim.set_strain_rate(Vec3::new(-1.5, 0.4, -1.0)).unwrap();
+    let mut n = 0;
+    for _ in 0..3000 / 37 {
+        sim.run(37).unwrap();
+        let (bp, _) = brute_force(&sim);
+        let (ep, _) = engine_set(&sim);
+        assert_eq!(ep, bp, "step {}", sim.step);
+        n += bp.len();
+    }
+    assert!(sim.domain.length(0) < 5.0, "{:?}", sim.domain);
+    assert!(
+        sim.rebuilds > 20 && n > 2000,
+        "{} rebuilds, {n}",
+        sim.rebuilds
+    );
+}
+
+/// A dense frictional, plastic, adhesive box under a deformation: threads, a restart midway and
+/// the computes' pair forces against the step's; the losses booked against the ledger's
+/// residual, of which the box's work is the input.
+#[test]
+fn a_deforming_box_keeps_every_bit_and_balances_its_books() {
+    let rate = Vec3::new(-0.6, 0.2, -0.3);
+    let make = |t: usize| {
+        let mut s = periodic_box(material(), Isa::detect(), t);
+        s.set_strain_rate(rate).unwrap();
+        s
+    };
+    let (one, [_, resumed]) = one_two_and_resumed(make);
+    assert_eq!(one.box_work.to_bits(), resumed.box_work.to_bits());
+    assert_eq!(one.domain, resumed.domain);
+    // the computes' forces sum to the step's
+    let n = one.particles.len();
+    let mut sum = vec![Vec3::ZERO; n];
+    for i in 0..n {
+        for k in one.pairs.row(i) {
+            if let Some((_, f)) = measure::pair_force(&one, i, k) {
+                sum[i] += f;
+                sum[one.pairs.entry[k].j as usize] -= f;
+            }
+        }
+    }
+    let scale = one
+        .particles
+        .force
+        .iter()
+        .map(|f| f.norm())
+        .fold(0.0, f64::max);
+    for (s, f) in sum.iter().zip(&one.particles.force) {
+        assert!((*s - *f).norm() <= 1e-9 * scale);
+    }
+    let mut err = Vec::new();
+    for dt in [1e-4, 5e-5] {
+        let mut sim = make(1);
+        sim.dt = dt;
+        sim.prepare().unwrap();
+        let (res, rel) = tally_against_residual(&mut sim, (0.06 / dt) as u64);
+        assert!(sim.box_work > 0.5 * res, "{} of {res}", sim.box_work);
+        // 1.7e-4 and 1.1e-4 when written
+        assert!(rel < 1e-3, "dt {dt}: {rel} of {res}");
+        err.push(rel);
+    }
+    assert!(err[1] < 0.7 * err[0], "{err:?}");
+}
+
+/// The walled lattice (periodic in x and y, a floor and a servo lid in z) squeezed along x and
+/// stretched along y: the walls stretch with the box (their area follows it), and threads, a
+/// restart and the ledger hold as without walls.
+#[test]
+fn a_deforming_box_between_walls_keeps_every_bit_and_balances_its_books() {
+    let rate = Vec3::new(-0.8, 0.3, 0.0);
+    let make = |t: usize| {
+        let mut s = walled_lattice(6.0, 9);
+        s.set_strain_rate(rate).unwrap();
+        s.set_threads(t).unwrap();
+        s.parallel_min_particles = 0;
+        s
+    };
+    let (one, _) = one_two_and_resumed(make);
+    let area = one.wall_area(1);
+    let l = one.domain.lengths();
+    assert_eq!(area, l.x * l.y);
+    assert!((l.x - 6.0 * (-0.8f64 * 300.0 * one.dt).exp()).abs() < 1e-12);
+    let mut err = Vec::new();
+    for dt in [1e-4, 5e-5] {
+        let mut sim = make(1);
+        sim.dt = dt;
+        sim.prepare().unwrap();
+        let (res, rel) = tally_against_residual(&mut sim, (0.05 / dt) as u64);
+        // (box work 3441 J, residual 308.5 J, 2.6e-4 and 1.7e-4 of it when written)
+        assert!(sim.box_work > res, "{} of {res}", sim.box_work);
+        assert!(rel < 1e-3, "dt {dt}: {rel} of {res}");
+        err.push(rel);
+    }
+    assert!(err[1] < 0.7 * err[0], "{err:?}");
+}
+
+#[test]
+fn a_strain_rate_is_refused_along_bounded_axes_and_as_nan() {
+    let mut walled = gas(
+        [true, true, false],
+        [6.0, 6.0, 6.0],
+        0.98,
+        (0.45, 0.5),
+        0.1,
+        1,
+        false,
+    );
+    let msg = |r: sinterdem_core::Result<()>| r.unwrap_err().to_string();
+    let m = msg(walled.set_strain_rate(Vec3::new(0.0, 0.0, -1.0)));
+    assert!(m.contains("strain_rate[2]") && m.contains("bounded"), "{m}");
+    let m = msg(walled.set_strain_rate(Vec3::new(f64::NAN, 0.0, 0.0)));
+    assert!(m.contains("strain_rate") && m.contains("finite"), "{m}");
+    walled.set_strain_rate(Vec3::new(-1.0, 0.0, 0.0)).unwrap();
+    assert_eq!(walled.strain_rate(), Vec3::new(-1.0, 0.0, 0.0));
 }

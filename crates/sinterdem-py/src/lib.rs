@@ -805,6 +805,18 @@ impl PySim {
     fn external_force_work(&self) -> f64 {
         self.sim.external_force_work
     }
+    /// Deforms the periodic box at these true strain rates (1/s), from the next step on.
+    fn set_strain_rate(&mut self, py: Python<'_>, rate: [f64; 3]) -> PyResult<()> {
+        guard(py, || self.sim.set_strain_rate(Vec3::from_array(rate)))
+    }
+    /// The box's true strain rate per axis, 1/s.
+    fn strain_rate(&self) -> [f64; 3] {
+        self.sim.strain_rate().to_array()
+    }
+    /// Work done on the particles by the box's deformation, J.
+    fn box_work(&self) -> f64 {
+        self.sim.box_work
+    }
     /// One byte per particle, 1 where it is frozen.
     fn frozen<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
         let flags: Vec<u8> = self.sim.particles.frozen.iter().map(|&f| f as u8).collect();

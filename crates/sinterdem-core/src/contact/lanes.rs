@@ -1000,6 +1000,35 @@ unsafe fn index_avx512(entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) 
     param_diff == 0
 }
 
+/// Adds the affine flow's part of the relative velocity, e (x) r_ij, to the first m lanes of a
+/// filled batch (a deforming box: the velocities are the particles' own, relative to the flow).
+#[inline]
+pub fn add_flow(b: &mut Batch, m: usize, rate: Vec3) {
+    for c in 0..3 {
+        let e = rate.get(c);
+        for l in 0..m {
+            b.dv[c][l] += e * b.r[c][l];
+        }
+    }
+}
+
+/// sum over the touching lanes of f_i (x) r_ij, component by component, in lane order.
+#[inline]
+pub fn virial(b: &Batch, touching: u32) -> Vec3 {
+    let mut v = Vec3::ZERO;
+    let mut mask = touching;
+    while mask != 0 {
+        let l = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        v += Vec3::new(
+            b.force[0][l] * b.r[0][l],
+            b.force[1][l] * b.r[1][l],
+            b.force[2][l] * b.r[2][l],
+        );
+    }
+    v
+}
+
 /// Fills a batch's inputs (r_ij = r_i - r_j + shift, v_i - v_j, spins, radii) with vector
 /// gathers; unused lanes get a pair far apart.
 ///

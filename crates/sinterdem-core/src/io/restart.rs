@@ -30,7 +30,10 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// external forces follow the losses, the external forces and torques (none, or one of each per
 /// particle) follow the frozen flags, and a frozen particle may move (version 6 refused one
 /// that did); older files give zero work and no external force.
-pub const VERSION: u32 = 7;
+/// 8: the box's strain rate (`Simulation::set_strain_rate`), its work, its contacts' last
+/// f (x) r and the box lengths at the list's build follow the external forces' work; older
+/// files give a box that does not deform.
+pub const VERSION: u32 = 8;
 
 struct W(Vec<u8>, u32);
 impl W {
@@ -382,6 +385,12 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         w.f64(sim.drive_work);
         w.f64(sim.external_force_work);
     }
+    if version >= 8 {
+        w.v3(sim.strain_rate);
+        w.f64(sim.box_work);
+        w.v3(sim.box_virial);
+        w.v3(sim.len_ref);
+    }
     w.bytes(meta);
 
     let payload = w.0;
@@ -712,6 +721,34 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
             }
         }
     }
+    let (mut strain_rate, mut len_ref) = (Vec3::ZERO, sim.domain.lengths());
+    if version >= 8 {
+        strain_rate = r.v3()?;
+        sim.box_work = r.f64()?;
+        sim.box_virial = r.v3()?;
+        len_ref = r.v3()?;
+        if !(strain_rate.is_finite() && sim.box_work.is_finite() && sim.box_virial.is_finite()) {
+            return Err(Error::Restart(format!(
+                "strain rate {:?}, box work {} and virial {:?}: finite numbers",
+                strain_rate.to_array(),
+                sim.box_work,
+                sim.box_virial.to_array()
+            )));
+        }
+        // (a list never built has none)
+        if sim.list_valid && !(0..3).all(|k| len_ref.get(k).is_finite() && len_ref.get(k) > 0.0) {
+            return Err(Error::Restart(format!(
+                "box lengths at the list's build {:?}: each finite and > 0",
+                len_ref.to_array()
+            )));
+        }
+        if let Some(k) = (0..3).find(|&k| strain_rate.get(k) != 0.0 && !periodic[k]) {
+            return Err(Error::Restart(format!(
+                "strain rate {} along bounded axis {k}: only periodic axes deform",
+                strain_rate.get(k)
+            )));
+        }
+    }
     let meta = r.bytes()?;
     if r.at != payload.len() {
         return Err(Error::Restart("trailing bytes after the payload".into()));
@@ -732,6 +769,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     sim.rng = rng;
     sim.rebuilds = rebuilds;
     sim.next_id = next_id;
+    sim.strain_rate = strain_rate;
+    sim.len_ref = len_ref;
+    sim.a_max_ref = sim.radius_ref.iter().cloned().fold(0.0, f64::max);
     sim.refresh_params_pub();
     Ok((sim, meta))
 }

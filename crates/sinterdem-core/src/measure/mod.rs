@@ -43,8 +43,11 @@ pub fn pair_force(sim: &Simulation, i: usize, k: usize) -> Option<(ContactGeomet
     let en = pl.entry[k];
     let j = en.j as usize;
     let shift = sim.domain.shift_vector(image_shift_of(en.image));
-    let g = sphere_sphere(p.pos[i] - p.pos[j] + shift, p.radius[i], p.radius[j])?;
+    let r = p.pos[i] - p.pos[j] + shift;
+    let g = sphere_sphere(r, p.radius[i], p.radius[j])?;
     let (v_i, w_i) = motion_at_force_time(sim, i);
+    // a deforming box: the flow's part of the relative velocity, as the step took it
+    let v_i = sim.plus_flow(v_i, r);
     let (v_j, w_j) = motion_at_force_time(sim, j);
     let m = RelativeMotion { v_i, v_j, w_i, w_j };
     let c = luding(&g, &m, &sim.pair_params[en.param as usize], &mut h, 0.0);
@@ -176,9 +179,10 @@ pub fn wall_work(sim: &Simulation) -> f64 {
 /// Work done from outside since the start, J: by the walls, by the drives of moving frozen
 /// particles (`Simulation::drive_work`, which pay for gravity, background damping and
 /// external forces on them too) and by external forces
-/// (`Simulation::external_force_work`); gravity enters the ledger as potential energy instead.
+/// (`Simulation::external_force_work`) and by a deforming box (`Simulation::box_work`);
+/// gravity enters the ledger as potential energy instead.
 pub fn external_work(sim: &Simulation) -> f64 {
-    wall_work(sim) + sim.drive_work + sim.external_force_work
+    wall_work(sim) + sim.drive_work + sim.external_force_work + sim.box_work
 }
 
 /// A particle's mass in the kinetic stress and energy: frozen particles are part of the
