@@ -63,6 +63,11 @@ fn main() {
     if let Ok(v) = std::env::var("SINTERDEM_PARALLEL_MIN") {
         sim.parallel_min_particles = v.parse().expect("SINTERDEM_PARALLEL_MIN: an integer");
     }
+    // SINTERDEM_STRAIN_RATE: an isotropic deformation of the box (1/s), for probes
+    if let Ok(v) = std::env::var("SINTERDEM_STRAIN_RATE") {
+        let e: f64 = v.parse().expect("SINTERDEM_STRAIN_RATE: a number");
+        sim.set_strain_rate(Vec3::new(e, e, e)).unwrap();
+    }
     sim.set_threads(threads).unwrap();
     sim.prepare().unwrap();
     let t0 = Instant::now();

@@ -4,6 +4,7 @@
 //! per-particle properties of a species (density, background damping). The engine keeps one
 //! material per species pair and one per (wall, species).
 use crate::error::{param, Result};
+use crate::vec3::Vec3;
 
 /// How the Coulomb limits of sliding, rolling and torsion are measured.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -163,6 +164,26 @@ pub struct ContactParams {
     /// where a contact forms or breaks: one load and one store fewer per register, the same
     /// bits. True from a material; the simulation clears it where the list allows.
     pub kc_per_contact: bool,
+    /// The box's true strain rate per axis while it deforms (`Simulation::set_strain_rate`;
+    /// zero otherwise, and for walls): the vector law adds the flow's relative velocity,
+    /// flow (x) r_ij, to v_i - v_j as one fused multiply-add per component.
+    pub flow: [f64; 3],
+}
+
+impl ContactParams {
+    /// v_i - v_j with the flow's part, as the vector law forms it (the same bits).
+    #[inline]
+    pub fn with_flow(&self, dv: Vec3, r: Vec3) -> Vec3 {
+        let e = self.flow;
+        if e == [0.0; 3] {
+            return dv;
+        }
+        Vec3::new(
+            e[0].mul_add(r.x, dv.x),
+            e[1].mul_add(r.y, dv.y),
+            e[2].mul_add(r.z, dv.z),
+        )
+    }
 }
 
 impl From<&Material> for ContactParams {
@@ -198,6 +219,7 @@ impl From<&Material> for ContactParams {
             sliding: m.k_s > 0.0 || m.gamma_t > 0.0,
             normal_history: lim.is_finite() || m.coulomb != CoulombLimit::AbsNormalForce,
             kc_per_contact: true,
+            flow: [0.0; 3],
         }
     }
 }

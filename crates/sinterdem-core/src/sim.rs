@@ -2,7 +2,7 @@
 //! (velocity Verlet for translation and rotation). `step` touches only what it is handed here;
 //! there is no global state.
 use crate::boundary::{Domain, Wall, WallMotion};
-use crate::contact::lanes::{self, Batch, PairSource, Parts, LANES};
+use crate::contact::lanes::{self, Batch, PairSource, Parts, CENTRAL_IMAGE, LANES};
 use crate::contact::{
     contact_losses, ended_contact_losses, luding, sphere_sphere, sphere_wall, ContactHistory,
     Losses, RelativeMotion,
@@ -300,6 +300,7 @@ impl Simulation {
 
     fn refresh_params(&mut self) {
         self.pair_params = self.pair_material.iter().map(ContactParams::from).collect();
+        self.set_flow_of_pairs();
         self.refresh_kc_source();
         self.wall_params = self
             .wall_material
@@ -848,8 +849,16 @@ impl Simulation {
         if rate != self.strain_rate {
             self.invalidate_forces();
             self.strain_rate = rate;
+            self.set_flow_of_pairs();
         }
         Ok(())
+    }
+
+    /// The pairs' laws take the box's flow (walls' do not: they stretch with the box).
+    fn set_flow_of_pairs(&mut self) {
+        for p in &mut self.pair_params {
+            p.flow = self.strain_rate.to_array();
+        }
     }
 
     /// The box's true strain rate per axis, 1/s (`set_strain_rate`).
@@ -1368,24 +1377,21 @@ impl Simulation {
                 *a = Some((lo, stretch));
             }
         }
-        let map = move |x: &mut Vec3| {
-            for (k, a) in axes.iter().enumerate() {
-                if let Some((lo, stretch)) = *a {
-                    x.set(k, lo + (x.get(k) - lo) * stretch);
-                }
-            }
-        };
-        let parallel = self.parallel();
         for v in [
             &mut self.particles.pos,
             &mut self.pos_ref,
             &mut self.pos_prune,
         ] {
-            let ptr = SyncPtr(v.as_mut_ptr());
-            par::for_each_index(v.len(), parallel, 4096, |i| unsafe {
-                // SAFETY: one index per call
-                map(&mut *ptr.get().add(i))
-            });
+            // (a pass of a few flops per particle: serial, and simple enough to vectorise)
+            for x in v.iter_mut() {
+                let mut c = x.to_array();
+                for (ck, a) in c.iter_mut().zip(&axes) {
+                    if let Some((lo, stretch)) = *a {
+                        *ck = lo + (*ck - lo) * stretch;
+                    }
+                }
+                *x = Vec3::from_array(c);
+            }
         }
     }
 
@@ -1827,8 +1833,8 @@ impl Simulation {
         // Slabs of one colour touch disjoint particles and run in parallel; the colours run in
         // a fixed order, so every particle sums its pairs in the same order for any thread count.
         let prefetch = n >= lanes::PREFETCH_FROM;
-        // a deforming box: every batch through the batch's copy, which takes the flow's part of
-        // the relative velocity, and each slab sums its contacts' f (x) r (the box's work)
+        // a deforming box: the law takes the flow's part of the relative velocity
+        // (`ContactParams::flow`), and each slab sums its contacts' f (x) r (the box's work)
         let rate = self.strain_rate;
         let deforms = rate != Vec3::ZERO;
         let n_slabs = pl.slab_start.len().saturating_sub(1);
@@ -1866,7 +1872,7 @@ impl Simulation {
                 let uniform = lanes::index(isa, &entry[kb..kb + m], &pair_i[kb..kb + m], ix);
                 let p = &params[param as usize];
                 let parts = Parts::of(p);
-                if uniform && m == LANES && !deforms {
+                if uniform && m == LANES {
                     // SAFETY: the entries of rows r0..r1 belong to this slab alone; the list was
                     // built for these arrays: i, j < n, image < 27
                     unsafe {
@@ -1890,9 +1896,6 @@ impl Simulation {
                         lanes::fill(isa, &src, ix, b);
                         hist.load(kb, m, fields, b);
                     }
-                    if deforms {
-                        lanes::add_flow(b, m, rate);
-                    }
                     if uniform {
                         lanes::run(isa, parts, b, p, dt);
                     } else {
@@ -1905,8 +1908,10 @@ impl Simulation {
                 }
                 // pairs out of contact add nothing
                 let touching = b.touching & (u32::MAX >> (32 - m));
-                if deforms {
-                    virial += lanes::virial(b, touching);
+                if deforms && !(ix.same_image && entry[kb].image == CENTRAL_IMAGE) {
+                    // the pairs across the box's faces (the rest of the sum comes from the
+                    // particles, below)
+                    virial += lanes::image_virial(b, touching, &entry[kb..kb + m], &shifts);
                 }
                 // SAFETY: i lies in this slab, j in this slab or its neighbours, which no other
                 // slab running now touches
@@ -2003,8 +2008,15 @@ impl Simulation {
             }
         }
         if deforms {
-            // in slab order, whatever thread summed each slab
-            self.box_virial = self.slab_virial.iter().fold(Vec3::ZERO, |a, &v| a + v);
+            // sum over pairs of f (x) (x_i - x_j + s) = sum over particles of F_i (x) x_i (the
+            // pairs' forces alone are in `force` now) + the pairs' f (x) s, summed by slabs in
+            // slab order and by fixed chunks: the same bits for any thread count
+            let (pos, force) = (&p.pos, &p.force);
+            let own = par::sum(n, parallel, Vec3::ZERO, |i| {
+                let (x, f) = (pos[i], force[i]);
+                Vec3::new(f.x * x.x, f.y * x.y, f.z * x.z)
+            });
+            self.box_virial = self.slab_virial.iter().fold(own, |a, &v| a + v);
         }
         // background damping, gravity and external forces (a pass only when there is any)
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);

@@ -484,6 +484,23 @@ fn evaluate<
             load3::<S>(&b.w_j, o),
         ]
     };
+    // a deforming box: the flow's part, e (x) r_ij (`ContactParams::with_flow`), and r_ij kept
+    // for the box's work (`virial`; the batch's copy has it already)
+    let deforms = p.flow != [0.0; 3];
+    let dv = if deforms {
+        if STORE {
+            for (c, rc) in r.iter().enumerate() {
+                rc.store(&mut b.r[c][o..]);
+            }
+        }
+        [
+            S::splat(p.flow[0]).mul_add(r[0], dv[0]),
+            S::splat(p.flow[1]).mul_add(r[1], dv[1]),
+            S::splat(p.flow[2]).mul_add(r[2], dv[2]),
+        ]
+    } else {
+        dv
+    };
     let s = [
         w_j[0].mul_add(l_j, w_i[0] * l_i),
         w_j[1].mul_add(l_j, w_i[1] * l_i),
@@ -1000,34 +1017,27 @@ unsafe fn index_avx512(entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) 
     param_diff == 0
 }
 
-/// Adds the affine flow's part of the relative velocity, e (x) r_ij, to the first m lanes of a
-/// filled batch (a deforming box: the velocities are the particles' own, relative to the flow).
+/// sum over the touching lanes whose partner is an image across the box's faces of
+/// f_i (x) s, s the image's shift (a deforming box's work: the rest of sum f (x) r_ij comes
+/// from the particles' forces and positions).
 #[inline]
-pub fn add_flow(b: &mut Batch, m: usize, rate: Vec3) {
-    for c in 0..3 {
-        let e = rate.get(c);
-        for l in 0..m {
-            b.dv[c][l] += e * b.r[c][l];
-        }
-    }
-}
-
-/// sum over the touching lanes of f_i (x) r_ij, component by component, in lane order.
-#[inline]
-pub fn virial(b: &Batch, touching: u32) -> Vec3 {
+pub fn image_virial(b: &Batch, touching: u32, entry: &[PairEntry], shifts: &[Vec3; 27]) -> Vec3 {
     let mut v = Vec3::ZERO;
-    let mut mask = touching;
-    while mask != 0 {
-        let l = mask.trailing_zeros() as usize;
-        mask &= mask - 1;
-        v += Vec3::new(
-            b.force[0][l] * b.r[0][l],
-            b.force[1][l] * b.r[1][l],
-            b.force[2][l] * b.r[2][l],
-        );
+    for (l, e) in entry.iter().enumerate() {
+        if (touching >> l) & 1 == 1 && e.image != CENTRAL_IMAGE {
+            let s = shifts[e.image as usize];
+            v += Vec3::new(
+                b.force[0][l] * s.x,
+                b.force[1][l] * s.y,
+                b.force[2][l] * s.z,
+            );
+        }
     }
     v
 }
+
+/// The image code of no shift.
+pub const CENTRAL_IMAGE: u8 = 13;
 
 /// Fills a batch's inputs (r_ij = r_i - r_j + shift, v_i - v_j, spins, radii) with vector
 /// gathers; unused lanes get a pair far apart.
@@ -1342,8 +1352,8 @@ pub fn fix_up(b: &mut Batch, mut mask: u32, p: &ContactParams, dt: f64) {
             continue;
         };
         let m = RelativeMotion {
-            // (v_i - v_j) - 0 is v_i - v_j bit for bit
-            v_i: v3(&b.dv, l),
+            // (v_i - v_j) - 0 is v_i - v_j bit for bit; the flow's part as the lanes add it
+            v_i: p.with_flow(v3(&b.dv, l), v3(&b.r, l)),
             v_j: Vec3::ZERO,
             w_i: v3(&b.w_i, l),
             w_j: v3(&b.w_j, l),
@@ -1378,7 +1388,7 @@ mod tests {
             None => (ContactHistory::default(), [0.0; 9]),
             Some(g) => {
                 let m = RelativeMotion {
-                    v_i: v3(&b.dv),
+                    v_i: p.with_flow(v3(&b.dv), v3(&b.r)),
                     v_j: Vec3::ZERO,
                     w_i: v3(&b.w_i),
                     w_j: v3(&b.w_j),
@@ -1389,6 +1399,9 @@ mod tests {
             }
         }
     }
+
+    /// A deforming box's strain rates, large enough to change every relative velocity.
+    const FLOW: [f64; 3] = [-0.7, 0.3, 1.1];
 
     fn random_batch(rng: &mut Rng, p: &ContactParams) -> Batch {
         let mut b = Batch::default();
@@ -1522,8 +1535,18 @@ mod tests {
             ..full
         };
         let mut rng = Rng::new(3);
-        for m in [full, rolling_only, linear] {
-            let p = ContactParams::from(&m);
+        // (and in a deforming box, whose flow the law adds to v_i - v_j)
+        for (m, flow) in [
+            (full, [0.0; 3]),
+            (rolling_only, [0.0; 3]),
+            (linear, [0.0; 3]),
+            (full, FLOW),
+            (linear, FLOW),
+        ] {
+            let p = ContactParams {
+                flow,
+                ..ContactParams::from(&m)
+            };
             let parts = Parts::of(&p);
             for _ in 0..100 {
                 let before = random_batch(&mut rng, &p);
@@ -1768,8 +1791,17 @@ mod tests {
         };
         let mut rng = Rng::new(11);
         let mut rare = 0;
-        for m in [full, linear, frictionless] {
-            let p = ContactParams::from(&m);
+        for (m, flow) in [
+            (full, [0.0; 3]),
+            (linear, [0.0; 3]),
+            (frictionless, [0.0; 3]),
+            (full, FLOW),
+            (linear, FLOW),
+        ] {
+            let p = ContactParams {
+                flow,
+                ..ContactParams::from(&m)
+            };
             for _ in 0..400 {
                 let before = random_batch(&mut rng, &p);
                 for isa in Isa::available() {
