@@ -81,6 +81,7 @@ steps = 4000
 strain_reference = true
 growth_rate = 100.0
 walls."*".material = { base = "grain", kc = 0.0 }
+box_servo = { target = 3e5, max_rate = 1e4, axes = "xy", every = 200 }
 
 [output]
 thermo = 250
@@ -836,3 +837,57 @@ def test_stages_deform_the_periodic_box_at_their_strain_rates(tmp_path):
     assert hold.box_work == uni.box_work, "no work while the box holds"
     thermo, _ = read_csv(tmp_path / "run" / "thermo.csv")
     assert thermo["strain_z"][-1] == pytest.approx(1 - np.exp(-0.045), rel=1e-9)
+
+
+SERVO = (ROOT / "examples" / "periodic_compression.toml").read_text().split("[[stage]]")[0] + """
+[[stage]]
+name = "isotropic"
+steps = 8000
+strain_rate = [-0.3, -0.3, -0.3]
+
+[[stage]]
+name = "servo"
+steps = 10000
+box_servo = { target = 300.0, max_rate = 0.3, every = 50 }
+
+[output]
+thermo = 100
+vtk = 0
+restart_every_s = 0.02
+"""
+
+
+def test_a_box_servo_stage_reaches_its_target_and_a_killed_run_resumes_it_unchanged(tmp_path):
+    """The servo sets each axis's rate from the stress every 50 steps; killed inside that stage
+    and rerun (from its last restart, written between two updates or right after one), the run
+    gives the uninterrupted run's rows and state bit for bit."""
+    case = small_cfg(tmp_path, SERVO, "servo.toml")
+    ref = tmp_path / "ref"
+    run_case(case, ref, progress=False)
+    end = Simulation.load(ref / "restart.restart")
+    # (when written: 300.0-300.5 Pa on each axis, the rates a few 1e-5 1/s)
+    assert np.diag(end.stress()) == pytest.approx([300.0] * 3, rel=0.02)
+    assert end.box_work > 0 and end.strain_rate.any()
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "sinterdem.cli", "run", str(case), "--out", str(run), "--quiet"]
+    total = len(read_csv(ref / "thermo.csv")[0]["step"])
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    t0 = time.monotonic()
+    while p.poll() is None and time.monotonic() - t0 < 60:
+        if (run / "thermo.csv").exists() and (run / "thermo.csv").read_text().count("\n") - 2 >= 0.75 * total:
+            break
+        time.sleep(0.002)
+    killed = p.poll() is None
+    if killed:
+        p.kill()
+    p.communicate(timeout=60)
+    assert killed, "the run ended before it could be killed in its servo stage"
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert (run / "thermo.csv").read_text() == (ref / "thermo.csv").read_text()
+    a, sa = _state(ref / "restart.restart")
+    b, sb = _state(run / "restart.restart")
+    assert sa.step == sb.step and sa.box_work == sb.box_work
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k

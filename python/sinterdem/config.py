@@ -290,6 +290,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
         "strain_rate": Key("float[3]", unit="1/s",
                            description="deform the periodic box from this stage on: the true strain rate of each "
                                        "axis (negative compresses; 0 along bounded axes; `Simulation.strain_rate`)"),
+        "box_servo": Key("table:box_servo", description="drive the periodic box to a normal stress during the stage "
+                                                        "(`Simulation.box_servo`; not with strain_rate)"),
         "walls": Key("map:stage_wall", description="changes of walls by name ('*': every wall, before named ones)"),
         "species_material": Key("map:material", description="change a species' material by species name "
                                                             "(background damping, and its contacts with itself)"),
@@ -301,6 +303,17 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                                                     "or a plate at rest, or driven at a set velocity and spin"),
         "load": Key("table[]:load", description="set a constant external force and torque on the particles "
                                                 "whose centres lie in a box (replacing what they had)"),
+    },
+    "box_servo": {
+        "target": Key("float", True, unit="Pa", description="normal stress to reach on each servoed axis "
+                                                            "(compressive positive)"),
+        "max_rate": Key("float", True, range=POS, unit="1/s", description="largest strain rate the servo sets"),
+        "axes": Key("str", False, "xyz", description="the periodic axes it servoes (any of x, y, z); the others "
+                                                     "keep their lengths"),
+        "every": Key("int", False, 50, ((">=", 1), ("<=", 10**12)),
+                     description="set the rates from the stress every this many steps"),
+        "gain": Key("float", range=POS, unit="1/(Pa s)", description="rate per stress error; default "
+                                                                     "max_rate / |target|"),
     },
     "region": {
         "lo": Key("float[3]", True, unit="m", description="lower corner; a particle is in the box when lo <= "
@@ -395,14 +408,19 @@ SECTION_DOCS: Dict[str, Tuple[str, str]] = {
     "radii": ("`[packing.radii]`", "Radii drawn by number from a distribution (seeded by `seed`)."),
     "wall": ("`[[wall]]`", "Planar walls; give `face`, or `normal` and `point`."),
     "motion": ("Wall motion (`motion = {kind = ...}`)", "Keys marked with a condition belong only to that kind."),
-    "stage": ("`[[stage]]`", "Stages run in order. The changes (dt, growth_rate, gravity, walls, materials, "
-                             "unfreeze, freeze, load, heal) "
+    "stage": ("`[[stage]]`", "Stages run in order. The changes (dt, growth_rate, gravity, strain_rate, "
+                             "box_servo, walls, materials, unfreeze, freeze, load, heal) "
                              "apply at the stage start; then the stage runs `steps` steps, or until `stop` is met "
                              "(checked every `stop.check_every` steps) or `max_steps` have passed."),
     "stop": ("Stop criterion (`stop = {quantity = ..., below = ...}`)", "Give `below` or `above`."),
     "stage_wall": ("Stage wall changes (`[stage.walls.<name>]`)", "Applied at the stage start; `*` means every wall."),
     "heal": ("Self-healing (`heal = {...}`)", "Sets the adhesion stiffness kc of existing contacts "
                                               "(history kept), at the stage start and optionally every N steps."),
+    "box_servo": ("Periodic box servo (`box_servo = {...}`)", "From the stage start, every `every` steps, each "
+                                                              "servoed axis gets the strain rate gain (sigma_kk - "
+                                                              "target), clipped to +-max_rate; the last rate stays "
+                                                              "after the stage (a later stage's strain_rate = "
+                                                              "[0, 0, 0] holds the box). The box's work is W_ext."),
     "region": ("Stage unfreezing (`[[stage.unfreeze]]`)", "The frozen particles whose centres lie in the box at "
                                                           "the stage start move again, from the velocity and spin "
                                                           "they had. A box with no particle centre in it warns."),
@@ -848,6 +866,19 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
         pairs(st.get("pair_material"), f"{p}.pair_material")
         if "heal" in st and ("kc" in st["heal"]) == ("kc_k2" in st["heal"]):
             err(f"{p}.heal.kc", "give exactly one of kc (N/m) or kc_k2")
+        if "box_servo" in st:
+            bs = st["box_servo"]
+            if "strain_rate" in st:
+                err(f"{p}.box_servo", "give strain_rate or box_servo, not both")
+            ax = bs["axes"]
+            if not ax or any(a not in "xyz" for a in ax) or len(set(ax)) != len(ax):
+                err(f"{p}.box_servo.axes", f"{ax!r} is invalid: allowed distinct letters of 'xyz'")
+            elif "box" in cfg:
+                per = cfg["box"]["periodic"]
+                per = [per] * 3 if isinstance(per, bool) else per
+                for a in ax:
+                    if not per["xyz".index(a)]:
+                        err(f"{p}.box_servo.axes", f"{ax!r} is invalid: axis {a} is bounded (servo a wall instead)")
         for kind in ("unfreeze", "freeze", "load"):
             for j, reg in enumerate(st.get(kind) or []):
                 for a in range(3):
@@ -1177,6 +1208,7 @@ class _CaseOps:
         o = cfg["output"]
         self.case = sim.meta["case"]
         self.heal: Optional[Tuple[Any, Dict[str, Any]]] = None
+        self.servo: Optional[Tuple[Any, Any]] = None
         self.thermo = self.vtk = None
         self.last_row = self.last_frame = -1
         # on resume, drop what was written at or after the restart time: it is written again;
@@ -1215,7 +1247,7 @@ class _CaseOps:
         return any(t(sim) for t, _ in self._all())
 
     def _all(self):
-        return ([self.heal] if self.heal else []) + self._triggers
+        return ([self.heal] if self.heal else []) + ([self.servo] if self.servo else []) + self._triggers
 
     def update(self, sim) -> None:
         """The updater: what is due at this step, in order."""
@@ -1223,6 +1255,11 @@ class _CaseOps:
             if self.heal and self.heal[0](sim) and self.case.get("healed_at") != sim.step:
                 _heal(sim, self.heal[1])
                 self.case["healed_at"] = sim.step
+            if self.servo and self.servo[0](sim) and self.case.get("servo_at") != sim.step:
+                # once per step: a resumed run must not set it again from the stress its new rate
+                # changed (the restart step's update came before the restart was written)
+                sim._box_servo_step(self.servo[1])
+                self.case["servo_at"] = sim.step
             if self.thermo and self.thermo[0](sim):
                 self._row(sim)
             if self.vtk and self.vtk[0](sim):
@@ -1282,6 +1319,9 @@ def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Ma
         sim.gravity = st["gravity"]
     if "strain_rate" in st:
         sim.strain_rate = st["strain_rate"]
+    if "box_servo" in st:
+        sim._box_servo_step(_servo(sim, st["box_servo"]))
+        case["servo_at"] = sim.step
     for sn, spec in (st.get("species_material") or {}).items():
         m = mats.get(spec, _join(f"{p}.species_material", sn))
         k = sim._species_index(sn)
@@ -1318,6 +1358,12 @@ def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Ma
     if "heal" in st:
         _heal(sim, st["heal"])
         case["healed_at"] = sim.step
+
+
+def _servo(sim, bs: Dict[str, Any]):
+    """A stage's box servo as `Simulation._box_servo_setup` takes it."""
+    target = [bs["target"] if a in bs["axes"] else None for a in "xyz"]
+    return sim._box_servo_setup(target, bs["max_rate"], bs.get("gain"))
 
 
 def _criterion(sim, stop: Dict[str, Any]):
@@ -1570,12 +1616,17 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
                     from .simulation import Periodic
 
                     ops.heal = (Periodic(he["every"], phase=case["start"]), he)
+                if "box_servo" in st:
+                    from .simulation import Periodic
+
+                    bs = st["box_servo"]
+                    ops.servo = (Periodic(bs["every"], phase=case["start"]), _servo(sim, bs))
                 if catch_up:  # redo what was due at the restart step (mid-stage)
                     ops.update(sim)
                     catch_up = False
                 ts = time.monotonic()
                 met, value = _run_stage(sim, st, progress, restart, o["restart_every_s"])
-                ops.heal = None
+                ops.heal = ops.servo = None
                 with defer_signals():
                     ops.write_all(sim)
                     t_c, ratio = _dt_ratio(sim)
@@ -1728,7 +1779,7 @@ def schema_markdown() -> str:
     """The config reference (docs/config.md) generated from SCHEMA."""
     parts = [_INTRO]
     order = ["", "box", "species", "material", "ratios", "pair_material", "packing", "component", "radii", "wall",
-             "motion", "stage", "stop", "stage_wall", "heal", "region", "freeze", "load", "output"]
+             "motion", "stage", "stop", "stage_wall", "heal", "box_servo", "region", "freeze", "load", "output"]
     assert set(order) == set(SCHEMA)
     for sec in order:
         title, text = SECTION_DOCS[sec]

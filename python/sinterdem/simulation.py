@@ -225,6 +225,17 @@ class Wall:
 # ----------------------------------------------------------------------------- simulation
 
 
+def _finite(name: str, x) -> float:
+    """A finite float, or a ParameterError naming `name`."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not np.isfinite(v) or isinstance(x, (bool, str, bytes)):
+        raise ParameterError(f"parameter '{name}' = {x!r} is invalid: allowed a finite number")
+    return v
+
+
 def _count(name: str, n) -> int:
     """A whole number >= 0 (an integral float such as 1e5 too; 10.5 is refused, not cut)."""
     try:
@@ -688,8 +699,19 @@ class Simulation:
         steps, every = _count("steps", steps), _count("every", every)
         if every < 1:
             raise ParameterError(f"parameter 'every' = {every} is invalid: allowed a whole number >= 1")
-        rate_max = float(max_rate)
-        if not (np.isfinite(rate_max) and rate_max > 0.0):
+        servo = self._box_servo_setup(target, max_rate, gain)
+        done = 0
+        while done < steps:
+            self._box_servo_step(servo)
+            chunk = min(every, steps - done)
+            self.run(chunk)
+            done += chunk
+        return np.diag(self.stress())
+
+    def _box_servo_setup(self, target, max_rate, gain=None):
+        """(targets per axis or None, gain, max_rate), checked (`box_servo`)."""
+        rate_max = _finite("max_rate", max_rate)
+        if not rate_max > 0.0:
             raise ParameterError(f"parameter 'max_rate' = {max_rate!r} is invalid: allowed a finite number > 0 (1/s)")
         goals = list(target) if np.ndim(target) else [target] * 3
         if len(goals) != 3:
@@ -698,28 +720,27 @@ class Simulation:
         for k, g in enumerate(goals):
             if g is None:
                 continue
-            if not np.isfinite(float(g)):
-                raise ParameterError(f"parameter 'target[{k}]' = {g!r} is invalid: allowed a finite number (Pa) or None")
+            goals[k] = _finite(f"target[{k}]", g)
             if not per[k]:
                 raise ParameterError(f"parameter 'target[{k}]' = {g!r} is invalid: allowed None (axis {k} is bounded: use a servo wall)")
-        scale = max((abs(float(g)) for g in goals if g is not None), default=0.0)
+        if all(g is None for g in goals):
+            raise ParameterError(f"parameter 'target' = {target!r} is invalid: allowed at least one axis with a number")
         if gain is None:
+            scale = max(abs(g) for g in goals if g is not None)
             if scale == 0.0:
                 raise ParameterError("parameter 'gain' = None is invalid: allowed a number > 0 (1/(Pa s)) when every target is 0")
             gain = rate_max / scale
-        gain = float(gain)
-        if not (np.isfinite(gain) and gain > 0.0):
+        g = _finite("gain", gain)
+        if not g > 0.0:
             raise ParameterError(f"parameter 'gain' = {gain!r} is invalid: allowed a finite number > 0 (1/(Pa s))")
-        done = 0
-        while done < steps:
-            sigma = np.diag(self.stress())
-            rate = [0.0 if g is None else float(np.clip(gain * (sigma[k] - float(g)), -rate_max, rate_max))
-                    for k, g in enumerate(goals)]
-            self.strain_rate = rate
-            chunk = min(every, steps - done)
-            self.run(chunk)
-            done += chunk
-        return np.diag(self.stress())
+        return goals, g, rate_max
+
+    def _box_servo_step(self, servo) -> None:
+        """Sets each servoed axis's strain rate from the stress now (`box_servo`)."""
+        goals, gain, rate_max = servo
+        sigma = np.diag(self.stress())
+        self.strain_rate = [0.0 if g is None else float(np.clip(gain * (sigma[k] - g), -rate_max, rate_max))
+                            for k, g in enumerate(goals)]
 
     def run(self, steps: int, signal_check: int = 1000) -> None:
         """Advances `steps` steps (GIL released in the core), running triggered operations.
