@@ -1371,11 +1371,27 @@ impl Simulation {
         for (k, a) in axes.iter_mut().enumerate() {
             let e = self.strain_rate.get(k);
             if e != 0.0 {
-                let (lo, stretch) = (self.domain.lo.get(k), (e * dt).exp());
-                let l = self.domain.length(k);
-                self.domain.hi.set(k, lo + l * stretch);
-                *a = Some((lo, stretch));
+                *a = Some((self.domain.lo.get(k), (e * dt).exp()));
             }
+        }
+        let g = self.gravity;
+        if (0..3).any(|k| g.get(k) != 0.0 && axes[k].is_some()) {
+            // the flow lifts or lowers every particle along gravity: the box does that work
+            // (the map is affine in the unwrapped positions, which gravity's energy takes)
+            let (p, l) = (&self.particles, self.domain.lengths());
+            let lift: f64 = (0..p.len())
+                .map(|i| {
+                    let x = p.unwrapped(i, l);
+                    let mut dx = Vec3::ZERO;
+                    for (k, a) in axes.iter().enumerate() {
+                        if let Some((lo, stretch)) = *a {
+                            dx.set(k, (x.get(k) - lo) * (stretch - 1.0));
+                        }
+                    }
+                    -p.mass[i] * g.dot(dx)
+                })
+                .sum();
+            self.box_work += lift;
         }
         for v in [
             &mut self.particles.pos,
@@ -1391,6 +1407,12 @@ impl Simulation {
                     }
                 }
                 *x = Vec3::from_array(c);
+            }
+        }
+        for (k, a) in axes.iter().enumerate() {
+            if let Some((lo, stretch)) = *a {
+                let l = self.domain.length(k);
+                self.domain.hi.set(k, lo + l * stretch);
             }
         }
     }

@@ -2001,6 +2001,23 @@ fn a_deforming_box_between_walls_keeps_every_bit_and_balances_its_books() {
     assert!(err[1] < 0.7 * err[0], "{err:?}");
 }
 
+/// Gravity along a deforming axis: the flow lifts the particles (in their unwrapped positions,
+/// where gravity's energy is taken), and the box's work pays for it: the ledger still balances.
+#[test]
+fn a_deforming_box_under_gravity_books_the_lift_as_the_boxs_work() {
+    let mut sim = periodic_box(material(), Isa::detect(), 1);
+    sim.gravity = Vec3::new(0.0, 2.0, -5.0);
+    sim.set_strain_rate(Vec3::new(-0.3, 0.2, -0.5)).unwrap();
+    sim.prepare().unwrap();
+    let g0 = measure::gravity_energy(&sim);
+    let (res, rel) = tally_against_residual(&mut sim, 600);
+    let lifted = measure::gravity_energy(&sim) - g0;
+    // (when written: gravity's energy -851 J, residual 11 422 J, 1.5e-4 of it off: without the
+    // lift booked, 7.5e-2)
+    assert!(lifted.abs() > 0.05 * res, "{lifted} of {res}");
+    assert!(rel < 1e-3, "{rel} of {res}");
+}
+
 #[test]
 fn a_strain_rate_is_refused_along_bounded_axes_and_as_nan() {
     let mut walled = gas(
