@@ -825,6 +825,9 @@ def test_stages_freeze_drive_load_and_unfreeze_particles_by_boxes(tmp_path):
 def test_stages_deform_the_periodic_box_at_their_strain_rates(tmp_path):
     text = (ROOT / "examples" / "periodic_compression.toml").read_text()
     text = text.replace("steps = 10000", "steps = 1000").replace("steps = 2000", "steps = 500")
+    # (the servo stage has a test of its own)
+    head, servo = text.split('[[stage]]\nname = "servo"')
+    text = head + "[output]" + servo.split("[output]")[1]
     cfg = load_config(small_cfg(tmp_path, text, "pc.toml"))
     run_case(cfg, tmp_path / "run", progress=False)
     iso = Simulation.load(tmp_path / "run" / "1_isotropic.restart")
