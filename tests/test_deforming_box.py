@@ -5,6 +5,8 @@ ledger against the losses booked by mechanism (independent code), and a restart 
 against the straight run. The core crate's tests add the contact set against a brute-force
 search and the bits for 1 and 2 threads.
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -92,3 +94,21 @@ def test_a_strain_rate_or_servo_is_refused_by_name():
         sim.box_servo(1.0, steps=10, max_rate=-1)
     with pytest.raises(ParameterError, match="finite"):
         sim.strain_rate = (float("nan"), 0, 0)
+
+
+def test_bad_servo_targets_and_config_rates_are_refused_by_name(tmp_path):
+    sim = lattice()
+    for target, match in [("400", r"target\[0\]"), ((5.0, "x", 1.0), r"target\[1\]"),
+                          ((None, None, None), "at least one axis"), ((1.0, 2.0), "one number or three")]:
+        with pytest.raises(ParameterError, match=match):
+            sim.box_servo(target, steps=10, max_rate=0.1)
+    with pytest.raises(ParameterError, match=r"strain_rate\[0\].*\|e\| dt <= 1e-3"):
+        sim.strain_rate = (1e6, 0, 0)
+    from sinterdem import ConfigError
+    from sinterdem.config import load_config
+
+    text = (Path(__file__).parent.parent / "examples" / "periodic_compression.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("periodic = [true, true, true]", "periodic = [true, true, false]"))
+    with pytest.raises(ConfigError, match=r"stage\[0\]\.strain_rate\[2\]: -0\.3 is invalid: allowed 0 \(axis z"):
+        load_config(bad)

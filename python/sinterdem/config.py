@@ -866,6 +866,15 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
         pairs(st.get("pair_material"), f"{p}.pair_material")
         if "heal" in st and ("kc" in st["heal"]) == ("kc_k2" in st["heal"]):
             err(f"{p}.heal.kc", "give exactly one of kc (N/m) or kc_k2")
+        per3 = None
+        if "box" in cfg:
+            per = cfg["box"]["periodic"]
+            per3 = [per] * 3 if isinstance(per, bool) else per
+        if "strain_rate" in st and per3 is not None:
+            for a in range(3):
+                if st["strain_rate"][a] != 0.0 and not per3[a]:
+                    err(f"{p}.strain_rate[{a}]", f"{st['strain_rate'][a]!r} is invalid: allowed 0 (axis {'xyz'[a]} "
+                        "is bounded: move a wall instead)")
         if "box_servo" in st:
             bs = st["box_servo"]
             if "strain_rate" in st:
@@ -873,11 +882,9 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
             ax = bs["axes"]
             if not ax or any(a not in "xyz" for a in ax) or len(set(ax)) != len(ax):
                 err(f"{p}.box_servo.axes", f"{ax!r} is invalid: allowed distinct letters of 'xyz'")
-            elif "box" in cfg:
-                per = cfg["box"]["periodic"]
-                per = [per] * 3 if isinstance(per, bool) else per
+            elif per3 is not None:
                 for a in ax:
-                    if not per["xyz".index(a)]:
+                    if not per3["xyz".index(a)]:
                         err(f"{p}.box_servo.axes", f"{ax!r} is invalid: axis {a} is bounded (servo a wall instead)")
         for kind in ("unfreeze", "freeze", "load"):
             for j, reg in enumerate(st.get(kind) or []):

@@ -584,7 +584,11 @@ class Simulation:
         particles' own, relative to that flow: each contact's dashpots and springs see the
         flow's part of its relative velocity too, and the kinetic energy and stress are those
         of the motion relative to the flow. The flow's own inertia (forces of order m e v) is
-        left out, as in quasi-static periodic compression: keep e t_c small. Only periodic
+        left out, as in quasi-static periodic compression: keep e t_c small (a rate that
+        strains the box by more than 1e-3 in one step is refused unless allow_large_dt, and a
+        step that would shrink it below the minimum image's 2 (2 a_max + skin) is refused
+        before it moves anything, naming the rate; gravity along a deforming axis lifts the
+        particles at the box's expense, booked in `box_work`). Only periodic
         axes deform; walls (whose planes contain the periodic axes) stretch with the box,
         their surface moving with the flow and their area following the box, so a servo wall
         keeps its stress while the sample is squeezed sideways. Setting a new rate makes the next step
@@ -600,7 +604,8 @@ class Simulation:
     def box_work(self) -> float:
         """Work done on the particles by the box's deformation since the start, J: minus the
         sum over contacts of f . (e (x) r) dt, by the trapezoidal rule (part of
-        `energies()['external_work']`): V sigma : e dt for the contact stress."""
+        `energies()['external_work']`): -V sigma : e dt for the contact stress (positive in
+        compression, so compressing, e < 0, puts work in)."""
         return self._core.box_work()
 
     @property

@@ -837,6 +837,7 @@ impl Simulation {
                 allowed: "finite numbers (1/s)".into(),
             });
         }
+        self.check_strain_per_step(rate, self.dt)?;
         if let Some(k) = (0..3).find(|&k| rate.get(k) != 0.0 && !self.domain.periodic[k]) {
             return Err(Error::Parameter {
                 name: format!("strain_rate[{k}]"),
@@ -858,6 +859,58 @@ impl Simulation {
     fn set_flow_of_pairs(&mut self) {
         for p in &mut self.pair_params {
             p.flow = self.strain_rate.to_array();
+        }
+    }
+
+    /// A rate that strains the box by more than `MAX_STRAIN_PER_STEP` in one step is refused
+    /// (unless `allow_large_dt`): far from quasi-static, and a typo's 1e6 1/s took the box to
+    /// 1e130 m in three steps.
+    fn check_strain_per_step(&self, rate: Vec3, dt: f64) -> Result<()> {
+        if self.allow_large_dt {
+            return Ok(());
+        }
+        if let Some(k) = (0..3).find(|&k| rate.get(k).abs() * dt > MAX_STRAIN_PER_STEP) {
+            return Err(Error::Parameter {
+                name: format!("strain_rate[{k}]"),
+                value: format!("{}", rate.get(k)),
+                allowed: format!(
+                    "|e| dt <= {MAX_STRAIN_PER_STEP:e}, i.e. |e| <= {:e} 1/s at dt = {dt:e} s \
+                     (quasi-static needs e t_c << 1), or set allow_large_dt",
+                    MAX_STRAIN_PER_STEP / dt
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Before a step of a box that shrinks: its next lengths must still hold the minimum
+    /// image's 2 (2 a_max + skin), or the step is refused before it moves anything.
+    fn check_box_shrink(&self) -> Result<()> {
+        let e = self.strain_rate;
+        let l = self.domain.lengths();
+        let next = |k: usize| l.get(k) * (e.get(k) * self.dt).exp();
+        let a_max = if self.growth_rate > 0.0 {
+            par::max(self.particles.len(), self.parallel(), |i| {
+                self.particles.radius[i]
+            })
+        } else {
+            self.a_max_ref.max(0.0)
+        };
+        let need = 2.0 * (2.0 * a_max + self.skin);
+        match (0..3).find(|&k| e.get(k) < 0.0 && next(k) < need) {
+            None => Ok(()),
+            Some(k) => Err(Error::Parameter {
+                name: format!("strain_rate[{k}]"),
+                value: format!("{}", e.get(k)),
+                allowed: format!(
+                    ">= 0 from step {}: the periodic box along axis {k} (now {:e} m) would shrink \
+                     to {:e} m, below 2 (2 a_max + skin) = {need:e} m, where the minimum image \
+                     misses contacts; stop the compression here, or use a smaller skin",
+                    self.step,
+                    l.get(k),
+                    next(k)
+                ),
+            }),
         }
     }
 
@@ -962,6 +1015,7 @@ impl Simulation {
         if self.allow_large_dt {
             return Ok(());
         }
+        self.check_strain_per_step(self.strain_rate, self.dt)?;
         let t_c = self.contact_duration();
         // (a few ulps of slack: dt = 0.1 t_c, as a config's dt_factor gives it, can round one
         // ulp above t_c/10)
@@ -1100,6 +1154,16 @@ impl Simulation {
         if self.particles.is_empty() {
             self.time += self.dt * steps as f64;
             self.step += steps;
+            // (the box still deforms: L = L_0 exp(e t) holds when particles come)
+            for k in 0..3 {
+                let e = self.strain_rate.get(k);
+                if e != 0.0 {
+                    let (lo, l) = (self.domain.lo.get(k), self.domain.length(k));
+                    self.domain
+                        .hi
+                        .set(k, lo + l * (e * self.dt * steps as f64).exp());
+                }
+            }
             return Ok(());
         }
         self.with_team(|s| s.run_inner(steps, &mut keep_going, fuse_kicks))
@@ -1210,6 +1274,9 @@ impl Simulation {
     fn step(&mut self, pending: bool, defer: bool, driven: bool) -> Result<()> {
         if !pending {
             self.with_team(|s| s.prepare_here(false))?;
+        }
+        if self.box_deforms() {
+            self.check_box_shrink()?;
         }
         self.commit_provisional();
         let dt = self.dt;
@@ -2222,6 +2289,9 @@ impl Simulation {
         }
     }
 }
+
+/// The largest strain of a deforming box in one step (`Simulation::set_strain_rate`).
+pub const MAX_STRAIN_PER_STEP: f64 = 1e-3;
 
 /// Contact duration t_c = pi / sqrt(k2/m_red - (gamma_n/(2 m_red))^2) of one pair, s; an
 /// overdamped pair is bounded by its undamped oscillation.

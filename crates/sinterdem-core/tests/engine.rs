@@ -429,11 +429,17 @@ fn pair_forces_of_the_computes_are_the_time_steps() {
     );
     sim.skin = 0.03;
     sim.run(300).unwrap();
+    assert_pair_forces_are_the_steps(&sim);
+}
+
+/// The computes' pair forces (and the walls') summed per particle give the force the
+/// integrator used, to rounding.
+fn assert_pair_forces_are_the_steps(sim: &Simulation) {
     let n = sim.particles.len();
     let mut sum = vec![Vec3::ZERO; n];
     for i in 0..n {
         for k in sim.pairs.row(i) {
-            if let Some((_, f)) = measure::pair_force(&sim, i, k) {
+            if let Some((_, f)) = measure::pair_force(sim, i, k) {
                 sum[i] += f;
                 sum[sim.pairs.entry[k].j as usize] -= f;
             }
@@ -1936,25 +1942,7 @@ fn a_deforming_box_keeps_every_bit_and_balances_its_books() {
     assert_eq!(one.box_work.to_bits(), resumed.box_work.to_bits());
     assert_eq!(one.domain, resumed.domain);
     // the computes' forces sum to the step's
-    let n = one.particles.len();
-    let mut sum = vec![Vec3::ZERO; n];
-    for i in 0..n {
-        for k in one.pairs.row(i) {
-            if let Some((_, f)) = measure::pair_force(&one, i, k) {
-                sum[i] += f;
-                sum[one.pairs.entry[k].j as usize] -= f;
-            }
-        }
-    }
-    let scale = one
-        .particles
-        .force
-        .iter()
-        .map(|f| f.norm())
-        .fold(0.0, f64::max);
-    for (s, f) in sum.iter().zip(&one.particles.force) {
-        assert!((*s - *f).norm() <= 1e-9 * scale);
-    }
+    assert_pair_forces_are_the_steps(&one);
     let mut err = Vec::new();
     for dt in [1e-4, 5e-5] {
         let mut sim = make(1);
@@ -2036,4 +2024,56 @@ fn a_strain_rate_is_refused_along_bounded_axes_and_as_nan() {
     assert!(m.contains("strain_rate") && m.contains("finite"), "{m}");
     walled.set_strain_rate(Vec3::new(-1.0, 0.0, 0.0)).unwrap();
     assert_eq!(walled.strain_rate(), Vec3::new(-1.0, 0.0, 0.0));
+    // more than 1e-3 of strain in a step (1e6 1/s took the box to 1e130 m in three steps)
+    let m = msg(walled.set_strain_rate(Vec3::new(1e6, 0.0, 0.0)));
+    assert!(
+        m.contains("strain_rate[0]") && m.contains("|e| dt <= 1e-3"),
+        "{m}"
+    );
+    walled.dt = 1.0;
+    let m = walled.run(1).unwrap_err().to_string();
+    assert!(
+        m.contains("strain_rate[0]"),
+        "a larger dt is checked at the run: {m}"
+    );
+}
+
+/// A box compressed down to the minimum image's 2 (2 a_max + skin) is refused before the step
+/// that would take it below: nothing moves, the message names the rate, and the run goes on
+/// once it stops compressing. A box without particles deforms too.
+#[test]
+fn a_box_shrinking_below_the_minimum_image_is_refused_before_the_step() {
+    let mut sim = gas([true; 3], [4.0, 4.0, 4.0], 0.9, (0.3, 0.35), 0.1, 2, false);
+    sim.skin = 0.1;
+    sim.set_strain_rate(Vec3::new(-5.0, 0.0, 0.0)).unwrap();
+    let err = sim.run(100_000).unwrap_err().to_string();
+    assert!(
+        err.contains("strain_rate[0]") && err.contains("would shrink"),
+        "{err}"
+    );
+    let a_max = sim.particles.radius.iter().cloned().fold(0.0, f64::max);
+    let need = 2.0 * (2.0 * a_max + 0.1);
+    let l = sim.domain.length(0);
+    assert!(
+        l >= need - 1e-9 && l * (-5.0 * sim.dt).exp() < need,
+        "{l} against {need}"
+    );
+    let before = restart::to_bytes(&sim, b"");
+    assert!(sim.run(1).is_err());
+    assert_eq!(
+        restart::to_bytes(&sim, b""),
+        before,
+        "a refused step changes nothing"
+    );
+    sim.set_strain_rate(Vec3::ZERO).unwrap();
+    sim.run(10).unwrap();
+    let mut empty =
+        Simulation::new(Vec3::ZERO, Vec3::new(5.0, 5.0, 5.0), [true; 3], 1e-3, 1).unwrap();
+    empty.set_strain_rate(Vec3::new(-0.1, 0.0, 0.2)).unwrap();
+    empty.run(10).unwrap();
+    let l = empty.domain.lengths();
+    assert!(
+        (l.x - 5.0 * (-0.001f64).exp()).abs() < 1e-12 && (l.z - 5.0 * 0.002f64.exp()).abs() < 1e-12
+    );
+    assert_eq!(l.y, 5.0);
 }
