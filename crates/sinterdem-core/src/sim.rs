@@ -120,7 +120,8 @@ pub struct Simulation {
     pub(crate) len_ref: Vec3,
     len_prune: Vec3,
     pub(crate) a_max_ref: f64,
-    /// Per slab, its contacts' f (x) r while the box deforms (summed in slab order).
+    /// Per slab, f (x) s of its contacts across the box's faces (s: the image's shift) while
+    /// the box deforms: `box_virial`'s share beyond the particles' F_i (x) x_i.
     slab_virial: Vec<Vec3>,
     /// Whether each time step books its dissipation by mechanism into `losses` (off by
     /// default: it evaluates the law a second time for every contact).
@@ -1923,7 +1924,8 @@ impl Simulation {
         // a fixed order, so every particle sums its pairs in the same order for any thread count.
         let prefetch = n >= lanes::PREFETCH_FROM;
         // a deforming box: the law takes the flow's part of the relative velocity
-        // (`ContactParams::flow`), and each slab sums its contacts' f (x) r (the box's work)
+        // (`ContactParams::flow`), and each slab sums f (x) s of its contacts across the faces
+        // (for the box's work)
         let rate = self.strain_rate;
         let deforms = rate != Vec3::ZERO;
         let n_slabs = pl.slab_start.len().saturating_sub(1);

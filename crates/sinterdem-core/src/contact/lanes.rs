@@ -484,15 +484,8 @@ fn evaluate<
             load3::<S>(&b.w_j, o),
         ]
     };
-    // a deforming box: the flow's part, e (x) r_ij (`ContactParams::with_flow`), and r_ij kept
-    // for the box's work (`virial`; the batch's copy has it already)
-    let deforms = p.flow != [0.0; 3];
-    let dv = if deforms {
-        if STORE {
-            for (c, rc) in r.iter().enumerate() {
-                rc.store(&mut b.r[c][o..]);
-            }
-        }
+    // a deforming box: the flow's part, e (x) r_ij (`ContactParams::with_flow`)
+    let dv = if p.flow != [0.0; 3] {
         [
             S::splat(p.flow[0]).mul_add(r[0], dv[0]),
             S::splat(p.flow[1]).mul_add(r[1], dv[1]),
