@@ -290,6 +290,10 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
         "strain_rate": Key("float[3]", unit="1/s",
                            description="deform the periodic box from this stage on: the true strain rate of each "
                                        "axis (negative compresses; 0 along bounded axes; `Simulation.strain_rate`)"),
+        "shear_rate": Key("float[3]", unit="1/s",
+                          description="shear the periodic box from this stage on: (dv_x/dy, dv_x/dz, dv_y/dz), the "
+                                      "velocity gradient above its diagonal; the cell tilts and flips (Lees-Edwards); "
+                                      "each needs both of its axes periodic (`Simulation.shear_rate`)"),
         "box_servo": Key("table:box_servo", description="drive the periodic box to a normal stress during the stage "
                                                         "(`Simulation.box_servo`; not with strain_rate)"),
         "walls": Key("map:stage_wall", description="changes of walls by name ('*': every wall, before named ones)"),
@@ -408,7 +412,7 @@ SECTION_DOCS: Dict[str, Tuple[str, str]] = {
     "radii": ("`[packing.radii]`", "Radii drawn by number from a distribution (seeded by `seed`)."),
     "wall": ("`[[wall]]`", "Planar walls; give `face`, or `normal` and `point`."),
     "motion": ("Wall motion (`motion = {kind = ...}`)", "Keys marked with a condition belong only to that kind."),
-    "stage": ("`[[stage]]`", "Stages run in order. The changes (dt, growth_rate, gravity, strain_rate, "
+    "stage": ("`[[stage]]`", "Stages run in order. The changes (dt, growth_rate, gravity, strain_rate, shear_rate, "
                              "box_servo, walls, materials, unfreeze, freeze, load, heal) "
                              "apply at the stage start; then the stage runs `steps` steps, or until `stop` is met "
                              "(checked every `stop.check_every` steps) or `max_steps` have passed."),
@@ -875,6 +879,12 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
                 if st["strain_rate"][a] != 0.0 and not per3[a]:
                     err(f"{p}.strain_rate[{a}]", f"{st['strain_rate'][a]!r} is invalid: allowed 0 (axis {'xyz'[a]} "
                         "is bounded: move a wall instead)")
+        if "shear_rate" in st and per3 is not None:
+            for c, (a, b) in enumerate(((0, 1), (0, 2), (1, 2))):
+                if st["shear_rate"][c] != 0.0 and not (per3[a] and per3[b]):
+                    name = ("xy", "xz", "yz")[c]
+                    err(f"{p}.shear_rate[{c}]", f"{st['shear_rate'][c]!r} is invalid: allowed 0 (the {name} shear "
+                        f"needs axes {name[0]} and {name[1]} periodic)")
         if "box_servo" in st:
             bs = st["box_servo"]
             if "strain_rate" in st:
@@ -1227,7 +1237,11 @@ class _CaseOps:
             path = out / THERMO
             case = self.case
             extra = [(f"strain_{a}", "-", (lambda s, k=k: (case["L0"][k] - s.extent(k)) / case["L0"][k]))
-                     for k, a in enumerate("xyz")] + [("stage", "-", lambda s: case["stage"])]
+                     for k, a in enumerate("xyz")]
+            if any("shear_rate" in st for st in cfg.get("stage") or []):
+                extra += [(f"gamma_{n}", "-", (lambda s, k=k: float(s.shear_strain[k])))
+                          for k, n in enumerate(("xy", "xz", "yz"))]
+            extra += [("stage", "-", lambda s: case["stage"])]
             if before is not None and path.exists():
                 cols = [(n, u) for n, u, _ in standard_columns(sim) + extra]
                 CSVWriter(path, cols, append=True, drop_after=before).close()
@@ -1326,6 +1340,8 @@ def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Ma
         sim.gravity = st["gravity"]
     if "strain_rate" in st:
         sim.strain_rate = st["strain_rate"]
+    if "shear_rate" in st:
+        sim.shear_rate = st["shear_rate"]
     if "box_servo" in st:
         sim._box_servo_step(_servo(sim, st["box_servo"]))
         case["servo_at"] = sim.step

@@ -601,6 +601,39 @@ class Simulation:
         self._core.set_strain_rate(_vec3("strain_rate", rate))
 
     @property
+    def shear_rate(self) -> np.ndarray:
+        """(3,) shear rates of the periodic box, (dv_x/dy, dv_x/dz, dv_y/dz), 1/s: the
+        velocity gradient's part above its diagonal (`strain_rate` is the diagonal). While one
+        is nonzero the flow u = G (x - lo) tilts the cell (`tilt`, LAMMPS's xy, xz, yz) and maps
+        every position with it, as `strain_rate` does: a steady rate is simple shear with
+        Lees-Edwards images, the cell flipping to the same lattice of images tilted the other
+        way each time a tilt passes half its edge. Velocities are the particles' own,
+        relative to the flow (SLLOD without its inertia term: keep g t_c small; more than 1e-3
+        of strain per step is refused unless allow_large_dt), each contact sees the flow's
+        part of its relative velocity, and the work is booked in `box_work`. A tilt needs
+        both of its axes periodic (xy: x and y); walls normal to the third axis stay (the
+        bulk of a shear cell between a floor and a lid). The shear stress is `stress()[0, 1]`
+        (xy) and so on."""
+        return np.array(self._core.shear_rate())
+
+    @shear_rate.setter
+    def shear_rate(self, rate) -> None:
+        self._core.set_shear_rate(_vec3("shear_rate", rate))
+
+    @property
+    def shear_strain(self) -> np.ndarray:
+        """(3,) the shear rates' time integrals since the start, (xy, xz, yz): the shear
+        strain, which the cell's `tilt` / edge length shows only up to its flips."""
+        return np.array(self._core.shear_strain())
+
+    @property
+    def tilt(self) -> np.ndarray:
+        """(3,) the periodic cell's tilt factors (xy, xz, yz), m: its edges are (L_x, 0, 0),
+        (xy, L_y, 0) and (xz, yz, L_z), with (L_x, L_y, L_z) = hi - lo; zeros for a
+        rectangular box. Only `shear_rate` changes them."""
+        return np.array(self._core.tilt())
+
+    @property
     def box_work(self) -> float:
         """Work done on the particles by the box's deformation since the start, J: minus the
         sum over contacts of f . (e (x) r) dt, by the trapezoidal rule (part of
@@ -901,16 +934,25 @@ class Simulation:
     @property
     def images(self) -> np.ndarray:
         """(N, 3) int32 periodic image flags, in the storage order: how many box lengths each
-        particle has been wrapped by along each axis (as LAMMPS's image flags). A position set
-        outside the box counts its wrap too."""
+        particle has been wrapped by along each axis (as LAMMPS's image flags; in a tilted
+        cell, how many of its edge vectors). A position set outside the box counts its wrap
+        too."""
         return _view(self._core.images(), np.uint32, 3).view(np.int32)
 
     @property
     def unwrapped_positions(self) -> np.ndarray:
         """(N, 3) m: positions + images x box lengths, continuous across periodic boundaries
-        (displacements, diffusion, gravity's energy)."""
+        (displacements, diffusion, gravity's energy); in a tilted cell (`tilt`), + the images'
+        whole edge vectors."""
         lo, hi, _ = self.box
-        return self.positions + self.images * (hi - lo)
+        l = hi - lo
+        n = self.images.astype(np.float64)
+        xy, xz, yz = self.tilt
+        u = self.positions + n * l
+        if xy or xz or yz:
+            u[:, 0] += n[:, 1] * xy + n[:, 2] * xz
+            u[:, 1] += n[:, 2] * yz
+        return u
 
     @property
     def velocities(self) -> np.ndarray:

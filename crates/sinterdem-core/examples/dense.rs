@@ -68,6 +68,11 @@ fn main() {
         let e: f64 = v.parse().expect("SINTERDEM_STRAIN_RATE: a number");
         sim.set_strain_rate(Vec3::new(e, e, e)).unwrap();
     }
+    // SINTERDEM_SHEAR_RATE: simple shear dv_x/dz of the box (1/s), for probes
+    if let Ok(v) = std::env::var("SINTERDEM_SHEAR_RATE") {
+        let g: f64 = v.parse().expect("SINTERDEM_SHEAR_RATE: a number");
+        sim.set_shear_rate([0.0, g, 0.0]).unwrap();
+    }
     sim.set_threads(threads).unwrap();
     sim.prepare().unwrap();
     let t0 = Instant::now();

@@ -168,21 +168,33 @@ pub struct ContactParams {
     /// zero otherwise, and for walls): the vector law adds the flow's relative velocity,
     /// flow (x) r_ij, to v_i - v_j as one fused multiply-add per component.
     pub flow: [f64; 3],
+    /// The box's shear rates (dv_x/dy, dv_x/dz, dv_y/dz) while it shears
+    /// (`Simulation::set_shear_rate`): the flow's part of the relative velocity gets
+    /// g_xy r_y + g_xz r_z along x and g_yz r_z along y, one fused multiply-add each.
+    pub shear: [f64; 3],
+    /// Whether `flow` or `shear` is nonzero (one test per register in the vector law).
+    pub flows: bool,
 }
 
 impl ContactParams {
     /// v_i - v_j with the flow's part, as the vector law forms it (the same bits).
     #[inline]
     pub fn with_flow(&self, dv: Vec3, r: Vec3) -> Vec3 {
-        let e = self.flow;
-        if e == [0.0; 3] {
+        if !self.flows {
             return dv;
         }
-        Vec3::new(
+        let e = self.flow;
+        let mut v = Vec3::new(
             e[0].mul_add(r.x, dv.x),
             e[1].mul_add(r.y, dv.y),
             e[2].mul_add(r.z, dv.z),
-        )
+        );
+        let [gxy, gxz, gyz] = self.shear;
+        if self.shear != [0.0; 3] {
+            v.x = gxz.mul_add(r.z, gxy.mul_add(r.y, v.x));
+            v.y = gyz.mul_add(r.z, v.y);
+        }
+        v
     }
 }
 
@@ -220,6 +232,8 @@ impl From<&Material> for ContactParams {
             normal_history: lim.is_finite() || m.coulomb != CoulombLimit::AbsNormalForce,
             kc_per_contact: true,
             flow: [0.0; 3],
+            shear: [0.0; 3],
+            flows: false,
         }
     }
 }

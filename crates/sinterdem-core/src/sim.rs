@@ -1,6 +1,7 @@
 //! The simulation: state, materials, boundaries, the neighbour list and one integrator
 //! (velocity Verlet for translation and rotation). `step` touches only what it is handed here;
 //! there is no global state.
+use crate::boundary::domain::{flip_images, flow_map, mat_vec, Mat3};
 use crate::boundary::{Domain, Wall, WallMotion};
 use crate::contact::lanes::{self, Batch, PairSource, Parts, CENTRAL_IMAGE, LANES};
 use crate::contact::{
@@ -20,6 +21,12 @@ use crate::simd::Isa;
 use crate::state::Particles;
 use crate::vec3::Vec3;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+/// The cell matrix of box lengths and tilt factors (`Domain::cell`).
+fn cell_of(l: Vec3, tilt: [f64; 3]) -> Mat3 {
+    let [xy, xz, yz] = tilt;
+    [[l.x, xy, xz], [0.0, l.y, yz], [0.0, 0.0, l.z]]
+}
 
 fn add_images(image: &mut [i32; 3], crossed: [i32; 3]) {
     for k in 0..3 {
@@ -109,20 +116,33 @@ pub struct Simulation {
     /// True strain rate of each periodic axis, 1/s (`set_strain_rate`): the box deforms
     /// affinely, L' = e L, and the velocities are the particles' own, relative to that flow.
     pub(crate) strain_rate: Vec3,
+    /// Shear rates of a periodic box (`set_shear_rate`): (dv_x/dy, dv_x/dz, dv_y/dz), 1/s, the
+    /// velocity gradient's part above its diagonal; the cell tilts (`Domain::tilt`).
+    pub(crate) shear_rate: [f64; 3],
+    /// The shear rates' time integrals since the start, (xy, xz, yz): the shear strain that
+    /// the cell's tilt shows only up to its flips.
+    pub shear_strain: [f64; 3],
     /// Work done on the particles by the box's deformation, J: -sum over contacts of
     /// f . (e (x) r) dt, by the trapezoidal rule (the deformation strains every contact).
     pub box_work: f64,
     /// sum over contacts of f (x) r, component by component, at the last force evaluation
     /// while the box deforms (its work's trapezoidal rule needs the one before).
     pub(crate) box_virial: Vec3,
+    /// The same sum's (xy, xz, yz) components, f_x r_y, f_x r_z, f_y r_z, while the box shears.
+    pub(crate) box_virial_shear: Vec3,
     /// The box lengths when the list was built and pruned (the deformation since then moves
     /// every pair apart or together), and the largest radius at the build.
     pub(crate) len_ref: Vec3,
     len_prune: Vec3,
+    /// The cell's tilt at the build and the prune (a sheared box).
+    pub(crate) tilt_ref: [f64; 3],
+    tilt_prune: [f64; 3],
+    /// A tilt factor was flipped this step (`Domain::mapped`): the list's images are stale.
+    flipped: bool,
     pub(crate) a_max_ref: f64,
     /// Per slab, f (x) s of its contacts across the box's faces (s: the image's shift) while
     /// the box deforms: `box_virial`'s share beyond the particles' F_i (x) x_i.
-    slab_virial: Vec<Vec3>,
+    slab_virial: Vec<[Vec3; 2]>,
     /// Whether each time step books its dissipation by mechanism into `losses` (off by
     /// default: it evaluates the law a second time for every contact).
     pub track_losses: bool,
@@ -163,7 +183,7 @@ impl Simulation {
             return Err(param("dt", dt, "a finite number > 0"));
         }
         Ok(Simulation {
-            domain: Domain { lo, hi, periodic },
+            domain: Domain::new(lo, hi, periodic),
             particles: Particles::default(),
             species: Vec::new(),
             pair_material: Vec::new(),
@@ -204,10 +224,16 @@ impl Simulation {
             drive_work: 0.0,
             external_force_work: 0.0,
             strain_rate: Vec3::ZERO,
+            shear_rate: [0.0; 3],
+            shear_strain: [0.0; 3],
             box_work: 0.0,
             box_virial: Vec3::ZERO,
+            box_virial_shear: Vec3::ZERO,
             len_ref: Vec3::ZERO,
             len_prune: Vec3::ZERO,
+            tilt_ref: [0.0; 3],
+            tilt_prune: [0.0; 3],
+            flipped: false,
             a_max_ref: 0.0,
             slab_virial: Vec::new(),
             track_losses: false,
@@ -856,10 +882,78 @@ impl Simulation {
         Ok(())
     }
 
+    /// Shears the periodic box from the next step on: the velocity gradient gets the shear
+    /// rates `rate` = (dv_x/dy, dv_x/dz, dv_y/dz), 1/s, above its diagonal (whose strain rates
+    /// `set_strain_rate` sets), so the flow u = G (x - lo) tilts the cell (`Domain::tilt`,
+    /// LAMMPS's xy, xz and yz) and maps every position with it, as `set_strain_rate` does. A
+    /// steady shear rate is Lees-Edwards' sliding images: each time a tilt passes half its
+    /// edge's length the cell flips to the same lattice of images tilted the other way, and
+    /// the list is rebuilt. Velocities are the particles' own, relative to the flow (as in
+    /// SLLOD, without its inertia term), and each contact sees the flow's part of its relative
+    /// velocity; the work enters `box_work`. A tilt needs both of its axes periodic.
+    pub fn set_shear_rate(&mut self, rate: [f64; 3]) -> Result<()> {
+        use crate::boundary::domain::{TILT_AXES, TILT_NAMES};
+        if let Some(k) = (0..3).find(|&k| !rate[k].is_finite()) {
+            return Err(Error::Parameter {
+                name: format!("shear_rate[{k}] ({})", TILT_NAMES[k]),
+                value: format!("{}", rate[k]),
+                allowed: "finite numbers (1/s)".into(),
+            });
+        }
+        self.check_shear_per_step(rate, self.dt)?;
+        for (k, (a, b)) in TILT_AXES.iter().enumerate() {
+            if rate[k] != 0.0 && !(self.domain.periodic[*a] && self.domain.periodic[*b]) {
+                return Err(Error::Parameter {
+                    name: format!("shear_rate[{k}] ({})", TILT_NAMES[k]),
+                    value: format!("{}", rate[k]),
+                    allowed: format!(
+                        "0: the {} shear needs axes {} and {} periodic (shear a bounded \
+                         sample with moving walls or driven frozen particles instead)",
+                        TILT_NAMES[k],
+                        "xyz".as_bytes()[*a] as char,
+                        "xyz".as_bytes()[*b] as char
+                    ),
+                });
+            }
+        }
+        if rate != self.shear_rate {
+            self.invalidate_forces();
+            self.shear_rate = rate;
+            self.set_flow_of_pairs();
+        }
+        Ok(())
+    }
+
+    /// The box's shear rates (dv_x/dy, dv_x/dz, dv_y/dz), 1/s (`set_shear_rate`).
+    pub fn shear_rate(&self) -> [f64; 3] {
+        self.shear_rate
+    }
+
+    fn check_shear_per_step(&self, rate: [f64; 3], dt: f64) -> Result<()> {
+        use crate::boundary::domain::TILT_NAMES;
+        if self.allow_large_dt {
+            return Ok(());
+        }
+        if let Some(k) = (0..3).find(|&k| rate[k].abs() * dt > MAX_STRAIN_PER_STEP) {
+            return Err(Error::Parameter {
+                name: format!("shear_rate[{k}] ({})", TILT_NAMES[k]),
+                value: format!("{}", rate[k]),
+                allowed: format!(
+                    "|g| dt <= {MAX_STRAIN_PER_STEP:e}, i.e. |g| <= {:e} 1/s at dt = {dt:e} s \
+                     (quasi-static needs g t_c << 1), or set allow_large_dt",
+                    MAX_STRAIN_PER_STEP / dt
+                ),
+            });
+        }
+        Ok(())
+    }
+
     /// The pairs' laws take the box's flow (walls' do not: they stretch with the box).
     fn set_flow_of_pairs(&mut self) {
         for p in &mut self.pair_params {
             p.flow = self.strain_rate.to_array();
+            p.shear = self.shear_rate;
+            p.flows = p.flow != [0.0; 3] || p.shear != [0.0; 3];
         }
     }
 
@@ -889,7 +983,14 @@ impl Simulation {
     fn check_box_shrink(&self) -> Result<()> {
         let e = self.strain_rate;
         let l = self.domain.lengths();
-        let next = |k: usize| l.get(k) * (e.get(k) * self.dt).exp();
+        let tilted = self.shear_rate != [0.0; 3] || self.domain.tilted();
+        let next_cell =
+            tilted.then(|| self.domain.mapped(&flow_map(e, self.shear_rate, self.dt)).0);
+        // (a tilted cell: its width across the faces, which the shear narrows until it flips)
+        let next = |k: usize| match &next_cell {
+            Some(d) => d.width(k),
+            None => l.get(k) * (e.get(k) * self.dt).exp(),
+        };
         let a_max = if self.growth_rate > 0.0 {
             par::max(self.particles.len(), self.parallel(), |i| {
                 self.particles.radius[i]
@@ -898,8 +999,20 @@ impl Simulation {
             self.a_max_ref.max(0.0)
         };
         let need = 2.0 * (2.0 * a_max + self.skin);
-        match (0..3).find(|&k| e.get(k) < 0.0 && next(k) < need) {
+        let narrows = |k: usize| self.domain.periodic[k] && (e.get(k) < 0.0 || tilted);
+        match (0..3).find(|&k| narrows(k) && next(k) < need) {
             None => Ok(()),
+            Some(k) if e.get(k) >= 0.0 => Err(Error::Parameter {
+                name: "shear_rate".into(),
+                value: format!("{:?}", self.shear_rate),
+                allowed: format!(
+                    "a smaller tilt from step {}: the tilted cell's width across axis {k} would \
+                     narrow to {:e} m, below 2 (2 a_max + skin) = {need:e} m, where the minimum \
+                     image misses contacts; use a box longer along the tilted edges",
+                    self.step,
+                    next(k)
+                ),
+            }),
             Some(k) => Err(Error::Parameter {
                 name: format!("strain_rate[{k}]"),
                 value: format!("{}", e.get(k)),
@@ -920,9 +1033,9 @@ impl Simulation {
         self.strain_rate
     }
 
-    /// Whether the box deforms (`set_strain_rate`).
+    /// Whether the box deforms (`set_strain_rate`, `set_shear_rate`).
     pub fn box_deforms(&self) -> bool {
-        self.strain_rate != Vec3::ZERO
+        self.strain_rate != Vec3::ZERO || self.shear_rate != [0.0; 3]
     }
 
     /// v plus the flow's part of the relative velocity of two points r apart while the box
@@ -930,6 +1043,14 @@ impl Simulation {
     #[inline]
     pub(crate) fn plus_flow(&self, v: Vec3, r: Vec3) -> Vec3 {
         let e = self.strain_rate;
+        let [gxy, gxz, gyz] = self.shear_rate;
+        if self.shear_rate != [0.0; 3] {
+            return v + Vec3::new(
+                e.x * r.x + gxy * r.y + gxz * r.z,
+                e.y * r.y + gyz * r.z,
+                e.z * r.z,
+            );
+        }
         if e == Vec3::ZERO {
             return v;
         }
@@ -1156,6 +1277,16 @@ impl Simulation {
             self.time += self.dt * steps as f64;
             self.step += steps;
             // (the box still deforms: L = L_0 exp(e t) holds when particles come)
+            if self.shear_rate != [0.0; 3] || self.domain.tilted() {
+                let m = flow_map(self.strain_rate, self.shear_rate, self.dt);
+                for _ in 0..steps {
+                    self.domain = self.domain.mapped(&m).0;
+                    for (s, g) in self.shear_strain.iter_mut().zip(self.shear_rate) {
+                        *s += g * self.dt;
+                    }
+                }
+                return Ok(());
+            }
             for k in 0..3 {
                 let e = self.strain_rate.get(k);
                 if e != 0.0 {
@@ -1384,13 +1515,23 @@ impl Simulation {
                 .map(|k| 1.0 - l.get(k) / since.get(k))
                 .fold(0.0, f64::max)
         };
-        let (strain_built, strain_pruned) = match deforms {
-            true => (closer(self.len_ref), closer(self.len_prune)),
-            false => (0.0, 0.0),
+        // (a tilted cell: the deformation's norm since then bounds how much closer)
+        let tilted = self.domain.tilted() || self.tilt_ref != [0.0; 3];
+        let (strain_built, strain_pruned) = match (deforms, tilted) {
+            (true, false) => (closer(self.len_ref), closer(self.len_prune)),
+            (true, true) => (
+                self.domain
+                    .strain_since(&cell_of(self.len_ref, self.tilt_ref)),
+                self.domain
+                    .strain_since(&cell_of(self.len_prune, self.tilt_prune)),
+            ),
+            (false, _) => (0.0, 0.0),
         };
         let a_max = self.a_max_ref + dr_max;
-        if 2.0 * (dmax2.sqrt() + dr_max) + dw_max + strain_built * (2.0 * a_max + self.skin)
-            >= self.skin
+        // (a flip of the tilted cell changes the images: the list is rebuilt)
+        if self.flipped
+            || 2.0 * (dmax2.sqrt() + dr_max) + dw_max + strain_built * (2.0 * a_max + self.skin)
+                >= self.skin
         {
             if let Err(e) = self.rebuild_at(self.step + 1) {
                 // the state is in the middle of this step: count it, so time = step dt holds
@@ -1411,13 +1552,17 @@ impl Simulation {
                 self.prune();
             }
         }
-        let virial_before = self.box_virial;
+        let (virial_before, shear_before) = (self.box_virial, self.box_virial_shear);
         self.compute_forces(dt, true);
         self.forces_valid = true;
         if deforms {
             // the contacts' f (x) r before and after the step's stretch, by the trapezoidal rule
             let e = self.strain_rate;
             self.box_work -= 0.5 * dt * e.dot(virial_before + self.box_virial);
+            if self.shear_rate != [0.0; 3] {
+                let g = Vec3::from_array(self.shear_rate);
+                self.box_work -= 0.5 * dt * g.dot(shear_before + self.box_virial_shear);
+            }
         }
         self.book_wall_moves();
         if !defer {
@@ -1434,6 +1579,9 @@ impl Simulation {
     /// the list's reference positions, so that their difference stays the particles' own
     /// displacement) affinely about the lower corner.
     fn deform_box(&mut self, dt: f64) {
+        if self.shear_rate != [0.0; 3] || self.domain.tilted() {
+            return self.deform_cell(dt);
+        }
         // (an axis that does not deform keeps its bits: lo + (x - lo) need not be x)
         let mut axes = [None; 3];
         for (k, a) in axes.iter_mut().enumerate() {
@@ -1446,10 +1594,10 @@ impl Simulation {
         if (0..3).any(|k| g.get(k) != 0.0 && axes[k].is_some()) {
             // the flow lifts or lowers every particle along gravity: the box does that work
             // (the map is affine in the unwrapped positions, which gravity's energy takes)
-            let (p, l) = (&self.particles, self.domain.lengths());
+            let p = &self.particles;
             let lift: f64 = (0..p.len())
                 .map(|i| {
-                    let x = p.unwrapped(i, l);
+                    let x = p.unwrapped(i, &self.domain);
                     let mut dx = Vec3::ZERO;
                     for (k, a) in axes.iter().enumerate() {
                         if let Some((lo, stretch)) = *a {
@@ -1482,6 +1630,69 @@ impl Simulation {
                 let l = self.domain.length(k);
                 self.domain.hi.set(k, lo + l * stretch);
             }
+        }
+    }
+
+    /// `deform_box` for a sheared (tilted) cell: every position (and the list's reference
+    /// positions) by the flow map M = exp(G dt) about the lower corner, the cell by h' = M h,
+    /// then the flips that keep each tilt within half its edge (`Domain::mapped`; the
+    /// particles' image counts follow, and the list is rebuilt).
+    fn deform_cell(&mut self, dt: f64) {
+        let m = flow_map(self.strain_rate, self.shear_rate, dt);
+        let lo = self.domain.lo;
+        let map = |x: Vec3| lo + mat_vec(&m, x - lo);
+        // the rows the map changes (a simple shear changes one coordinate): the others keep
+        // their bits, and the pass over the particles does only what moves
+        let moves: [bool; 3] =
+            std::array::from_fn(|i| (0..3).any(|j| m[i][j] != if i == j { 1.0 } else { 0.0 }));
+        let g = self.gravity;
+        if g != Vec3::ZERO {
+            // the flow's lift along gravity, as in `deform_box`
+            let p = &self.particles;
+            let lift: f64 = (0..p.len())
+                .map(|i| {
+                    let x = p.unwrapped(i, &self.domain);
+                    -p.mass[i] * g.dot(map(x) - x)
+                })
+                .sum();
+            self.box_work += lift;
+        }
+        for v in [
+            &mut self.particles.pos,
+            &mut self.pos_ref,
+            &mut self.pos_prune,
+        ] {
+            // row by row, in order: M is upper triangular, so row i reads only coordinates
+            // j >= i, which the rows before it left as they were
+            if moves[0] {
+                let (m0, m1, m2) = (m[0][0], m[0][1], m[0][2]);
+                for x in v.iter_mut() {
+                    x.x = lo.x + (m0 * (x.x - lo.x) + m1 * (x.y - lo.y) + m2 * (x.z - lo.z));
+                }
+            }
+            if moves[1] {
+                let (m1, m2) = (m[1][1], m[1][2]);
+                for x in v.iter_mut() {
+                    x.y = lo.y + (m1 * (x.y - lo.y) + m2 * (x.z - lo.z));
+                }
+            }
+            if moves[2] {
+                let m2 = m[2][2];
+                for x in v.iter_mut() {
+                    x.z = lo.z + m2 * (x.z - lo.z);
+                }
+            }
+        }
+        let (domain, flips) = self.domain.mapped(&m);
+        self.domain = domain;
+        for (s, g) in self.shear_strain.iter_mut().zip(self.shear_rate) {
+            *s += g * dt;
+        }
+        if flips != [0; 3] {
+            for n in &mut self.particles.image {
+                flip_images(n, flips);
+            }
+            self.flipped = true;
         }
     }
 
@@ -1704,7 +1915,8 @@ impl Simulation {
         }
         let cutoff = 2.0 * a_max + self.skin;
         for k in 0..3 {
-            if self.domain.periodic[k] && self.domain.length(k) < 2.0 * cutoff {
+            // (a tilted cell: its width across the faces, which is what the minimum image needs)
+            if self.domain.periodic[k] && self.domain.width(k) < 2.0 * cutoff {
                 if self.growth_rate != 0.0 && step > self.step {
                     // inside a step (rebuilt at step + 1): the radii grew past what the box
                     // holds, which is the run's doing, not the box's as the user gave it
@@ -1775,6 +1987,8 @@ impl Simulation {
         self.radius_ref.extend_from_slice(&self.particles.radius);
         self.wall_ref = self.walls.iter().map(|w| w.offset).collect();
         self.len_ref = self.domain.lengths();
+        self.tilt_ref = self.domain.tilt;
+        self.flipped = false;
         self.a_max_ref = a_max;
         self.rebuilds += 1;
         self.list_valid = true;
@@ -1874,6 +2088,7 @@ impl Simulation {
         self.pos_prune.clone_from(&self.particles.pos);
         self.radius_prune.clone_from(&self.particles.radius);
         self.len_prune = self.domain.lengths();
+        self.tilt_prune = self.domain.tilt;
         self.prunes += 1;
     }
 
@@ -1926,12 +2141,12 @@ impl Simulation {
         // a deforming box: the law takes the flow's part of the relative velocity
         // (`ContactParams::flow`), and each slab sums f (x) s of its contacts across the faces
         // (for the box's work)
-        let rate = self.strain_rate;
-        let deforms = rate != Vec3::ZERO;
+        let deforms = self.strain_rate != Vec3::ZERO || self.shear_rate != [0.0; 3];
+        let shears = self.shear_rate != [0.0; 3];
         let n_slabs = pl.slab_start.len().saturating_sub(1);
         if deforms {
             self.slab_virial.clear();
-            self.slab_virial.resize(n_slabs, Vec3::ZERO);
+            self.slab_virial.resize(n_slabs, [Vec3::ZERO; 2]);
         }
         let slab_virial = SyncPtr(self.slab_virial.as_mut_ptr());
         // `b` and `ix`: one per thread, reused from slab to slab (each batch overwrites what it
@@ -1950,7 +2165,7 @@ impl Simulation {
             }
             // i's share is summed over its row and added once, j's goes straight to j
             let mut row = lanes::RowSum::default();
-            let mut virial = Vec3::ZERO;
+            let mut virial = [Vec3::ZERO; 2];
             let mut kb = k0;
             while kb < k1 {
                 let m = LANES.min(k1 - kb);
@@ -2002,7 +2217,10 @@ impl Simulation {
                 if deforms && !(ix.same_image && entry[kb].image == CENTRAL_IMAGE) {
                     // the pairs across the box's faces (the rest of the sum comes from the
                     // particles, below)
-                    virial += lanes::image_virial(b, touching, &entry[kb..kb + m], &shifts);
+                    let [v, w] =
+                        lanes::image_virial(b, touching, &entry[kb..kb + m], &shifts, shears);
+                    virial[0] += v;
+                    virial[1] += w;
                 }
                 // SAFETY: i lies in this slab, j in this slab or its neighbours, which no other
                 // slab running now touches
@@ -2107,7 +2325,15 @@ impl Simulation {
                 let (x, f) = (pos[i], force[i]);
                 Vec3::new(f.x * x.x, f.y * x.y, f.z * x.z)
             });
-            self.box_virial = self.slab_virial.iter().fold(own, |a, &v| a + v);
+            self.box_virial = self.slab_virial.iter().fold(own, |a, v| a + v[0]);
+            if shears {
+                // (xy, xz, yz): f_x x_y, f_x x_z, f_y x_z
+                let own = par::sum(n, parallel, Vec3::ZERO, |i| {
+                    let (x, f) = (pos[i], force[i]);
+                    Vec3::new(f.x * x.y, f.x * x.z, f.y * x.z)
+                });
+                self.box_virial_shear = self.slab_virial.iter().fold(own, |a, v| a + v[1]);
+            }
         }
         // background damping, gravity and external forces (a pass only when there is any)
         let (species, mass, mats, g) = (&p.species, &p.mass, &self.species, self.gravity);

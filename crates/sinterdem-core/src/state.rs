@@ -107,13 +107,7 @@ impl Particles {
     }
 
     /// Unwrapped position of particle i (`image`).
-    pub fn unwrapped(&self, i: usize, box_length: Vec3) -> Vec3 {
-        let [a, b, c] = self.image[i];
-        self.pos[i]
-            + Vec3::new(
-                a as f64 * box_length.x,
-                b as f64 * box_length.y,
-                c as f64 * box_length.z,
-            )
+    pub fn unwrapped(&self, i: usize, domain: &crate::boundary::Domain) -> Vec3 {
+        self.pos[i] + domain.lattice_vector(self.image[i])
     }
 }

@@ -1061,8 +1061,7 @@ fn image_flags_count_the_wraps_and_survive_a_restart() {
     )
     .unwrap();
     sim.run(6000).unwrap(); // x: 5 - 24 = -19 (two wraps down); z: 5 + 18 = 23 (two up)
-    let l = Vec3::new(10.0, 10.0, 10.0);
-    let u = sim.particles.unwrapped(0, l);
+    let u = sim.particles.unwrapped(0, &sim.domain);
     assert!(
         (u.x - -19.0).abs() < 1e-9 && (u.z - 23.0).abs() < 1e-9,
         "{u:?}"
@@ -2076,4 +2075,302 @@ fn a_box_shrinking_below_the_minimum_image_is_refused_before_the_step() {
         (l.x - 5.0 * (-0.001f64).exp()).abs() < 1e-12 && (l.z - 5.0 * 0.002f64.exp()).abs() < 1e-12
     );
     assert_eq!(l.y, 5.0);
+}
+
+// ------------------------------------------------------------------ a sheared periodic box
+
+/// The `cubic_lattice` squeezed to a spacing d0 < 1 (overlaps 1 - d0).
+fn squeezed_cubic_lattice(k: f64, gamma_n: f64, d0: f64) -> Simulation {
+    let l = 4.0 * d0;
+    let mut sim = Simulation::new(Vec3::ZERO, Vec3::new(l, l, l), [true; 3], 1e-4, 1).unwrap();
+    sim.add_species(Material {
+        k1: k,
+        k2: k,
+        kc: 0.0,
+        gamma_n,
+        coulomb: CoulombLimit::AbsNormalForce,
+        ..Default::default()
+    })
+    .unwrap();
+    let mut pos = Vec::new();
+    for x in 0..4 {
+        for y in 0..4 {
+            for z in 0..4 {
+                pos.push(Vec3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * d0);
+            }
+        }
+    }
+    let n = pos.len();
+    sim.add_particles(&pos, &vec![0.5; n], &vec![0; n], None)
+        .unwrap();
+    sim
+}
+
+/// Simple shear of a squeezed cubic lattice, along each of the three tilts: the flow u_a =
+/// g x_b stays affine (each sphere's contacts balance), so the bonds along b tilt to
+/// r = d0 (e_b + s e_a), s = g t, and carry f = k (1 - d0 sqrt(1 + s^2)) - gamma_n v_n with
+/// v_n = g s d0 / sqrt(1 + s^2); the others keep k (1 - d0). The shear stress is that force's
+/// share r_a r_b / |r| over the volume, the cell's tilt is s L, and the box's work is the
+/// springs' change plus the dashpots' integral, 64 gamma_n g d0^2 (s - atan s).
+#[test]
+fn a_sheared_cubic_lattice_has_the_closed_form_force_stress_tilt_and_work() {
+    use sinterdem_core::boundary::domain::TILT_AXES;
+    let (k, gamma, g, d0) = (1.0e4, 2.0, 1.0, 0.98);
+    for (c, &(a, b)) in TILT_AXES.iter().enumerate() {
+        let mut sim = squeezed_cubic_lattice(k, gamma, d0);
+        let mut rate = [0.0; 3];
+        rate[c] = g;
+        sim.set_shear_rate(rate).unwrap();
+        sim.prepare().unwrap();
+        let e0 = stored_energy(&sim);
+        sim.track_losses = true;
+        let steps = 2000;
+        sim.run(steps).unwrap();
+        let s = g * steps as f64 * sim.dt;
+        let l = 4.0 * d0;
+        assert!(
+            (sim.domain.tilt[c] - s * l).abs() < 1e-12,
+            "{:?}",
+            sim.domain
+        );
+        assert_eq!(sim.domain.lengths(), Vec3::new(l, l, l));
+        let q = (1.0 + s * s).sqrt();
+        let v_n = g * s * d0 / q;
+        let f_tilted = k * (1.0 - d0 * q) - gamma * v_n;
+        let f_rest = k * (1.0 - d0);
+        let contacts = measure::contacts(&sim);
+        assert_eq!(contacts.len(), 3 * 64);
+        let mut tilted = 0;
+        for ct in &contacts {
+            let f = if (ct.f_n - f_tilted).abs() < 1e-9 * f_rest {
+                tilted += 1;
+                f_tilted
+            } else {
+                f_rest
+            };
+            assert!((ct.f_n - f).abs() < 1e-9 * f_rest, "{} vs {f}", ct.f_n);
+        }
+        assert_eq!(tilted, 64, "tilt {c}");
+        let (sc, _) = measure::stress(&sim);
+        let v = l * l * l;
+        let tau = 64.0 * f_tilted * (s * d0) * d0 / (d0 * q) / v;
+        assert!((sc[a][b] - tau).abs() < 1e-9 * f_rest, "{sc:?} vs {tau}");
+        assert!((sc[b][a] - tau).abs() < 1e-9 * f_rest, "{sc:?} vs {tau}");
+        let vmax = sim
+            .particles
+            .vel
+            .iter()
+            .map(|v| v.norm())
+            .fold(0.0, f64::max);
+        assert!(vmax < 1e-12, "{vmax}");
+        let stored = 64.0 * 0.5 * k * ((1.0 - d0 * q).powi(2) - (1.0 - d0).powi(2));
+        let viscous = 64.0 * gamma * g * d0 * d0 * (s - s.atan());
+        let w = sim.box_work;
+        assert!(
+            (w - (stored + viscous)).abs() < 1e-4 * viscous.abs().max(stored.abs()),
+            "tilt {c}: box work {w} against {stored} + {viscous}"
+        );
+        // (the tally 7.4e-4 above the integral when written: about half of the last step's
+        // loss, which grows as t^2; the box work 2.3e-7 of it off)
+        assert!(
+            (sim.losses.viscous - viscous).abs() < 2e-3 * viscous,
+            "{} vs {viscous}, box work {w} vs {}",
+            sim.losses.viscous,
+            stored + viscous
+        );
+        let res = residual_dissipation(&sim, e0);
+        assert!((res - viscous).abs() < 1e-3 * viscous, "{res} vs {viscous}");
+    }
+}
+
+/// The shortest of r's images within one edge vector along each axis: the minimum image of a
+/// tilted cell without the engine's rounding order (a pair in contact has its fractional
+/// offsets below 1/2, so its minimum image is one of these).
+fn shortest_image(d: &sinterdem_core::boundary::Domain, r: Vec3) -> Vec3 {
+    let mut best = r;
+    let span = |k: usize| if d.periodic[k] { -1..=1 } else { 0..=0 };
+    for nx in span(0) {
+        for ny in span(1) {
+            for nz in span(2) {
+                let c = r + d.edge(0) * nx as f64 + d.edge(1) * ny as f64 + d.edge(2) * nz as f64;
+                if c.norm2() < best.norm2() {
+                    best = c;
+                }
+            }
+        }
+    }
+    best
+}
+
+fn brute_force_tilted(sim: &Simulation) -> BTreeSet<(u64, u64)> {
+    let p = &sim.particles;
+    let mut pairs = BTreeSet::new();
+    for i in 0..p.len() {
+        for j in i + 1..p.len() {
+            let r = shortest_image(&sim.domain, p.pos[i] - p.pos[j]);
+            let s = p.radius[i] + p.radius[j];
+            if r.norm2() < s * s {
+                let (a, b) = (p.id[i], p.id[j]);
+                pairs.insert((a.min(b), a.max(b)));
+            }
+        }
+    }
+    pairs
+}
+
+/// Steady shear along each tilt, with a compression and a stretch, fast enough that the cell
+/// flips several times: the contacts are those of an O(N^2) search over the tilted cell's
+/// images, at every check, across the flips; positions stay in the cell.
+#[test]
+fn a_sheared_box_keeps_the_contact_set_of_a_brute_force_search_across_flips() {
+    for (rate, strain) in [
+        ([8.0, 0.0, 0.0], Vec3::ZERO),
+        ([0.0, -6.0, 0.0], Vec3::new(0.3, 0.0, -0.2)),
+        ([2.8, 3.6, -5.2], Vec3::ZERO),
+    ] {
+        let mut sim = gas(
+            [true; 3],
+            [7.3, 6.4, 7.3],
+            0.91,
+            (0.25, 0.45),
+            1.0,
+            5,
+            false,
+        );
+        sim.set_shear_rate(rate).unwrap();
+        sim.set_strain_rate(strain).unwrap();
+        let (mut n, mut flips, mut last) = (0, 0, sim.domain.tilt);
+        for _ in 0..3000 / 37 {
+            sim.run(37).unwrap();
+            let bp = brute_force_tilted(&sim);
+            let (ep, _) = engine_set(&sim);
+            assert_eq!(ep, bp, "{rate:?} step {}", sim.step);
+            n += bp.len();
+            let t = sim.domain.tilt;
+            for k in 0..3 {
+                if (t[k] - last[k]).abs() > 0.5 * sim.domain.length([0, 0, 1][k]) {
+                    flips += 1;
+                }
+                let half = 0.5 * sim.domain.length([0, 0, 1][k]);
+                assert!(t[k].abs() <= half * (1.0 + 1e-12), "{t:?}");
+            }
+            last = t;
+        }
+        assert!(flips >= 2, "{rate:?}: {flips} flips");
+        assert!(n > 1000, "{n}");
+        // the unwrapped positions are the stored ones (wrapped at each rebuild) plus whole
+        // edge vectors
+        for i in 0..sim.particles.len() {
+            let u = sim.particles.unwrapped(i, &sim.domain);
+            let x = sim.particles.pos[i];
+            let (a, b) = (sim.domain.wrap(u), sim.domain.wrap(x));
+            assert!((a - b).norm() < 1e-9, "{i}: {a:?} {b:?}");
+        }
+    }
+}
+
+/// A dense frictional, plastic, adhesive box sheared (and compressed): threads, a restart
+/// midway and the computes' pair forces against the step's; the losses booked against the
+/// ledger's residual, of which the box's work is the input.
+#[test]
+fn a_sheared_box_keeps_every_bit_and_balances_its_books() {
+    let make = |t: usize| {
+        let mut s = periodic_box(material(), Isa::detect(), t);
+        s.set_shear_rate([0.8, -0.5, 0.3]).unwrap();
+        s.set_strain_rate(Vec3::new(0.0, 0.0, -0.2)).unwrap();
+        s
+    };
+    let (one, [_, resumed]) = one_two_and_resumed(make);
+    assert_eq!(one.box_work.to_bits(), resumed.box_work.to_bits());
+    assert_eq!(one.domain, resumed.domain);
+    assert!(one.domain.tilted());
+    assert_pair_forces_are_the_steps(&one);
+    let mut err = Vec::new();
+    for dt in [1e-4, 5e-5] {
+        let mut sim = make(1);
+        sim.dt = dt;
+        sim.prepare().unwrap();
+        let (res, rel) = tally_against_residual(&mut sim, (0.06 / dt) as u64);
+        assert!(sim.box_work > 0.2 * res, "{} of {res}", sim.box_work);
+        assert!(rel < 1e-3, "dt {dt}: {rel} of {res}");
+        err.push(rel);
+    }
+    // (1.6e-5 and 4.5e-5 when written: already at the level where the scheme's error no
+    // longer dominates, so no halving is asked for)
+    assert!(err.iter().all(|&e| e < 2e-4), "{err:?}");
+}
+
+/// Gravity along the flow of a shear: the flow lifts the particles along it, and the box's
+/// work pays for it, as for a deforming box.
+#[test]
+fn a_sheared_box_under_gravity_books_the_lift_as_the_boxs_work() {
+    let mut sim = periodic_box(material(), Isa::detect(), 1);
+    sim.gravity = Vec3::new(-4.0, 1.0, 0.0);
+    sim.set_shear_rate([0.0, 0.9, 0.6]).unwrap();
+    sim.prepare().unwrap();
+    let g0 = measure::gravity_energy(&sim);
+    let (res, rel) = tally_against_residual(&mut sim, 600);
+    let lifted = measure::gravity_energy(&sim) - g0;
+    assert!(lifted.abs() > 0.02 * res, "{lifted} of {res}");
+    assert!(rel < 1e-3, "{rel} of {res}");
+}
+
+/// A shear across a bounded axis, a NaN, more than 1e-3 of strain in a step and a tilt that
+/// narrows the cell below the minimum image are refused by name; a box without particles
+/// shears (and flips) too.
+#[test]
+fn a_shear_rate_is_refused_across_bounded_axes_and_as_nan() {
+    let mut walled = gas(
+        [true, true, false],
+        [6.0, 6.0, 6.0],
+        0.98,
+        (0.45, 0.5),
+        0.1,
+        1,
+        false,
+    );
+    let msg = |r: sinterdem_core::Result<()>| r.unwrap_err().to_string();
+    let m = msg(walled.set_shear_rate([0.0, 1.0, 0.0]));
+    assert!(
+        m.contains("shear_rate[1] (xz)") && m.contains("periodic"),
+        "{m}"
+    );
+    let m = msg(walled.set_shear_rate([0.0, 0.0, -1.0]));
+    assert!(m.contains("shear_rate[2] (yz)"), "{m}");
+    let m = msg(walled.set_shear_rate([f64::NAN, 0.0, 0.0]));
+    assert!(m.contains("shear_rate[0]") && m.contains("finite"), "{m}");
+    let m = msg(walled.set_shear_rate([1e6, 0.0, 0.0]));
+    assert!(m.contains("|g| dt <= 1e-3"), "{m}");
+    // xy between walls in z: a shear cell's bulk
+    walled.set_shear_rate([1.0, 0.0, 0.0]).unwrap();
+    walled.run(200).unwrap();
+    assert!((walled.domain.tilt[0] - 200.0 * walled.dt * 6.0).abs() < 1e-12);
+    let l = walled.domain.lengths();
+    assert_eq!(walled.wall_area(1), l.x * l.y);
+    // a cube barely above the minimum image: the tilt narrows its width across x below
+    // 2 (2 a_max + skin) = 1.6 before a flip would widen it, and the step is refused first
+    let mut small =
+        Simulation::new(Vec3::ZERO, Vec3::new(1.68, 1.68, 1.68), [true; 3], 1e-4, 1).unwrap();
+    small.add_species(material()).unwrap();
+    small
+        .add_particles(&[Vec3::new(0.8, 0.8, 0.8)], &[0.35], &[0], None)
+        .unwrap();
+    small.skin = 0.1;
+    small.set_shear_rate([5.0, 0.0, 0.0]).unwrap();
+    let m = small.run(2000).unwrap_err().to_string();
+    assert!(
+        m.contains("shear_rate") && m.contains("width across axis 0"),
+        "{m}"
+    );
+    assert!(small.domain.width(0) >= 1.6 && small.domain.tilt[0] < 0.84);
+    let mut empty =
+        Simulation::new(Vec3::ZERO, Vec3::new(5.0, 4.0, 5.0), [true; 3], 1e-3, 1).unwrap();
+    empty.set_shear_rate([0.5, 0.0, 0.0]).unwrap();
+    empty.run(1500).unwrap();
+    // 0.75 of strain: 3 m of tilt along x over 4 m, flipped by the 5 m of x to -2
+    assert!(
+        (empty.domain.tilt[0] + 2.0).abs() < 1e-9,
+        "{:?}",
+        empty.domain
+    );
 }

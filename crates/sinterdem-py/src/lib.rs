@@ -813,6 +813,23 @@ impl PySim {
     fn strain_rate(&self) -> [f64; 3] {
         self.sim.strain_rate().to_array()
     }
+    /// Shears the periodic box at these rates (dv_x/dy, dv_x/dz, dv_y/dz), 1/s, from the next
+    /// step on.
+    fn set_shear_rate(&mut self, py: Python<'_>, rate: [f64; 3]) -> PyResult<()> {
+        guard(py, || self.sim.set_shear_rate(rate))
+    }
+    /// The box's shear rates (dv_x/dy, dv_x/dz, dv_y/dz), 1/s.
+    fn shear_rate(&self) -> [f64; 3] {
+        self.sim.shear_rate()
+    }
+    /// The cell's tilt factors (xy, xz, yz), m.
+    fn tilt(&self) -> [f64; 3] {
+        self.sim.domain.tilt
+    }
+    /// The shear rates' time integrals since the start, (xy, xz, yz).
+    fn shear_strain(&self) -> [f64; 3] {
+        self.sim.shear_strain
+    }
     /// Work done on the particles by the box's deformation, J.
     fn box_work(&self) -> f64 {
         self.sim.box_work

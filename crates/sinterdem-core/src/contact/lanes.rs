@@ -485,12 +485,19 @@ fn evaluate<
         ]
     };
     // a deforming box: the flow's part, e (x) r_ij (`ContactParams::with_flow`)
-    let dv = if p.flow != [0.0; 3] {
-        [
+    // and a sheared box's g_xy r_y + g_xz r_z along x and g_yz r_z along y
+    let dv = if p.flows {
+        let mut d = [
             S::splat(p.flow[0]).mul_add(r[0], dv[0]),
             S::splat(p.flow[1]).mul_add(r[1], dv[1]),
             S::splat(p.flow[2]).mul_add(r[2], dv[2]),
-        ]
+        ];
+        if p.shear != [0.0; 3] {
+            d[0] = S::splat(p.shear[0]).mul_add(r[1], d[0]);
+            d[0] = S::splat(p.shear[1]).mul_add(r[2], d[0]);
+            d[1] = S::splat(p.shear[2]).mul_add(r[2], d[1]);
+        }
+        d
     } else {
         dv
     };
@@ -1012,21 +1019,28 @@ unsafe fn index_avx512(entry: &[PairEntry], pair_i: &[u32], ix: &mut PairIndex) 
 
 /// sum over the touching lanes whose partner is an image across the box's faces of
 /// f_i (x) s, s the image's shift (a deforming box's work: the rest of sum f (x) r_ij comes
-/// from the particles' forces and positions).
+/// from the particles' forces and positions): the diagonal (f_x s_x, f_y s_y, f_z s_z), and
+/// with `shear` the (xy, xz, yz) components (f_x s_y, f_x s_z, f_y s_z) too.
 #[inline]
-pub fn image_virial(b: &Batch, touching: u32, entry: &[PairEntry], shifts: &[Vec3; 27]) -> Vec3 {
-    let mut v = Vec3::ZERO;
+pub fn image_virial(
+    b: &Batch,
+    touching: u32,
+    entry: &[PairEntry],
+    shifts: &[Vec3; 27],
+    shear: bool,
+) -> [Vec3; 2] {
+    let (mut v, mut w) = (Vec3::ZERO, Vec3::ZERO);
     for (l, e) in entry.iter().enumerate() {
         if (touching >> l) & 1 == 1 && e.image != CENTRAL_IMAGE {
             let s = shifts[e.image as usize];
-            v += Vec3::new(
-                b.force[0][l] * s.x,
-                b.force[1][l] * s.y,
-                b.force[2][l] * s.z,
-            );
+            let f = [b.force[0][l], b.force[1][l], b.force[2][l]];
+            v += Vec3::new(f[0] * s.x, f[1] * s.y, f[2] * s.z);
+            if shear {
+                w += Vec3::new(f[0] * s.y, f[0] * s.z, f[1] * s.z);
+            }
         }
     }
-    v
+    [v, w]
 }
 
 /// The image code of no shift.
@@ -1394,7 +1408,22 @@ mod tests {
     }
 
     /// A deforming box's strain rates, large enough to change every relative velocity.
-    const FLOW: [f64; 3] = [-0.7, 0.3, 1.1];
+    /// A deforming box's strain rates, and a sheared one's strain and shear rates (the
+    /// last three: g_xy, g_xz, g_yz).
+    const FLOW: [f64; 6] = [-0.7, 0.3, 1.1, 0.0, 0.0, 0.0];
+    const SHEAR: [f64; 6] = [0.2, 0.0, -0.4, 0.9, -0.6, 0.5];
+
+    fn flowing(m: &Material, flow: [f64; 6]) -> ContactParams {
+        let p = ContactParams {
+            flow: [flow[0], flow[1], flow[2]],
+            shear: [flow[3], flow[4], flow[5]],
+            ..ContactParams::from(m)
+        };
+        ContactParams {
+            flows: p.flow != [0.0; 3] || p.shear != [0.0; 3],
+            ..p
+        }
+    }
 
     fn random_batch(rng: &mut Rng, p: &ContactParams) -> Batch {
         let mut b = Batch::default();
@@ -1530,16 +1559,15 @@ mod tests {
         let mut rng = Rng::new(3);
         // (and in a deforming box, whose flow the law adds to v_i - v_j)
         for (m, flow) in [
-            (full, [0.0; 3]),
-            (rolling_only, [0.0; 3]),
-            (linear, [0.0; 3]),
+            (full, [0.0; 6]),
+            (rolling_only, [0.0; 6]),
+            (linear, [0.0; 6]),
             (full, FLOW),
             (linear, FLOW),
+            (full, SHEAR),
+            (linear, SHEAR),
         ] {
-            let p = ContactParams {
-                flow,
-                ..ContactParams::from(&m)
-            };
+            let p = flowing(&m, flow);
             let parts = Parts::of(&p);
             for _ in 0..100 {
                 let before = random_batch(&mut rng, &p);
@@ -1785,16 +1813,15 @@ mod tests {
         let mut rng = Rng::new(11);
         let mut rare = 0;
         for (m, flow) in [
-            (full, [0.0; 3]),
-            (linear, [0.0; 3]),
-            (frictionless, [0.0; 3]),
+            (full, [0.0; 6]),
+            (linear, [0.0; 6]),
+            (frictionless, [0.0; 6]),
             (full, FLOW),
             (linear, FLOW),
+            (full, SHEAR),
+            (linear, SHEAR),
         ] {
-            let p = ContactParams {
-                flow,
-                ..ContactParams::from(&m)
-            };
+            let p = flowing(&m, flow);
             for _ in 0..400 {
                 let before = random_batch(&mut rng, &p);
                 for isa in Isa::available() {

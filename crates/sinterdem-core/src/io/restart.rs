@@ -33,7 +33,11 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// 8: the box's strain rate (`Simulation::set_strain_rate`), its work, its contacts' last
 /// f (x) r and the box lengths at the list's build follow the external forces' work; older
 /// files give a box that does not deform.
-pub const VERSION: u32 = 8;
+/// 9: the shear rates (`Simulation::set_shear_rate`), the cell's tilt factors, the contacts'
+/// last (xy, xz, yz) components of f (x) r, the tilt at the list's build and the shear strain
+/// so far follow; older files
+/// give a rectangular box that does not shear.
+pub const VERSION: u32 = 9;
 
 struct W(Vec<u8>, u32);
 impl W {
@@ -391,6 +395,13 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         w.v3(sim.box_virial);
         w.v3(sim.len_ref);
     }
+    if version >= 9 {
+        sim.shear_rate.iter().for_each(|&x| w.f64(x));
+        sim.domain.tilt.iter().for_each(|&x| w.f64(x));
+        w.v3(sim.box_virial_shear);
+        sim.tilt_ref.iter().for_each(|&x| w.f64(x));
+        sim.shear_strain.iter().for_each(|&x| w.f64(x));
+    }
     w.bytes(meta);
 
     let payload = w.0;
@@ -454,7 +465,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     let next_id = r.u64()?;
     let mut sim = Simulation::new(lo, hi, periodic, dt, 0)
         .map_err(|e| Error::Restart(format!("invalid box or time step: {e}")))?;
-    sim.domain = Domain { lo, hi, periodic };
+    sim.domain = Domain::new(lo, hi, periodic);
     let ns = r.len(145)?;
     for _ in 0..ns {
         let m = r.material()?;
@@ -749,6 +760,49 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
             )));
         }
     }
+    let (mut shear_rate, mut tilt, mut tilt_ref) = ([0.0; 3], [0.0; 3], [0.0; 3]);
+    if version >= 9 {
+        for x in shear_rate.iter_mut().chain(&mut tilt) {
+            *x = r.f64()?;
+        }
+        sim.box_virial_shear = r.v3()?;
+        for x in tilt_ref.iter_mut().chain(&mut sim.shear_strain) {
+            *x = r.f64()?;
+        }
+        let finite = |a: &[f64; 3]| a.iter().all(|x| x.is_finite());
+        if !(finite(&shear_rate)
+            && finite(&tilt)
+            && finite(&tilt_ref)
+            && finite(&sim.shear_strain)
+            && sim.box_virial_shear.is_finite())
+        {
+            return Err(Error::Restart(format!(
+                "shear rate {shear_rate:?}, tilt {tilt:?} (at the build {tilt_ref:?}) and \
+                 virial {:?}: finite numbers",
+                sim.box_virial_shear.to_array()
+            )));
+        }
+        use crate::boundary::domain::{TILT_AXES, TILT_NAMES};
+        for (k, &(a, b)) in TILT_AXES.iter().enumerate() {
+            if (shear_rate[k] != 0.0 || tilt[k] != 0.0) && !(periodic[a] && periodic[b]) {
+                return Err(Error::Restart(format!(
+                    "shear rate {} and tilt {} ({}) with a bounded axis: a tilt needs both of \
+                     its axes periodic",
+                    shear_rate[k], tilt[k], TILT_NAMES[k]
+                )));
+            }
+            // (flips keep each tilt within half its edge)
+            let edge = sim.domain.length(a);
+            if tilt[k].abs() > 0.5 * edge * (1.0 + 1e-9) + 1e-300 {
+                return Err(Error::Restart(format!(
+                    "tilt {} = {:e} m: at most half the box length along axis {a}, {:e} m",
+                    TILT_NAMES[k],
+                    tilt[k],
+                    0.5 * edge
+                )));
+            }
+        }
+    }
     let meta = r.bytes()?;
     if r.at != payload.len() {
         return Err(Error::Restart("trailing bytes after the payload".into()));
@@ -770,6 +824,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     sim.rebuilds = rebuilds;
     sim.next_id = next_id;
     sim.strain_rate = strain_rate;
+    sim.shear_rate = shear_rate;
+    sim.domain.tilt = tilt;
+    sim.tilt_ref = tilt_ref;
     sim.len_ref = len_ref;
     sim.a_max_ref = sim.radius_ref.iter().cloned().fold(0.0, f64::max);
     sim.refresh_params_pub();

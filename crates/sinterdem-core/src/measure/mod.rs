@@ -165,9 +165,8 @@ pub fn gravity_energy(sim: &Simulation) -> f64 {
     let _team = sim.enter_team();
     let p = &sim.particles;
     let g = sim.gravity;
-    let l = sim.domain.hi - sim.domain.lo;
     par::sum(p.len(), sim.threads() > 1, 0.0, |i| {
-        -p.mass[i] * g.dot(p.unwrapped(i, l))
+        -p.mass[i] * g.dot(p.unwrapped(i, &sim.domain))
     })
 }
 

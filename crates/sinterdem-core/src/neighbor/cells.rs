@@ -12,13 +12,23 @@ pub struct CellGrid {
     /// Particle indices sorted by cell.
     pub order: Vec<u32>,
     pub cell_of: Vec<u32>,
+    /// A tilted (sheared) cell's domain: the cells are then bins of the fractional
+    /// coordinates, as wide as the cell's widths across its faces allow.
+    pub tilted: Option<Domain>,
 }
 
 impl CellGrid {
     /// Sorts positions into cells of edge >= `min_size`. Positions must lie inside the domain
     /// (wrapped along periodic axes); a bounded axis clamps points on its faces into the edge cell.
     pub fn build(&mut self, domain: &Domain, pos: &[Vec3], min_size: f64) {
-        let l = domain.lengths();
+        // a tilted cell: its widths across the faces, which bound how far apart two points
+        // in neighbouring bins can be
+        let l = if domain.tilted() {
+            Vec3::new(domain.width(0), domain.width(1), domain.width(2))
+        } else {
+            domain.lengths()
+        };
+        self.tilted = domain.tilted().then_some(*domain);
         // at most a few cells per particle (a dilute system in a big box, or no particles,
         // must not allocate a huge empty grid)
         let max_cells = (4 * pos.len()).max(64) as f64;
@@ -75,6 +85,15 @@ impl CellGrid {
 
     #[inline]
     pub fn coords(&self, p: Vec3) -> [usize; 3] {
+        if let Some(d) = &self.tilted {
+            let s = d.fractional(p);
+            let mut c = [0usize; 3];
+            for (k, ck) in c.iter_mut().enumerate() {
+                let x = (s.get(k) * self.dims[k] as f64).floor();
+                *ck = (x.max(0.0) as usize).min(self.dims[k] - 1);
+            }
+            return c;
+        }
         let mut c = [0usize; 3];
         for (k, ck) in c.iter_mut().enumerate() {
             let x = ((p.get(k) - self.lo.get(k)) / self.size.get(k)).floor();
