@@ -188,3 +188,36 @@ def test_a_config_shear_across_a_bounded_axis_is_refused_when_read(tmp_path):
     with pytest.raises(ConfigError, match=r"stage\[2\]\.shear_rate\[1\]: 0\.5 is invalid: allowed 0 \(the xz "
                                           r"shear needs axes x and z periodic\)"):
         load_config(bad)
+
+
+def test_regions_that_tile_a_tilted_box_sum_to_its_stress():
+    """The rectangle lo..hi is a fundamental domain of the tilted cell's images too (shift by
+    c into z, by b into y, by a into x), so eight boxes that tile it hold every particle once:
+    their stresses times their volumes sum to the whole box's."""
+    sim = gas(seed=3)
+    sim.shear_rate = (2.0, -1.5, 1.0)
+    sim.run(1500)
+    assert np.all(np.abs(sim.tilt) > 0.1)
+    lo, hi, _ = sim.box
+    mid = 0.5 * (lo + hi)
+    total = np.zeros((3, 3))
+    for corner in np.ndindex(2, 2, 2):
+        a = np.where(corner, mid, lo)
+        b = np.where(corner, hi, mid)
+        total += sim.stress(region=(a, b)) * np.prod(b - a)
+    assert total == pytest.approx(sim.stress() * sim.volume(), rel=1e-9, abs=1e-9 * np.abs(sim.stress()).max())
+    # a region across the faces holds the particles one of whose images (any whole edge
+    # vectors, searched here up to two of each) lies in it: taking each coordinate modulo its
+    # length alone, as for a rectangular box, gets the wrong ones near the tilted faces
+    L = hi - lo
+    a, b = lo + np.array([0.7, 0.8, 0.1]) * L, lo + np.array([1.2, 1.3, 0.6]) * L
+    xy, xz, yz = sim.tilt
+    h = np.array([[L[0], xy, xz], [0.0, L[1], yz], [0.0, 0.0, L[2]]])
+    x = sim.positions
+    inside = np.zeros(len(x), dtype=bool)
+    for n in np.ndindex(5, 5, 5):
+        xi = x + h @ (np.array(n) - 2.0)
+        inside |= np.all((xi >= a) & (xi < b), axis=1)
+    assert 20 < inside.sum() < len(x) - 20
+    expect = sim.particle_stress()[inside].sum(axis=0) / np.prod(b - a)
+    assert sim.stress(region=(a, b)) == pytest.approx(expect, rel=1e-12, abs=1e-12)

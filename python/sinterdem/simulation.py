@@ -9,6 +9,7 @@ computes, and writers/updaters scheduled by triggers. SI units throughout.
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import numbers
@@ -1104,6 +1105,8 @@ class Simulation:
                                  "finite corners with hi > lo along every axis and a finite, nonzero volume (m)")
         box_lo, box_hi, periodic = self.box
         x = self.positions
+        if np.any(self.tilt):
+            return self._in_region_tilted(lo, hi, width, box_lo, box_hi, periodic, x), volume
         inside = np.ones(len(x), dtype=bool)
         for k in range(3):
             if periodic[k]:
@@ -1115,6 +1118,28 @@ class Simulation:
             else:
                 inside &= (x[:, k] >= lo[k]) & (x[:, k] < hi[k])
         return inside, volume
+
+    def _in_region_tilted(self, lo, hi, width, box_lo, box_hi, periodic, x) -> np.ndarray:
+        """`_in_region` in a tilted cell: a centre is in the box when one of its images (whole
+        edge vectors, `tilt`) is; the centres are first wrapped into the cell."""
+        length = box_hi - box_lo
+        for k in range(3):
+            if periodic[k] and width[k] > length[k]:
+                raise ParameterError(f"parameter 'region' is {width[k]} m wide along periodic axis {k}: "
+                                     f"allowed at most the box length {length[k]} m")
+        xy, xz, yz = self.tilt
+        h = np.array([[length[0], xy, xz], [0.0, length[1], yz], [0.0, 0.0, length[2]]])
+        s = np.linalg.solve(h, (x - box_lo).T).T
+        for k in range(3):
+            if periodic[k]:
+                s[:, k] -= np.floor(s[:, k])
+        x0 = box_lo + s @ h.T
+        inside = np.zeros(len(x), dtype=bool)
+        span = [(-1, 0, 1) if periodic[k] else (0,) for k in range(3)]
+        for n in itertools.product(*span):
+            xi = x0 + h @ np.array(n, dtype=np.float64)
+            inside |= np.all((xi >= lo) & (xi < hi), axis=1)
+        return inside
 
     def pressure(self) -> float:
         return float(np.trace(self.stress())) / 3.0
