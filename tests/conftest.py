@@ -1,7 +1,10 @@
 """Shared test helpers."""
 import importlib
 import importlib.util
+import os
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -29,6 +32,28 @@ def load_io(name):
         sys.modules[pkg] = mod
         spec.loader.exec_module(mod)
     return importlib.import_module(f"{pkg}.{name}")
+
+
+def kill_and_rerun(case, run, rows, fraction, stage):
+    """Runs `sinterdem run case --out run`, SIGKILLs it once its thermo has `fraction` of the
+    straight run's `rows` rows (inside `stage`, the caller's choice of fraction ensures), then
+    reruns the same command, which resumes from the last restart; asserts both happened."""
+    cmd = [sys.executable, "-m", "sinterdem.cli", "run", str(case), "--out", str(run), "--quiet"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    t0 = time.monotonic()
+    thermo = Path(run) / "thermo.csv"
+    while p.poll() is None and time.monotonic() - t0 < 60:
+        if thermo.exists() and thermo.read_text().count("\n") - 2 >= fraction * rows:
+            break
+        time.sleep(0.002)
+    killed = p.poll() is None
+    if killed:
+        p.kill()
+    p.communicate(timeout=60)
+    assert killed, f"the run ended before it could be killed in its {stage} stage"
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
 
 
 @pytest.fixture(scope="module")

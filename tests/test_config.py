@@ -18,6 +18,8 @@ from sinterdem.config import SCHEMA, build_simulation, load_config, run_case, sc
 from sinterdem.io import read_csv
 from sinterdem.packing import read_xyzr, write_xyzr
 
+from conftest import kill_and_rerun
+
 ROOT = Path(__file__).resolve().parents[1]
 # sweep specs (sweep_*.toml) are not run configs: tests/test_sweep.py covers them
 EXAMPLES = sorted(p for p in (ROOT / "examples").glob("*.toml") if not p.name.startswith("sweep_"))
@@ -872,22 +874,7 @@ def test_a_box_servo_stage_reaches_its_target_and_a_killed_run_resumes_it_unchan
     assert np.diag(end.stress()) == pytest.approx([300.0] * 3, rel=0.02)
     assert end.box_work > 0 and end.strain_rate.any()
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "sinterdem.cli", "run", str(case), "--out", str(run), "--quiet"]
-    total = len(read_csv(ref / "thermo.csv")[0]["step"])
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    t0 = time.monotonic()
-    while p.poll() is None and time.monotonic() - t0 < 60:
-        if (run / "thermo.csv").exists() and (run / "thermo.csv").read_text().count("\n") - 2 >= 0.75 * total:
-            break
-        time.sleep(0.002)
-    killed = p.poll() is None
-    if killed:
-        p.kill()
-    p.communicate(timeout=60)
-    assert killed, "the run ended before it could be killed in its servo stage"
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr
+    kill_and_rerun(case, run, len(read_csv(ref / "thermo.csv")[0]["step"]), 0.75, "servo")
     assert (run / "thermo.csv").read_text() == (ref / "thermo.csv").read_text()
     a, sa = _state(ref / "restart.restart")
     b, sb = _state(run / "restart.restart")

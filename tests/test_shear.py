@@ -6,10 +6,6 @@ lattice vectors for the unwrapped positions across flips, and a restart or a kil
 rerun config against the straight run. The core crate's tests add the contact set against
 a brute-force search over the tilted cell's images and the bits for 1 and 2 threads.
 """
-import os
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +16,8 @@ from sinterdem import ConfigError
 from sinterdem.config import load_config, run_case
 from sinterdem.errors import ParameterError
 from sinterdem.io import read_csv
+
+from conftest import kill_and_rerun
 
 ROOT = Path(__file__).resolve().parents[1]
 K, GAMMA, D0 = 1e4, 2.0, 0.98
@@ -155,22 +153,7 @@ def test_a_shear_stage_records_its_strain_and_a_killed_run_resumes_it_unchanged(
     end = sd.Simulation.load(ref / "restart.restart")
     assert end.tilt[1] != 0 and end.shear_rate[1] == 0.5
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "sinterdem.cli", "run", str(case), "--out", str(run), "--quiet"]
-    total = len(thermo["step"])
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    t = time.monotonic()
-    while p.poll() is None and time.monotonic() - t < 60:
-        if (run / "thermo.csv").exists() and (run / "thermo.csv").read_text().count("\n") - 2 >= 0.85 * total:
-            break
-        time.sleep(0.002)
-    killed = p.poll() is None
-    if killed:
-        p.kill()
-    p.communicate(timeout=60)
-    assert killed, "the run ended before it could be killed in its shear stage"
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr
+    kill_and_rerun(case, run, len(thermo["step"]), 0.85, "shear")
     assert (run / "thermo.csv").read_text() == (ref / "thermo.csv").read_text()
     a, b = sd.Simulation.load(ref / "restart.restart"), sd.Simulation.load(run / "restart.restart")
     assert a.step == b.step and a.box_work == b.box_work and np.array_equal(a.tilt, b.tilt)

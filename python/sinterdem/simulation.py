@@ -611,7 +611,9 @@ class Simulation:
         way each time a tilt passes half its edge. Velocities are the particles' own,
         relative to the flow (SLLOD without its inertia term: keep g t_c small; more than 1e-3
         of strain per step is refused unless allow_large_dt), each contact sees the flow's
-        part of its relative velocity, and the work is booked in `box_work`. A tilt needs
+        part of its relative velocity, and the work is booked in `box_work`. The cell's widths
+        across its faces must hold the minimum image's 2 (2 a_max + skin) at the largest tilt
+        before a flip (a cube: 0.89 of its side), or the rate is refused. A tilt needs
         both of its axes periodic (xy: x and y); walls normal to the third axis stay (the
         bulk of a shear cell between a floor and a lid). The shear stress is `stress()[0, 1]`
         (xy) and so on."""

@@ -916,10 +916,56 @@ impl Simulation {
                 });
             }
         }
+        self.check_shear_fits(rate)?;
         if rate != self.shear_rate {
             self.invalidate_forces();
             self.shear_rate = rate;
             self.set_flow_of_pairs();
+        }
+        Ok(())
+    }
+
+    /// A steady shear skews the cell up to half an edge of tilt before each flip: there its
+    /// widths across the faces must still hold the minimum image's 2 (2 a_max + skin), or the
+    /// run would stop many steps in. Checked with the particles there now (none: nothing).
+    fn check_shear_fits(&self, rate: [f64; 3]) -> Result<()> {
+        use crate::boundary::domain::TILT_AXES;
+        let p = &self.particles;
+        if p.is_empty() || rate == [0.0; 3] {
+            return Ok(());
+        }
+        let a_max = p.radius.iter().cloned().fold(0.0, f64::max);
+        let skin = if self.skin > 0.0 {
+            self.skin
+        } else {
+            0.2 * a_max
+        };
+        let need = 2.0 * (2.0 * a_max + skin);
+        // the tilts that reach half an edge: the sheared ones, and xz through yz's flips
+        let mut varies = rate.map(|g| g != 0.0);
+        varies[1] |= varies[2] && (rate[0] != 0.0 || self.domain.tilt[0] != 0.0);
+        for signs in 0..8u32 {
+            let mut d = self.domain;
+            for (k, &(a, _)) in TILT_AXES.iter().enumerate() {
+                if varies[k] {
+                    let sign = if (signs >> k) & 1 == 1 { 1.0 } else { -1.0 };
+                    d.tilt[k] = sign * 0.5 * d.length(a);
+                }
+            }
+            if let Some(k) = (0..3).find(|&k| d.periodic[k] && d.width(k) < need) {
+                return Err(Error::Parameter {
+                    name: "shear_rate".into(),
+                    value: format!("{rate:?}"),
+                    allowed: format!(
+                        "a box that holds it: at the largest tilt before a flip, {:?}, the cell is \
+                         {:e} m wide across axis {k}, below 2 (2 a_max + skin) = {need:e} m, \
+                         where the minimum image misses contacts; lengthen the box (a cube \
+                         needs 1.12 times that length per side)",
+                        d.tilt,
+                        d.width(k)
+                    ),
+                });
+            }
         }
         Ok(())
     }
@@ -984,8 +1030,12 @@ impl Simulation {
         let e = self.strain_rate;
         let l = self.domain.lengths();
         let tilted = self.shear_rate != [0.0; 3] || self.domain.tilted();
-        let next_cell =
-            tilted.then(|| self.domain.mapped(&flow_map(e, self.shear_rate, self.dt)).0);
+        let next_cell = tilted.then(|| {
+            self.domain
+                .mapped(&flow_map(e, self.shear_rate, self.dt))
+                .flipped()
+                .0
+        });
         // (a tilted cell: its width across the faces, which the shear narrows until it flips)
         let next = |k: usize| match &next_cell {
             Some(d) => d.width(k),
@@ -1138,6 +1188,7 @@ impl Simulation {
             return Ok(());
         }
         self.check_strain_per_step(self.strain_rate, self.dt)?;
+        self.check_shear_per_step(self.shear_rate, self.dt)?;
         let t_c = self.contact_duration();
         // (a few ulps of slack: dt = 0.1 t_c, as a config's dt_factor gives it, can round one
         // ulp above t_c/10)
@@ -1280,7 +1331,7 @@ impl Simulation {
             if self.shear_rate != [0.0; 3] || self.domain.tilted() {
                 let m = flow_map(self.strain_rate, self.shear_rate, self.dt);
                 for _ in 0..steps {
-                    self.domain = self.domain.mapped(&m).0;
+                    self.domain = self.domain.mapped(&m).flipped().0;
                     for (s, g) in self.shear_strain.iter_mut().zip(self.shear_rate) {
                         *s += g * self.dt;
                     }
@@ -1533,6 +1584,9 @@ impl Simulation {
             || 2.0 * (dmax2.sqrt() + dr_max) + dw_max + strain_built * (2.0 * a_max + self.skin)
                 >= self.skin
         {
+            if self.flipped {
+                self.flip_cell();
+            }
             if let Err(e) = self.rebuild_at(self.step + 1) {
                 // the state is in the middle of this step: count it, so time = step dt holds
                 self.step += 1;
@@ -1635,8 +1689,9 @@ impl Simulation {
 
     /// `deform_box` for a sheared (tilted) cell: every position (and the list's reference
     /// positions) by the flow map M = exp(G dt) about the lower corner, the cell by h' = M h,
-    /// then the flips that keep each tilt within half its edge (`Domain::mapped`; the
-    /// particles' image counts follow, and the list is rebuilt).
+    /// and whether a tilt has passed half its edge: the flip that brings it back
+    /// (`Domain::flipped`, `flip_cell`: the particles' image counts follow) comes with the
+    /// step's rebuild, so that until then the list's images keep their meaning.
     fn deform_cell(&mut self, dt: f64) {
         let m = flow_map(self.strain_rate, self.shear_rate, dt);
         let lo = self.domain.lo;
@@ -1683,16 +1738,22 @@ impl Simulation {
                 }
             }
         }
-        let (domain, flips) = self.domain.mapped(&m);
-        self.domain = domain;
+        self.domain = self.domain.mapped(&m);
+        // a flip waits for the step's rebuild: until then the list's image codes (and the
+        // loss tally, which reads them) refer to this cell's edges
+        self.flipped = self.domain.flipped().1 != [0; 3];
         for (s, g) in self.shear_strain.iter_mut().zip(self.shear_rate) {
             *s += g * dt;
         }
-        if flips != [0; 3] {
-            for n in &mut self.particles.image {
-                flip_images(n, flips);
-            }
-            self.flipped = true;
+    }
+
+    /// The flip `deform_cell` found due: the cell's tilts back within half their edges, the
+    /// particles' image counts with them (the list is rebuilt next).
+    fn flip_cell(&mut self) {
+        let (domain, flips) = self.domain.flipped();
+        self.domain = domain;
+        for n in &mut self.particles.image {
+            flip_images(n, flips);
         }
     }
 
@@ -1917,6 +1978,10 @@ impl Simulation {
         for k in 0..3 {
             // (a tilted cell: its width across the faces, which is what the minimum image needs)
             if self.domain.periodic[k] && self.domain.width(k) < 2.0 * cutoff {
+                let what = match self.domain.tilted() {
+                    true => format!("width across its faces, tilt {:?},", self.domain.tilt),
+                    false => "length".to_string(),
+                };
                 if self.growth_rate != 0.0 && step > self.step {
                     // inside a step (rebuilt at step + 1): the radii grew past what the box
                     // holds, which is the run's doing, not the box's as the user gave it
@@ -1930,18 +1995,18 @@ impl Simulation {
                         particle: big,
                         what: format!(
                             "the growing radii reached a_max = {a_max:e} m, so the periodic box \
-                             along axis {k} (length {:e} m) is shorter than 2 (2 a_max + skin) = \
+                             along axis {k} ({what} {:e} m) is shorter than 2 (2 a_max + skin) = \
                              {:e} m, below which the minimum image misses contacts: stop the \
                              growth earlier (growth rate {:e} 1/s) or use a larger box",
-                            self.domain.length(k),
+                            self.domain.width(k),
                             2.0 * cutoff,
                             self.growth_rate
                         ),
                     });
                 }
                 return Err(Error::Parameter {
-                    name: format!("box length along periodic axis {k}"),
-                    value: format!("{}", self.domain.length(k)),
+                    name: format!("box {what} along periodic axis {k}"),
+                    value: format!("{}", self.domain.width(k)),
                     allowed: format!(">= 2 (2 a_max + skin) = {} m", 2.0 * cutoff),
                 });
             }

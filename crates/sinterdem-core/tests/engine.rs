@@ -2300,6 +2300,28 @@ fn a_sheared_box_keeps_every_bit_and_balances_its_books() {
     assert!(err.iter().all(|&e| e < 2e-4), "{err:?}");
 }
 
+/// A steady shear through several flips: the loss tally, which reads the list's images
+/// between the step's map and its rebuild, matches the ledger's residual across each flip
+/// (with the flip done before the tally, each one booked a false friction loss: a review
+/// found a gap of 4e-3 of the residual that did not shrink with dt).
+#[test]
+fn a_sheared_box_balances_its_books_across_flips() {
+    let mut err = Vec::new();
+    for dt in [1e-4, 5e-5] {
+        let mut sim = periodic_box(material(), Isa::detect(), 1);
+        sim.set_shear_rate([8.0, 0.0, -6.0]).unwrap();
+        sim.dt = dt;
+        sim.prepare().unwrap();
+        let (res, rel) = tally_against_residual(&mut sim, (0.2 / dt) as u64);
+        // xy passes half of L_x at 0.55 of strain, yz half of L_y at 0.65
+        assert!(sim.shear_strain[0] > 1.5 && sim.shear_strain[2] < -1.15);
+        // (1.4e-5 and 1.1e-5 of 68 548 J when written; 6.8e-4 with the flip before the tally)
+        assert!(rel < 1e-4, "dt {dt}: {rel} of {res}");
+        err.push(rel);
+    }
+    assert!(err.iter().all(|&e| e < 5e-5), "{err:?}");
+}
+
 /// Gravity along the flow of a shear: the flow lifts the particles along it, and the box's
 /// work pays for it, as for a deforming box.
 #[test]
@@ -2347,8 +2369,8 @@ fn a_shear_rate_is_refused_across_bounded_axes_and_as_nan() {
     assert!((walled.domain.tilt[0] - 200.0 * walled.dt * 6.0).abs() < 1e-12);
     let l = walled.domain.lengths();
     assert_eq!(walled.wall_area(1), l.x * l.y);
-    // a cube barely above the minimum image: the tilt narrows its width across x below
-    // 2 (2 a_max + skin) = 1.6 before a flip would widen it, and the step is refused first
+    // a cube barely above the minimum image: the tilt would narrow its width across x below
+    // 2 (2 a_max + skin) = 1.6 before a flip widens it again, so the shear is refused
     let mut small =
         Simulation::new(Vec3::ZERO, Vec3::new(1.68, 1.68, 1.68), [true; 3], 1e-4, 1).unwrap();
     small.add_species(material()).unwrap();
@@ -2356,13 +2378,36 @@ fn a_shear_rate_is_refused_across_bounded_axes_and_as_nan() {
         .add_particles(&[Vec3::new(0.8, 0.8, 0.8)], &[0.35], &[0], None)
         .unwrap();
     small.skin = 0.1;
-    small.set_shear_rate([5.0, 0.0, 0.0]).unwrap();
-    let m = small.run(2000).unwrap_err().to_string();
+    let m = msg(small.set_shear_rate([5.0, 0.0, 0.0]));
     assert!(
-        m.contains("shear_rate") && m.contains("width across axis 0"),
+        m.contains("shear_rate")
+            && m.contains("wide across axis 0")
+            && m.contains("2 a_max + skin"),
         "{m}"
     );
-    assert!(small.domain.width(0) >= 1.6 && small.domain.tilt[0] < 0.84);
+    // a compression on top of a shear that fits narrows it past the limit: refused at the
+    // step that would, before anything moves
+    let mut squeezed =
+        Simulation::new(Vec3::ZERO, Vec3::new(1.9, 1.9, 1.9), [true; 3], 1e-4, 1).unwrap();
+    squeezed.add_species(material()).unwrap();
+    squeezed
+        .add_particles(&[Vec3::new(0.8, 0.8, 0.8)], &[0.35], &[0], None)
+        .unwrap();
+    squeezed.skin = 0.1;
+    squeezed.set_shear_rate([5.0, 0.0, 0.0]).unwrap();
+    squeezed.set_strain_rate(Vec3::new(-1.0, 0.0, 0.0)).unwrap();
+    let m = squeezed.run(5000).unwrap_err().to_string();
+    assert!(
+        m.contains("strain_rate[0]") || m.contains("shear_rate"),
+        "{m}"
+    );
+    assert!(squeezed.domain.width(0) >= 1.6);
+    // a larger dt is checked at the run, as for a strain rate
+    let mut fast = periodic_box(material(), Isa::detect(), 1);
+    fast.set_shear_rate([9.0, 0.0, 0.0]).unwrap();
+    fast.dt = 9e-4;
+    let m = fast.run(1).unwrap_err().to_string();
+    assert!(m.contains("shear_rate[0] (xy)"), "{m}");
     let mut empty =
         Simulation::new(Vec3::ZERO, Vec3::new(5.0, 4.0, 5.0), [true; 3], 1e-3, 1).unwrap();
     empty.set_shear_rate([0.5, 0.0, 0.0]).unwrap();

@@ -237,18 +237,24 @@ impl Domain {
         [[l.x, xy, xz], [0.0, l.y, yz], [0.0, 0.0, l.z]]
     }
 
-    /// The cell after the flow map `m` (h' = M h, about the lower corner), with each tilt
-    /// factor then brought back within half its edge's length by whole edge vectors (a flip,
-    /// as LAMMPS's `fix deform` flips: the same lattice of images, a less skewed cell). Returns
-    /// the flips' multiples (xy, xz, yz): an image n_x a + n_y b + n_z c keeps its place with
-    /// `flip_images`.
-    pub fn mapped(&self, m: &Mat3) -> (Domain, [i32; 3]) {
+    /// The cell after the flow map `m` (h' = M h, about the lower corner).
+    pub fn mapped(&self, m: &Mat3) -> Domain {
         let h = mat_mul(m, &self.cell());
         let mut d = *self;
         d.hi = self.lo + Vec3::new(h[0][0], h[1][1], h[2][2]);
-        let (mut xy, mut xz, mut yz) = (h[0][1], h[0][2], h[1][2]);
+        d.tilt = [h[0][1], h[0][2], h[1][2]];
+        d
+    }
+
+    /// The cell with each tilt factor brought back within half its edge's length by whole
+    /// edge vectors (a flip, as LAMMPS's `fix deform` flips: the same lattice of images, a
+    /// less skewed cell). Returns the flips' multiples (xy, xz, yz), all zero where nothing
+    /// flips: an image n_x a + n_y b + n_z c keeps its place with `flip_images`.
+    pub fn flipped(&self) -> (Domain, [i32; 3]) {
+        let mut d = *self;
+        let [mut xy, mut xz, mut yz] = self.tilt;
         let mut flips = [0i32; 3];
-        let (lx, ly) = (h[0][0], h[1][1]);
+        let (lx, ly) = (self.length(0), self.length(1));
         // c - m b first (it changes xz), then c - m a, then b - m a
         if yz.abs() > 0.5 * ly {
             let q = (yz / ly).round();
@@ -291,7 +297,7 @@ impl Domain {
     }
 }
 
-/// An image's edge counts after the flips of `Domain::mapped`, so that it stays the same
+/// An image's edge counts after the flips of `Domain::flipped`, so that it stays the same
 /// lattice vector.
 pub fn flip_images(n: &mut [i32; 3], flips: [i32; 3]) {
     let [m_xy, m_xz, m_yz] = flips;
