@@ -137,8 +137,8 @@ pub struct Simulation {
     /// The cell's tilt at the build and the prune (a sheared box).
     pub(crate) tilt_ref: [f64; 3],
     tilt_prune: [f64; 3],
-    /// A tilt factor was flipped this step (`Domain::mapped`): the list's images are stale.
-    flipped: bool,
+    /// A tilt passed half its edge this step (`Domain::flipped`): the flip comes with the rebuild.
+    flip_due: bool,
     pub(crate) a_max_ref: f64,
     /// Per slab, f (x) s of its contacts across the box's faces (s: the image's shift) while
     /// the box deforms: `box_virial`'s share beyond the particles' F_i (x) x_i.
@@ -233,7 +233,7 @@ impl Simulation {
             len_prune: Vec3::ZERO,
             tilt_ref: [0.0; 3],
             tilt_prune: [0.0; 3],
-            flipped: false,
+            flip_due: false,
             a_max_ref: 0.0,
             slab_virial: Vec::new(),
             track_losses: false,
@@ -1580,11 +1580,11 @@ impl Simulation {
         };
         let a_max = self.a_max_ref + dr_max;
         // (a flip of the tilted cell changes the images: the list is rebuilt)
-        if self.flipped
+        if self.flip_due
             || 2.0 * (dmax2.sqrt() + dr_max) + dw_max + strain_built * (2.0 * a_max + self.skin)
                 >= self.skin
         {
-            if self.flipped {
+            if self.flip_due {
                 self.flip_cell();
             }
             if let Err(e) = self.rebuild_at(self.step + 1) {
@@ -1741,7 +1741,7 @@ impl Simulation {
         self.domain = self.domain.mapped(&m);
         // a flip waits for the step's rebuild: until then the list's image codes (and the
         // loss tally, which reads them) refer to this cell's edges
-        self.flipped = self.domain.flipped().1 != [0; 3];
+        self.flip_due = self.domain.flipped().1 != [0; 3];
         for (s, g) in self.shear_strain.iter_mut().zip(self.shear_rate) {
             *s += g * dt;
         }
@@ -2053,7 +2053,7 @@ impl Simulation {
         self.wall_ref = self.walls.iter().map(|w| w.offset).collect();
         self.len_ref = self.domain.lengths();
         self.tilt_ref = self.domain.tilt;
-        self.flipped = false;
+        self.flip_due = false;
         self.a_max_ref = a_max;
         self.rebuilds += 1;
         self.list_valid = true;
