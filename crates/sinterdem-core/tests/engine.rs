@@ -1117,6 +1117,31 @@ fn a_restart_with_impossible_values_is_refused_by_name() {
     assert!(!back.box_deforms() && back.box_work == 0.0);
     let (back, _) = restart::from_bytes(&restart::to_bytes(&s, b"")).unwrap();
     assert_eq!(back.strain_rate(), Vec3::new(-0.5, 0.0, 0.0));
+    // format 8 has no shear: it loads rectangular, not shearing; format 9 refuses a tilt past
+    // half its edge, a NaN one and one against a bounded axis, by name
+    let mut s = base();
+    s.set_shear_rate([0.3, 0.0, 0.0]).unwrap();
+    let (back, _) = restart::from_bytes(&restart::to_bytes_in(&s, b"", 8)).unwrap();
+    assert!(!back.box_deforms() && !back.domain.tilted());
+    s.run(20).unwrap();
+    let (back, _) = restart::from_bytes(&restart::to_bytes(&s, b"")).unwrap();
+    assert_eq!((back.shear_rate(), back.domain), (s.shear_rate(), s.domain));
+    for (tilt, msg) in [
+        ([6.0, 0.0, 0.0], "tilt xy = 6e0 m: at most half"),
+        ([0.0, f64::NAN, 0.0], "tilt [0.0, NaN, 0.0]"),
+    ] {
+        let mut t = base();
+        t.domain.tilt = tilt;
+        let err = restart::from_bytes(&restart::to_bytes(&t, b"")).unwrap_err();
+        assert!(err.to_string().contains(msg), "{err}");
+    }
+    let mut walled = walled_lattice(6.0, 3);
+    walled.domain.tilt = [0.0, 0.5, 0.0];
+    let err = restart::from_bytes(&restart::to_bytes(&walled, b"")).unwrap_err();
+    assert!(
+        err.to_string().contains("(xz) with a bounded axis"),
+        "{err}"
+    );
 }
 
 #[test]
