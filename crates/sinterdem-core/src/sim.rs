@@ -1646,22 +1646,15 @@ impl Simulation {
         }
         let g = self.gravity;
         if (0..3).any(|k| g.get(k) != 0.0 && axes[k].is_some()) {
-            // the flow lifts or lowers every particle along gravity: the box does that work
-            // (the map is affine in the unwrapped positions, which gravity's energy takes)
-            let p = &self.particles;
-            let lift: f64 = (0..p.len())
-                .map(|i| {
-                    let x = p.unwrapped(i, &self.domain);
-                    let mut dx = Vec3::ZERO;
-                    for (k, a) in axes.iter().enumerate() {
-                        if let Some((lo, stretch)) = *a {
-                            dx.set(k, (x.get(k) - lo) * (stretch - 1.0));
-                        }
+            self.book_flow_lift(|x| {
+                let mut dx = Vec3::ZERO;
+                for (k, a) in axes.iter().enumerate() {
+                    if let Some((lo, stretch)) = *a {
+                        dx.set(k, (x.get(k) - lo) * (stretch - 1.0));
                     }
-                    -p.mass[i] * g.dot(dx)
-                })
-                .sum();
-            self.box_work += lift;
+                }
+                dx
+            });
         }
         for v in [
             &mut self.particles.pos,
@@ -1687,6 +1680,17 @@ impl Simulation {
         }
     }
 
+    /// The flow lifts or lowers every particle along gravity: the box does that work, booked
+    /// from `dx`, the step's map's displacement of an unwrapped position (the map is affine in
+    /// the unwrapped positions, which gravity's energy takes).
+    fn book_flow_lift(&mut self, dx: impl Fn(Vec3) -> Vec3) {
+        let (p, g) = (&self.particles, self.gravity);
+        let lift: f64 = (0..p.len())
+            .map(|i| -p.mass[i] * g.dot(dx(p.unwrapped(i, &self.domain))))
+            .sum();
+        self.box_work += lift;
+    }
+
     /// `deform_box` for a sheared (tilted) cell: every position (and the list's reference
     /// positions) by the flow map M = exp(G dt) about the lower corner, the cell by h' = M h,
     /// and whether a tilt has passed half its edge: the flip that brings it back
@@ -1700,17 +1704,8 @@ impl Simulation {
         // their bits, and the pass over the particles does only what moves
         let moves: [bool; 3] =
             std::array::from_fn(|i| (0..3).any(|j| m[i][j] != if i == j { 1.0 } else { 0.0 }));
-        let g = self.gravity;
-        if g != Vec3::ZERO {
-            // the flow's lift along gravity, as in `deform_box`
-            let p = &self.particles;
-            let lift: f64 = (0..p.len())
-                .map(|i| {
-                    let x = p.unwrapped(i, &self.domain);
-                    -p.mass[i] * g.dot(map(x) - x)
-                })
-                .sum();
-            self.box_work += lift;
+        if self.gravity != Vec3::ZERO {
+            self.book_flow_lift(|x| map(x) - x);
         }
         for v in [
             &mut self.particles.pos,
