@@ -1,6 +1,6 @@
 //! Self-healing (re-sintering): a change of the adhesion stiffness of existing contacts.
 //! The history (delta_max, springs) is kept; only kc changes.
-use crate::contact::{peek_force, sphere_sphere, sphere_wall, tensile_extremum};
+use crate::contact::{peek_force, sphere_sphere, tensile_extremum};
 use crate::error::{param, Result};
 use crate::neighbor::pairs::shift_table;
 use crate::sim::Simulation;
@@ -73,7 +73,7 @@ pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) 
                 let selected = match sel {
                     HealSelector::All => true,
                     HealSelector::NearTensileLimit(q) => {
-                        match sphere_wall(p.pos[i], p.radius[i], wall.point(), wall.normal) {
+                        match wall.contact(p.pos[i], p.radius[i]) {
                             Some(g) => {
                                 let prm =
                                     &sim.wall_params[wall.material_row][p.species[i] as usize];

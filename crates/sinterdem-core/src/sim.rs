@@ -2,11 +2,11 @@
 //! (velocity Verlet for translation and rotation). `step` touches only what it is handed here;
 //! there is no global state.
 use crate::boundary::domain::{flip_images, flow_map, mat_vec, Mat3};
-use crate::boundary::{Domain, Wall, WallMotion};
+use crate::boundary::{Domain, Wall, WallMotion, WallShape};
 use crate::contact::lanes::{self, Batch, PairSource, Parts, CENTRAL_IMAGE, LANES};
 use crate::contact::{
-    contact_losses, ended_contact_losses, luding, sphere_sphere, sphere_wall, ContactHistory,
-    Losses, RelativeMotion,
+    contact_losses, ended_contact_losses, luding, sphere_sphere, ContactHistory, Losses,
+    RelativeMotion,
 };
 use crate::error::{param, Error, Result};
 use crate::integrate;
@@ -380,9 +380,21 @@ impl Simulation {
                 ),
             });
         }
+        Ok(self.push_wall(WallShape::Plane, normal / nn, point, motion, m))
+    }
+
+    fn push_wall(
+        &mut self,
+        shape: WallShape,
+        normal: Vec3,
+        origin: Vec3,
+        motion: WallMotion,
+        m: Material,
+    ) -> usize {
         self.walls.push(Wall {
-            normal: normal / nn,
-            origin: point,
+            shape,
+            normal,
+            origin,
             offset: 0.0,
             speed: 0.0,
             motion,
@@ -393,12 +405,104 @@ impl Simulation {
             work: 0.0,
             unbooked_move: 0.0,
             area: None,
+            pressing: 0.0,
+            torque: 0.0,
+            unbooked_turn: 0.0,
         });
         self.wall_material.push(vec![m; self.species.len()]);
         self.wall_lists.push(WallList::default());
         self.refresh_params();
         self.list_valid = false;
-        Ok(self.walls.len() - 1)
+        self.walls.len() - 1
+    }
+
+    /// Adds a circular cylinder of radius `radius` about the line through `point` along box
+    /// axis `axis`, the particles `inside` it (a die, a drum) or outside (a post), with one
+    /// contact material for every species. Its motion moves its surface along the normal into
+    /// the domain (narrows an inside cylinder, widens a post); `set_wall_spin` turns it. The
+    /// two axes across it must be bounded (no images of it), and an inside cylinder must fit
+    /// in the box across them.
+    pub fn add_cylinder(
+        &mut self,
+        axis: usize,
+        point: Vec3,
+        radius: f64,
+        inside: bool,
+        motion: WallMotion,
+        m: Material,
+    ) -> Result<usize> {
+        m.validate()?;
+        if axis > 2 {
+            return Err(param("cylinder axis", axis as f64, "0, 1 or 2 (x, y or z)"));
+        }
+        if !point.is_finite() {
+            return Err(Error::Parameter {
+                name: "cylinder point".into(),
+                value: format!("{:?}", point.to_array()),
+                allowed: "a finite point of its axis (m)".into(),
+            });
+        }
+        if !(radius.is_finite() && radius > 0.0) {
+            return Err(param("cylinder radius", radius, "a finite number > 0 (m)"));
+        }
+        validate_motion(&motion)?;
+        if self.species.is_empty() {
+            return Err(Error::State("add a species before adding walls".into()));
+        }
+        let names = ["x", "y", "z"];
+        for k in (0..3).filter(|&k| k != axis) {
+            if self.domain.periodic[k] {
+                return Err(Error::Parameter {
+                    name: "cylinder axis".into(),
+                    value: names[axis].into(),
+                    allowed: format!(
+                        "an axis whose two cross axes are bounded (axis {} is periodic: a                          cylinder has no periodic images)",
+                        names[k]
+                    ),
+                });
+            }
+            let (c, lo, hi) = (point.get(k), self.domain.lo.get(k), self.domain.hi.get(k));
+            if inside && (c - radius < lo || c + radius > hi) {
+                return Err(Error::Parameter {
+                    name: "cylinder radius".into(),
+                    value: format!("{radius:e}"),
+                    allowed: format!(
+                        "at most {:e} m: an inside cylinder must fit in the box across its                          axis ({} from {lo:e} to {hi:e}, its axis at {c:e})",
+                        (c - lo).min(hi - c).max(0.0),
+                        names[k]
+                    ),
+                });
+            }
+        }
+        let mut e = Vec3::ZERO;
+        e.set(axis, 1.0);
+        let shape = WallShape::Cylinder {
+            radius,
+            inside,
+            spin: 0.0,
+        };
+        Ok(self.push_wall(shape, e, point, motion, m))
+    }
+
+    /// Sets a cylinder's angular velocity about its axis (right-handed), rad/s, from now on:
+    /// its surface moves past the particles (a rotating drum); its work enters the ledger.
+    pub fn set_wall_spin(&mut self, wall: usize, spin: f64) -> Result<()> {
+        self.wall_checked(wall)?;
+        if !spin.is_finite() {
+            return Err(param("spin", spin, "finite (rad/s)"));
+        }
+        match &mut self.walls[wall].shape {
+            WallShape::Cylinder { spin: s, .. } => *s = spin,
+            WallShape::Plane => {
+                return Err(Error::Parameter {
+                    name: "spin".into(),
+                    value: format!("{spin:e} for wall {wall}"),
+                    allowed: "a cylinder (a plane does not spin)".into(),
+                })
+            }
+        }
+        self.discard_provisional();
+        Ok(())
     }
 
     pub fn set_wall_material(&mut self, wall: usize, species: usize, m: Material) -> Result<()> {
@@ -1273,15 +1377,22 @@ impl Simulation {
     /// tunnelled through one).
     pub fn check_sides_of_walls(&self) -> Result<()> {
         for (w, wall) in self.walls.iter().enumerate() {
-            let (point, n) = (wall.point(), wall.normal);
             let p = &self.particles;
-            if let Some(i) = (0..p.len()).find(|&i| (p.pos[i] - point).dot(n) < 0.0) {
+            if let Some(i) = (0..p.len()).find(|&i| wall.gap(p.pos[i]) < 0.0) {
+                let side = match wall.shape {
+                    WallShape::Plane => "on the wall's back side (the side its normal points \
+                                         away from); place particles where the normals point",
+                    WallShape::Cylinder { inside: true, .. } => {
+                        "outside the cylinder; place particles inside it"
+                    }
+                    WallShape::Cylinder { inside: false, .. } => {
+                        "inside the post; place particles outside it"
+                    }
+                };
                 return Err(Error::State(format!(
-                    "particle id {} lies behind wall {w}: its centre is {:e} m on the wall's back \
-                     side (the side its normal points away from); place particles where the \
-                     normals point",
+                    "particle id {} lies behind wall {w}: its centre is {:e} m {side}",
                     p.id[i],
-                    -(p.pos[i] - point).dot(n)
+                    -wall.gap(p.pos[i])
                 )));
             }
         }
@@ -1539,6 +1650,10 @@ impl Simulation {
             self.deform_box(dt);
         }
         self.move_walls();
+        if let Err(e) = self.check_cylinders() {
+            self.step += 1;
+            return Err(e);
+        }
         if self.growth_rate != 0.0 {
             self.grow(dt);
         }
@@ -1798,6 +1913,10 @@ impl Simulation {
         if let Some(a) = wall.area {
             return a;
         }
+        if let (Some(axis), Some(r)) = (wall.cylinder_axis(), wall.radius()) {
+            // its lateral surface between the walls across its axis (or the box)
+            return 2.0 * std::f64::consts::PI * r * self.extent(axis);
+        }
         if let Some(axis) = wall.axis() {
             // the product, not the polygon's shoelace sum: the same bits as before the polygon
             let mut area = 1.0;
@@ -1842,6 +1961,9 @@ impl Simulation {
     /// touches it without area. For drawing, and the area of a tilted wall.
     pub fn wall_polygon(&self, w: usize) -> Vec<Vec3> {
         let wall = &self.walls[w];
+        if !wall.is_plane() {
+            return Vec::new();
+        }
         let n = wall.normal;
         let bounds: [(f64, f64); 3] = std::array::from_fn(|k| self.sample_bounds(k));
         let (lo, hi) = (
@@ -1915,17 +2037,39 @@ impl Simulation {
             // where the motion follows the force: a servo retreats when pressed hardest, and
             // its booked work came out with the wrong sign (negative dissipation).
             let moved = wall.offset - old;
-            wall.work += -0.5 * wall.force.dot(wall.normal) * moved;
+            wall.work += 0.5 * wall.pressing_force() * moved;
             wall.unbooked_move = moved;
+            // a spinning cylinder's, likewise over its turn, with the particles' torque on it
+            let turn = wall.spin() * dt;
+            wall.work -= 0.5 * wall.torque * turn;
+            wall.unbooked_turn = turn;
         }
     }
 
     /// The second half of each wall's work over this step's move, with the force after it.
     fn book_wall_moves(&mut self) {
         for wall in &mut self.walls {
-            wall.work += -0.5 * wall.force.dot(wall.normal) * wall.unbooked_move;
+            wall.work += 0.5 * wall.pressing_force() * wall.unbooked_move;
             wall.unbooked_move = 0.0;
+            wall.work -= 0.5 * wall.torque * wall.unbooked_turn;
+            wall.unbooked_turn = 0.0;
         }
+    }
+
+    /// Refuses a cylinder whose motion has closed it (an inside one narrowed to no radius).
+    fn check_cylinders(&self) -> Result<()> {
+        for (w, wall) in self.walls.iter().enumerate() {
+            if let Some(r) = wall.radius() {
+                if !(r > 0.0) {
+                    return Err(Error::State(format!(
+                        "wall {w} (a cylinder) has moved to radius {r:e} m at t = {:e} s: its \
+                         motion must keep the radius > 0",
+                        self.time
+                    )));
+                }
+            }
+        }
+        Ok(())
     }
 
     // ------------------------------------------------------------------ neighbour list
@@ -2031,14 +2175,7 @@ impl Simulation {
             self.pairs.set_slabs(&self.grid, self.domain.periodic[2]);
             self.pairs.rebuild(&inp, &mut self.candidates);
             for (w, list) in self.walls.iter().zip(self.wall_lists.iter_mut()) {
-                list.rebuild(
-                    &p.pos,
-                    &p.radius,
-                    w.point(),
-                    w.normal,
-                    self.skin,
-                    Some(&perm),
-                );
+                list.rebuild(&p.pos, &p.radius, |x| w.gap(x), self.skin, Some(&perm));
             }
         }
         self.pos_ref.clear();
@@ -2465,18 +2602,25 @@ impl Simulation {
         }
         for (w, wall) in self.walls.iter().enumerate() {
             let list = &self.wall_lists[w];
-            let point = wall.point();
             for c in 0..list.particle.len() {
                 let (i, h) = (list.particle[c] as usize, &list.hist[c]);
                 if !h.is_active() || i >= n {
                     continue;
                 }
                 let a = p.radius[i];
-                let delta = a - (p.pos[i] - point).dot(wall.normal);
+                let delta = a - wall.gap(p.pos[i]);
                 if delta > 0.0 {
                     continue;
                 }
-                let v_n = (p.vel[i] - wall.normal * wall.speed).dot(wall.normal);
+                // (the normal's motion only: a spin moves a cylinder's surface along itself)
+                let normal = match wall.shape {
+                    WallShape::Plane => wall.normal,
+                    WallShape::Cylinder { inside, .. } => {
+                        let d = wall.radial(p.pos[i]);
+                        d * (if inside { -1.0 } else { 1.0 } / d.norm())
+                    }
+                };
+                let v_n = (p.vel[i] - normal * wall.speed).dot(normal);
                 let prm = &self.wall_params[wall.material_row][p.species[i] as usize];
                 out += ended_contact_losses(prm, h, delta, v_n, 2.0 * a, dt, a * grown_per_radius);
             }
@@ -2537,14 +2681,14 @@ impl Simulation {
         let tally = self.track_losses && dt > 0.0;
         for (w, wall) in self.walls.iter_mut().enumerate() {
             let list = &mut self.wall_lists[w];
-            let point = wall.point();
             let prm = &self.wall_params[wall.material_row];
-            let v_wall = wall.normal * wall.speed;
-            let mut f_wall = Vec3::ZERO;
+            let w_wall = wall.angular_velocity();
+            let cylinder = !wall.is_plane();
+            let (mut f_wall, mut pressing, mut torque) = (Vec3::ZERO, 0.0, 0.0);
             for c in 0..list.particle.len() {
                 let i = list.particle[c] as usize;
                 let h = &mut list.hist[c];
-                match sphere_wall(p.pos[i], p.radius[i], point, wall.normal) {
+                match wall.contact(p.pos[i], p.radius[i]) {
                     None => {
                         // (its loss was booked before the lists could change: `ended_losses`)
                         if h.is_active() {
@@ -2555,9 +2699,9 @@ impl Simulation {
                     Some(gm) => {
                         let m = RelativeMotion {
                             v_i: p.vel[i],
-                            v_j: v_wall,
+                            v_j: wall.velocity_at(&gm, p.pos[i]),
                             w_i: p.omega[i],
-                            w_j: Vec3::ZERO,
+                            w_j: w_wall,
                         };
                         let prm = &prm[p.species[i] as usize];
                         if tally {
@@ -2568,12 +2712,20 @@ impl Simulation {
                         p.force[i] += cf.force;
                         p.torque[i] += cf.torque_i;
                         f_wall -= cf.force;
+                        if cylinder {
+                            pressing += cf.force.dot(gm.n);
+                            // about the axis: the force at the centre plus the contact's torque
+                            let m_axis = wall.radial(p.pos[i]).cross(cf.force) + cf.torque_i;
+                            torque -= m_axis.dot(wall.normal);
+                        }
                         list.force[c] = cf.force;
                         list.branch[c] = -gm.n * gm.l_i;
                     }
                 }
             }
             wall.force = f_wall;
+            wall.pressing = pressing;
+            wall.torque = torque;
         }
     }
 }

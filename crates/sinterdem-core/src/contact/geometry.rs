@@ -1,4 +1,4 @@
-//! Contact geometry of sphere-sphere and sphere-plane pairs (spec "Geometry").
+//! Contact geometry of sphere-sphere, sphere-plane and sphere-cylinder pairs (spec "Geometry").
 use crate::simd::rsqrt;
 use crate::vec3::Vec3;
 
@@ -58,6 +58,34 @@ pub fn sphere_wall(r_i: Vec3, a_i: f64, point: Vec3, normal: Vec3) -> Option<Con
     Some(ContactGeometry {
         n: normal,
         r: normal,
+        inv_d: 1.0,
+        delta,
+        d_star: 2.0 * a_i,
+        inv_d_star: 0.5 / a_i,
+        l_i: a_i - 0.5 * delta,
+        l_j: 0.0,
+    })
+}
+
+/// A sphere against a circular cylinder of radius `radius`: `d` runs from the axis to the
+/// sphere's centre, perpendicular to it; `inside`: the sphere is inside the cylinder (else
+/// outside a post). The wall is taken as locally flat, d* = 2 a_i as for a plane (its
+/// curvature enters through the normal alone), so R >> a_i is assumed. None without overlap,
+/// and for a centre on the axis (no normal).
+pub fn sphere_cylinder(d: Vec3, a_i: f64, radius: f64, inside: bool) -> Option<ContactGeometry> {
+    let rho = d.norm();
+    let (dist, n) = if inside {
+        (radius - rho, d * (-1.0 / rho))
+    } else {
+        (rho - radius, d * (1.0 / rho))
+    };
+    let delta = a_i - dist;
+    if delta <= 0.0 || !(rho > 0.0) {
+        return None;
+    }
+    Some(ContactGeometry {
+        n,
+        r: n,
         inv_d: 1.0,
         delta,
         d_star: 2.0 * a_i,

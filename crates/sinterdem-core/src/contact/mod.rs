@@ -9,7 +9,7 @@ pub mod losses;
 pub mod normal;
 pub mod spring;
 
-pub use geometry::{sphere_sphere, sphere_wall, ContactGeometry};
+pub use geometry::{sphere_cylinder, sphere_sphere, sphere_wall, ContactGeometry};
 pub use losses::{contact_losses, ended_contact_losses, Losses};
 pub use normal::{normal_force, peek_force, tensile_extremum, NormalOut, NormalState};
 

@@ -2,7 +2,7 @@
 //! CRC-32 of the payload (u32), payload. Everything little-endian; floats as their bits, so a
 //! restarted run continues bit for bit. A file that is not ours, truncated or corrupt is refused
 //! before any state is built.
-use crate::boundary::{Displacement, Domain, Servo, Wall, WallMotion};
+use crate::boundary::{Displacement, Domain, Servo, Wall, WallMotion, WallShape};
 use crate::contact::{ContactHistory, Losses, NormalState};
 use crate::error::{Error, Result};
 use crate::material::{CoulombLimit, Material};
@@ -37,7 +37,9 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// last (xy, xz, yz) components of f (x) r, the tilt at the list's build and the shear strain
 /// so far follow; older files
 /// give a rectangular box that does not shear.
-pub const VERSION: u32 = 9;
+/// 10: each wall's shape (plane, or cylinder with its radius, side and spin) and a cylinder's
+/// last pressing force and torque follow the shear strain; older files give planes.
+pub const VERSION: u32 = 10;
 
 struct W(Vec<u8>, u32);
 impl W {
@@ -283,6 +285,10 @@ pub fn to_bytes(sim: &Simulation, meta: &[u8]) -> Vec<u8> {
 #[doc(hidden)]
 pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     assert!((2..=VERSION).contains(&version), "format version {version}");
+    assert!(
+        version >= 10 || sim.walls.iter().all(|w| w.is_plane()),
+        "format {version} has no cylinders"
+    );
     let mut w = W(Vec::new(), version);
     // a compute's provisional evaluation is not part of the state: the file holds the history
     // before it, with the forces stale, so that reading it and editing it evolves as the
@@ -402,6 +408,25 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         sim.tilt_ref.iter().for_each(|&x| w.f64(x));
         sim.shear_strain.iter().for_each(|&x| w.f64(x));
     }
+    if version >= 10 {
+        for wall in &sim.walls {
+            match wall.shape {
+                WallShape::Plane => w.u8(0),
+                WallShape::Cylinder {
+                    radius,
+                    inside,
+                    spin,
+                } => {
+                    w.u8(1);
+                    w.f64(radius);
+                    w.u8(inside as u8);
+                    w.f64(spin);
+                    w.f64(wall.pressing);
+                    w.f64(wall.torque);
+                }
+            }
+        }
+    }
     w.bytes(meta);
 
     let payload = w.0;
@@ -508,6 +533,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
             )));
         }
         sim.walls.push(Wall {
+            shape: WallShape::Plane,
             normal,
             origin,
             offset,
@@ -521,6 +547,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
             // (restarts are written between steps, when every move is booked)
             unbooked_move: 0.0,
             area: if has_area { Some(area) } else { None },
+            pressing: 0.0,
+            torque: 0.0,
+            unbooked_turn: 0.0,
         });
         sim.wall_material.push(mats);
         sim.wall_lists.push(WallList {
@@ -800,6 +829,58 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
                     tilt[k],
                     0.5 * edge
                 )));
+            }
+        }
+    }
+    if version >= 10 {
+        for k in 0..nw {
+            match r.u8()? {
+                0 => {}
+                1 => {
+                    let (radius, inside, spin) = (r.f64()?, r.u8()?, r.f64()?);
+                    let (pressing, torque) = (r.f64()?, r.f64()?);
+                    let wall = &mut sim.walls[k];
+                    let axis = (0..3).find(|&a| wall.normal.get(a) == 1.0);
+                    let across = |a: usize| (0..3).filter(move |&b| b != a);
+                    if !(radius.is_finite()
+                        && radius > 0.0
+                        && inside <= 1
+                        && spin.is_finite()
+                        && pressing.is_finite()
+                        && torque.is_finite())
+                    {
+                        return Err(Error::Restart(format!(
+                            "wall {k}: cylinder radius {radius:e} (finite, > 0), side code \
+                             {inside} (0 or 1), spin {spin:e}, pressing force {pressing:e} and \
+                             torque {torque:e} (finite)"
+                        )));
+                    }
+                    match axis {
+                        Some(a) if wall.normal.norm2() == 1.0 && across(a).all(|b| !periodic[b]) => {}
+                        _ => {
+                            return Err(Error::Restart(format!(
+                                "wall {k}: a cylinder's axis {:?} must be a unit vector of the \
+                                 box with both cross axes bounded",
+                                wall.normal.to_array()
+                            )))
+                        }
+                    }
+                    wall.shape = WallShape::Cylinder {
+                        radius,
+                        inside: inside == 1,
+                        spin,
+                    };
+                    wall.pressing = pressing;
+                    wall.torque = torque;
+                    if !(wall.radius().unwrap_or(0.0) > 0.0) {
+                        return Err(Error::Restart(format!(
+                            "wall {k}: a cylinder of radius {radius:e} m moved by {:e} m: its \
+                             radius now must be > 0",
+                            wall.offset
+                        )));
+                    }
+                }
+                c => return Err(Error::Restart(format!("wall {k}: unknown shape code {c}"))),
             }
         }
     }

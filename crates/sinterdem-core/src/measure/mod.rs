@@ -1,7 +1,7 @@
 //! Computes: functions of the state that never change it (they take `&Simulation`).
 //! They read the forces of the last step; call `Simulation::prepare` after editing the state.
 use crate::contact::{
-    elastic_energy, luding, peek_force, sphere_sphere, sphere_wall, tensile_extremum,
+    elastic_energy, luding, peek_force, sphere_sphere, tensile_extremum,
     ContactGeometry, ContactHistory, RelativeMotion,
 };
 use crate::material::ContactParams;
@@ -82,12 +82,44 @@ impl std::ops::Add for T9 {
 }
 
 /// Volume of the sample: the box spanned per axis by the two walls normal to it, else by the
-/// box, cut by every tilted wall (the side its normal points to).
+/// box, cut by every tilted wall (the side its normal points to). With cylinders: an inside
+/// one's cross-section times the sample's extent along its axis (the innermost, if several:
+/// the planes across its axis cap it, other planes are taken not to cut it); a post's volume
+/// over that extent is taken out (it is taken to lie within the sample and to cross no other
+/// post).
 pub fn volume(sim: &Simulation) -> f64 {
+    let cylinders: Vec<_> = sim.walls.iter().filter(|w| !w.is_plane()).collect();
+    if !cylinders.is_empty() {
+        use crate::boundary::WallShape;
+        let section = |w: &crate::boundary::Wall| {
+            let r = w.radius().unwrap_or(0.0);
+            std::f64::consts::PI * r * r * sim.extent(w.cylinder_axis().unwrap_or(0))
+        };
+        let inside = cylinders
+            .iter()
+            .filter(|w| matches!(w.shape, WallShape::Cylinder { inside: true, .. }))
+            .map(|w| section(w))
+            .fold(f64::INFINITY, f64::min);
+        let planes = if inside.is_finite() {
+            inside
+        } else {
+            planar_volume(sim)
+        };
+        let posts: f64 = cylinders
+            .iter()
+            .filter(|w| matches!(w.shape, WallShape::Cylinder { inside: false, .. }))
+            .map(|w| section(w))
+            .sum();
+        return planes - posts;
+    }
+    planar_volume(sim)
+}
+
+fn planar_volume(sim: &Simulation) -> f64 {
     let cuts: Vec<polytope::HalfSpace> = sim
         .walls
         .iter()
-        .filter(|w| w.axis().is_none())
+        .filter(|w| w.is_plane() && w.axis().is_none())
         .map(|w| polytope::HalfSpace {
             normal: w.normal,
             offset: w.normal.dot(w.point()),
@@ -150,7 +182,7 @@ pub fn elastic_energy_total(sim: &Simulation) -> f64 {
             if !h.is_active() {
                 continue;
             }
-            if let Some(g) = sphere_wall(p.pos[i], p.radius[i], wall.point(), wall.normal) {
+            if let Some(g) = wall.contact(p.pos[i], p.radius[i]) {
                 let prm = &sim.wall_params[wall.material_row][p.species[i] as usize];
                 e += elastic_energy(prm, h, &peek_force(prm, g.delta, g.d_star, &h.normal));
             }
@@ -476,7 +508,7 @@ pub fn contacts(sim: &Simulation) -> Vec<ContactRow> {
                 continue;
             }
             let i = list.particle[c] as usize;
-            let Some(g) = sphere_wall(p.pos[i], p.radius[i], wall.point(), wall.normal) else {
+            let Some(g) = wall.contact(p.pos[i], p.radius[i]) else {
                 continue;
             };
             let prm = &sim.wall_params[wall.material_row][p.species[i] as usize];

@@ -689,13 +689,13 @@ impl WallList {
         self.branch.truncate(k);
     }
 
-    /// Lists the particles within a_i + skin of the plane; carries history by index map.
+    /// Lists the particles within a_i + skin of the wall (`gap`: a centre's distance from its
+    /// surface); carries history by index map.
     pub fn rebuild(
         &mut self,
         pos: &[Vec3],
         radius: &[f64],
-        point: Vec3,
-        normal: Vec3,
+        gap: impl Fn(Vec3) -> f64,
         skin: f64,
         perm: Option<&[u32]>,
     ) {
@@ -707,7 +707,7 @@ impl WallList {
         self.branch.clear();
         // the old list is sorted by its (old) particle index
         for (i, (&p, &a)) in pos.iter().zip(radius).enumerate() {
-            if (p - point).dot(normal) < a + skin {
+            if gap(p) < a + skin {
                 self.particle.push(i as u32);
                 let oi = perm.map_or(i as u32, |m| m[i]);
                 match old_p.binary_search(&oi) {
