@@ -136,7 +136,7 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
         "pair_material": Key("table[]:pair_material",
                              description="contact material of a pair of different species"),
         "packing": Key("table:packing", True, description="the initial particles"),
-        "wall": Key("table[]:wall", description="planar walls"),
+        "wall": Key("table[]:wall", description="walls: planes and cylinders"),
         "stage": Key("table[]:stage", True, description="the stages run in order (at least one)"),
         "output": Key("table:output", False, {}, description="what is written, and where"),
     },
@@ -214,6 +214,12 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                     when=("kind", ("file",))),
         "scale": Key("float", False, 1.0, POS, description="multiplies the file's lengths (positions, radii, L)",
                      when=("kind", ("file",))),
+        "lo": Key("float[3]", unit="m", description="fill only the box [lo, hi] within the box (default the "
+                                                     "whole box; e.g. a square inside a die): particles stay "
+                                                     "inside it along every axis where it is narrower than the box",
+                  when=("kind", ("random_loose", "cubic_lattice"))),
+        "hi": Key("float[3]", unit="m", description="upper corner of that region (with lo)",
+                  when=("kind", ("random_loose", "cubic_lattice"))),
         "velocity_std": Key("float", False, 0.0, NONNEG, unit="m/s",
                             description="initial velocities: Gaussian per component, mean removed"),
     },
@@ -241,17 +247,33 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
     },
     "wall": {
         "name": Key("str", True, description="wall name (unique; letters, digits, _ . + -)"),
+        "shape": Key("str", False, "plane", ("plane", "cylinder"),
+                     description="a plane, or a circular cylinder about an axis of the box (a die, a drum, a "
+                                 "post; `Simulation.add_cylinder`)"),
         "face": Key("str", range=("x-", "x+", "y-", "y+", "z-", "z+"),
                     description="a face of the box (sets normal, into the box, and point); "
-                                "or give normal and point"),
-        "normal": Key("float[3]", description="normal pointing into the domain"),
-        "point": Key("float[3]", unit="m", description="a point of the plane"),
+                                "or give normal and point", when=("shape", ("plane",))),
+        "normal": Key("float[3]", description="normal pointing into the domain", when=("shape", ("plane",))),
+        "point": Key("float[3]", unit="m", description="a point of the plane; a cylinder: a point of its axis"),
+        "axis": Key("str", True, range=("x", "y", "z"), description="the box axis the cylinder lies along "
+                                                                     "(the two across it must be bounded)",
+                    when=("shape", ("cylinder",))),
+        "radius": Key("float", True, range=POS, unit="m", description="the cylinder's radius (its motion moves "
+                                                                      "its surface along the normal into the "
+                                                                      "domain)",
+                      when=("shape", ("cylinder",))),
+        "inside": Key("bool", False, True, description="the particles are inside the cylinder (else outside: "
+                                                       "a post)", when=("shape", ("cylinder",))),
+        "spin": Key("float", False, 0.0, unit="rad/s", description="angular velocity about its axis "
+                                                                   "(right-handed): a rotating drum",
+                    when=("shape", ("cylinder",))),
         "material": Key("material", description="its contact material with every species; "
                                                 "default the first species' material"),
         "motion": Key("table:motion", False, {"kind": "fixed"}, description="how it moves"),
         "area": Key("float", range=POS, unit="m^2",
                     description="area for its stress; default its plane's cut through the sample "
-                                "(for an axis-aligned wall the box spanned by the other walls)"),
+                                "(for an axis-aligned wall the box spanned by the other walls; a cylinder: "
+                                "2 pi radius times the sample's extent along its axis)"),
     },
     "motion": {
         "kind": Key("str", True, range=("fixed", "linear", "cosine", "servo"),
@@ -355,6 +377,7 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
     },
     "stage_wall": {
         "motion": Key("table:motion", description="new motion (from the stage start)"),
+        "spin": Key("float", unit="rad/s", description="new angular velocity of a cylinder about its axis"),
         "material": Key("material", description="new contact material with every species"),
         "area": Key("float", range=POS, unit="m^2", description="new area for its stress"),
     },
@@ -410,7 +433,7 @@ SECTION_DOCS: Dict[str, Tuple[str, str]] = {
                                              "a component without `radii` draws from `packing.radii`. A packing "
                                              "file gives its species in a fifth column instead."),
     "radii": ("`[packing.radii]`", "Radii drawn by number from a distribution (seeded by `seed`)."),
-    "wall": ("`[[wall]]`", "Planar walls; give `face`, or `normal` and `point`."),
+    "wall": ("`[[wall]]`", "Walls: a plane (give `face`, or `normal` and `point`) or a cylinder (`shape = \"cylinder\"` with `axis`, `point`, `radius`)."),
     "motion": ("Wall motion (`motion = {kind = ...}`)", "Keys marked with a condition belong only to that kind."),
     "stage": ("`[[stage]]`", "Stages run in order. The changes (dt, growth_rate, gravity, strain_rate, shear_rate, "
                              "box_servo, walls, materials, unfreeze, freeze, load, heal) "
@@ -775,6 +798,14 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
             err("packing.lattice", f"{pk['lattice']} has {math.prod(pk['lattice']):.3g} sites: allowed at most 1e8")
         elif "count" in pk and round(pk["count"] ** (1 / 3)) ** 3 != pk["count"]:
             err("packing.count", f"{pk['count']} is invalid: allowed a cube number (n^3) for kind 'cubic_lattice'")
+    if ("lo" in pk) != ("hi" in pk):
+        err("packing.lo" if "hi" in pk else "packing.hi", "give both lo and hi (the region to fill), or neither")
+    elif "lo" in pk and cfg.get("box"):
+        blo, bhi = cfg["box"]["lo"], cfg["box"]["hi"]
+        for k in range(3):
+            if not blo[k] <= pk["lo"][k] < pk["hi"][k] <= bhi[k]:
+                err("packing.lo", f"[{pk['lo']}, {pk['hi']}] is invalid along {'xyz'[k]}: allowed box.lo <= lo < "
+                    f"hi <= box.hi ({blo[k]:g} to {bhi[k]:g})")
     def radii(r, path):
         kind = r["distribution"]
         a, b, cc = {"monodisperse": (r.get("radius"), 0.0, 3.0), "gaussian": (r.get("mean"), r.get("std"), r.get("cut")),
@@ -808,7 +839,7 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
         else:
             pk["file"] = f
     # walls
-    wnames = []
+    wnames, wshape = [], {}
     for i, w in enumerate(cfg.get("wall") or []):
         p = f"wall[{i}]"
         if not _NAME_RE.match(w["name"]):
@@ -816,7 +847,12 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
         if w["name"] in wnames:
             err(f"{p}.name", f"{w['name']!r} is used twice; names must be unique")
         wnames.append(w["name"])
-        if "face" in w:
+        wshape[w["name"]] = w["shape"]
+        if w["shape"] == "cylinder":
+            if "point" not in w:
+                err(f"{p}.point", "missing required value (a point of the cylinder's axis: a list of 3 finite "
+                    "numbers)")
+        elif "face" in w:
             for k in ("normal", "point"):
                 if k in w:
                     err(f"{p}.{k}", "not used with face (give face, or normal and point)")
@@ -862,6 +898,9 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
                     + f" (known: {', '.join(wnames) or 'none'}, or '*')")
             if "material" in ch:
                 material(ch["material"], _join(wp, "material"))
+            planes = [n for n in (wnames if wn == "*" else [wn]) if wshape.get(n) == "plane"]
+            if "spin" in ch and planes:
+                err(_join(wp, "spin"), f"only a cylinder spins: {planes[0]!r} is a plane")
         for sn, spec in (st.get("species_material") or {}).items():
             sp = _join(f"{p}.species_material", sn)
             if sn not in names:
@@ -1094,6 +1133,11 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
     for i, p in enumerate(cfg.get("pair_material") or []):
         sim.set_pair_material(p["a"], p["b"], mats.get(p["material"], f"pair_material[{i}].material"))
     species = None  # an index per particle where the packing is a mixture
+    # the region to fill: the box, or packing.lo..hi (bounded along every axis it narrows)
+    box_lo, box_hi, box_per = lo, hi, per3
+    if "lo" in pk:
+        lo, hi = np.array(pk["lo"], dtype=float), np.array(pk["hi"], dtype=float)
+        per3 = tuple(bool(per3[k] and lo[k] == box_lo[k] and hi[k] == box_hi[k]) for k in range(3))
     try:
         if pk["kind"] == "file":
             pos, rad, _, sp_col = file_data
@@ -1151,6 +1195,7 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
         raise
     except (ParameterError, StateError) as e:
         raise ConfigError(f"{source}: packing: {e}") from None
+    lo, hi, per3 = box_lo, box_hi, box_per
     vel = None
     if pk["velocity_std"] > 0:
         rng = np.random.default_rng(_seed(seed, 4))
@@ -1168,9 +1213,16 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
             normal[ax] = float(sign)
             point = list(lo if sign > 0 else hi)
         else:
-            normal, point = w["normal"], w["point"]
+            normal, point = w.get("normal"), w["point"]
         m = mats.get(w.get("material", cfg["species"][0]["material"]), f"wall[{i}].material")
-        sim.add_wall(normal, point, m, motion=_motion(w["motion"]), name=w["name"], area=w.get("area"))
+        try:
+            if w["shape"] == "cylinder":
+                sim.add_cylinder(w["axis"], w["point"], w["radius"], m, inside=w["inside"],
+                                 motion=_motion(w["motion"]), spin=w["spin"], name=w["name"], area=w.get("area"))
+            else:
+                sim.add_wall(normal, point, m, motion=_motion(w["motion"]), name=w["name"], area=w.get("area"))
+        except ParameterError as e:
+            raise ConfigError(f"{source}: wall[{i}] ({w['name']!r}): {e}") from None
     sim.growth_rate = cfg["growth_rate"]
     if "dt_factor" in cfg:
         sim.dt = cfg["dt_factor"] * sim.contact_duration()
@@ -1362,6 +1414,8 @@ def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Ma
                 w.set_material(mats.get(ch["material"], _join(_join(f"{p}.walls", wn), "material")))
             if "area" in ch:
                 w.area = ch["area"]
+            if "spin" in ch:
+                w.spin = ch["spin"]
     for kind in ("unfreeze", "freeze", "load"):
         for j, reg in enumerate(st.get(kind) or []):
             pos = sim.positions

@@ -123,7 +123,8 @@ Motion = Union[Fixed, Linear, CosineRamp, Servo]
 
 
 class Wall:
-    """A handle to one planar wall of a simulation."""
+    """A handle to one wall of a simulation: a plane, or a cylinder about an axis of the box
+    (`Simulation.add_cylinder`; its `normal` is its axis, its `point` a point of the axis)."""
 
     def __init__(self, sim: "Simulation", index: int, name: str):
         self._sim, self.index, self.name = sim, index, name
@@ -133,7 +134,51 @@ class Wall:
 
     @property
     def normal(self) -> np.ndarray:
+        """Unit normal into the domain (a cylinder: its axis)."""
         return np.array(self._state()[0])
+
+    def _shape(self):
+        return self._sim._core.wall_shape(self.index)
+
+    @property
+    def shape(self) -> str:
+        """'plane' or 'cylinder'."""
+        return self._shape()[0]
+
+    @property
+    def radius(self) -> Optional[float]:
+        """A cylinder's radius now (its motion narrows an inside one, widens a post), m; None
+        for a plane."""
+        sh = self._shape()
+        return sh[1] if sh[0] == "cylinder" else None
+
+    @property
+    def inside(self) -> Optional[bool]:
+        """A cylinder: whether the particles are inside it (a die, a drum) or outside (a post)."""
+        sh = self._shape()
+        return sh[2] if sh[0] == "cylinder" else None
+
+    @property
+    def spin(self) -> float:
+        """A cylinder's angular velocity about its axis (right-handed about `normal`), rad/s."""
+        return self._shape()[3]
+
+    @spin.setter
+    def spin(self, value: float) -> None:
+        self._sim._core.set_wall_spin(self.index, _finite("spin", value))
+
+    @property
+    def normal_force(self) -> float:
+        """The particles' force on the wall along its outward normal in the last step
+        (compressive positive), N: a plane's -force . normal; a cylinder's summed over its
+        contacts, each along its own normal (its total `force` is about zero by symmetry)."""
+        return self._shape()[4]
+
+    @property
+    def torque(self) -> float:
+        """The particles' torque on a cylinder about its axis in the last step, N m (what
+        drives a drum); 0 for a plane."""
+        return self._shape()[5]
 
     @property
     def point(self) -> np.ndarray:
@@ -162,7 +207,8 @@ class Wall:
     @property
     def area(self) -> float:
         """Area used for its stress: given, or that of its `polygon` (for an axis-aligned wall
-        the box spanned by the other walls), m^2."""
+        the box spanned by the other walls; a cylinder: its lateral surface 2 pi R times the
+        sample's extent along its axis), m^2."""
         return self._state()[6]
 
     @property
@@ -170,17 +216,42 @@ class Wall:
         """Corners (k, 3) of the wall's plane within the sample (the box, narrowed by the walls
         normal to the other axes), counter-clockwise about its normal, m; k = 3 to 6 (none
         where the plane misses the box or touches it without area). Its area is the wall's
-        default `area`."""
+        default `area`. A cylinder has none: see `surface`."""
         return np.array(self._sim._core.wall_polygon(self.index), dtype=np.float64).reshape(-1, 3)
 
     @area.setter
     def area(self, value: Optional[float]) -> None:
         self._sim._core.set_wall_area(self.index, value)
 
+    def surface(self, segments: int = 48) -> np.ndarray:
+        """A cylinder's lateral surface between the sample's bounds along its axis, as
+        `segments` quads (segments, 4, 3), each counter-clockwise seen from the domain's side,
+        m (for drawing). A plane's is its `polygon`, as one (1, k, 3)."""
+        if self.shape != "cylinder":
+            return self.polygon[None, :, :]
+        if segments < 3:
+            raise ParameterError(f"segments {segments} is invalid: allowed >= 3")
+        ax = int(np.argmax(self.normal))
+        lo, hi = self._sim._core.sample_bounds(ax)
+        b, c = (ax + 1) % 3, (ax + 2) % 3
+        t = np.linspace(0.0, 2.0 * np.pi, segments + 1)
+        ring = np.zeros((segments + 1, 3))
+        ring[:, b] = self.point[b] + self.radius * np.cos(t)
+        ring[:, c] = self.point[c] + self.radius * np.sin(t)
+        q = np.empty((segments, 4, 3))
+        for k, (i, z) in enumerate(((0, lo), (1, lo), (1, hi), (0, hi))):
+            q[:, k] = ring[i: i + segments] if i == 0 else ring[1:]
+            q[:, k, ax] = z
+        # counter-clockwise seen from inside an inside cylinder (the normal points there)
+        return q[:, ::-1].copy() if self.inside else q
+
     @property
     def stress(self) -> float:
-        """Normal stress the particles exert on the wall, Pa (compressive positive)."""
+        """Normal stress the particles exert on the wall, Pa (compressive positive): its
+        `normal_force` over its `area` (a cylinder: the confining pressure)."""
         st = self._state()
+        if self.shape == "cylinder":
+            return self.normal_force / st[6]
         return -float(np.dot(st[4], st[0])) / st[6]
 
     def set_motion(self, motion: Motion) -> None:
@@ -220,6 +291,9 @@ class Wall:
         return Material(**self._sim._core.wall_material(self.index, self._sim._species_index(species)))
 
     def __repr__(self) -> str:
+        if self.shape == "cylinder":
+            return (f"Wall({self.name!r}, cylinder along {'xyz'[int(np.argmax(self.normal))]}, "
+                    f"point={self.point.tolist()}, radius={self.radius}, inside={self.inside})")
         return f"Wall({self.name!r}, normal={self.normal.tolist()}, point={self.point.tolist()})"
 
 
@@ -667,16 +741,48 @@ class Simulation:
                                  f"(taken: {[w.name for w in self.walls]})")
         idx = self._core.add_wall(tuple(map(float, normal)), tuple(map(float, point)), material.as_dict())
         w = Wall(self, idx, name or f"wall{idx}")
-        for kind, _, op in self._ops:
-            if kind == "writer" and getattr(op, "records_walls", False):
-                warnings.warn(f"wall {w.name!r} is added after a Thermo writer was created: that file has "
-                              "no columns for it (a CSV's columns are fixed); create the Thermo after the walls",
-                              stacklevel=2)
+        self._warn_late_wall(w)
         w.set_motion(motion)
         if area is not None:
             w.area = area
         self.walls.append(w)
         return w
+
+    def add_cylinder(
+        self, axis: Union[int, str], point, radius: float, material: Material, inside: bool = True,
+        motion: Motion = Fixed(), spin: float = 0.0, name: Optional[str] = None, area: Optional[float] = None,
+    ) -> Wall:
+        """A circular cylinder of `radius` about the line through `point` along box axis `axis`
+        (0/1/2 or 'x'/'y'/'z'): the particles `inside` it (a die, a drum, a triaxial cell) or
+        outside it (a post). Its `motion` moves its surface along the normal into the domain (a
+        servo on it holds a confining pressure); `spin` turns it about its axis, rad/s
+        (right-handed), a rotating drum. The two axes across it must be bounded, and an inside
+        cylinder must fit in the box across them. Contacts take it as locally flat (d* = 2a, as
+        for a plane): for radii well above the particles'."""
+        ax = {"x": 0, "y": 1, "z": 2}.get(axis, axis) if isinstance(axis, str) else axis
+        if not isinstance(ax, (int, np.integer)) or isinstance(ax, bool) or not 0 <= ax <= 2:
+            raise ParameterError(f"cylinder axis {axis!r} is invalid: allowed 0, 1, 2 or 'x', 'y', 'z'")
+        if name is not None and any(w.name == name for w in self.walls):
+            raise ParameterError(f"wall name {name!r} is taken: each wall needs its own name "
+                                 f"(taken: {[w.name for w in self.walls]})")
+        idx = self._core.add_cylinder(int(ax), tuple(map(float, point)), float(radius), bool(inside),
+                                      material.as_dict())
+        w = Wall(self, idx, name or f"wall{idx}")
+        self._warn_late_wall(w)
+        w.set_motion(motion)
+        if spin:
+            w.spin = spin
+        if area is not None:
+            w.area = area
+        self.walls.append(w)
+        return w
+
+    def _warn_late_wall(self, w: Wall) -> None:
+        for kind, _, op in self._ops:
+            if kind == "writer" and getattr(op, "records_walls", False):
+                warnings.warn(f"wall {w.name!r} is added after a Thermo writer was created: that file has "
+                              "no columns for it (a CSV's columns are fixed); create the Thermo after the walls",
+                              stacklevel=3)
 
     def wall(self, name: str) -> Wall:
         for w in self.walls:

@@ -52,9 +52,14 @@ def standard_columns(sim) -> List[ThermoColumn]:
     for w in sim.walls:
         cols += [
             (f"{w.name}_offset", "m", lambda s, w=w: w.offset),
-            (f"{w.name}_force_n", "N", lambda s, w=w: -float(np.dot(w.force, w.normal))),
+            (f"{w.name}_force_n", "N", lambda s, w=w: w.normal_force),
             (f"{w.name}_stress", "Pa", lambda s, w=w: w.stress),
         ]
+        if w.shape == "cylinder":
+            cols += [
+                (f"{w.name}_radius", "m", lambda s, w=w: w.radius),
+                (f"{w.name}_torque", "N m", lambda s, w=w: w.torque),
+            ]
     return cols
 
 
@@ -128,7 +133,8 @@ class VTKSeries:
     particle-particle contact with normal and tangential force, overlap, delta_max, plastic
     overlap delta_0, adhesive stiffness kc, healed flag and the two particles' ids i and j) and
     walls_NNNNNN.vtu (each wall's plane within the sample, `Wall.polygon`, with its force and
-    stress), each listed in a .pvd time series. `encoding`: 'binary' (base64), 'zlib' (the
+    stress; a cylinder's lateral surface as 48 quads, `Wall.surface`, and then a cell field
+    `wall`, the wall's index, on every cell), each listed in a .pvd time series. `encoding`: 'binary' (base64), 'zlib' (the
     same, compressed) or 'ascii'. A second write at the same step adds nothing."""
 
     def __init__(self, directory, prefix: str = "", encoding: str = "binary", contacts: bool = True,
@@ -190,15 +196,26 @@ class VTKSeries:
             write_contacts(self.dir / f, pts, pairs, cdata, **self._enc)
             self.pvd["contacts"].add(sim.time, self.dir / f)
         if sim.walls:
-            # a plane that misses the box is drawn as a point (a cell needs corners)
-            polys = [p if len(p) >= 3 else np.repeat(np.asarray(w.point, float)[None, :], 3, axis=0)
-                     for w, p in ((w, w.polygon) for w in sim.walls)]
-            wf = np.array([w.force for w in sim.walls])
+            # a plane that misses the box is drawn as a point (a cell needs corners); a
+            # cylinder as the quads of its lateral surface, each with its wall's values
+            polys, owner = [], []
+            for k, w in enumerate(sim.walls):
+                if w.shape == "cylinder":
+                    quads = list(w.surface())
+                else:
+                    p = w.polygon
+                    quads = [p if len(p) >= 3 else np.repeat(np.asarray(w.point, float)[None, :], 3, axis=0)]
+                polys += quads
+                owner += [k] * len(quads)
+            owner = np.array(owner, dtype=np.int64)
+            wf = np.array([w.force for w in sim.walls])[owner]
             f = f"{self.prefix}walls_{tag}.vtu"
             # (0 where the plane misses the sample: no area, no particles)
-            stress = np.array([w.stress if w.area > 0 else 0.0 for w in sim.walls])
-            write_walls(self.dir / f, polys, {"force": wf, "stress": stress},
-                        **self._enc)
+            stress = np.array([w.stress if w.area > 0 else 0.0 for w in sim.walls])[owner]
+            cells = {"force": wf, "stress": stress}
+            if len(owner) > len(sim.walls):
+                cells["wall"] = owner.astype(np.int32)
+            write_walls(self.dir / f, polys, cells, **self._enc)
             self.pvd["walls"].add(sim.time, self.dir / f)
         self.count += 1
 

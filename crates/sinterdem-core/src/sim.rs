@@ -1380,8 +1380,10 @@ impl Simulation {
             let p = &self.particles;
             if let Some(i) = (0..p.len()).find(|&i| wall.gap(p.pos[i]) < 0.0) {
                 let side = match wall.shape {
-                    WallShape::Plane => "on the wall's back side (the side its normal points \
-                                         away from); place particles where the normals point",
+                    WallShape::Plane => {
+                        "on the wall's back side (the side its normal points \
+                                         away from); place particles where the normals point"
+                    }
                     WallShape::Cylinder { inside: true, .. } => {
                         "outside the cylinder; place particles inside it"
                     }
@@ -1907,7 +1909,10 @@ impl Simulation {
 
     /// Wall areas for the wall stress and servo control: a given area, or the area of the wall's
     /// plane within the sample (`wall_polygon`): for an axis-aligned wall the box spanned by the
-    /// other walls (or the periodic lengths), for a tilted one its cut through that box.
+    /// other walls (or the periodic lengths), for a tilted one its cut through that box. A
+    /// cylinder's is its lateral surface between the planes across its axis (or the box), and
+    /// a plane across an inside cylinder's axis gets the cylinder's cross-section pi R^2 (the
+    /// innermost one's).
     pub fn wall_area(&self, w: usize) -> f64 {
         let wall = &self.walls[w];
         if let Some(a) = wall.area {
@@ -1918,6 +1923,19 @@ impl Simulation {
             return 2.0 * std::f64::consts::PI * r * self.extent(axis);
         }
         if let Some(axis) = wall.axis() {
+            // a plane across an inside cylinder (a die's punch or floor): its cross-section
+            let section = self
+                .walls
+                .iter()
+                .filter(|c| {
+                    c.cylinder_axis() == Some(axis)
+                        && matches!(c.shape, WallShape::Cylinder { inside: true, .. })
+                })
+                .filter_map(|c| c.radius())
+                .fold(f64::INFINITY, f64::min);
+            if section.is_finite() {
+                return std::f64::consts::PI * section * section;
+            }
             // the product, not the polygon's shoelace sum: the same bits as before the polygon
             let mut area = 1.0;
             for k in (0..3).filter(|&k| k != axis) {
@@ -2060,7 +2078,7 @@ impl Simulation {
     fn check_cylinders(&self) -> Result<()> {
         for (w, wall) in self.walls.iter().enumerate() {
             if let Some(r) = wall.radius() {
-                if !(r > 0.0) {
+                if r.is_nan() || r <= 0.0 {
                     return Err(Error::State(format!(
                         "wall {w} (a cylinder) has moved to radius {r:e} m at t = {:e} s: its \
                          motion must keep the radius > 0",

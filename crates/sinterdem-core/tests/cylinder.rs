@@ -107,7 +107,11 @@ fn a_sphere_rests_in_a_die_where_its_overlap_carries_its_weight() {
     let expected = 2.0 - (1.5 - a + delta);
     assert!((y - expected).abs() < 1e-9 * mg, "y {y} against {expected}");
     let wall = &sim.walls[0];
-    assert!((wall.pressing - mg).abs() < 1e-6 * mg, "{} against {mg}", wall.pressing);
+    assert!(
+        (wall.pressing - mg).abs() < 1e-6 * mg,
+        "{} against {mg}",
+        wall.pressing
+    );
     assert!((wall.force - Vec3::new(0.0, -mg, 0.0)).norm() < 1e-6 * mg);
     // the lateral area over the periodic length, and the stress on it
     let area = 2.0 * std::f64::consts::PI * 1.5 * 2.0;
@@ -139,13 +143,25 @@ fn an_elastic_sphere_rebounds_head_on_from_a_post_at_its_speed() {
         ..material()
     };
     sim.add_species(m).unwrap();
-    sim.add_cylinder(2, Vec3::new(2.0, 2.0, 0.0), 0.5, false, WallMotion::Fixed, m)
-        .unwrap();
+    sim.add_cylinder(
+        2,
+        Vec3::new(2.0, 2.0, 0.0),
+        0.5,
+        false,
+        WallMotion::Fixed,
+        m,
+    )
+    .unwrap();
     // along the diagonal towards the axis
     let e = Vec3::new(1.0, 1.0, 0.0) * (0.5f64).sqrt();
     let v0 = -e * 0.5;
-    sim.add_particles(&[Vec3::new(2.0, 2.0, 0.5) + e * 1.2], &[0.3], &[0], Some(&[v0]))
-        .unwrap();
+    sim.add_particles(
+        &[Vec3::new(2.0, 2.0, 0.5) + e * 1.2],
+        &[0.3],
+        &[0],
+        Some(&[v0]),
+    )
+    .unwrap();
     sim.run(20_000).unwrap();
     let v = sim.particles.vel[0];
     // (velocity Verlet keeps a spring's energy to O((omega dt)^2), omega dt = 0.03 here)
@@ -214,7 +230,11 @@ fn assert_same_bits(a: &Simulation, b: &Simulation) {
     };
     let (pa, pb) = (&a.particles, &b.particles);
     assert_eq!(pa.id, pb.id);
-    for (x, y) in [(&pa.pos, &pb.pos), (&pa.vel, &pb.vel), (&pa.omega, &pb.omega)] {
+    for (x, y) in [
+        (&pa.pos, &pb.pos),
+        (&pa.vel, &pb.vel),
+        (&pa.omega, &pb.omega),
+    ] {
         assert!(bits(x) == bits(y));
     }
     assert_eq!(a.walls, b.walls);
@@ -311,11 +331,17 @@ fn a_servo_on_a_cylinder_holds_a_confining_pressure() {
     let area = 2.0 * std::f64::consts::PI * r * h;
     assert!((sim.wall_area(c) - area).abs() < 1e-12 * area);
     let sigma = w.normal_stress(area);
-    assert!((sigma - target).abs() < 0.05 * target, "sigma {sigma} against {target}");
+    assert!(
+        (sigma - target).abs() < 0.05 * target,
+        "sigma {sigma} against {target}"
+    );
     assert!(r < r0 - 0.05, "the cylinder narrowed: {r}");
     assert!((w.offset - (r0 - r)).abs() < 1e-12);
     let v = measure::volume(&sim);
     assert!((v - std::f64::consts::PI * r * r * h).abs() < 1e-12 * v);
+    // the plates across it take its cross-section for their stress (a die's punch)
+    let section = std::f64::consts::PI * r * r;
+    assert!((sim.wall_area(0) - section).abs() < 1e-12 * section);
 }
 
 #[test]
@@ -336,37 +362,67 @@ fn cylinders_that_cannot_be_are_refused_by_name() {
         .add_cylinder(2, c, 1.0, true, fixed, material())
         .unwrap_err()
         .to_string();
-    assert!(err.contains("cylinder axis") && err.contains("axis x is periodic"), "{err}");
-    let err = sim.add_cylinder(0, c, 1.0, true, fixed, material()).unwrap_err().to_string();
+    assert!(
+        err.contains("cylinder axis") && err.contains("axis x is periodic"),
+        "{err}"
+    );
+    let err = sim
+        .add_cylinder(0, c, 1.0, true, fixed, material())
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("axis z is periodic"), "{err}");
     let mut sim = die(1e-4);
     for (r, what) in [(-1.0, "cylinder radius"), (f64::NAN, "cylinder radius")] {
-        let err = sim.add_cylinder(2, c, r, true, fixed, material()).unwrap_err().to_string();
+        let err = sim
+            .add_cylinder(2, c, r, true, fixed, material())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains(what) && err.contains("> 0"), "{err}");
     }
-    let err = sim.add_cylinder(2, c, 2.5, true, fixed, material()).unwrap_err().to_string();
-    assert!(err.contains("cylinder radius") && err.contains("at most 2e0"), "{err}");
-    let err = sim.add_cylinder(3, c, 1.0, true, fixed, material()).unwrap_err().to_string();
+    let err = sim
+        .add_cylinder(2, c, 2.5, true, fixed, material())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("cylinder radius") && err.contains("at most 2e0"),
+        "{err}"
+    );
+    let err = sim
+        .add_cylinder(3, c, 1.0, true, fixed, material())
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("cylinder axis"), "{err}");
     // a post may stand anywhere across its axis
-    let post = sim.add_cylinder(2, c, 0.3, false, fixed, material()).unwrap();
+    let post = sim
+        .add_cylinder(2, c, 0.3, false, fixed, material())
+        .unwrap();
     let plane = sim
         .add_wall(Vec3::new(1.0, 0.0, 0.0), Vec3::ZERO, fixed, material())
         .unwrap();
     let err = sim.set_wall_spin(plane, 1.0).unwrap_err().to_string();
-    assert!(err.contains("spin") && err.contains("a plane does not spin"), "{err}");
+    assert!(
+        err.contains("spin") && err.contains("a plane does not spin"),
+        "{err}"
+    );
     assert!(sim.set_wall_spin(post, f64::NAN).is_err());
     // a particle outside the die, and one inside the post
     sim.add_particles(&[Vec3::new(0.5, 0.5, 1.0)], &[0.3], &[0], None)
         .unwrap();
     let err = sim.run(1).unwrap_err().to_string();
-    assert!(err.contains("behind wall 0") && err.contains("outside the cylinder"), "{err}");
+    assert!(
+        err.contains("behind wall 0") && err.contains("outside the cylinder"),
+        "{err}"
+    );
     let mut sim = die(1e-4);
-    sim.add_cylinder(2, c, 0.3, false, fixed, material()).unwrap();
+    sim.add_cylinder(2, c, 0.3, false, fixed, material())
+        .unwrap();
     sim.add_particles(&[Vec3::new(2.1, 2.0, 1.0)], &[0.25], &[0], None)
         .unwrap();
     let err = sim.run(1).unwrap_err().to_string();
-    assert!(err.contains("behind wall 1") && err.contains("inside the post"), "{err}");
+    assert!(
+        err.contains("behind wall 1") && err.contains("inside the post"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -376,10 +432,18 @@ fn a_cylinder_closed_by_its_motion_stops_the_run_by_name() {
     // (a box without particles only counts the time)
     sim.add_particles(&[Vec3::new(2.0, 2.0, 1.0)], &[0.3], &[0], None)
         .unwrap();
-    sim.set_wall_motion(0, WallMotion::Prescribed(Displacement::Linear { velocity: 100.0 }))
-        .unwrap();
+    sim.set_wall_motion(
+        0,
+        WallMotion::Prescribed(Displacement::Linear { velocity: 100.0 }),
+    )
+    .unwrap();
     let err = sim.run(1000).unwrap_err().to_string();
-    assert!(err.contains("wall 0 (a cylinder) has moved to radius"), "{err}");
-    assert!((140..=151).contains(&sim.step), "stopped in the step that closed it");
+    assert!(
+        err.contains("wall 0 (a cylinder) has moved to radius"),
+        "{err}"
+    );
+    assert!(
+        (140..=151).contains(&sim.step),
+        "stopped in the step that closed it"
+    );
 }
-

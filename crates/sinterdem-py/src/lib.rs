@@ -5,7 +5,7 @@
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
-use sinterdem_core::boundary::{Displacement, Servo, WallMotion};
+use sinterdem_core::boundary::{Displacement, Servo, WallMotion, WallShape};
 use sinterdem_core::contact::{
     luding, normal_force, sphere_sphere, ContactGeometry, ContactHistory, NormalState,
     RelativeMotion,
@@ -570,6 +570,66 @@ impl PySim {
                 WallMotion::Fixed,
                 m?,
             )
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn add_cylinder(
+        &mut self,
+        py: Python<'_>,
+        axis: usize,
+        point: [f64; 3],
+        radius: f64,
+        inside: bool,
+        m: &Bound<'_, PyDict>,
+    ) -> PyResult<usize> {
+        let m = material(m)?;
+        guard(py, || {
+            self.sim.add_cylinder(
+                axis,
+                Vec3::from_array(point),
+                radius,
+                inside,
+                WallMotion::Fixed,
+                m?,
+            )
+        })
+    }
+
+    /// The sample's bounds along an axis: the two planes normal to it, else the box.
+    fn sample_bounds(&self, py: Python<'_>, axis: usize) -> PyResult<(f64, f64)> {
+        guard(py, || {
+            if axis > 2 {
+                return Err(state_err(format!("axis {axis} out of range")));
+            }
+            Ok(self.sim.sample_bounds(axis))
+        })
+    }
+
+    fn set_wall_spin(&mut self, py: Python<'_>, w: usize, spin: f64) -> PyResult<()> {
+        guard(py, || self.sim.set_wall_spin(w, spin))
+    }
+
+    /// (shape "plane" or "cylinder", radius now (0 for a plane), inside, spin, the particles'
+    /// force on it along its outward normal, their torque on it about its axis) of wall w.
+    fn wall_shape(&self, py: Python<'_>, w: usize) -> PyResult<(String, f64, bool, f64, f64, f64)> {
+        guard(py, || {
+            let wall = self
+                .sim
+                .walls
+                .get(w)
+                .ok_or_else(|| state_err(format!("wall {w} out of range")))?;
+            Ok(match wall.shape {
+                WallShape::Plane => ("plane".into(), 0.0, false, 0.0, wall.pressing_force(), 0.0),
+                WallShape::Cylinder { inside, spin, .. } => (
+                    "cylinder".into(),
+                    wall.radius().unwrap_or(0.0),
+                    inside,
+                    spin,
+                    wall.pressing_force(),
+                    wall.torque,
+                ),
+            })
         })
     }
 

@@ -118,8 +118,12 @@ pub struct Wall {
 }
 
 impl Wall {
+    /// A point of the plane now (a cylinder: of its axis, which its motion does not move).
     pub fn point(&self) -> Vec3 {
-        self.origin + self.normal * self.offset
+        match self.shape {
+            WallShape::Plane => self.origin + self.normal * self.offset,
+            WallShape::Cylinder { .. } => self.origin,
+        }
     }
     /// Axis of an axis-aligned plane (None for a tilted plane and for a cylinder).
     pub fn axis(&self) -> Option<usize> {

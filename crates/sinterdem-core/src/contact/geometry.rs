@@ -80,7 +80,7 @@ pub fn sphere_cylinder(d: Vec3, a_i: f64, radius: f64, inside: bool) -> Option<C
         (rho - radius, d * (1.0 / rho))
     };
     let delta = a_i - dist;
-    if delta <= 0.0 || !(rho > 0.0) {
+    if delta <= 0.0 || rho == 0.0 || rho.is_nan() {
         return None;
     }
     Some(ContactGeometry {

@@ -856,7 +856,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
                         )));
                     }
                     match axis {
-                        Some(a) if wall.normal.norm2() == 1.0 && across(a).all(|b| !periodic[b]) => {}
+                        Some(a)
+                            if wall.normal.norm2() == 1.0 && across(a).all(|b| !periodic[b]) => {}
                         _ => {
                             return Err(Error::Restart(format!(
                                 "wall {k}: a cylinder's axis {:?} must be a unit vector of the \
@@ -872,7 +873,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
                     };
                     wall.pressing = pressing;
                     wall.torque = torque;
-                    if !(wall.radius().unwrap_or(0.0) > 0.0) {
+                    if wall.radius().is_none_or(|r| r.is_nan() || r <= 0.0) {
                         return Err(Error::Restart(format!(
                             "wall {k}: a cylinder of radius {radius:e} m moved by {:e} m: its \
                              radius now must be > 0",

@@ -1,8 +1,8 @@
 //! Computes: functions of the state that never change it (they take `&Simulation`).
 //! They read the forces of the last step; call `Simulation::prepare` after editing the state.
 use crate::contact::{
-    elastic_energy, luding, peek_force, sphere_sphere, tensile_extremum,
-    ContactGeometry, ContactHistory, RelativeMotion,
+    elastic_energy, luding, peek_force, sphere_sphere, tensile_extremum, ContactGeometry,
+    ContactHistory, RelativeMotion,
 };
 use crate::material::ContactParams;
 use crate::neighbor::pairs::shift_table;
