@@ -196,3 +196,45 @@ def test_a_stage_spins_a_cylinder(tmp_path):
     run_case(load_config(tmp_path / "s.toml"), tmp_path / "s")
     sim = sd.Simulation.load(tmp_path / "s" / "restart.restart")
     assert sim.wall("die").spin == 2.0 and sim.wall("punch").spin == 0.0
+
+
+
+def test_the_drums_torque_is_what_changes_the_beds_angular_momentum():
+    """About the drum's axis the pair forces and couples cancel, so the bed's angular
+    momentum L changes by the time integral of the drum's torque on it (minus `torque`)
+    plus gravity's, -g sum m (x - x_axis) (gravity along -y): both sides from independent
+    quantities, L from positions, velocities and spins, the torque from the contacts.
+    Velocity Verlet makes it exact to rounding: each half kick adds h F/m and h T/I, and the
+    drift x + dt v moves along v."""
+    sim = drum(1.0)  # Froude number Omega^2 R / g = 0.15: the bed rolls, it does not centrifuge
+    sim.run(8000)  # the bed falls, then is carried up the rising side
+    # (the arrays are read anew each time: a rebuild reorders the particles)
+    def momentum():
+        p, v, m = sim.positions - [2.0, 2.0, 0.0], sim.velocities, sim.masses
+        spin = 0.4 * m * sim.radii**2 * sim.angular_velocities[:, 2]
+        return float(np.sum(m * (p[:, 0] * v[:, 1] - p[:, 1] * v[:, 0])) + np.sum(spin))
+
+    def torque_on_bed():
+        return -sim.wall("drum").torque - 10.0 * float(np.dot(sim.masses, sim.positions[:, 0] - 2.0))
+
+    l0, t0, impulse, scale = momentum(), torque_on_bed(), 0.0, 0.0
+    for _ in range(3000):
+        sim.run(1)
+        t1 = torque_on_bed()
+        impulse += 0.5 * (t0 + t1) * sim.dt
+        scale += abs(sim.wall("drum").torque) * sim.dt
+        t0 = t1
+    assert sim.wall("drum").torque < 0, "the bed resists the spin"
+    assert momentum() - l0 == pytest.approx(impulse, abs=1e-9 * scale)
+
+
+def test_the_drum_example_turns_its_bed(tmp_path):
+    run_case(load_config(ROOT / "examples" / "drum.toml"), tmp_path / "drum")
+    t, _ = read_csv(tmp_path / "drum" / "thermo.csv")
+    rot = t["stage"] == 1
+    # the bed resists the spin, and the drum's work is positive and paid for by the torque
+    assert np.mean(t["drum_torque"][rot]) < 0
+    assert t["W_ext"][-1] > 0 and t["W_ext"][0] == 0
+    # (thermo samples every 500 steps: a coarse integral of -torque times the spin)
+    coarse = -np.sum(t["drum_torque"][rot]) * 500 * 1e-4 * 1.0
+    assert t["W_ext"][-1] == pytest.approx(coarse, rel=0.2)
