@@ -119,6 +119,17 @@ def test_cylinders_that_cannot_be_are_refused_by_name():
     sim.add_cylinder("z", (2, 2, 0), 0.5, MAT, inside=False, name="post")
     with pytest.raises(ParameterError, match="name 'post' is taken"):
         sim.add_cylinder("z", (2, 2, 0), 0.5, MAT, inside=False, name="post")
+    # a refused spin, area or motion leaves no wall behind (the core checks before it adds)
+    n = sim._core.n_walls()
+    refused = ((dict(area=-1.0), "area"), (dict(motion=sd.Servo(target=1.0, gain=-1.0, max_speed=1.0)), "gain"),
+               (dict(motion="up"), "wall motion"))
+    for kw, what in refused + ((dict(spin=float("nan")), "spin"),):
+        with pytest.raises(ParameterError, match=what):
+            sim.add_cylinder("z", (2, 2, 0), 1.0, MAT, name="ghost", **kw)
+    for kw, what in refused:
+        with pytest.raises(ParameterError, match=what):
+            sim.add_wall((0, 1, 0), (0, 0, 0), MAT, name="ghost", **kw)
+    assert sim._core.n_walls() == n == len(sim.walls)
     sim.add_particles([[2.1, 2.0, 1.0]], [0.3])
     with pytest.raises(StateError, match="inside the post"):
         sim.run(1)
@@ -181,6 +192,17 @@ def test_a_config_cylinder_needs_its_keys_and_no_plane_keys(tmp_path):
     (tmp_path / "d.toml").write_text(bad)
     with pytest.raises(ConfigError, match=r"walls\.punch\.spin.*only a cylinder spins: 'punch' is a plane"):
         load_config(tmp_path / "d.toml")
+    # a packing region that reaches into the die, and a lattice past its region, are refused
+    # when built, naming what to change
+    bad = base.replace("lo = [0.7, 0.7, 0.2]\nhi = [2.7, 2.7, 11.8]", "lo = [0.2, 0.2, 0.2]\nhi = [3.2, 3.2, 11.8]")
+    assert bad != base
+    (tmp_path / "f.toml").write_text(bad)
+    with pytest.raises(ConfigError, match=r"particles reach into wall\[0\] \('die'.*packing\.lo and packing\.hi"):
+        run_case(load_config(tmp_path / "f.toml"), tmp_path / "f")
+    drum = (ROOT / "examples" / "drum.toml").read_text().replace("spacing = 0.4", "spacing = 0.6")
+    (tmp_path / "g.toml").write_text(drum)
+    with pytest.raises(ConfigError, match=r"packing\.spacing: .* reach past the region.*allowed spacing <= 0\.4 m"):
+        run_case(load_config(tmp_path / "g.toml"), tmp_path / "g")
     # a die that does not fit in the box is refused when built, naming the wall
     bad = base.replace("radius = 1.5\n", "radius = 1.8\n", 1)
     (tmp_path / "e.toml").write_text(bad)

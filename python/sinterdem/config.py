@@ -1162,6 +1162,11 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
                                   f"diameter {2 * rad.max():g} m")
             pos = np.frombuffer(_core.cubic_lattice(tuple(lo), tuple(int(x) for x in n), spacing),
                                 dtype=np.float64).reshape(-1, 3)
+            if "lo" in pk and len(pos) and (np.any(pos.min(axis=0) - rad.max() < lo - 1e-12 * np.abs(lo))
+                                            or np.any(pos.max(axis=0) + rad.max() > hi + 1e-12 * np.abs(hi))):
+                raise ConfigError(f"{source}: packing.spacing: {n} sites {spacing:g} m apart reach past the region "
+                                  f"packing.lo..hi ({list(lo)} to {list(hi)}): allowed spacing <= "
+                                  f"{float(np.min((hi - lo) / np.array(n))):g} m")
         else:
             if "count" in pk:
                 rad, species = _draw(pk, pk["count"], seed, cfg)
@@ -1223,6 +1228,18 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
                 sim.add_wall(normal, point, m, motion=_motion(w["motion"]), name=w["name"], area=w.get("area"))
         except ParameterError as e:
             raise ConfigError(f"{source}: wall[{i}] ({w['name']!r}): {e}") from None
+        if w["shape"] == "cylinder":
+            # a packing that reaches into the cylinder would be fired out by its first step
+            ax = "xyz".index(w["axis"])
+            d = np.delete(pos - np.asarray(w["point"], dtype=float), ax, axis=1)
+            rho = np.hypot(d[:, 0], d[:, 1])
+            into = rho + rad > w["radius"] if w["inside"] else rho - rad < w["radius"]
+            if np.any(into):
+                raise ConfigError(
+                    f"{source}: packing: {int(into.sum())} of {len(pos)} particles reach into wall[{i}] "
+                    f"({w['name']!r}, a cylinder of radius {w['radius']:g} m, particles "
+                    f"{'inside' if w['inside'] else 'outside'}): fill a region clear of it with "
+                    "packing.lo and packing.hi")
     sim.growth_rate = cfg["growth_rate"]
     if "dt_factor" in cfg:
         sim.dt = cfg["dt_factor"] * sim.contact_duration()

@@ -122,6 +122,19 @@ class Servo:
 Motion = Union[Fixed, Linear, CosineRamp, Servo]
 
 
+def _motion_args(motion: Motion) -> tuple:
+    """The core's (kind, a, b, c, d, e) of a wall motion (`CoreSimulation.set_wall_motion`)."""
+    if isinstance(motion, Fixed):
+        return ("fixed",)
+    if isinstance(motion, Linear):
+        return ("linear", motion.velocity)
+    if isinstance(motion, CosineRamp):
+        return ("cosine", motion.amplitude, motion.period)
+    if isinstance(motion, Servo):
+        return ("servo", motion.target, motion.start, motion.ramp_time, motion.gain, motion.max_speed)
+    raise ParameterError(f"wall motion {motion!r} is invalid: allowed Fixed, Linear, CosineRamp or Servo")
+
+
 class Wall:
     """A handle to one wall of a simulation: a plane, or a cylinder about an axis of the box
     (`Simulation.add_cylinder`; its `normal` is its axis, its `point` a point of the axis)."""
@@ -187,7 +200,9 @@ class Wall:
 
     @property
     def offset(self) -> float:
-        """Displacement along the normal since the wall was made, m."""
+        """Displacement along the normal into the domain since the wall was made, m (a
+        cylinder: of its surface along its radius, R = R0 - offset inside, R0 + offset for a
+        post)."""
         return self._state()[2]
 
     @property
@@ -255,19 +270,7 @@ class Wall:
         return -float(np.dot(st[4], st[0])) / st[6]
 
     def set_motion(self, motion: Motion) -> None:
-        c = self._sim._core
-        if isinstance(motion, Fixed):
-            c.set_wall_motion(self.index, "fixed")
-        elif isinstance(motion, Linear):
-            c.set_wall_motion(self.index, "linear", motion.velocity)
-        elif isinstance(motion, CosineRamp):
-            c.set_wall_motion(self.index, "cosine", motion.amplitude, motion.period)
-        elif isinstance(motion, Servo):
-            c.set_wall_motion(
-                self.index, "servo", motion.target, motion.start, motion.ramp_time, motion.gain, motion.max_speed
-            )
-        else:
-            raise ParameterError(f"wall motion {motion!r} is invalid: allowed Fixed, Linear, CosineRamp or Servo")
+        self._sim._core.set_wall_motion(self.index, *_motion_args(motion))
 
     @property
     def motion(self) -> Motion:
@@ -739,12 +742,11 @@ class Simulation:
         if name is not None and any(w.name == name for w in self.walls):
             raise ParameterError(f"wall name {name!r} is taken: each wall needs its own name "
                                  f"(taken: {[w.name for w in self.walls]})")
-        idx = self._core.add_wall(tuple(map(float, normal)), tuple(map(float, point)), material.as_dict())
+        # (the core checks everything before it makes the wall: a refusal leaves none behind)
+        idx = self._core.add_wall(tuple(map(float, normal)), tuple(map(float, point)), material.as_dict(),
+                                  *_motion_args(motion), area=None if area is None else _finite("area", area))
         w = Wall(self, idx, name or f"wall{idx}")
         self._warn_late_wall(w)
-        w.set_motion(motion)
-        if area is not None:
-            w.area = area
         self.walls.append(w)
         return w
 
@@ -765,15 +767,13 @@ class Simulation:
         if name is not None and any(w.name == name for w in self.walls):
             raise ParameterError(f"wall name {name!r} is taken: each wall needs its own name "
                                  f"(taken: {[w.name for w in self.walls]})")
+        kind, *p = _motion_args(motion)
+        p += [0.0] * (5 - len(p))
         idx = self._core.add_cylinder(int(ax), tuple(map(float, point)), float(radius), bool(inside),
-                                      material.as_dict())
+                                      material.as_dict(), kind, *p, spin=_finite("spin", spin),
+                                      area=None if area is None else _finite("area", area))
         w = Wall(self, idx, name or f"wall{idx}")
         self._warn_late_wall(w)
-        w.set_motion(motion)
-        if spin:
-            w.spin = spin
-        if area is not None:
-            w.area = area
         self.walls.append(w)
         return w
 

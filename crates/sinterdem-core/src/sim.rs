@@ -361,7 +361,7 @@ impl Simulation {
                 allowed: "a finite point (m)".into(),
             });
         }
-        validate_motion(&motion)?;
+        motion.validate()?;
         if self.species.is_empty() {
             return Err(Error::State("add a species before adding walls".into()));
         }
@@ -445,7 +445,7 @@ impl Simulation {
         if !(radius.is_finite() && radius > 0.0) {
             return Err(param("cylinder radius", radius, "a finite number > 0 (m)"));
         }
-        validate_motion(&motion)?;
+        motion.validate()?;
         if self.species.is_empty() {
             return Err(Error::State("add a species before adding walls".into()));
         }
@@ -456,7 +456,8 @@ impl Simulation {
                     name: "cylinder axis".into(),
                     value: names[axis].into(),
                     allowed: format!(
-                        "an axis whose two cross axes are bounded (axis {} is periodic: a                          cylinder has no periodic images)",
+                        "an axis whose two cross axes are bounded (axis {} is periodic: a \
+                         cylinder has no periodic images)",
                         names[k]
                     ),
                 });
@@ -467,7 +468,8 @@ impl Simulation {
                     name: "cylinder radius".into(),
                     value: format!("{radius:e}"),
                     allowed: format!(
-                        "at most {:e} m: an inside cylinder must fit in the box across its                          axis ({} from {lo:e} to {hi:e}, its axis at {c:e})",
+                        "at most {:e} m: an inside cylinder must fit in the box across its \
+                         axis ({} from {lo:e} to {hi:e}, its axis at {c:e})",
                         (c - lo).min(hi - c).max(0.0),
                         names[k]
                     ),
@@ -520,7 +522,7 @@ impl Simulation {
     /// Changes a wall's motion from now on (a prescribed displacement starts at the current time
     /// and position).
     pub fn set_wall_motion(&mut self, wall: usize, motion: WallMotion) -> Result<()> {
-        validate_motion(&motion)?;
+        motion.validate()?;
         self.wall_checked(wall)?;
         let (t, w) = (self.time, &mut self.walls[wall]);
         w.motion = motion;
@@ -1923,18 +1925,21 @@ impl Simulation {
             return 2.0 * std::f64::consts::PI * r * self.extent(axis);
         }
         if let Some(axis) = wall.axis() {
-            // a plane across an inside cylinder (a die's punch or floor): its cross-section
-            let section = self
-                .walls
-                .iter()
-                .filter(|c| {
-                    c.cylinder_axis() == Some(axis)
-                        && matches!(c.shape, WallShape::Cylinder { inside: true, .. })
-                })
-                .filter_map(|c| c.radius())
-                .fold(f64::INFINITY, f64::min);
-            if section.is_finite() {
-                return std::f64::consts::PI * section * section;
+            // a plane across an inside cylinder (a die's punch or floor): its cross-section,
+            // less the posts along the same axis (taken to stand inside it)
+            if let Some(die) = self.die_across(axis) {
+                let r = die.radius().unwrap_or(0.0);
+                let posts: f64 = self
+                    .walls
+                    .iter()
+                    .filter(|c| {
+                        c.cylinder_axis() == Some(axis)
+                            && matches!(c.shape, WallShape::Cylinder { inside: false, .. })
+                    })
+                    .filter_map(|c| c.radius())
+                    .map(|q| q * q)
+                    .sum();
+                return std::f64::consts::PI * (r * r - posts);
             }
             // the product, not the polygon's shoelace sum: the same bits as before the polygon
             let mut area = 1.0;
@@ -1944,6 +1949,22 @@ impl Simulation {
             return area;
         }
         polytope::area(&self.wall_polygon(w), wall.normal)
+    }
+
+    /// The innermost inside cylinder along `axis`, if any: what a plane across that axis (a
+    /// punch, a floor) bears on.
+    fn die_across(&self, axis: usize) -> Option<&Wall> {
+        self.walls
+            .iter()
+            .filter(|c| {
+                c.cylinder_axis() == Some(axis)
+                    && matches!(c.shape, WallShape::Cylinder { inside: true, .. })
+            })
+            .min_by(|a, b| {
+                a.radius()
+                    .unwrap_or(0.0)
+                    .total_cmp(&b.radius().unwrap_or(0.0))
+            })
     }
 
     /// The sample's bounds along an axis: the two walls normal to it, else the box.
@@ -1976,11 +1997,50 @@ impl Simulation {
     /// Wall w's plane within the sample (the box of `sample_bounds`, other walls not normal to
     /// an axis aside; an axis-aligned wall is not cut along its own axis): its corners
     /// counter-clockwise about the normal, each once, none where the plane misses the box or
-    /// touches it without area. For drawing, and the area of a tilted wall.
+    /// touches it without area. For drawing, and the area of a tilted wall. A plane across a
+    /// die: the die's cross-section as a 48-gon (its area `wall_area`'s pi R^2, a post's
+    /// taken out, not this polygon's); in a sheared cell: the cell's face, a parallelogram. A
+    /// cylinder has none.
     pub fn wall_polygon(&self, w: usize) -> Vec<Vec3> {
         let wall = &self.walls[w];
         if !wall.is_plane() {
             return Vec::new();
+        }
+        if let Some(die) = wall.axis().and_then(|k| self.die_across(k)) {
+            // a plane across a die: the die's cross-section, as 48 corners
+            let k = die.cylinder_axis().unwrap_or(0);
+            let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+            let r = die.radius().unwrap_or(0.0);
+            let mut centre = die.origin;
+            centre.set(k, wall.point().get(k));
+            let mut corners: Vec<Vec3> = (0..48)
+                .map(|q| {
+                    let t = 2.0 * std::f64::consts::PI * q as f64 / 48.0;
+                    let mut p = centre;
+                    p.set(i, centre.get(i) + r * t.cos());
+                    p.set(j, centre.get(j) + r * t.sin());
+                    p
+                })
+                .collect();
+            // (e_i x e_j = e_k: counter-clockwise about +e_k)
+            if wall.normal.get(k) < 0.0 {
+                corners.reverse();
+            }
+            return corners;
+        }
+        if let (true, Some(k)) = (self.domain.tilted(), wall.axis()) {
+            // a sheared cell's walls lie across its bounded axis (a tilt needs both of its
+            // axes periodic): the face spanned by the other two edges, a parallelogram
+            let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+            let (i, j) = (i.min(j), i.max(j));
+            let mut p0 = self.domain.lo;
+            p0.set(k, wall.point().get(k));
+            let (e1, e2) = (self.domain.edge(i), self.domain.edge(j));
+            let mut corners = vec![p0, p0 + e1, p0 + e1 + e2, p0 + e2];
+            if e1.cross(e2).dot(wall.normal) < 0.0 {
+                corners.reverse();
+            }
+            return corners;
         }
         let n = wall.normal;
         let bounds: [(f64, f64); 3] = std::array::from_fn(|k| self.sample_bounds(k));
@@ -2635,6 +2695,9 @@ impl Simulation {
                     WallShape::Plane => wall.normal,
                     WallShape::Cylinder { inside, .. } => {
                         let d = wall.radial(p.pos[i]);
+                        if d.norm() == 0.0 {
+                            continue; // (on the axis: no normal, no contact that ends)
+                        }
                         d * (if inside { -1.0 } else { 1.0 } / d.norm())
                     }
                 };
@@ -2782,44 +2845,4 @@ fn check_per_id(ids: &[u64], lists: &[(&str, &[Vec3])]) -> Result<()> {
         }
     }
     Ok(())
-}
-
-fn validate_motion(m: &WallMotion) -> Result<()> {
-    use crate::boundary::Displacement;
-    match *m {
-        WallMotion::Fixed => Ok(()),
-        WallMotion::Prescribed(Displacement::Linear { velocity }) => {
-            if velocity.is_finite() {
-                Ok(())
-            } else {
-                Err(param("velocity", velocity, "finite (m/s)"))
-            }
-        }
-        WallMotion::Prescribed(Displacement::CosineRamp { amplitude, period }) => {
-            if !amplitude.is_finite() {
-                return Err(param("amplitude", amplitude, "finite (m)"));
-            }
-            if !(period.is_finite() && period > 0.0) {
-                return Err(param("period", period, "a finite number > 0 (s)"));
-            }
-            Ok(())
-        }
-        WallMotion::Servo(s) => {
-            for (name, v) in [("target", s.target), ("start", s.start)] {
-                if !v.is_finite() {
-                    return Err(param(name, v, "finite (Pa)"));
-                }
-            }
-            if !(s.ramp_time.is_finite() && s.ramp_time >= 0.0) {
-                return Err(param("ramp_time", s.ramp_time, ">= 0 (s)"));
-            }
-            if !(s.gain.is_finite() && s.gain > 0.0) {
-                return Err(param("gain", s.gain, "> 0 (m/(s Pa))"));
-            }
-            if !(s.max_speed.is_finite() && s.max_speed > 0.0) {
-                return Err(param("max_speed", s.max_speed, "> 0 (m/s)"));
-            }
-            Ok(())
-        }
-    }
 }

@@ -175,6 +175,8 @@ fn an_elastic_sphere_rebounds_head_on_from_a_post_at_its_speed() {
 fn drum(dt: f64, threads: usize) -> Simulation {
     let mut sim = die(dt);
     sim.set_threads(threads).unwrap();
+    // (60 particles: parallel loops only when told to run them at any size)
+    sim.parallel_min_particles = 0;
     let mut rng = Rng::new(7);
     let (mut pos, mut radius) = (Vec::new(), Vec::new());
     for i in 0..5 {
@@ -273,6 +275,17 @@ fn a_drum_gives_the_same_bits_for_two_threads_and_across_a_restart() {
     bad[20..24].copy_from_slice(&crc.to_le_bytes());
     let err = restart::from_bytes(&bad).unwrap_err().to_string();
     assert!(err.contains("cylinder radius NaN"), "{err}");
+    // an axis that is no point, and a die moved out of the box
+    for (origin, what) in [
+        (Vec3::new(f64::NAN, 2.0, 0.0), "point of its axis"),
+        (Vec3::new(1.0, 2.0, 0.0), "does not fit in the box"),
+    ] {
+        let mut moved = drum(1e-4, 1);
+        moved.walls[0].origin = origin;
+        let bytes = restart::to_bytes(&moved, b"");
+        let err = restart::from_bytes(&bytes).unwrap_err().to_string();
+        assert!(err.contains(what), "{err}");
+    }
 }
 
 #[test]
@@ -339,9 +352,22 @@ fn a_servo_on_a_cylinder_holds_a_confining_pressure() {
     assert!((w.offset - (r0 - r)).abs() < 1e-12);
     let v = measure::volume(&sim);
     assert!((v - std::f64::consts::PI * r * r * h).abs() < 1e-12 * v);
-    // the plates across it take its cross-section for their stress (a die's punch)
+    // the plates across it take its cross-section for their stress (a die's punch), and are
+    // drawn as it: 48 corners on its circle, counter-clockwise about each plate's normal
     let section = std::f64::consts::PI * r * r;
     assert!((sim.wall_area(0) - section).abs() < 1e-12 * section);
+    for plate in [0, 1] {
+        let poly = sim.wall_polygon(plate);
+        assert_eq!(poly.len(), 48);
+        let n = sim.walls[plate].normal;
+        for (q, p) in poly.iter().enumerate() {
+            assert!((sim.walls[c].radial(*p).norm() - r).abs() < 1e-12);
+            assert_eq!(p.z, sim.walls[plate].point().z);
+            let next = poly[(q + 1) % 48];
+            let centre = Vec3::new(2.0, 2.0, p.z);
+            assert!((*p - centre).cross(next - centre).dot(n) > 0.0);
+        }
+    }
 }
 
 #[test]
@@ -446,4 +472,34 @@ fn a_cylinder_closed_by_its_motion_stops_the_run_by_name() {
         (140..=151).contains(&sim.step),
         "stopped in the step that closed it"
     );
+}
+
+#[test]
+fn a_post_in_a_die_leaves_an_annulus_for_the_volume_and_the_plates() {
+    let mut sim = Simulation::new(
+        Vec3::ZERO,
+        Vec3::new(4.0, 4.0, 3.0),
+        [false, false, false],
+        1e-4,
+        1,
+    )
+    .unwrap();
+    sim.add_species(material()).unwrap();
+    let z = Vec3::new(0.0, 0.0, 1.0);
+    let fixed = WallMotion::Fixed;
+    sim.add_wall(z, Vec3::ZERO, fixed, material()).unwrap();
+    sim.add_wall(-z, z * 3.0, fixed, material()).unwrap();
+    let c = Vec3::new(2.0, 2.0, 0.0);
+    sim.add_cylinder(2, c, 1.8, true, fixed, material())
+        .unwrap();
+    sim.add_cylinder(2, c, 0.5, false, fixed, material())
+        .unwrap();
+    let annulus = std::f64::consts::PI * (1.8 * 1.8 - 0.5 * 0.5);
+    for plate in [0, 1] {
+        assert!((sim.wall_area(plate) - annulus).abs() < 1e-12 * annulus);
+    }
+    assert!((measure::volume(&sim) - 3.0 * annulus).abs() < 1e-12 * annulus);
+    // the die's lateral area between the plates, and the post's
+    let die = 2.0 * std::f64::consts::PI * 1.8 * 3.0;
+    assert!((sim.wall_area(2) - die).abs() < 1e-12 * die);
 }

@@ -2394,6 +2394,31 @@ fn a_shear_rate_is_refused_across_bounded_axes_and_as_nan() {
     assert!((walled.domain.tilt[0] - 200.0 * walled.dt * 6.0).abs() < 1e-12);
     let l = walled.domain.lengths();
     assert_eq!(walled.wall_area(1), l.x * l.y);
+    // the walls are drawn as the cell's face: the parallelogram of edges a and b, counter-
+    // clockwise about each wall's normal, of the area used for their stress
+    let t = walled.domain.tilt[0];
+    for w in [0, 1] {
+        // (the upper wall moves in)
+        let z = walled.walls[w].point().z;
+        let p = walled.wall_polygon(w);
+        let mut want = vec![
+            Vec3::new(0.0, 0.0, z),
+            Vec3::new(l.x, 0.0, z),
+            Vec3::new(l.x + t, l.y, z),
+            Vec3::new(t, l.y, z),
+        ];
+        if walled.walls[w].normal.z < 0.0 {
+            want.reverse();
+        }
+        assert!(
+            p.iter().zip(&want).all(|(a, b)| (*a - *b).norm() < 1e-12),
+            "wall {w}: {p:?}"
+        );
+        let n = walled.walls[w].normal;
+        let area = 0.5 * (p[1] - p[0]).cross(p[2] - p[0]).dot(n)
+            + 0.5 * (p[2] - p[0]).cross(p[3] - p[0]).dot(n);
+        assert!((area - l.x * l.y).abs() < 1e-12 * area, "{area}");
+    }
     // a cube barely above the minimum image: the tilt would narrow its width across x below
     // 2 (2 a_max + skin) = 1.6 before a flip widens it again, so the shear is refused
     let mut small =

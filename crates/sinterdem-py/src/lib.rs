@@ -61,6 +61,46 @@ fn guard<T>(py: Python<'_>, f: impl FnOnce() -> Result<T, Error>) -> PyResult<T>
     }
 }
 
+/// A wall's motion from its kind and up to five numbers (`set_wall_motion`), checked.
+fn wall_motion_of(kind: &str, p: [f64; 5]) -> Result<WallMotion, Error> {
+    let [a, b, c, d, e] = p;
+    let m = match kind {
+        "fixed" => WallMotion::Fixed,
+        "linear" => WallMotion::Prescribed(Displacement::Linear { velocity: a }),
+        "cosine" => WallMotion::Prescribed(Displacement::CosineRamp {
+            amplitude: a,
+            period: b,
+        }),
+        "servo" => WallMotion::Servo(Servo {
+            target: a,
+            start: b,
+            ramp_time: c,
+            gain: d,
+            max_speed: e,
+        }),
+        _ => {
+            return Err(Error::Parameter {
+                name: "motion".into(),
+                value: kind.into(),
+                allowed: "'fixed', 'linear', 'cosine' or 'servo'".into(),
+            })
+        }
+    };
+    m.validate()?;
+    Ok(m)
+}
+
+fn check_area(area: Option<f64>) -> Result<(), Error> {
+    match area {
+        Some(a) if !(a.is_finite() && a > 0.0) => Err(Error::Parameter {
+            name: "area".into(),
+            value: format!("{a}"),
+            allowed: "> 0 (m^2) or None".into(),
+        }),
+        _ => Ok(()),
+    }
+}
+
 fn state_err(msg: String) -> Error {
     Error::State(msg)
 }
@@ -555,24 +595,42 @@ impl PySim {
         self.sim.species.len()
     }
 
+    /// A plane; its motion as in `set_wall_motion`. Everything is checked before the wall is
+    /// made, so a refusal leaves no wall behind.
+    #[pyo3(signature = (normal, point, m, kind="fixed", a=0.0, b=0.0, c=0.0, d=0.0, e=0.0, area=None))]
+    #[allow(clippy::too_many_arguments)]
     fn add_wall(
         &mut self,
         py: Python<'_>,
         normal: [f64; 3],
         point: [f64; 3],
         m: &Bound<'_, PyDict>,
+        kind: &str,
+        a: f64,
+        b: f64,
+        c: f64,
+        d: f64,
+        e: f64,
+        area: Option<f64>,
     ) -> PyResult<usize> {
         let m = material(m)?;
         guard(py, || {
-            self.sim.add_wall(
+            let motion = wall_motion_of(kind, [a, b, c, d, e])?;
+            check_area(area)?;
+            let w = self.sim.add_wall(
                 Vec3::from_array(normal),
                 Vec3::from_array(point),
-                WallMotion::Fixed,
+                motion,
                 m?,
-            )
+            )?;
+            self.sim.walls[w].area = area;
+            Ok(w)
         })
     }
 
+    /// A cylinder (`Simulation::add_cylinder`), with its motion, spin and area, all checked
+    /// before it is made.
+    #[pyo3(signature = (axis, point, radius, inside, m, kind="fixed", a=0.0, b=0.0, c=0.0, d=0.0, e=0.0, spin=0.0, area=None))]
     #[allow(clippy::too_many_arguments)]
     fn add_cylinder(
         &mut self,
@@ -582,17 +640,32 @@ impl PySim {
         radius: f64,
         inside: bool,
         m: &Bound<'_, PyDict>,
+        kind: &str,
+        a: f64,
+        b: f64,
+        c: f64,
+        d: f64,
+        e: f64,
+        spin: f64,
+        area: Option<f64>,
     ) -> PyResult<usize> {
         let m = material(m)?;
         guard(py, || {
-            self.sim.add_cylinder(
-                axis,
-                Vec3::from_array(point),
-                radius,
-                inside,
-                WallMotion::Fixed,
-                m?,
-            )
+            let motion = wall_motion_of(kind, [a, b, c, d, e])?;
+            check_area(area)?;
+            if !spin.is_finite() {
+                return Err(Error::Parameter {
+                    name: "spin".into(),
+                    value: format!("{spin}"),
+                    allowed: "finite (rad/s)".into(),
+                });
+            }
+            let w =
+                self.sim
+                    .add_cylinder(axis, Vec3::from_array(point), radius, inside, motion, m?)?;
+            self.sim.set_wall_spin(w, spin)?;
+            self.sim.walls[w].area = area;
+            Ok(w)
         })
     }
 
@@ -680,28 +753,7 @@ impl PySim {
         e: f64,
     ) -> PyResult<()> {
         guard(py, || {
-            let m = match kind {
-                "fixed" => WallMotion::Fixed,
-                "linear" => WallMotion::Prescribed(Displacement::Linear { velocity: a }),
-                "cosine" => WallMotion::Prescribed(Displacement::CosineRamp {
-                    amplitude: a,
-                    period: b,
-                }),
-                "servo" => WallMotion::Servo(Servo {
-                    target: a,
-                    start: b,
-                    ramp_time: c,
-                    gain: d,
-                    max_speed: e,
-                }),
-                _ => {
-                    return Err(Error::Parameter {
-                        name: "motion".into(),
-                        value: kind.into(),
-                        allowed: "'fixed', 'linear', 'cosine' or 'servo'".into(),
-                    })
-                }
-            };
+            let m = wall_motion_of(kind, [a, b, c, d, e])?;
             self.sim.set_wall_motion(w, m)
         })
     }
@@ -732,15 +784,7 @@ impl PySim {
     #[pyo3(signature = (w, area=None))]
     fn set_wall_area(&mut self, py: Python<'_>, w: usize, area: Option<f64>) -> PyResult<()> {
         guard(py, || {
-            if let Some(a) = area {
-                if !(a.is_finite() && a > 0.0) {
-                    return Err(Error::Parameter {
-                        name: "area".into(),
-                        value: format!("{a}"),
-                        allowed: "> 0 (m^2) or None".into(),
-                    });
-                }
-            }
+            check_area(area)?;
             let wall = self
                 .sim
                 .walls

@@ -1,6 +1,7 @@
 //! Walls: planes and circular cylinders about an axis of the box, each fixed, moving by a
 //! prescribed displacement, or stress-controlled (servo); a cylinder may also spin about its axis.
 use crate::contact::{sphere_cylinder, sphere_wall, ContactGeometry};
+use crate::error::{param, Result};
 use crate::vec3::Vec3;
 
 /// Prescribed displacement of a wall along its normal (positive = into the domain), from the
@@ -65,6 +66,48 @@ pub enum WallMotion {
     Fixed,
     Prescribed(Displacement),
     Servo(Servo),
+}
+
+impl WallMotion {
+    /// Refuses values no motion can have, naming them (a NaN speed, a period <= 0, ...).
+    pub fn validate(&self) -> Result<()> {
+        match *self {
+            WallMotion::Fixed => Ok(()),
+            WallMotion::Prescribed(Displacement::Linear { velocity }) => {
+                if velocity.is_finite() {
+                    Ok(())
+                } else {
+                    Err(param("velocity", velocity, "finite (m/s)"))
+                }
+            }
+            WallMotion::Prescribed(Displacement::CosineRamp { amplitude, period }) => {
+                if !amplitude.is_finite() {
+                    return Err(param("amplitude", amplitude, "finite (m)"));
+                }
+                if !(period.is_finite() && period > 0.0) {
+                    return Err(param("period", period, "a finite number > 0 (s)"));
+                }
+                Ok(())
+            }
+            WallMotion::Servo(s) => {
+                for (name, v) in [("target", s.target), ("start", s.start)] {
+                    if !v.is_finite() {
+                        return Err(param(name, v, "finite (Pa)"));
+                    }
+                }
+                if !(s.ramp_time.is_finite() && s.ramp_time >= 0.0) {
+                    return Err(param("ramp_time", s.ramp_time, ">= 0 (s)"));
+                }
+                if !(s.gain.is_finite() && s.gain > 0.0) {
+                    return Err(param("gain", s.gain, "> 0 (m/(s Pa))"));
+                }
+                if !(s.max_speed.is_finite() && s.max_speed > 0.0) {
+                    return Err(param("max_speed", s.max_speed, "> 0 (m/s)"));
+                }
+                Ok(())
+            }
+        }
+    }
 }
 
 /// What a wall is. A cylinder's `Wall::normal` is its axis (a unit vector of the box) and

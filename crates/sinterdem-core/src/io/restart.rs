@@ -866,6 +866,12 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
                             )))
                         }
                     }
+                    if !wall.origin.is_finite() {
+                        return Err(Error::Restart(format!(
+                            "wall {k}: a cylinder's point of its axis {:?}: finite numbers (m)",
+                            wall.origin.to_array()
+                        )));
+                    }
                     wall.shape = WallShape::Cylinder {
                         radius,
                         inside: inside == 1,
@@ -873,6 +879,20 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
                     };
                     wall.pressing = pressing;
                     wall.torque = torque;
+                    // an inside one fits in the box across its axis (as `add_cylinder` asks)
+                    let (r_now, a) = (wall.radius().unwrap_or(0.0), axis.unwrap_or(0));
+                    if inside == 1
+                        && across(a).any(|b| {
+                            let c = wall.origin.get(b);
+                            c - r_now < sim.domain.lo.get(b) || c + r_now > sim.domain.hi.get(b)
+                        })
+                    {
+                        return Err(Error::Restart(format!(
+                            "wall {k}: an inside cylinder of radius {r_now:e} m about {:?} does \
+                             not fit in the box across its axis",
+                            wall.origin.to_array()
+                        )));
+                    }
                     if wall.radius().is_none_or(|r| r.is_nan() || r <= 0.0) {
                         return Err(Error::Restart(format!(
                             "wall {k}: a cylinder of radius {radius:e} m moved by {:e} m: its \
