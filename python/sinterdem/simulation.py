@@ -135,6 +135,12 @@ def _motion_args(motion: Motion) -> tuple:
     raise ParameterError(f"wall motion {motion!r} is invalid: allowed Fixed, Linear, CosineRamp or Servo")
 
 
+def _motion_pair(motion: Motion) -> tuple:
+    """(kind, its five numbers), as the core's add_wall and add_cylinder take a motion."""
+    kind, *p = _motion_args(motion)
+    return kind, tuple(map(float, p)) + (0.0,) * (5 - len(p))
+
+
 class Wall:
     """A handle to one wall of a simulation: a plane, or a cylinder about an axis of the box
     (`Simulation.add_cylinder`; its `normal` is its axis, its `point` a point of the axis)."""
@@ -744,7 +750,7 @@ class Simulation:
                                  f"(taken: {[w.name for w in self.walls]})")
         # (the core checks everything before it makes the wall: a refusal leaves none behind)
         idx = self._core.add_wall(tuple(map(float, normal)), tuple(map(float, point)), material.as_dict(),
-                                  *_motion_args(motion), area=None if area is None else _finite("area", area))
+                                  _motion_pair(motion), area=None if area is None else _finite("area", area))
         w = Wall(self, idx, name or f"wall{idx}")
         self._warn_late_wall(w)
         self.walls.append(w)
@@ -767,10 +773,8 @@ class Simulation:
         if name is not None and any(w.name == name for w in self.walls):
             raise ParameterError(f"wall name {name!r} is taken: each wall needs its own name "
                                  f"(taken: {[w.name for w in self.walls]})")
-        kind, *p = _motion_args(motion)
-        p += [0.0] * (5 - len(p))
         idx = self._core.add_cylinder(int(ax), tuple(map(float, point)), float(radius), bool(inside),
-                                      material.as_dict(), kind, *p, spin=_finite("spin", spin),
+                                      material.as_dict(), _motion_pair(motion), spin=_finite("spin", spin),
                                       area=None if area is None else _finite("area", area))
         w = Wall(self, idx, name or f"wall{idx}")
         self._warn_late_wall(w)

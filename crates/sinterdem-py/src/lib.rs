@@ -597,25 +597,20 @@ impl PySim {
 
     /// A plane; its motion as in `set_wall_motion`. Everything is checked before the wall is
     /// made, so a refusal leaves no wall behind.
-    #[pyo3(signature = (normal, point, m, kind="fixed", a=0.0, b=0.0, c=0.0, d=0.0, e=0.0, area=None))]
-    #[allow(clippy::too_many_arguments)]
+    /// `motion`: a kind and its numbers, as `set_wall_motion` takes them.
+    #[pyo3(signature = (normal, point, m, motion=("fixed".to_string(), [0.0; 5]), area=None))]
     fn add_wall(
         &mut self,
         py: Python<'_>,
         normal: [f64; 3],
         point: [f64; 3],
         m: &Bound<'_, PyDict>,
-        kind: &str,
-        a: f64,
-        b: f64,
-        c: f64,
-        d: f64,
-        e: f64,
+        motion: (String, [f64; 5]),
         area: Option<f64>,
     ) -> PyResult<usize> {
         let m = material(m)?;
         guard(py, || {
-            let motion = wall_motion_of(kind, [a, b, c, d, e])?;
+            let motion = wall_motion_of(&motion.0, motion.1)?;
             check_area(area)?;
             let w = self.sim.add_wall(
                 Vec3::from_array(normal),
@@ -630,7 +625,7 @@ impl PySim {
 
     /// A cylinder (`Simulation::add_cylinder`), with its motion, spin and area, all checked
     /// before it is made.
-    #[pyo3(signature = (axis, point, radius, inside, m, kind="fixed", a=0.0, b=0.0, c=0.0, d=0.0, e=0.0, spin=0.0, area=None))]
+    #[pyo3(signature = (axis, point, radius, inside, m, motion=("fixed".to_string(), [0.0; 5]), spin=0.0, area=None))]
     #[allow(clippy::too_many_arguments)]
     fn add_cylinder(
         &mut self,
@@ -640,18 +635,13 @@ impl PySim {
         radius: f64,
         inside: bool,
         m: &Bound<'_, PyDict>,
-        kind: &str,
-        a: f64,
-        b: f64,
-        c: f64,
-        d: f64,
-        e: f64,
+        motion: (String, [f64; 5]),
         spin: f64,
         area: Option<f64>,
     ) -> PyResult<usize> {
         let m = material(m)?;
         guard(py, || {
-            let motion = wall_motion_of(kind, [a, b, c, d, e])?;
+            let motion = wall_motion_of(&motion.0, motion.1)?;
             check_area(area)?;
             if !spin.is_finite() {
                 return Err(Error::Parameter {

@@ -55,16 +55,23 @@ pub fn sphere_wall(r_i: Vec3, a_i: f64, point: Vec3, normal: Vec3) -> Option<Con
     if delta <= 0.0 {
         return None;
     }
-    Some(ContactGeometry {
-        n: normal,
-        r: normal,
+    Some(flat_wall(normal, delta, a_i))
+}
+
+/// A wall contact with normal `n` and overlap `delta` (a plane, or a cylinder taken as
+/// locally flat): d* = 2 a_i, the branch l_i = a_i - delta/2 and none on the wall's side.
+#[inline]
+fn flat_wall(n: Vec3, delta: f64, a_i: f64) -> ContactGeometry {
+    ContactGeometry {
+        n,
+        r: n,
         inv_d: 1.0,
         delta,
         d_star: 2.0 * a_i,
         inv_d_star: 0.5 / a_i,
         l_i: a_i - 0.5 * delta,
         l_j: 0.0,
-    })
+    }
 }
 
 /// A sphere against a circular cylinder of radius `radius`: `d` runs from the axis to the
@@ -83,16 +90,7 @@ pub fn sphere_cylinder(d: Vec3, a_i: f64, radius: f64, inside: bool) -> Option<C
     if delta <= 0.0 || rho == 0.0 || rho.is_nan() {
         return None;
     }
-    Some(ContactGeometry {
-        n,
-        r: n,
-        inv_d: 1.0,
-        delta,
-        d_star: 2.0 * a_i,
-        inv_d_star: 0.5 / a_i,
-        l_i: a_i - 0.5 * delta,
-        l_j: 0.0,
-    })
+    Some(flat_wall(n, delta, a_i))
 }
 
 impl ContactGeometry {
