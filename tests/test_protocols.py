@@ -541,3 +541,21 @@ def test_curve_analysis_flags_a_maximum_at_the_ramp_end_and_no_strength():
     assert rising["peak_at_end"] and not rising["no_strength"]
     # tension (sign -1) of a curve that stays compressive: no tensile peak at all
     assert cm.curve_analysis(-e, 1e-3 + e, -1.0)["no_strength"]
+
+
+def test_uniaxial_books_the_losses_by_mechanism_when_asked(prepared, tmp_path):
+    """`track_losses`: the curve gets the losses by mechanism, which add up to the ledger's
+    residual over the loading (independent code: the tally books each loss where it happens,
+    the residual is the work less the change of what is stored); the plain run's curve is
+    the same, so tracking changes nothing of the physics."""
+    _, pr = prepared
+    kw = dict(mode="compression", eps_max=0.02, rate=2500.0, scale="quick", progress=False)
+    plain = ux.uniaxial(pr["restart"], tmp_path / "plain", **kw)
+    res = ux.uniaxial(pr["restart"], tmp_path / "tracked", track_losses=True, **kw)
+    assert "losses" not in plain and res["losses"]["plastic"] > 0 and res["losses"]["friction"] > 0
+    c = ux.read_curve(res["csv"])
+    booked = sum(c[f"E_diss_{k}"] for k in ("viscous", "friction", "plastic", "background"))
+    # from the first row on (the ledger and the tally both start at the loading's start)
+    diss = c["E_diss"] - c["E_diss"][0]
+    assert booked[-1] - booked[0] == pytest.approx(diss[-1], rel=2e-2)
+    assert ux.read_curve(plain["csv"])["sigma_axial_sigma0"] == pytest.approx(c["sigma_axial_sigma0"], rel=1e-12)

@@ -254,10 +254,11 @@ def cmd_uniaxial(args):
         return ux.convergence(args.sample, args.out, mode=args.mode, rate=args.rate, scale=_scale(args),
                               kc_k2=args.kc, eps_max=args.eps_max, save_at=save_at, vtk=args.vtk,
                               progress=not args.quiet, resume=args.resume, threads=args.threads,
-                              relax=args.relax)
+                              relax=args.relax, track_losses=args.track_losses)
     r = ux.uniaxial(args.sample, args.out, mode=args.mode, kc_k2=args.kc, eps_max=args.eps_max, rate=args.rate,
                     scale=_scale(args), save_at=save_at, progress=not args.quiet,
-                    resume=args.resume, threads=args.threads, vtk=args.vtk, relax=args.relax)
+                    resume=args.resume, threads=args.threads, vtk=args.vtk, relax=args.relax,
+                    track_losses=args.track_losses)
     return {k: v for k, v in r.items() if k != "restarts"}
 
 
@@ -361,6 +362,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--save-at", dest="save_at", default="", metavar="LIST",
                    help="strains at which to save restarts, e.g. '0.01 0.02' (|strain| <= eps_max)")
     p.add_argument("--vtk", action="store_true", help="ParaView files of the final state")
+    p.add_argument("--track-losses", dest="track_losses", action="store_true",
+                   help="book the dissipation by mechanism (viscous, friction, plastic, background; "
+                        "about 2.5x the time per step)")
     p.add_argument("--convergence", action="store_true", help="also at half the rate, compare the peaks")
     p.add_argument("--no-relax", dest="relax", action="store_const", const=False, default=None,
                    help="load at once after --kc lowers kc (default: relax at p_s first, as the preparation's "

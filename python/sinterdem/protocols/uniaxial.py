@@ -265,7 +265,8 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
              rate: Optional[float] = None, scale: str = "paper", save_at: Sequence[float] = (),
              save_grid: int = 0, rows: Optional[int] = None, progress: bool = True,
              resume: bool = True, threads: int = 1, vtk: bool = False,
-             name: str = "uniaxial", relax: Optional[bool] = None) -> Dict[str, Any]:
+             name: str = "uniaxial", relax: Optional[bool] = None,
+             track_losses: bool = False) -> Dict[str, Any]:
     """Uniaxial compression or tension of the prepared sample (restart `prepared`) in `outdir`.
 
     kc_k2: set kc/k2 at all particle contacts (and for new ones) before loading (None: keep
@@ -275,6 +276,9 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
     relax: relax the sample at p_s (all six walls under stress control, the preparation's
     stage-2 criterion) after setting kc and before loading; None (default): exactly when
     kc_k2 lowers the sample's kc (see `relax_needed`); writes <name>_relax.csv.
+    track_losses: book the dissipation by mechanism from the relaxation (or the loading) on
+    (`Simulation.track_losses`; about 2.5x the time per step): <name>.csv gets the
+    E_diss_viscous, _friction, _plastic and _background columns, the result `losses`.
     Writes <name>.csv (time series with strain/stress columns), <name>.png, done.json (done-marker with the results)."""
     outdir = Path(outdir)
     base = cm.scale_table(scale, {"paper": PAPER, "quick": QUICK})
@@ -293,6 +297,8 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
            "eps_max": eps_max, "rate": rate, "rows": rows, "saves": saves, "name": name}
     if relax:  # (left out otherwise: the done-markers of runs without it stay valid)
         cfg["relax"] = {k: base[k] for k in ("relax_ratio", "relax_tol", "relax_max_steps", "relax_check_every")}
+    if track_losses:  # (likewise)
+        cfg["track_losses"] = True
     done = cm.cached_result(outdir, cfg, resume)
     if done is not None:
         cm.log(progress, f"uniaxial {name}: done already")
@@ -313,6 +319,8 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
             if kc_k2 is not None:
                 sim.heal(kc_k2 * sim.meta["protocol"]["k2"], new_contacts=True)
             sim.meta["kc_k2"] = kc_k2 if kc_k2 is not None else sim.pair_material().kc / sim.meta["protocol"]["k2"]
+            if track_losses:
+                sim.track_losses = True  # (a checkpoint carries it on)
         if relax:
             rec = relax_at_ps(sim, outdir, name, base, progress, relax_append)
             cm.log(progress, f"uniaxial {name}: relaxed at p_s after kc/k2 -> {sim.meta['kc_k2']}: "
@@ -353,6 +361,8 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
                v_end=sim.volume_fraction(), C_end=sim.coordination()["C"])
     if "relax" in sim.meta:
         res["relax"] = {k: sim.meta["relax"][k] for k in ("steps", "met", "energy_ratio", "wall_s", "v", "C")}
+    if sim.track_losses:
+        res["losses"] = sim.losses()
     try:
         plot_curves(outdir / f"{name}.png", [(f"kc/k2={res['kc_k2']:g}", curve, {})])
     except Exception as e:  # noqa: BLE001
@@ -385,7 +395,7 @@ def convergence(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compres
                 rate: Optional[float] = None, factor: float = 0.5, scale: str = "paper",
                 kc_k2: Optional[float] = None, progress: bool = True, resume: bool = True,
                 threads: int = 1, eps_max: Optional[float] = None, save_at: Sequence[float] = (),
-                vtk: bool = False, relax: Optional[bool] = None) -> Dict[str, Any]:
+                vtk: bool = False, relax: Optional[bool] = None, track_losses: bool = False) -> Dict[str, Any]:
     """The quasi-static check: the same test at `rate` and factor*rate (each with `eps_max`,
     `save_at`, `vtk` as in `uniaxial`); returns both peaks, strains at peak and initial
     stiffnesses and their relative changes (convergence.json, convergence.png)."""
@@ -393,7 +403,7 @@ def convergence(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compres
     base = cm.scale_table(scale, {"paper": PAPER, "quick": QUICK})
     rate = float(rate if rate is not None else base["rate"])
     kw = dict(mode=mode, kc_k2=kc_k2, scale=scale, progress=progress, resume=resume, threads=threads,
-              eps_max=eps_max, save_at=save_at, vtk=vtk, relax=relax)
+              eps_max=eps_max, save_at=save_at, vtk=vtk, relax=relax, track_losses=track_losses)
     a = uniaxial(prepared, outdir / "rate_1", rate=rate, **kw)
     b = uniaxial(prepared, outdir / "rate_half", rate=rate * factor, **kw)
 
