@@ -238,16 +238,19 @@ def test_valid_values_reach_the_protocols(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(demo, "demo", rec("demo", {}))
     o = str(tmp_path / "o")
     assert main(["prepare", "--quick", "--quiet", "--out", o, "--n", "1", "--width", "0", "--kc", "0",
-                 "--prep-mu", "-1", "--relax-mu", "0", "--seed", "0", "--threads", "4096"]) == 0
+                 "--prep-mu", "-1", "--relax-mu", "0", "--seed", "0", "--threads", "4096",
+                 "--track-losses"]) == 0
     k = calls["prepare"][1]
+    assert k["track_losses"] is True
     assert k["n"] == 1 and k["width"] == 0 and k["prep_mu"] is None and k["relax_mu"] == 0 and k["seed"] == 0
     assert main(["uniaxial", "--quick", "--quiet", "--out", o, "--sample", "S", "--mode", "tension",
                  "--save-at", "0.01,-0.04", "--eps-max", "-0.04", "--rate", "1e-3"]) == 0
     assert calls["uniaxial"][1]["save_at"] == [0.01, -0.04]
     assert main(["heal", "--quiet", "--out", o, "--sample", "S", "--strains", "", "--e-values", "0.5,1",
                  "--fraction", "1", "--where", "near_tensile_limit", "--scheduler", "tcp://127.0.0.1:8786",
-                 "--workers", "1", "--kc-heal", "0"]) == 0
+                 "--workers", "1", "--kc-heal", "0", "--track-losses"]) == 0
     k = calls["heal"][1]
+    assert k["track_losses"] is True
     assert k["strains"] == [] and k["e_values"] == [0.5, 1.0] and k["scheduler"] == "tcp://127.0.0.1:8786"
     assert main(["heal", "--quiet", "--out", o, "--sample", "S", "--mode", "compression", "--scheduler",
                  "local"]) == 0

@@ -183,6 +183,45 @@ def test_local_healing_heals_only_near_limit(prepared, healing_run, tmp_path):
     assert sim.pair_material().kc == pytest.approx(0.2 * k2)
 
 
+def test_a_healing_branch_books_its_losses_from_the_healing_on(healing_run, tmp_path):
+    """`heal_branch(track_losses=True)` from a restart of an untracked loading: the branch's
+    losses by mechanism add up to the ledger's residual over the branch (independent code),
+    and its curve is the untracked branch's; efficiency rows carry them."""
+    from pathlib import Path
+
+    un = healing_run["unhealed"]
+    restart = sorted(Path(un["csv"]).parent.glob("restarts/eps_-*.restart"))[2]
+    plain = hl.heal_branch(restart, tmp_path / "plain", 20.0, progress=False)
+    res = hl.heal_branch(restart, tmp_path / "tracked", 20.0, progress=False, track_losses=True)
+    assert "losses" not in plain and res["losses"]["plastic"] > 0
+    c = ux.read_curve(res["csv"])
+    booked = sum(c[f"E_diss_{k}"] for k in ("viscous", "friction", "plastic", "background"))
+    assert booked[0] == 0.0 and booked[-1] == pytest.approx(res["losses"]["total"], rel=1e-12)
+    assert booked[-1] == pytest.approx(c["E_diss"][-1] - c["E_diss"][0], rel=2e-2)
+    assert ux.read_curve(plain["csv"])["sigma_axial_sigma0"] == pytest.approx(c["sigma_axial_sigma0"], rel=1e-12)
+    row = eff.efficiency(healing_run["unhealed"], healing_run["strong"], [res])[0]
+    assert row["E_diss_after_heal_total"] == res["losses"]["total"]
+    assert not any(k.startswith("E_diss") for k in eff.efficiency(healing_run["unhealed"],
+                                                                    healing_run["strong"], [plain])[0])
+
+
+def test_preparation_books_each_stages_losses_when_asked(tmp_path):
+    """`prepare(track_losses=True)`: each stage's losses by mechanism add up to the ledger's
+    residual over that stage; the sample is the untracked run's, bit for bit, and its
+    restart does not track."""
+    kw = dict(scale="quick", progress=False, vtk=False, n=80)
+    plain = prep.prepare(tmp_path / "plain", **kw)
+    res = prep.prepare(tmp_path / "tracked", track_losses=True, **kw)
+    assert "losses" not in plain["stage1"] and "losses" not in plain["stage2"]
+    for st in ("stage1", "stage2"):
+        c = ux.read_curve(tmp_path / "tracked" / f"{st}.csv")
+        booked = sum(c[f"E_diss_{k}"] for k in ("viscous", "friction", "plastic", "background"))
+        assert booked[-1] - booked[0] == pytest.approx(res[st]["losses"]["total"], rel=1e-9)
+        assert res[st]["losses"]["total"] == pytest.approx(c["E_diss"][-1] - c["E_diss"][0], rel=2e-3), st
+        assert res[st]["v"] == plain[st]["v"] and res[st]["C"] == plain[st]["C"]
+    assert not sd.Simulation.load(res["restart"]).track_losses
+
+
 # ----------------------------------------------------------------------------- swelling
 
 def test_swelling_density_rises_with_pressure(tmp_path):

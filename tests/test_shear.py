@@ -109,6 +109,30 @@ def test_a_steady_shear_flips_the_cell_keeps_unwrapped_positions_and_restarts_ex
     assert np.array_equal(again.shear_strain, sim.shear_strain)
 
 
+def test_the_tilted_cell_is_drawn_for_paraview(tmp_path):
+    """VTKSeries's cell file is the tilted cell the particles are wrapped into: every
+    centre's fractional coordinates in its corners' frame lie in [0, 1), and its stress is
+    the sample's."""
+    meshio = pytest.importorskip("meshio")
+    sim = squeezed_lattice()
+    sim.shear_rate = (0.5, 1.0, 0.0)
+    sim.run(2000)
+    assert np.all(np.abs(sim.tilt[:2]) > 0.1)
+    sd.writers.VTKSeries(tmp_path / "vtk").write(sim)
+    cell = meshio.read(next((tmp_path / "vtk").glob("cell_*.vtu")))
+    p = cell.points
+    lo, hi, _ = sim.box
+    a, b, c = p[1] - p[0], p[3] - p[0], p[4] - p[0]
+    xy, xz, yz = sim.tilt
+    assert np.allclose([a, b, c], [[hi[0] - lo[0], 0, 0], [xy, hi[1] - lo[1], 0], [xz, yz, hi[2] - lo[2]]],
+                       rtol=0, atol=1e-12)
+    assert np.allclose(p[6], p[0] + a + b + c, rtol=0, atol=1e-12)
+    frac = np.linalg.solve(np.array([a, b, c]).T, (sim.positions - p[0]).T).T
+    assert np.all(frac >= -1e-12) and np.all(frac < 1 + 1e-12)
+    assert cell.cell_data["stress"][0].reshape(3, 3) == pytest.approx(sim.stress(), rel=1e-12)
+    assert cell.cell_data["volume"][0][0] == pytest.approx(np.prod(hi - lo), rel=1e-12)
+
+
 def test_a_shear_rate_is_refused_by_name():
     walled = sd.Simulation(box=((0, 0, 0), (4, 4, 4)), dt=1e-4, periodic=(True, True, False), seed=1)
     walled.add_species("s", sd.Material(k1=K, k2=K, density=1.0))

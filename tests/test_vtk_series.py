@@ -53,6 +53,14 @@ def test_walls_contacts_and_encodings(tmp_path, encoding):
     assert np.all(np.linalg.norm(seg[:, 0] - seg[:, 1], axis=1) < 1.0)
     pvd = ET.parse(tmp_path / "vtk" / "particles.pvd").getroot()
     assert len(pvd.findall(".//DataSet")) == 1
+    # the cell: the box as one hexahedron with the sample's stress, volume and flags
+    cell = meshio.read(next((tmp_path / "vtk").glob("cell_*.vtu")))
+    assert cell.cells[0].type == "hexahedron" and len(cell.points) == 8
+    assert np.array_equal(np.unique(cell.points), [0.0, L])
+    assert cell.cell_data["stress"][0].reshape(3, 3) == pytest.approx(sim.stress(), rel=1e-12)
+    assert cell.cell_data["volume"][0][0] == pytest.approx(sim.volume(), rel=1e-12)
+    assert cell.cell_data["periodic"][0].ravel().tolist() == [1, 0, 0]
+    assert len(ET.parse(tmp_path / "vtk" / "cell.pvd").getroot().findall(".//DataSet")) == 1
 
 
 def test_output_folder_fixed_at_creation(tmp_path):

@@ -1534,11 +1534,13 @@ def _run_stage(sim, st: Dict[str, Any], progress, restart: Path, every_s: float)
 def _clean(out: Path, cfg: Dict[str, Any]) -> None:
     """Removes what an earlier run of a config would have written here, by the names a run
     writes (restart.restart, <k>_<stage>.restart, thermo.csv, summary.json, vtk/particles_*,
-    contacts_*, walls_*): a file of another name in the directory is not touched."""
+    contacts_*, walls_*, cell_*): a file of another name in the directory is not touched."""
     names = [RESTART, RESTART + ".tmp", SUMMARY, THERMO]
     names += [f"{k}_{st['name']}.restart{tmp}" for k, st in enumerate(cfg["stage"], 1) for tmp in ("", ".tmp")]
-    pats = [f"vtk/{kind}_[0-9]*.vtu" for kind in ("particles", "contacts", "walls")]
-    pats += [f"vtk/{kind}.pvd" for kind in ("particles", "contacts", "walls")]
+    from .writers import KINDS
+
+    pats = [f"vtk/{kind}_[0-9]*.vtu" for kind in KINDS]
+    pats += [f"vtk/{kind}.pvd" for kind in KINDS]
     for f in [out / n for n in names] + [f for pat in pats for f in out.glob(pat)]:
         with contextlib.suppress(FileNotFoundError):
             f.unlink()
@@ -1811,7 +1813,7 @@ A run of a changed config in the same directory is refused (use `--no-resume`); 
 counts by its contents, so a file changed under the same path is a changed config. Starting
 over removes only the files a run writes, by their names (`restart.restart`,
 `<k>_<stage>.restart`, `thermo.csv`, `summary.json`, `vtk/particles_*`, `contacts_*`,
-`walls_*` and their `.pvd`): other files in the directory are left alone. A run holds a lock
+`walls_*`, `cell_*` and their `.pvd`): other files in the directory are left alone. A run holds a lock
 on its directory (`.sinterdem.lock`), and a second run into it is refused while the first
 is running.
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from .io.timeseries import CSVWriter
 from .errors import ParameterError
-from .io.vtk import PVDWriter, write_contacts, write_particles, write_walls
+from .io.vtk import PVDWriter, write_cell, write_contacts, write_particles, write_walls
 
 # name, unit, function of the simulation
 ThermoColumn = Tuple[str, str, Callable]
@@ -127,6 +127,10 @@ class Thermo:
 ENCODINGS = ("binary", "zlib", "ascii")
 
 
+#: The files of a `VTKSeries`, each with its .pvd.
+KINDS = ("particles", "contacts", "walls", "cell")
+
+
 class VTKSeries:
     """ParaView output in `directory`: particles_NNNNNN.vtu (position, radius, velocity,
     angular velocity, force, species, coordination, id), contacts_NNNNNN.vtu (a line per
@@ -134,7 +138,9 @@ class VTKSeries:
     overlap delta_0, adhesive stiffness kc, healed flag and the two particles' ids i and j) and
     walls_NNNNNN.vtu (each wall's plane within the sample, `Wall.polygon`, with its force and
     stress; a cylinder's lateral surface as 48 quads, `Wall.surface`, and then a cell field
-    `wall`, the wall's index, on every cell), each listed in a .pvd time series. `encoding`: 'binary' (base64), 'zlib' (the
+    `wall`, the wall's index, on every cell) and cell_NNNNNN.vtu (the simulation cell as one
+    hexahedron, tilted where the box is sheared, with the sample's stress tensor, pressure,
+    volume and volume fraction), each listed in a .pvd time series. `encoding`: 'binary' (base64), 'zlib' (the
     same, compressed) or 'ascii'. A second write at the same step adds nothing."""
 
     def __init__(self, directory, prefix: str = "", encoding: str = "binary", contacts: bool = True,
@@ -148,7 +154,7 @@ class VTKSeries:
         self._enc = dict(encoding="ascii" if encoding == "ascii" else "binary",
                          compression="zlib" if encoding == "zlib" else None)
         kw = dict(append=append, drop_after=time if append else None)
-        self.pvd = {k: PVDWriter(self.dir / f"{prefix}{k}.pvd", **kw) for k in ("particles", "contacts", "walls")}
+        self.pvd = {k: PVDWriter(self.dir / f"{prefix}{k}.pvd", **kw) for k in KINDS}
         self.count = 0
         self._last_step: Optional[int] = None
 
@@ -217,6 +223,17 @@ class VTKSeries:
                 cells["wall"] = owner.astype(np.int32)
             write_walls(self.dir / f, polys, cells, **self._enc)
             self.pvd["walls"].add(sim.time, self.dir / f)
+        lo, hi, periodic = sim.box
+        xy, xz, yz = sim.tilt
+        ext = hi - lo
+        edges = [[ext[0], 0.0, 0.0], [xy, ext[1], 0.0], [xz, yz, ext[2]]]
+        sigma = sim.stress()
+        cells = {"stress": sigma.reshape(1, 9), "pressure": np.array([np.trace(sigma) / 3.0]),
+                 "volume": np.array([sim.volume()]), "volume_fraction": np.array([sim.volume_fraction()]),
+                 "periodic": np.array([periodic], dtype=np.uint8)}
+        f = f"{self.prefix}cell_{tag}.vtu"
+        write_cell(self.dir / f, lo, edges, cells, **self._enc)
+        self.pvd["cell"].add(sim.time, self.dir / f)
         self.count += 1
 
     def flush(self) -> None:

@@ -6,7 +6,7 @@ the compiled core.  See docs/output.md for the file formats.
 
 from .files import atomic_write, naming
 from .timeseries import CSVWriter, read_csv
-from .vtk import PVDWriter, wall_quad, write_contacts, write_particles, write_walls
+from .vtk import PVDWriter, wall_quad, write_cell, write_contacts, write_particles, write_walls
 
 __all__ = [
     "CSVWriter",
@@ -18,4 +18,5 @@ __all__ = [
     "write_contacts",
     "write_particles",
     "write_walls",
+    "write_cell",
 ]

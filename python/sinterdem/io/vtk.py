@@ -1,7 +1,7 @@
-"""Minimal VTK XML (``.vtu`` / ``.pvd``) writer for particles, contacts and walls.
+"""Minimal VTK XML (``.vtu`` / ``.pvd``) writer for particles, contacts, walls and the cell.
 
 Why our own writer instead of meshio/pyevtk: the format we need is small
-(UnstructuredGrid of vertices, lines, quads or polygons plus data arrays) and writing it
+(UnstructuredGrid of vertices, lines, quads, polygons or one hexahedron plus data arrays) and writing it
 directly keeps the runtime dependencies to numpy.  The tests read the files
 back with meshio as an independent reader where it can (meshio 5.3 fails on
 files with no cells, which VTK itself reads).
@@ -36,12 +36,13 @@ __all__ = [
     "write_particles",
     "write_contacts",
     "write_walls",
+    "write_cell",
     "wall_quad",
     "PVDWriter",
     "atomic_write",  # re-exported from .files, where it lives
 ]
 
-VTK_VERTEX, VTK_LINE, VTK_POLYGON, VTK_QUAD = 1, 3, 7, 9
+VTK_VERTEX, VTK_LINE, VTK_POLYGON, VTK_QUAD, VTK_HEXAHEDRON = 1, 3, 7, 9, 12
 
 # numpy dtype -> VTK type name.  float16 and other exotic types are upcast.
 _VTK_TYPES = {
@@ -198,6 +199,25 @@ def write_walls(path, quads, cell_data=None, encoding="binary", compression=None
     quads = np.asarray(quads, dtype=np.float64).reshape(-1, 4, 3)
     w = len(quads)
     _write_vtu(path, quads.reshape(-1, 3), np.arange(4 * w), 4 * np.arange(1, w + 1), VTK_QUAD, None, cell_data, encoding, compression)
+
+
+def cell_corners(lo, edges):
+    """The 8 corners (8, 3) of the parallelepiped lo + s a + t b + u c (s, t, u in {0, 1}),
+    ``edges`` = (a, b, c) as rows, in VTK_HEXAHEDRON order: the face u = 0 counter-clockwise
+    about c, then u = 1 the same way."""
+    lo = np.asarray(lo, dtype=np.float64).reshape(3)
+    a, b, c = np.asarray(edges, dtype=np.float64).reshape(3, 3)
+    base = [lo, lo + a, lo + a + b, lo + b]
+    return np.array(base + [p + c for p in base])
+
+
+def write_cell(path, lo, edges, cell_data=None, encoding="binary", compression=None):
+    """The simulation cell as one VTK_HEXAHEDRON: the parallelepiped spanned by ``edges``
+    (rows a, b, c) from corner ``lo`` (a box: the diagonal of its extents; a sheared cell:
+    a = (L_x, 0, 0), b = (xy, L_y, 0), c = (xz, yz, L_z)). ``cell_data`` holds arrays of
+    one row each, e.g. the stress tensor (1, 9)."""
+    pts = cell_corners(lo, edges)
+    _write_vtu(path, pts, np.arange(8), np.array([8]), VTK_HEXAHEDRON, None, cell_data, encoding, compression)
 
 
 def wall_quad(normal, point, lo, hi):

@@ -237,7 +237,7 @@ def cmd_prepare(args):
     if args.seed is not None:
         over["seed"] = args.seed
     r = prep.prepare(args.out, scale=_scale(args), progress=not args.quiet, resume=args.resume,
-                     threads=args.threads, **over)
+                     threads=args.threads, track_losses=args.track_losses, **over)
     return {"restart": r["restart"], "N": r["N"], "stage1": r["stage1"], "stage2": r["stage2"], "wall_s": r["wall_s"]}
 
 
@@ -283,7 +283,8 @@ def cmd_heal(args):
                         e_values=e_values, where=args.where, fraction=args.fraction,
                         repeat_every=args.repeat_every, scale=_scale(args), eps_max=args.eps_max,
                         rate=args.rate, scheduler=_sched(args.scheduler), workers=args.workers,
-                        progress=not args.quiet, resume=args.resume, threads=args.threads)
+                        progress=not args.quiet, resume=args.resume, threads=args.threads,
+                        track_losses=args.track_losses)
     return {"efficiency": r["efficiency"], "unhealed_peak": r["unhealed"]["peak_sigma0"],
             "strong_peak": r["strong"]["peak_sigma0"], "figure": r.get("figure")}
 
@@ -347,6 +348,9 @@ def add_commands(subparsers) -> None:
                         "the same); the saved sample has the material's friction")
     p.add_argument("--seed", type=int, default=None,
                    help=f"seed of the radii and the placement, 0-{MAX_SEED} (default 1)")
+    p.add_argument("--track-losses", dest="track_losses", action="store_true",
+                   help="each stage books its dissipation by mechanism (about 2.5x the time per step); "
+                        "the saved sample does not track")
     p.set_defaults(func=_guard(cmd_prepare))
 
     p = subparsers.add_parser("uniaxial", help="uniaxial compression or tension of a prepared sample")
@@ -393,6 +397,9 @@ def add_commands(subparsers) -> None:
                    help="branches: 'inline' (default), 'local' (Dask), 'sync', or a Dask address (host:port)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="Dask worker processes, >= 1 (default: CPU count / --threads)")
+    p.add_argument("--track-losses", dest="track_losses", action="store_true",
+                   help="every curve books the dissipation by mechanism; efficiency.csv gets each branch's "
+                        "losses after healing (about 2.5x the time per step)")
     p.set_defaults(func=_guard(cmd_heal))
 
 

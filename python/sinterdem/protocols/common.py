@@ -256,6 +256,22 @@ def timer() -> Callable[[], float]:
     return lambda: time.monotonic() - t0
 
 
+def track_losses_from_here(sim, key: str) -> None:
+    """Turns the loss tally on (`Simulation.track_losses`) and keeps what it has booked so
+    far in sim.meta[key], so that `losses_since(sim, key)` gives this part of a run alone
+    (a checkpoint carries both on)."""
+    sim.track_losses = True
+    sim.meta[key] = sim.losses()
+
+
+def losses_since(sim, key: str) -> Dict[str, float]:
+    """The losses by mechanism booked since `track_losses_from_here(sim, key)`, J (all that
+    were booked, where it was not called)."""
+    now = sim.losses()
+    start = sim.meta.get(key) or {}
+    return {k: v - float(start.get(k, 0.0)) for k, v in now.items()}
+
+
 def ns_per_particle_step(wall_s: float, steps: int, n: int) -> float:
     return 1e9 * wall_s / max(1, steps * n)
 

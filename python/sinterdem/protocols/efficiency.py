@@ -29,7 +29,8 @@ def efficiency(unhealed: Mapping[str, Any], strong: Mapping[str, Any],
                branches: Sequence[Mapping[str, Any]]) -> List[Dict[str, Any]]:
     """One row per healing branch: eps_SH, sigma_SH and (s, e) against each reference.
     `unhealed`/`strong`: analyses with peak_sigma0 and strain_at_peak; each branch: eps_heal
-    and peak_after_sigma0 (and strain_at_peak_after)."""
+    and peak_after_sigma0 (and strain_at_peak_after; with `losses`, those after the healing,
+    the row gets E_diss_after_heal_viscous, _friction, _plastic, _background and _total, J)."""
     refs = {
         "strong_unhealed": (strong["peak_sigma0"], unhealed["strain_at_peak"]),
         "unhealed": (unhealed["peak_sigma0"], unhealed["strain_at_peak"]),
@@ -44,6 +45,8 @@ def efficiency(unhealed: Mapping[str, Any], strong: Mapping[str, Any],
         for name, (smax, emax) in refs.items():
             row[f"s_{name}"] = _ratio(b["peak_after_sigma0"], smax)
             row[f"e_{name}"] = _ratio(b["eps_heal"], emax)
+        for k, v in (b.get("losses") or {}).items():
+            row[f"E_diss_after_heal_{k}"] = float(v)
         rows.append(row)
     return rows
 

@@ -38,15 +38,22 @@ STRAINS = {"compression": [0.019, 0.022, 0.026, 0.045], "tension": [-0.003, -0.0
 def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: str = "all",
                 fraction: float = 0.0, repeat_every: int = 0, new_contacts: Optional[bool] = None,
                 walls: bool = False, name: str = "healed", progress: bool = True,
-                resume: bool = True, threads: int = 1, vtk: bool = False) -> Dict[str, Any]:
+                resume: bool = True, threads: int = 1, vtk: bool = False,
+                track_losses: bool = False) -> Dict[str, Any]:
     """One healing branch: loads `restart` (a state along a uniaxial ramp), heals, continues
     the ramp to its end. Writes <name>.csv, done.json; returns the analysis of the part after
-    healing (peak_after_sigma0, strain_at_peak_after) and of the whole curve."""
+    healing (peak_after_sigma0, strain_at_peak_after) and of the whole curve.
+
+    track_losses: book the dissipation by mechanism from the healing on (a restart of a
+    tracked loading tracks already): <name>.csv gets the E_diss_* columns (all booked along
+    the ramp), the result `losses` (those of the branch, from the healing on, J)."""
     outdir = Path(outdir)
     if new_contacts is None:
         new_contacts = where == "all"
     cfg = {"restart": str(Path(restart).resolve()), "kc_k2": kc_k2, "where": where, "fraction": fraction,
            "repeat_every": int(repeat_every), "new_contacts": bool(new_contacts), "walls": walls, "name": name}
+    if track_losses:  # (left out otherwise: the done-markers of runs without it stay valid)
+        cfg["track_losses"] = True
     done = cm.cached_result(outdir, cfg, resume)
     if done is not None:
         return done
@@ -63,6 +70,8 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
     ld = sim.meta["loading"]
     if not append:
         eps_h = ux.strain(sim)
+        if track_losses or sim.track_losses:  # (healing itself dissipates nothing)
+            cm.track_losses_from_here(sim, "heal_losses_start")
         sim.meta["heal"] = {"eps": eps_h, "step": sim.step, "kc_k2": kc_k2, "where": where,
                             "n_healed": sim.heal(kc, where=where, fraction=fraction, walls=walls,
                                                  new_contacts=new_contacts)}
@@ -90,6 +99,8 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
            "final_sigma0": after["final_sigma0"], "mode": ld["mode"],
            "csv": str(outdir / f"{name}.csv"), "final_restart": str(outdir / "final.restart"),
            "wall_s": wall, "ns_per_particle_step": cm.ns_per_particle_step(wall, sim.step - step0, sim.n)}
+    if sim.track_losses:
+        res["losses"] = cm.losses_since(sim, "heal_losses_start")
     cm.store_result(outdir, cfg, res)
     cm.log(progress, f"heal {name}: peak after healing {res['peak_after_sigma0']:.4g} sigma0 "
                      f"at eps {res['strain_at_peak_after']:.4g} ({wall:.1f} s)")
@@ -98,13 +109,14 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
 
 def run_branch(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
     """Sweep runner: one healing branch. Config: unhealed_dir, eps_heal, kc_k2, where,
-    fraction, repeat_every, new_contacts (optional), threads, resume."""
+    fraction, repeat_every, new_contacts (optional), track_losses (optional), threads, resume."""
     restart = Path(config["unhealed_dir"]) / "restarts" / ux.restart_name(float(config["eps_heal"]))
     nc = config.get("new_contacts", "auto")
     return heal_branch(restart, outdir, float(config["kc_k2"]), where=config.get("where", "all"),
                        fraction=float(config.get("fraction", 0.0)), repeat_every=int(config.get("repeat_every", 0)),
                        new_contacts=None if nc == "auto" else bool(nc), progress=False,
-                       resume=bool(config.get("resume", True)), threads=int(config.get("threads", 1)))
+                       resume=bool(config.get("resume", True)), threads=int(config.get("threads", 1)),
+                       track_losses=bool(config.get("track_losses", False)))
 
 
 def run_uniaxial_point(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
@@ -129,7 +141,7 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
                  scheduler: Any = "inline", workers: Optional[int] = None, progress: bool = True,
                  resume: bool = True, threads: int = 1, unhealed_dir: Optional[os.PathLike] = None,
                  strong_dir: Optional[os.PathLike] = None,
-                 unhealed_saves: Sequence[float] = ()) -> Dict[str, Any]:
+                 unhealed_saves: Sequence[float] = (), track_losses: bool = False) -> Dict[str, Any]:
     """Self-healing at a list of strains, each branch from the same unhealed run.
 
     strains: absolute healing strains (default: the review's for `mode`); e_values: healing
@@ -139,7 +151,9 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
     the sweep machinery unless scheduler="inline"), and writes healing.png, efficiency.csv and
     healing.json with each curve's peak stress, strain at peak, initial stiffness and s, e.
     unhealed_saves: further strains saved along the unhealed run without a branch (to share
-    one unhealed run, e.g. in unhealed_dir, between calls with different healing strains)."""
+    one unhealed run, e.g. in unhealed_dir, between calls with different healing strains).
+    track_losses: every curve books the dissipation by mechanism (`uniaxial`, `heal_branch`;
+    about 2.5x the time per step); each branch's `losses` are also in efficiency.csv."""
     outdir = Path(outdir)
     sgn = ux._sign(mode)
     cm.scale_table(scale, {"paper": ux.PAPER, "quick": ux.QUICK})
@@ -149,7 +163,8 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
     strains = [sgn * abs(s) for s in strains]
     ud = Path(unhealed_dir) if unhealed_dir else outdir / "unhealed"
     sd_ = Path(strong_dir) if strong_dir else outdir / "strong"
-    common = dict(scale=scale, eps_max=eps_max, rate=rate, progress=progress, resume=resume, threads=threads)
+    common = dict(scale=scale, eps_max=eps_max, rate=rate, progress=progress, resume=resume, threads=threads,
+                  track_losses=track_losses)
     saves = strains + [sgn * abs(float(s)) for s in unhealed_saves]
     unhealed = ux.uniaxial(prepared, ud, mode, kc_k2=None, save_at=saves, save_grid=grid, **common)
     strong = ux.uniaxial(prepared, sd_, mode, kc_k2=kc_h, **common)
@@ -165,6 +180,8 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
     base = {"unhealed_dir": str(ud.resolve()), "kc_k2": kc_h, "where": where, "fraction": fraction,
             "repeat_every": int(repeat_every), "eps_heal": 0.0,
             "new_contacts": "auto" if new_contacts is None else bool(new_contacts)}
+    if track_losses:  # (left out otherwise: the points of earlier sweeps keep their keys)
+        base["track_losses"] = True
     branches = cm.run_points("sinterdem.protocols.healing:run_branch", base, [("eps_heal", targets)],
                              outdir / "branches", scheduler=scheduler, workers=workers, progress=progress,
                              resume=resume, threads=threads)

@@ -200,19 +200,26 @@ def _run(sim, outdir: Path, name: str, cfg, criterion, max_steps, min_steps, pro
 
 
 def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, resume: bool = True,
-            threads: int = 1, vtk: bool = True, **overrides: Any) -> Dict[str, Any]:
+            threads: int = 1, vtk: bool = True, track_losses: bool = False,
+            **overrides: Any) -> Dict[str, Any]:
     """Runs both stages of the pressure-sintering preparation in `outdir`.
 
     Writes stage1.csv, stage2.csv (time series), stage1.restart, prepared.restart,
     preparation.png, done.json (the done-marker with v, C, C without rattlers, stresses and
     timings of each stage) and, with vtk, ParaView files of both final states in vtk/.
     Finished stages are not recomputed when `resume` (and the configuration is the same);
-    an interrupted stage continues from its checkpoint (<stage>.ckpt)."""
+    an interrupted stage continues from its checkpoint (<stage>.ckpt).
+    track_losses: each stage books its dissipation by mechanism (about 2.5x the time per
+    step): stage<k>.csv gets the E_diss_* columns, each stage's result `losses` (J, that
+    stage's). The saved restarts do not track (a test from them turns it on when asked)."""
     outdir = Path(outdir)
     cfg = config(scale, **overrides)  # refuses bad parameters before the folder exists
     outdir.mkdir(parents=True, exist_ok=True)
-    # the done-marker's key leaves out relax_mu when unset (markers made before it existed)
+    # the done-marker's key leaves out relax_mu when unset (markers made before it existed),
+    # and track_losses when off (likewise)
     key = {k: v for k, v in cfg.items() if not (k == "relax_mu" and v is None)}
+    if track_losses:
+        key["track_losses"] = True
     done = cm.cached_result(outdir, key, resume)
     if done is not None and (outdir / "prepared.restart").exists():
         cm.log(progress, f"prepare: done already ({outdir / 'prepared.restart'})")
@@ -222,6 +229,8 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
 
     # ---------------------------------------------------------------- stage 1
     cfg1 = stage1_config(cfg)
+    if track_losses:
+        cfg1["track_losses"] = True
     st1 = cm.cached_result(outdir, cfg1, resume, name="stage1.json")
     if st1 is not None and (outdir / "stage1.restart").exists():
         sim = Simulation.load(outdir / "stage1.restart", threads=threads)
@@ -237,6 +246,8 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
             ramp = cfg["ramp_crossings"] * p["crossing_time_per_m"] * sim.extent(0)
             p["ramp_time1"] = ramp
             servo(sim, p["p1"], 0.0, ramp)
+            if track_losses:
+                cm.track_losses_from_here(sim, "stage_losses_start")
         p = sim.meta["protocol"]
         target1 = p["p1"]
         ramp_steps = int(p["ramp_time1"] / sim.dt)
@@ -255,6 +266,7 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
         st1 = _state(sim, p["sigma0"])
         st1.update(criterion_met=r1.met, steps=sim.step, wall_s=t1(),
                    ns_per_particle_step=cm.ns_per_particle_step(t1(), sim.step - s_start, sim.n))
+        _end_tracking(sim, st1)
         sim.save(outdir / "stage1.restart")
         if vtk:
             VTKSeries(outdir / "vtk", prefix="stage1_").write(sim)
@@ -283,6 +295,8 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
         servo(sim, p["p2"], p["p1"] if rel > 0 else 0.0, rel)
         p["stage2_start_step"] = sim.step
         p["release_time"] = rel
+        if track_losses:
+            cm.track_losses_from_here(sim, "stage_losses_start")
     target2 = p["p2"]
     rel_steps = int(p["release_time"] / sim.dt)
 
@@ -301,6 +315,7 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
     st2 = _state(sim, p["sigma0"])
     st2.update(criterion_met=r2.met, steps=sim.step - p["stage2_start_step"], wall_s=t2(),
                ns_per_particle_step=cm.ns_per_particle_step(t2(), sim.step - s_start, sim.n))
+    _end_tracking(sim, st2)
     sim.meta["protocol"]["prepared"] = {"v": st2["v"], "C": st2["C"], "step": sim.step}
     sim.save(outdir / "prepared.restart")
     if vtk:
@@ -323,6 +338,15 @@ def prepare(outdir: os.PathLike, scale: str = "paper", progress: bool = True, re
         result["figure_error"] = repr(e)
     cm.store_result(outdir, key, result)
     return result
+
+
+def _end_tracking(sim: Simulation, state: Dict[str, Any]) -> None:
+    """A stage that tracked its losses: books them into its result and stops the tally, so
+    that the saved sample runs at full speed."""
+    if sim.track_losses:
+        state["losses"] = cm.losses_since(sim, "stage_losses_start")
+        sim.track_losses = False
+        sim.meta.pop("stage_losses_start", None)
 
 
 def contact_loss(stage1_restart: os.PathLike, prepared_restart: os.PathLike) -> Dict[str, Any]:

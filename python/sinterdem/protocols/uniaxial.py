@@ -278,7 +278,8 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
     kc_k2 lowers the sample's kc (see `relax_needed`); writes <name>_relax.csv.
     track_losses: book the dissipation by mechanism from the relaxation (or the loading) on
     (`Simulation.track_losses`; about 2.5x the time per step): <name>.csv gets the
-    E_diss_viscous, _friction, _plastic and _background columns, the result `losses`.
+    E_diss_viscous, _friction, _plastic and _background columns, the result `losses` (those
+    of this run, J).
     Writes <name>.csv (time series with strain/stress columns), <name>.png, done.json (done-marker with the results)."""
     outdir = Path(outdir)
     base = cm.scale_table(scale, {"paper": PAPER, "quick": QUICK})
@@ -320,7 +321,7 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
                 sim.heal(kc_k2 * sim.meta["protocol"]["k2"], new_contacts=True)
             sim.meta["kc_k2"] = kc_k2 if kc_k2 is not None else sim.pair_material().kc / sim.meta["protocol"]["k2"]
             if track_losses:
-                sim.track_losses = True  # (a checkpoint carries it on)
+                cm.track_losses_from_here(sim, "losses_start")
         if relax:
             rec = relax_at_ps(sim, outdir, name, base, progress, relax_append)
             cm.log(progress, f"uniaxial {name}: relaxed at p_s after kc/k2 -> {sim.meta['kc_k2']}: "
@@ -362,7 +363,7 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
     if "relax" in sim.meta:
         res["relax"] = {k: sim.meta["relax"][k] for k in ("steps", "met", "energy_ratio", "wall_s", "v", "C")}
     if sim.track_losses:
-        res["losses"] = sim.losses()
+        res["losses"] = cm.losses_since(sim, "losses_start")
     try:
         plot_curves(outdir / f"{name}.png", [(f"kc/k2={res['kc_k2']:g}", curve, {})])
     except Exception as e:  # noqa: BLE001
