@@ -172,7 +172,7 @@ STATE = ("positions", "velocities", "angular_velocities", "forces", "torques", "
 
 def assert_bit_identical(a, b, rebuilds=True):
     """The same state and contacts, bit for bit (and the same number of list rebuilds, unless
-    `rebuilds` is False: a compute on an edited state builds the list once more)."""
+    `rebuilds` is False)."""
     for name in STATE:
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     ca, cb = a.contacts(), b.contacts()
@@ -807,6 +807,44 @@ def test_the_energy_ledger_counts_from_the_first_run():
     assert eb["dissipated"] == ea["dissipated"]
 
 
+def test_a_compute_moves_no_particle_in_the_arrays_the_user_holds(tmp_path):
+    """A compute on a state the run has not listed (after add_particles, or an edit that
+    stales the list) lists the pairs where the particles are stored: an array read before it
+    still belongs to the same particles after it (a review found 60 of 64 velocities set back
+    onto other particles, and VTK rows whose points were not their ids'). The run after it
+    is the run without it, bit for bit."""
+    def make():
+        s = sd.Simulation(box=((0, 0, 0), (1e-3, 1e-3, 1e-3)), dt=1e-9, periodic=True)
+        s.add_species("g", sd.Material(k1=1e4, k2=5e4))
+        rng = np.random.default_rng(0)
+        s.add_particles(rng.uniform(0, 1e-3, (64, 3)), 2e-5, velocities=rng.normal(0, 1e-2, (64, 3)))
+        return s
+
+    computes = (lambda s: s.pressure(), lambda s: s.contacts(), lambda s: s.coordination(),
+                lambda s: s.energies(), lambda s: s.particle_stress(), lambda s: s.contacts_per_particle(),
+                lambda s: sd.writers.VTKSeries(tmp_path / "vtk").write(s))
+    for compute in computes:
+        s = make()
+        ids, x, v = s.ids.copy(), s.positions, s.velocities
+        compute(s)
+        assert np.array_equal(s.ids, ids) and np.array_equal(s.positions, x)
+        v[:, 2] = 0.0
+        s.velocities = v  # the documented edit pattern, across the compute
+        assert np.array_equal(s.by_id(s.velocities), s.by_id(v))
+    s = make()
+    sd.writers.VTKSeries(tmp_path / "rows").write(s)
+    meshio = pytest.importorskip("meshio")
+    m = meshio.read(next((tmp_path / "rows").glob("particles_*.vtu")))
+    order = np.argsort(m.point_data["id"])
+    assert np.array_equal(m.points[order], s.by_id(s.positions))
+    # and the run after a compute is the run without it
+    a, b = make(), make()
+    a.pressure()
+    a.run(200)
+    b.run(200)
+    assert_bit_identical(a, b)
+
+
 def test_a_compute_between_two_edits_changes_nothing_that_follows(tmp_path):
     """A compute on an edited state evaluates the law there (dt = 0) to have forces to measure.
     That evaluation is provisional: a further edit puts the history back, so the compute leaves
@@ -836,7 +874,7 @@ def test_a_compute_between_two_edits_changes_nothing_that_follows(tmp_path):
     assert c["delta_max"][0] == pytest.approx(0.01, rel=1e-3) and c["f_n"][0] > 0
     for between in (lambda s: s.pressure(), lambda s: s.contacts(), lambda s: s.energies(),
                     lambda s: s.coordination()):
-        assert_bit_identical(edit_then(make(), between), plain, rebuilds=False)
+        assert_bit_identical(edit_then(make(), between), plain)
     # a restart written after the compute holds the state before it, and evolves the same
     sim = make()
     p0 = sim.positions
@@ -849,7 +887,7 @@ def test_a_compute_between_two_edits_changes_nothing_that_follows(tmp_path):
     for s in (sim, loaded):
         s.positions = p0
         s.run(5)
-        assert_bit_identical(s, plain, rebuilds=False)
+        assert_bit_identical(s, plain)
     # a run keeps the evaluation: compute then run equals run
     a, b = make(), make()
     for s in (a, b):

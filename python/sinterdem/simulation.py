@@ -1037,7 +1037,8 @@ class Simulation:
     @property
     def positions(self) -> np.ndarray:
         """(N, 3) m, wrapped into the box along periodic axes: a copy in the storage order, which
-        a neighbour-list rebuild changes (read again after a run; `by_id` gives id order)."""
+        a run's list rebuild changes (runs, `prepare`, `heal`, adding or removing particles;
+        never a compute or an edit): read again after a run; `by_id` gives id order."""
         return _view(self._core.positions(), np.float64, 3)
 
     @positions.setter

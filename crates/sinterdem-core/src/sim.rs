@@ -41,6 +41,33 @@ struct Provisional {
     walls: Vec<WallList>,
 }
 
+/// The neighbour list as it was before a compute listed the pairs of an edited state
+/// (`Simulation::compute_list`), with what a rebuild sets beside it.
+#[derive(Debug)]
+struct ListBefore {
+    pairs: PairList,
+    candidates: Candidates,
+    wall_lists: Vec<WallList>,
+    pos_ref: Vec<Vec3>,
+    radius_ref: Vec<f64>,
+    wall_ref: Vec<f64>,
+    len_ref: Vec3,
+    tilt_ref: [f64; 3],
+    flip_due: bool,
+    a_max_ref: f64,
+    pos_prune: Vec<Vec3>,
+    radius_prune: Vec<f64>,
+    len_prune: Vec3,
+    tilt_prune: [f64; 3],
+    pruned_reach: f64,
+    last_prune_step: u64,
+    prune_fraction: f64,
+    skin: f64,
+    rebuilds: u64,
+    prunes: u64,
+    forces_valid: bool,
+}
+
 #[derive(Debug)]
 pub struct Simulation {
     pub domain: Domain,
@@ -103,6 +130,12 @@ pub struct Simulation {
     /// keeps it (it is the evaluation they would have made), a further edit puts this history
     /// back, so a compute between two edits changes nothing that follows.
     provisional: Option<Provisional>,
+    /// Set while the list is a compute's (`list_for_compute`): the pairs of an edited state
+    /// listed in the storage order, since the cell order a rebuild sorts the particles into
+    /// would move them in the arrays the user holds. Here is the list before it, which a step,
+    /// `prepare`, a heal, a restart file or an edit of positions or of the particle set goes
+    /// back to, so a compute leaves no trace in what follows.
+    compute_list: Option<Box<ListBefore>>,
     /// Energy put in by walls and gravity, for the ledger, J.
     pub gravity_work: f64,
     /// Work done on the rest by frozen particles that move (at the velocity and spin they were
@@ -220,6 +253,7 @@ impl Simulation {
             forces_at_half_step: false,
             force_dt: 0.0,
             provisional: None,
+            compute_list: None,
             gravity_work: 0.0,
             drive_work: 0.0,
             external_force_work: 0.0,
@@ -391,6 +425,7 @@ impl Simulation {
         motion: WallMotion,
         m: Material,
     ) -> usize {
+        self.restore_list();
         self.walls.push(Wall {
             shape,
             normal,
@@ -743,6 +778,7 @@ impl Simulation {
     /// Marks the neighbour list as stale (positions or radii edited from outside); the history
     /// and the last forces are carried over the rebuild.
     pub fn invalidate(&mut self) {
+        self.restore_list();
         self.discard_provisional();
         self.list_valid = false;
     }
@@ -786,6 +822,7 @@ impl Simulation {
         let n = self.particles.len();
         let removed = self.selected(ids)?;
         // the history as the run left it, not as a compute's evaluation left it
+        self.restore_list();
         self.discard_provisional();
         let keep: Vec<u32> = (0..n as u32).filter(|&i| !removed[i as usize]).collect();
         let mut new_index = vec![u32::MAX; n];
@@ -1529,8 +1566,16 @@ impl Simulation {
     /// `provisional`: for a compute (an edit after it puts the history back); a step's own
     /// evaluation is not.
     fn prepare_here(&mut self, provisional: bool) -> Result<()> {
+        if !provisional {
+            // (a compute's list is in the storage order; the force loop's slabs need cells)
+            self.restore_list();
+        }
         if !self.list_valid {
-            self.rebuild()?;
+            if provisional {
+                self.list_for_compute()?;
+            } else {
+                self.rebuild()?;
+            }
         }
         if self.pos_prune.len() != self.particles.len() {
             // a list restored from a restart file is pruned here
@@ -2158,6 +2203,96 @@ impl Simulation {
 
     /// Rebuilds the list; `step` is the step number reported if a particle left the box.
     fn rebuild_at(&mut self, step: u64) -> Result<()> {
+        self.rebuild_sorted(step, true)
+    }
+
+    /// The list of an edited state for a compute, without sorting the particles by cell (which
+    /// would move them in the arrays the user holds): one slab, each pair held by the lower
+    /// index, summed by one thread. The list before it is kept (`compute_list`) for whatever
+    /// comes next that is not a compute.
+    fn list_for_compute(&mut self) -> Result<()> {
+        let before = ListBefore {
+            pairs: self.pairs.clone(),
+            candidates: self.candidates.clone(),
+            wall_lists: self.wall_lists.clone(),
+            pos_ref: self.pos_ref.clone(),
+            radius_ref: self.radius_ref.clone(),
+            wall_ref: self.wall_ref.clone(),
+            len_ref: self.len_ref,
+            tilt_ref: self.tilt_ref,
+            flip_due: self.flip_due,
+            a_max_ref: self.a_max_ref,
+            pos_prune: self.pos_prune.clone(),
+            radius_prune: self.radius_prune.clone(),
+            len_prune: self.len_prune,
+            tilt_prune: self.tilt_prune,
+            pruned_reach: self.pruned_reach,
+            last_prune_step: self.last_prune_step,
+            prune_fraction: self.prune_fraction,
+            skin: self.skin,
+            rebuilds: self.rebuilds,
+            prunes: self.prunes,
+            forces_valid: self.forces_valid,
+        };
+        self.compute_list = Some(Box::new(before));
+        let built = self.rebuild_sorted(self.step, false);
+        if built.is_err() {
+            self.restore_list();
+        }
+        built
+    }
+
+    /// Puts back the list from before a compute's (`compute_list`), marked stale; the forces
+    /// are stale where the compute evaluated them, and its evaluation's history goes with its
+    /// list. A rebuild from it gives what it would have given had no compute been made.
+    fn restore_list(&mut self) {
+        let Some(b) = self.compute_list.take() else {
+            return;
+        };
+        let b = *b;
+        self.pairs = b.pairs;
+        self.candidates = b.candidates;
+        self.wall_lists = b.wall_lists;
+        self.pos_ref = b.pos_ref;
+        self.radius_ref = b.radius_ref;
+        self.wall_ref = b.wall_ref;
+        self.len_ref = b.len_ref;
+        self.tilt_ref = b.tilt_ref;
+        self.flip_due = b.flip_due;
+        self.a_max_ref = b.a_max_ref;
+        self.pos_prune = b.pos_prune;
+        self.radius_prune = b.radius_prune;
+        self.len_prune = b.len_prune;
+        self.tilt_prune = b.tilt_prune;
+        self.pruned_reach = b.pruned_reach;
+        self.last_prune_step = b.last_prune_step;
+        self.prune_fraction = b.prune_fraction;
+        self.skin = b.skin;
+        self.rebuilds = b.rebuilds;
+        self.prunes = b.prunes;
+        self.provisional = None;
+        self.forces_valid = b.forces_valid;
+        self.list_valid = false;
+        self.refresh_kc_source();
+    }
+
+    /// Whether the list is a compute's, in the storage order (`compute_list`).
+    pub fn list_is_a_computes(&self) -> bool {
+        self.compute_list.is_some()
+    }
+
+    /// The rebuild counter and list flag as a restart file keeps them: those before a
+    /// compute's list, which reading the file then rebuilds (its history is the same).
+    pub(crate) fn saved_list_state(&self) -> (u64, bool) {
+        match &self.compute_list {
+            Some(b) => (b.rebuilds, false),
+            None => (self.rebuilds, self.list_valid),
+        }
+    }
+
+    /// `rebuild_at`; `sort`: reorder the particles by cell and make the force loop's slabs
+    /// (a run's list), else list them where they are stored (a compute's).
+    fn rebuild_sorted(&mut self, step: u64, sort: bool) -> Result<()> {
         let n = self.particles.len();
         // particles must stay inside the box along bounded axes; periodic ones wrap
         for i in 0..n {
@@ -2230,9 +2365,14 @@ impl Simulation {
         }
         self.grid.build(&self.domain, &self.particles.pos, cutoff);
         // reorder by cell for memory locality; `perm` maps new -> old index
-        let perm: Vec<u32> = self.grid.order.clone();
-        self.particles.permute(&perm);
-        self.grid.build(&self.domain, &self.particles.pos, cutoff);
+        let perm: Vec<u32> = if sort {
+            let perm = self.grid.order.clone();
+            self.particles.permute(&perm);
+            self.grid.build(&self.domain, &self.particles.pos, cutoff);
+            perm
+        } else {
+            (0..n as u32).collect()
+        };
         {
             let p = &self.particles;
             let inp = RebuildInput {
@@ -2250,7 +2390,11 @@ impl Simulation {
                 parallel: self.parallel(),
             };
             // the slabs first: the rebuild orients the pairs by them
-            self.pairs.set_slabs(&self.grid, self.domain.periodic[2]);
+            if sort {
+                self.pairs.set_slabs(&self.grid, self.domain.periodic[2]);
+            } else {
+                self.pairs.set_one_slab(&self.grid, n);
+            }
             self.pairs.rebuild(&inp, &mut self.candidates);
             for (w, list) in self.walls.iter().zip(self.wall_lists.iter_mut()) {
                 list.rebuild(&p.pos, &p.radius, |x| w.gap(x), self.skin, Some(&perm));
@@ -2800,7 +2944,9 @@ impl Simulation {
                             torque -= m_axis.dot(wall.normal);
                         }
                         list.force[c] = cf.force;
-                        list.branch[c] = -gm.n * gm.l_i;
+                        // to the wall's surface, a - delta, where the volume that the walls
+                        // bound ends: so sum l (x) f / V is the walls' traction in a static state
+                        list.branch[c] = -gm.n * (gm.l_i - 0.5 * gm.delta);
                     }
                 }
             }

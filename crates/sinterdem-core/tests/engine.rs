@@ -965,10 +965,11 @@ fn dense_gas_after(seed: u64, steps: u64) -> Simulation {
 #[test]
 fn a_compute_between_two_edits_leaves_no_trace() {
     // an edit, a compute's evaluation there (`prepare_for_compute`), an edit back: the run
-    // that follows is the run without the compute (the evaluation's history is put back)
+    // that follows is the run without the compute, bit for bit (the compute lists the pairs
+    // where the particles are stored and keeps the list before it, which the edit back and
+    // the run go back to), and the compute moves no particle in the storage
     let make = || dense_gas_after(4, 50);
-    let (mut a, mut b) = (make(), make());
-    // positions by id: the compute's list rebuild reorders the particles
+    let (mut a, mut b, mut c) = (make(), make(), make());
     let p0: std::collections::HashMap<u64, Vec3> = a
         .particles
         .id
@@ -976,25 +977,38 @@ fn a_compute_between_two_edits_leaves_no_trace() {
         .copied()
         .zip(a.particles.pos.iter().copied())
         .collect();
-    // squeezed about the centre by less than the skin, so that the compute's list (built
-    // there) holds every pair the run's list will
-    let c = Vec3::new(4.75, 4.75, 4.75);
+    // squeezed about the centre by more than the skin, so that the edited state's list misses
+    // pairs (with history) of the list before it
+    let centre = Vec3::new(4.75, 4.75, 4.75);
     let in_order = |s: &Simulation, f: f64| -> Vec<Vec3> {
         s.particles
             .id
             .iter()
-            .map(|id| c + (p0[id] - c) * f)
+            .map(|id| centre + (p0[id] - centre) * f)
             .collect()
     };
-    for (s, compute) in [(&mut a, true), (&mut b, false)] {
-        let squeezed = in_order(s, 0.995);
+    for (s, compute) in [(&mut a, true), (&mut b, false), (&mut c, true)] {
+        let squeezed = in_order(s, 0.97);
         s.set_positions(&squeezed).unwrap();
         if compute {
+            let ids = s.particles.id.clone();
             s.prepare_for_compute().unwrap();
+            assert!(s.list_is_a_computes());
             assert!(measure::stress(s).0[0][0].is_finite());
+            assert_eq!(s.particles.id, ids, "a compute moved particles in the storage");
+            assert_eq!(s.particles.pos, squeezed);
         }
         let back = in_order(s, 1.0);
         s.set_positions(&back).unwrap();
+        if compute {
+            // and once more at the restored state, then through a restart file
+            s.prepare_for_compute().unwrap();
+            let _ = measure::contacts(s);
+        }
+    }
+    let bytes = restart::to_bytes(&c, b"");
+    let (mut c, _) = restart::from_bytes(&bytes).unwrap();
+    for s in [&mut a, &mut b, &mut c] {
         s.run(30).unwrap();
     }
     let bits = |s: &Simulation| {
@@ -1011,19 +1025,8 @@ fn a_compute_between_two_edits_leaves_no_trace() {
         v.sort();
         v
     };
-    let (ba, bb) = (bits(&a), bits(&b));
-    let worst = ba
-        .iter()
-        .zip(&bb)
-        .map(|(x, y)| {
-            (0..3)
-                .map(|k| (f64::from_bits(x.1[k]) - f64::from_bits(y.1[k])).abs())
-                .fold(0.0, f64::max)
-        })
-        .fold(0.0, f64::max);
-    // the compute's rebuild reorders the particles, so sums run in another order: equal to
-    // round-off, not bit for bit (the evaluation's history kept moved them by some 1e-3)
-    assert!(worst < 1e-10, "max position difference {worst:e}");
+    assert!(bits(&a) == bits(&b), "a compute changed the run after it");
+    assert!(bits(&c) == bits(&b), "a compute changed the run after a restart");
     // every contact's history, by the ids of its particles
     let history = |s: &Simulation| {
         let id = &s.particles.id;
@@ -1038,14 +1041,9 @@ fn a_compute_between_two_edits_leaves_no_trace() {
         v.sort();
         v
     };
-    let (ha, hb) = (history(&a), history(&b));
-    assert!(ha.len() > 1000 && ha.len() == hb.len());
-    let worst = ha
-        .iter()
-        .zip(&hb)
-        .map(|(x, y)| (f64::from_bits(x.2) - f64::from_bits(y.2)).abs())
-        .fold(0.0, f64::max);
-    assert!(worst < 1e-12, "max delta_max difference {worst:e}");
+    let hb = history(&b);
+    assert!(hb.len() > 1000 && history(&a) == hb && history(&c) == hb);
+    assert_eq!((a.rebuilds, c.rebuilds), (b.rebuilds, b.rebuilds));
 }
 
 #[test]
@@ -2468,4 +2466,85 @@ fn a_shear_rate_is_refused_across_bounded_axes_and_as_nan() {
         "{:?}",
         empty.domain
     );
+}
+
+/// A sphere squeezed between two planes, at rest: the volume average over the slab the planes
+/// bound, (1/V) sum l (x) f with the wall contacts' branch to the planes (a - delta), is the
+/// planes' traction f/A exactly (the divergence theorem), with or without adhesion. (The
+/// branch to the middle of the overlap, a - delta/2, gave (a - delta/2)/(a - delta) times it.)
+#[test]
+fn a_squeezed_sphere_has_the_walls_traction_as_its_volume_average() {
+    for kc in [0.0, 2.0e4] {
+        let (a, delta) = (0.5, 0.01);
+        let l = 4.0;
+        let mut sim = Simulation::new(
+            Vec3::ZERO,
+            Vec3::new(l, l, 2.0 * a),
+            [true, true, false],
+            1e-4,
+            1,
+        )
+        .unwrap();
+        let m = Material {
+            k1: 1.0e4,
+            k2: 1.0e4,
+            kc,
+            density: 1.0,
+            ..Default::default()
+        };
+        sim.add_species(m).unwrap();
+        sim.add_particles(&[Vec3::new(2.0, 2.0, a)], &[a], &[0], None)
+            .unwrap();
+        let e = Vec3::new(0.0, 0.0, 1.0);
+        sim.add_wall(e, e * delta, WallMotion::Fixed, m).unwrap();
+        sim.add_wall(-e, e * (2.0 * a - delta), WallMotion::Fixed, m)
+            .unwrap();
+        sim.prepare().unwrap();
+        let f = sim.walls[0].force.z.abs();
+        assert!((f - 1.0e4 * delta).abs() < 1e-9, "{f}");
+        let v = measure::volume(&sim);
+        assert!((v - l * l * (2.0 * a - 2.0 * delta)).abs() < 1e-12 * v);
+        let (c, _) = measure::stress(&sim);
+        let traction = f / (l * l);
+        assert!((c[2][2] - traction).abs() < 1e-12 * traction, "{} {traction}", c[2][2]);
+        let shares = measure::particle_stress(&sim).0;
+        assert!((shares[0][2][2] / v - traction).abs() < 1e-12 * traction);
+    }
+}
+
+/// After an edit that stales the list, a compute and then a run (or a heal and a run) give the
+/// run without the compute bit for bit, for one thread and two.
+#[test]
+fn a_run_after_a_compute_on_an_edited_state_is_the_run_without_it() {
+    for threads in [1, 2] {
+        let mut runs = Vec::new();
+        for (compute, heal_too) in [(false, false), (true, false), (false, true), (true, true)] {
+            let mut s = dense_gas_after(5, 40);
+            s.set_threads(threads).unwrap();
+            s.parallel_min_particles = 0;
+            let moved: Vec<Vec3> = s
+                .particles
+                .pos
+                .iter()
+                .map(|&x| x * 0.98 + Vec3::new(0.1, 0.0, 0.0))
+                .collect();
+            s.set_positions(&moved).unwrap();
+            if compute {
+                s.prepare_for_compute().unwrap();
+                let _ = measure::stress(&s);
+            }
+            if heal_too {
+                heal(&mut s, 50.0, HealSelector::All, false).unwrap();
+            }
+            s.run(40).unwrap();
+            let mut v: Vec<(u64, [u64; 3])> = (0..s.particles.len())
+                .map(|i| (s.particles.id[i], s.particles.vel[i].to_array().map(f64::to_bits)))
+                .collect();
+            v.sort();
+            runs.push((heal_too, v));
+        }
+        assert!(runs[0].1 == runs[1].1, "{threads} threads: the compute left a trace");
+        assert!(runs[2].1 == runs[3].1, "{threads} threads: the compute left a trace before a heal");
+        assert!(runs[0].1 != runs[2].1, "the heal changed nothing");
+    }
 }

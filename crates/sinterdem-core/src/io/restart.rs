@@ -313,7 +313,9 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     w.v3(sim.gravity);
     w.u8(sim.allow_large_dt as u8);
     w.u64(sim.rng.state);
-    w.u64(sim.rebuilds);
+    // (a compute's list, in the storage order, is written stale: reading rebuilds it)
+    let (rebuilds, list_valid) = sim.saved_list_state();
+    w.u64(rebuilds);
     w.u64(sim.next_id);
     w.len(sim.species.len());
     sim.species.iter().for_each(|m| w.material(m));
@@ -381,7 +383,7 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     w.v3s(&sim.pos_ref);
     w.f64s(&sim.radius_ref);
     w.f64s(&sim.wall_ref);
-    w.u8(sim.list_valid as u8);
+    w.u8(list_valid as u8);
     w.u8(forces_valid as u8);
     w.u8(sim.forces_at_half_step as u8);
     if version >= 5 {

@@ -240,8 +240,10 @@ fn mean_velocity(sim: &Simulation) -> Vec3 {
 }
 
 /// Stress tensor parts (contact, kinetic), Pa, positive in compression:
-/// sigma = (1/V) [sum_p m v' (x) v' + sum_c l_c (x) f_c], l = r_i - r_j for pairs and the
-/// centre-to-wall branch for wall contacts.
+/// sigma = (1/V) [sum_p m v' (x) v' + sum_c l_c (x) f_c], l = r_i - r_j for pairs and for
+/// wall contacts the branch from the centre to the wall's surface (a - delta along the normal,
+/// where the volume the walls bound ends), so that in a static state the walls' traction is
+/// the volume average (the divergence theorem).
 pub fn stress(sim: &Simulation) -> (Tensor, Tensor) {
     let _team = sim.enter_team();
     let p = &sim.particles;

@@ -200,6 +200,18 @@ impl PairList {
         self.slabs.wraps = periodic_z && ns > 1;
     }
 
+    /// One slab of every row, for a list in the particles' storage order, not sorted by cell
+    /// (a compute's, `Simulation::list_for_compute`): each pair held by the lower index.
+    pub fn set_one_slab(&mut self, grid: &CellGrid, n: usize) {
+        let [nx, ny, nz] = grid.dims;
+        self.slab_start.clear();
+        self.slab_start.extend([0, n as u32]);
+        self.slabs.layer_slab.clear();
+        self.slabs.layer_slab.resize(nz.max(1), 0);
+        self.slabs.cells_per_layer = nx * ny;
+        self.slabs.wraps = false;
+    }
+
     /// The slabs of colour c (0, 1): c, c + 2, c + 4, ... when there are at least two slabs;
     /// with one, colour 0 holds it and colour 1 none.
     pub fn colour(&self, c: usize) -> std::iter::StepBy<std::ops::Range<usize>> {
