@@ -633,3 +633,61 @@ def test_whole_numbers_and_vectors_of_the_api_name_themselves():
         sim.run(10, signal_check=-1)
     with pytest.raises(sd.ParameterError, match="'gravity'"):
         sim.gravity = (0, 9.81)
+
+
+# ----------------------------------------------------------------------------- a review's finds (2026-12-21)
+
+def test_growth_that_would_make_masses_subnormal_stops_and_saves_what_loads(tmp_path):
+    """A shrinking run once took radii to 1e-91 m and masses to 1e-269 kg without an error;
+    its restart was then refused. Now the step stops by name, the radii as they were, and
+    what it saves loads."""
+    sim = sd.Simulation(box=((0, 0, 0), (1e-3,) * 3), dt=1e-8, periodic=True, allow_large_dt=True)
+    sim.add_species("g", sd.Material(k1=1e4, k2=5e4))
+    sim.add_particles(np.random.default_rng(0).uniform(0, 1e-3, (20, 3)), 2e-5)
+    sim.growth_rate = -2e8
+    with pytest.raises(sd.UnstableError, match=r"radius growth.*not a normal number"):
+        sim.run(100)
+    assert np.all(sim.radii > 0) and np.all(np.isfinite(sim.radii))
+    sim.save(tmp_path / "x.restart")
+    sd.Simulation.load(tmp_path / "x.restart")
+
+
+def test_a_density_that_makes_masses_subnormal_is_refused():
+    sim = sim_()
+    sim.add_particles([[5, 5, 5]], [0.5])
+    with pytest.raises(sd.ParameterError, match=r"density of species 0.*normal mass"):
+        sim.set_species_material(0, sd.Material(k1=1e4, k2=1e4, density=1e-320))
+    assert sim.masses[0] == pytest.approx(np.pi / 6)  # unchanged
+
+
+def test_a_growth_rate_above_the_per_step_limit_is_refused():
+    sim = sim_()
+    sim.add_particles([[5, 5, 5]], [0.5])
+    sim.growth_rate = 1e30
+    with pytest.raises(sd.ParameterError, match=r"'growth_rate'.*\|g_r\| dt <= 1e-3"):
+        sim.run(1)
+    assert sim.radii[0] == 0.5
+    sim.growth_rate = 5.0  # 5e-4 per step
+    sim.run(1)
+
+
+def test_computes_refuse_walls_that_enclose_nothing():
+    """A floor above its lid: the volume was negative, the stress NaN and the volume
+    fraction negative or infinite, with no error, though a run refuses the state."""
+    sim = sim_()
+    m = sd.Material(k1=1e4, k2=1e4, density=1.0)
+    sim.add_particles([[5, 5, 5]], [0.5])
+    sim.add_wall((0, 0, 1), (0, 0, 6), m)
+    sim.add_wall((0, 0, -1), (0, 0, 4), m)
+    for compute in (sim.volume, sim.volume_fraction, sim.stress, sim.pressure):
+        with pytest.raises(sd.StateError, match=r"the walls enclose no volume"):
+            compute()
+
+
+def test_positions_count_their_wraps_when_added_and_refuse_past_the_image_flags():
+    sim = sim_(periodic=True, box=8.0)
+    sim.add_particles([[1000.0, 5, 5]], [0.5])
+    assert sim.unwrapped_positions[0] == pytest.approx([1000.0, 5, 5])
+    with pytest.raises(sd.ParameterError, match=r"within 1e9 box lengths"):
+        sim.positions = [[1e12, 5, 5]]
+    assert sim.unwrapped_positions[0] == pytest.approx([1000.0, 5, 5])

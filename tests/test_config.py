@@ -14,7 +14,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sinterdem import ConfigError, Material, ParameterError, Simulation, TimeStepError
-from sinterdem.config import SCHEMA, build_simulation, load_config, run_case, schema_markdown, validate
+from sinterdem.config import (SCHEMA, build_simulation, check_setup, load_config, run_case, schema_markdown,
+                              validate)
 from sinterdem.io import read_csv
 from sinterdem.packing import read_xyzr, write_xyzr
 
@@ -110,6 +111,35 @@ def test_examples_validate(path):
     cfg = load_config(path)
     assert cfg["stage"] and cfg["species"]
     assert validate(cfg, source=str(path)) == cfg  # validation is idempotent
+    assert check_setup(cfg).n > 0  # and its set-up builds (what `sinterdem validate` checks)
+
+
+def test_validate_builds_the_set_up_and_finds_what_the_run_would(tmp_path, capsys):
+    """`sinterdem validate` builds the simulation as a run starts it, so that problems found
+    only with the particles in the box are reported before a run (a review found each of
+    these passing validate and refused by run at once), and writes nothing."""
+    from sinterdem.cli import main
+
+    packing = 'kind = "random_loose"\ncount = 300\nradii = { distribution = "uniform", min = 4.5e-6, max = 5.5e-6 }'
+    (tmp_path / "pk.txt").write_text("# x y z r\n3 8e-5\n1e-5 1e-5 1e-5 4e-6\n3e-5 3e-5 3e-5 4e-6\n")
+    cases = {
+        "wall normal": SMALL.replace("periodic = [true, true, false]", "periodic = [true, true, true]"),
+        "cylinder axis": SMALL.replace('[[wall]]\nname = "bottom"', '[[wall]]\nname = "die"\nshape = "cylinder"\n'
+                                       'axis = "z"\npoint = [4e-5, 4e-5, 0]\nradius = 5.0\n\n[[wall]]\nname = "bottom"'),
+        "packing.spacing": SMALL.replace('kind = "random_loose"\ncount = 300',
+                                         'kind = "cubic_lattice"\nlattice = [30, 30, 30]\nspacing = 1e-5'),
+        "particle diameter": SMALL.replace("min = 4.5e-6, max = 5.5e-6", "min = 4.5, max = 5.5"),
+        "N = 3 but 2 rows": SMALL.replace(packing, 'kind = "file"\nfile = "pk.txt"'),
+    }
+    for what, text in cases.items():
+        path = small_cfg(tmp_path, text, name="case.toml")
+        load_config(path)  # the file itself is valid
+        assert main(["validate", str(path)]) == 2, what
+        err = capsys.readouterr().err
+        assert err.startswith("sinterdem: error: ") and what in err and "Traceback" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["case.toml", "pk.txt"]
+    assert main(["validate", str(small_cfg(tmp_path))]) == 0
+    assert "300 particles, dt = " in capsys.readouterr().out
 
 
 def test_docs_config_md_in_sync():
@@ -881,3 +911,40 @@ def test_a_box_servo_stage_reaches_its_target_and_a_killed_run_resumes_it_unchan
     assert sa.step == sb.step and sa.box_work == sb.box_work
     for k in a:
         assert np.array_equal(a[k], b[k]), k
+
+
+def test_a_packing_file_without_its_comment_line_is_refused(tmp_path):
+    """Line 1 is a comment, line 2 'N L': a file that starts at 'N L' once read as one particle
+    in a box of edge 1 (line 2 a row of numbers), and failed later as 'dt = inf'."""
+    f = tmp_path / "pk.txt"
+    f.write_text("2 10.0\n1 1 1 0.5\n4 4 4 0.5\n")
+    with pytest.raises(ParameterError, match=r"line 2 must be 'N L'.*found '1 1 1 0.5'.*comment \(is it missing"):
+        read_xyzr(f)
+    text = SMALL.replace('kind = "random_loose"\ncount = 300\nradii = { distribution = "uniform", min = 4.5e-6, '
+                         'max = 5.5e-6 }', 'kind = "file"\nfile = "pk.txt"')
+    with pytest.raises(ConfigError, match=r"line 2 must be 'N L'.*comment \(is it missing"):
+        build_simulation(load_config(small_cfg(tmp_path, text)))
+
+
+def test_dt_factor_without_any_possible_contact_says_so(tmp_path):
+    text = SMALL.replace("count = 300", "count = 1").replace('[[wall]]\nname = "bottom"\nface = "z-"\n\n', "")
+    text = text.replace('[[wall]]\nname = "top"\nface = "z+"\nmaterial = { base = "grain", mu_s = 0.01 }\n', "")
+    text = text.split("[[stage]]")[0] + '[[stage]]\nname = "s"\nsteps = 10\n'
+    with pytest.raises(ConfigError, match=r"dt_factor: there is no contact duration.*1 particle.*0 wall.*give dt"):
+        build_simulation(load_config(small_cfg(tmp_path, text)))
+
+
+def test_summary_json_is_standard_json_when_a_value_is_not_finite(tmp_path):
+    """A stop criterion's value on a gas with no contacts is infinite (E_kin / E_el with no
+    elastic energy): summary.json writes it as null, not Python's Infinity, which JSON
+    readers refuse."""
+    text = SMALL.replace("count = 300", "count = 5").split("[[stage]]")[0]
+    text += ('[[stage]]\nname = "gas"\nmax_steps = 20\n'
+             'stop = { quantity = "energy_ratio", below = 1e-5, check_every = 10 }\n')
+    run_case(load_config(small_cfg(tmp_path, text)), tmp_path / "out", progress=False)
+
+    def refuse(name):
+        raise ValueError(f"not JSON: {name}")
+
+    s = json.loads((tmp_path / "out" / "summary.json").read_text(), parse_constant=refuse)
+    assert s["stages"][0]["value"] is None and s["stages"][0]["met"] is False

@@ -55,11 +55,13 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_validate(args) -> int:
-    from .config import load_config
+    from .config import check_setup, load_config
 
     cfg = load_config(args.config)
+    sim = check_setup(cfg, args.config)
     print(f"{args.config}: OK ({len(cfg['species'])} species, packing '{cfg['packing']['kind']}', "
-          f"{len(cfg.get('wall') or [])} wall(s), {len(cfg['stage'])} stage(s))")
+          f"{len(cfg.get('wall') or [])} wall(s), {len(cfg['stage'])} stage(s); {sim.n} particles, "
+          f"dt = {sim.dt:.4g} s)")
     return 0
 
 

@@ -34,7 +34,7 @@ except ImportError:  # Python < 3.11
 import numpy as np
 
 from . import _core
-from .io.files import atomic_write
+from .io.files import atomic_write, json_safe
 from .errors import ConfigError, ParameterError, SinterdemError, StateError, TimeStepError
 from .material import Material
 from .runner import defer_signals
@@ -1021,11 +1021,13 @@ def _read_packing_file(path: str, scale: float) -> Tuple[np.ndarray, np.ndarray,
             lines = f.read().splitlines()
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"{where}: cannot read it: {e}") from None
+    head = lines[1].split() if len(lines) > 1 else []
     try:
-        n_s, l_s = lines[1].split()[:2]
+        n_s, l_s = head  # exactly two: a row of numbers there means line 1's comment is missing
         n, box = int(n_s), float(l_s)
-    except (IndexError, ValueError):
-        raise ConfigError(f"{where}: line 2 must be 'N L' (particle count, box edge)") from None
+    except ValueError:
+        raise ConfigError(f"{where}: line 2 must be 'N L' (particle count, box edge), found "
+                          f"{' '.join(head)!r}; line 1 is a comment (is it missing?)") from None
     rows = [ln for ln in lines[2:] if ln.strip()]
     if len(rows) != n:
         raise ConfigError(f"{where}: line 2 says N = {n} but {len(rows)} rows follow")
@@ -1242,7 +1244,23 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
                     "packing.lo and packing.hi")
     sim.growth_rate = cfg["growth_rate"]
     if "dt_factor" in cfg:
-        sim.dt = cfg["dt_factor"] * sim.contact_duration()
+        t_c = sim.contact_duration()
+        if not math.isfinite(t_c):
+            raise ConfigError(f"{source}: dt_factor: there is no contact duration t_c to scale ({sim.n} "
+                              f"particle(s), {len(sim.walls)} wall(s): no contact can form); give dt (s)")
+        sim.dt = cfg["dt_factor"] * t_c
+    return sim
+
+
+def check_setup(config: Union[Dict[str, Any], str, os.PathLike], source: Optional[str] = None):
+    """What `sinterdem validate` checks beyond the file itself: builds the simulation as a run
+    starts it (the packing, its file, the walls and cylinders in the box, dt against t_c)
+    and its first neighbour list (a periodic box long enough for the particles), without a
+    step; raises what the run would. Returns the simulation."""
+    cfg, source = _as_config(config, source)
+    sim = build_simulation(cfg)
+    _check_dt(sim, source, "dt" if "dt" in cfg else "dt_factor")
+    sim.prepare()
     return sim
 
 
@@ -1277,7 +1295,9 @@ def config_hash(cfg: Dict[str, Any]) -> str:
 
 
 def _atomic_json(path: Path, data: Any) -> None:
-    atomic_write(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+    # (standard JSON: a value that is not finite, such as a stop criterion's on a gas with
+    # no contacts, is written as null)
+    atomic_write(path, json.dumps(json_safe(data), indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
 class _CaseOps:

@@ -59,9 +59,12 @@ def read_xyzr(path: Union[str, Path], *, with_species: bool = False):
         f.readline()
         head = f.readline().split()
     try:
+        if len(head) != 2:
+            raise ValueError
         n, box = int(head[0]), float(head[1])
-    except (IndexError, ValueError):
-        raise ParameterError(f"'{path}': line 2 must be 'N L' (particle count, box edge)") from None
+    except ValueError:
+        raise ParameterError(f"'{path}': line 2 must be 'N L' (particle count, box edge), found "
+                             f"{' '.join(head)!r}; line 1 is a comment (is it missing?)") from None
     try:
         data = np.loadtxt(path, skiprows=2, ndmin=2)
     except ValueError as e:

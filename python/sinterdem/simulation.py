@@ -1049,8 +1049,8 @@ class Simulation:
     def images(self) -> np.ndarray:
         """(N, 3) int32 periodic image flags, in the storage order: how many box lengths each
         particle has been wrapped by along each axis (as LAMMPS's image flags; in a tilted
-        cell, how many of its edge vectors). A position set outside the box counts its wrap
-        too."""
+        cell, how many of its edge vectors). A position set or added outside the box counts its
+        wraps too (up to 1e9 box lengths)."""
         return _view(self._core.images(), np.uint32, 3).view(np.int32)
 
     @property

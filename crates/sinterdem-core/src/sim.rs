@@ -321,7 +321,21 @@ impl Simulation {
                 self.species.len()
             )));
         }
-        self.species[s] = m;
+        // every sphere's mass and inertia at the new density must be normal numbers, as
+        // `add_particles` asks (a density of 1e-300 made them subnormal, and the restart
+        // written after it was refused)
+        let old = std::mem::replace(&mut self.species[s], m);
+        let checked = (0..self.particles.len())
+            .filter(|&i| self.particles.species[i] as usize == s)
+            .try_for_each(|i| self.check_radius(i, self.particles.radius[i], s as u32));
+        if let Err(e) = checked {
+            self.species[s] = old;
+            return Err(Error::Parameter {
+                name: format!("density of species {s}"),
+                value: format!("{}", m.density),
+                allowed: format!("a density at which every sphere of the species has a normal mass: {e}"),
+            });
+        }
         let p = &mut self.particles;
         for i in 0..p.len() {
             if p.species[i] as usize == s {
@@ -624,8 +638,11 @@ impl Simulation {
             ids.push(self.next_id);
             self.next_id += 1;
             p.species.push(species[i]);
-            p.pos.push(self.domain.wrap(pos[i]));
-            p.image.push([0; 3]);
+            // a position given outside the box along a periodic axis counts its wraps, as the
+            // positions' setter does
+            let (x, crossed) = self.domain.wrap_counting(pos[i]);
+            p.pos.push(x);
+            p.image.push(crossed);
             p.frozen.push(false);
             if p.has_external_forces() {
                 p.ext_force.push(Vec3::ZERO);
@@ -697,6 +714,19 @@ impl Simulation {
         }
         for k in 0..3 {
             let x = p.get(k);
+            // (the image count of a periodic axis is an i32: beyond it the unwrapped position
+            // would be lost)
+            let images = ((x - self.domain.lo.get(k)) / self.domain.length(k)).abs();
+            if self.domain.periodic[k] && images >= MAX_IMAGES {
+                return Err(Error::Parameter {
+                    name: format!("{what}[{i}]"),
+                    value: format!("{:?}", p.to_array()),
+                    allowed: format!(
+                        "within {MAX_IMAGES:e} box lengths of the box along periodic axis {k} \
+                         (the wraps a position counts must fit the image flags)"
+                    ),
+                });
+            }
             if !self.domain.periodic[k] && (x < self.domain.lo.get(k) || x > self.domain.hi.get(k))
             {
                 return Err(Error::Parameter {
@@ -1332,6 +1362,19 @@ impl Simulation {
         }
         self.check_strain_per_step(self.strain_rate, self.dt)?;
         self.check_shear_per_step(self.shear_rate, self.dt)?;
+        if self.growth_rate.abs() * self.dt > MAX_STRAIN_PER_STEP {
+            // (as a box's strain: a typo's 1e30 1/s left infinite radii after one step)
+            return Err(Error::Parameter {
+                name: "growth_rate".into(),
+                value: format!("{}", self.growth_rate),
+                allowed: format!(
+                    "|g_r| dt <= {MAX_STRAIN_PER_STEP:e}, i.e. |g_r| <= {:e} 1/s at dt = {:e} s \
+                     (quasi-static growth needs g_r t_c << 1), or set allow_large_dt",
+                    MAX_STRAIN_PER_STEP / self.dt,
+                    self.dt
+                ),
+            });
+        }
         let t_c = self.contact_duration();
         // (a few ulps of slack: dt = 0.1 t_c, as a config's dt_factor gives it, can round one
         // ulp above t_c/10)
@@ -1704,7 +1747,10 @@ impl Simulation {
             return Err(e);
         }
         if self.growth_rate != 0.0 {
-            self.grow(dt);
+            if let Err(e) = self.grow(dt) {
+                self.step += 1;
+                return Err(e);
+            }
         }
         if self.track_losses {
             self.losses += self.ended_losses(dt);
@@ -1940,8 +1986,28 @@ impl Simulation {
         }
     }
 
-    fn grow(&mut self, dt: f64) {
+    /// Radius growth over one step, masses following; a sphere whose mass or moment of inertia
+    /// would leave the normal numbers (a shrinking run's 1e-91 m radii gave 1e-269 kg masses,
+    /// whose restart was refused) stops the run, with the radii as they were.
+    fn grow(&mut self, dt: f64) -> Result<()> {
         let factor = (self.growth_rate * dt).exp();
+        let p = &self.particles;
+        for i in 0..p.len() {
+            let a = p.radius[i] * factor;
+            let (m, inertia) =
+                Particles::sphere_mass(a, self.species[p.species[i] as usize].density);
+            if !(a.is_finite() && a > 0.0 && m.is_normal() && inertia.is_normal()) {
+                return Err(Error::Unstable {
+                    step: self.step + 1,
+                    particle: Some(p.id[i]),
+                    what: format!(
+                        "radius growth (growth_rate {:e} 1/s) took its radius to {a:e} m, \
+                         where its mass {m:e} kg is not a normal number: stop the growth earlier",
+                        self.growth_rate
+                    ),
+                });
+            }
+        }
         let p = &mut self.particles;
         for i in 0..p.len() {
             let a = p.radius[i] * factor;
@@ -1952,6 +2018,7 @@ impl Simulation {
             p.inertia[i] = inertia;
         }
         p.refresh_inverse();
+        Ok(())
     }
 
     /// Wall areas for the wall stress and servo control: a given area, or the area of the wall's
@@ -2956,6 +3023,10 @@ impl Simulation {
         }
     }
 }
+
+/// How many box lengths from the box a position may lie along a periodic axis (its wraps are
+/// counted in an i32).
+pub const MAX_IMAGES: f64 = 1.0e9;
 
 /// The largest strain of a deforming box in one step (`Simulation::set_strain_rate`).
 pub const MAX_STRAIN_PER_STEP: f64 = 1e-3;

@@ -1264,8 +1264,25 @@ impl PySim {
     fn external_work(&self) -> f64 {
         measure::external_work(&self.sim)
     }
+    /// The sample's volume, refused where the walls enclose none (a floor above its lid: a
+    /// negative volume, NaN stresses and an infinite volume fraction, which the run refuses).
+    fn enclosed_volume(&self, py: Python<'_>) -> PyResult<f64> {
+        let v = measure::volume(&self.sim);
+        guard(py, || {
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(state_err(format!(
+                    "the walls enclose no volume ({v:e} m^3): opposite walls have met or \
+                     crossed, or the tilted walls' sides leave no room; the stress, volume \
+                     and volume fraction need a sample between them"
+                )))
+            }
+        })
+    }
     /// (contact part, kinetic part) of the stress tensor, row-major, Pa.
     fn stress(&mut self, py: Python<'_>) -> PyResult<(Vec<f64>, Vec<f64>)> {
+        self.enclosed_volume(py)?;
         self.ready(py)?;
         let (c, k) = measure::stress(&self.sim);
         Ok((
@@ -1279,11 +1296,12 @@ impl PySim {
         let flat = |t: Vec<measure::Tensor>| t.iter().flatten().flatten().copied().collect();
         Ok((flat(c), flat(k)))
     }
-    fn volume(&self) -> f64 {
-        measure::volume(&self.sim)
+    fn volume(&self, py: Python<'_>) -> PyResult<f64> {
+        self.enclosed_volume(py)
     }
-    fn volume_fraction(&self) -> f64 {
-        measure::volume_fraction(&self.sim)
+    fn volume_fraction(&self, py: Python<'_>) -> PyResult<f64> {
+        self.enclosed_volume(py)?;
+        Ok(measure::volume_fraction(&self.sim))
     }
     #[pyo3(signature = (min_contacts=4))]
     fn coordination(&mut self, py: Python<'_>, min_contacts: u32) -> PyResult<(f64, f64, usize)> {

@@ -8,8 +8,12 @@ file could not be written. The standard library has no atomic replace-with-conte
 """
 
 import contextlib
+import math
 import os
 import uuid
+from pathlib import Path
+
+import numpy as np
 
 
 @contextlib.contextmanager
@@ -49,3 +53,23 @@ def atomic_write(path, data):
             except OSError:
                 pass
             raise
+
+
+def json_safe(o):
+    """A copy that `json.dumps` writes as standard JSON: non-finite floats become None (null;
+    Python's `Infinity` and `NaN` are not JSON, and other readers refuse them), numpy scalars
+    and arrays plain numbers and lists, paths strings."""
+    if isinstance(o, dict):
+        return {str(k): json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_safe(v) for v in o]
+    if isinstance(o, (float, np.floating)):
+        f = float(o)
+        return f if math.isfinite(f) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.ndarray):
+        return json_safe(o.tolist())
+    if isinstance(o, Path):
+        return str(o)
+    return o

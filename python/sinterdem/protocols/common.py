@@ -16,7 +16,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from ..errors import ParameterError
-from ..io.files import atomic_write
+from ..io.files import atomic_write, json_safe
 from ..material import Material
 
 # ----------------------------------------------------------------------------- tables
@@ -113,22 +113,7 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def _clean(o: Any) -> Any:
-    """JSON-safe copy: non-finite floats become None."""
-    if isinstance(o, dict):
-        return {str(k): _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, (float, np.floating)):
-        f = float(o)
-        return f if math.isfinite(f) else None
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
-    if isinstance(o, Path):
-        return str(o)
-    return o
+_clean = json_safe  # (the name the protocols use)
 
 
 def write_json(path: os.PathLike, obj: Any) -> None:
