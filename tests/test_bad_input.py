@@ -691,3 +691,34 @@ def test_positions_count_their_wraps_when_added_and_refuse_past_the_image_flags(
     with pytest.raises(sd.ParameterError, match=r"within 1e9 box lengths"):
         sim.positions = [[1e12, 5, 5]]
     assert sim.unwrapped_positions[0] == pytest.approx([1000.0, 5, 5])
+
+
+def test_api_misuses_get_errors_that_name_the_parameter():
+    """Plain TypeErrors, OverflowErrors and silent coercions a review found, each now a
+    ParameterError naming what is wrong."""
+    sim = sim_(periodic=True)
+    sim.add_particles([[5, 5, 5], [2, 2, 2]], [0.5, 0.5])
+    m = sd.Material(k1=1e4, k2=1e4, density=1.0)
+    cases = [
+        (lambda: setattr(sim, "velocities", [["a", 0, 0], [0, 0, 0]]), r"'velocities' must be an array of numbers"),
+        (lambda: setattr(sim, "velocities", np.zeros((2, 3), complex)), r"'velocities' must hold real numbers"),
+        (lambda: sim.coordination(2**40), r"'min_contacts'"),
+        (lambda: sim.by_id(np.zeros(3)), r"by_id: the array has 3 rows for 2 particles"),
+        (lambda: sim.heal("1"), r"'kc' = '1'"),
+        (lambda: sim.heal(1.0, walls="no"), r"'walls' = 'no'.*True or False"),
+        (lambda: sim.add_species(5, m), r"species name 5"),
+        (lambda: sim.add_species("h", {"k1": 1}), r"must be a sinterdem.Material.*dict"),
+        (lambda: sd.simulation.Periodic(float("nan")), r"'period'"),
+        (lambda: sd.simulation.After(float("nan")), r"'n'"),
+        (lambda: sd.simulation.When(lambda s: True, every=float("nan")), r"'every'"),
+        (lambda: sd.simulation.When("x"), r"'condition'"),
+        (lambda: sd.Material.from_ratios(k2=1e4, k1_k2=0.5, kc_k3=0.1), r"'kc_k3' \(did you mean 'kc_k2'\?\)"),
+        (lambda: sd.Material(k1=1, k2=1, coulomb=None), r"'coulomb' = None"),
+    ]
+    for call, pattern in cases:
+        with pytest.raises(sd.ParameterError, match=pattern):
+            call()
+    box = sim_()
+    with pytest.raises(sd.ParameterError, match=r"'inside' = 'no'"):
+        box.add_cylinder("z", (5, 5, 5), 3.0, m, inside="no")
+    assert len(box.walls) == 0

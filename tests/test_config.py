@@ -828,6 +828,22 @@ vtk = 0
 """
 
 
+def test_the_command_prints_warnings_as_its_own_lines(tmp_path, capsys):
+    """A warning from a run (an empty load box) reads 'sinterdem: warning: ...', not Python's
+    file:line with the source line, also under --quiet."""
+    import warnings
+
+    from sinterdem.cli import main
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")  # (the test run makes warnings errors)
+        assert main(["run", str(small_cfg(tmp_path, PLATE, "plate.toml")), "--out", str(tmp_path / "r"),
+                     "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "sinterdem: warning: stage[2].load[1]: no particle centre in the box" in err
+    assert "UserWarning" not in err and ".py:" not in err
+
+
 def test_stages_freeze_drive_load_and_unfreeze_particles_by_boxes(tmp_path):
     p = small_cfg(tmp_path, PLATE, "plate.toml")
     cfg = load_config(p)

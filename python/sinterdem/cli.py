@@ -43,14 +43,15 @@ def _cmd_run(args) -> int:
             print(f"sinterdem: warning: stage '{st['name']}' used its whole step budget ({st['steps']} steps) "
                   f"without meeting its stop criterion (last value {st['value']})", file=sys.stderr)
     if not args.quiet:
-        walls = "  ".join(f"{k} {v:.4g}" for k, v in s["wall_stress"].items())
+        walls = "  ".join(f"{k} {v + 0.0:.4g}" for k, v in s["wall_stress"].items())  # (+ 0.0: no "-0")
         print(f"{s['name']}: {len(s['stages'])} stage(s), {s['steps']} steps, t = {s['time']:.6g} s, "
               f"{s['wall_s_total']:.1f} s wall time")
         print(f"  volume fraction {s['volume_fraction']:.4f}  pressure {s['pressure']:.4g} Pa  "
               f"coordination {s['coordination']:.3f}")
         if walls:
             print(f"  wall stresses [Pa]: {walls}")
-        print(f"  output: {s['outdir']} (thermo.csv, summary.json, restart.restart)")
+        vtk = ", vtk/" if (Path(s["outdir"]) / "vtk").is_dir() else ""
+        print(f"  output: {s['outdir']} (thermo.csv, summary.json, restart.restart{vtk})")
     return 0
 
 
@@ -189,8 +190,21 @@ def _error(msg: str) -> int:
     return 2
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as the command's other messages read (not Python's file:line and source)."""
+    print(f"sinterdem: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """The `sinterdem` entry point; returns the exit status."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        return _main(argv)
+
+
+def _main(argv: Optional[Sequence[str]]) -> int:
     from .errors import SinterdemError
 
     argv = list(sys.argv[1:] if argv is None else argv)

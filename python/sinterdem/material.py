@@ -85,6 +85,9 @@ class Material:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if f.name == "coulomb":
+                if v not in ("adhesive_limit", "abs_normal_force"):
+                    raise ParameterError(f"parameter 'coulomb' = {v!r} is invalid: allowed 'adhesive_limit' "
+                                         "(mu (f_n + kc delta)) or 'abs_normal_force' (mu |f_n|)")
                 continue
             # (numbers.Real: numpy scalars too, as np.arange sweeps give them)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
@@ -109,7 +112,35 @@ class Material:
         return Material(**d)
 
     @classmethod
-    def from_ratios(
+    def from_ratios(cls, *args: Any, **kwargs: Any) -> "Material":
+        """The review's way of writing parameters: stiffnesses relative to k2 (k1_k2 = k1/k2,
+        kc_k2 = kc/k2, ks_k2 = k_s/k2, ...), viscosities relative to gamma_n (gt_gn =
+        gamma_t/gamma_n, gb_gn = gamma_b/gamma_n, ...), and one sliding friction mu = mu_s = mu_d.
+        Parameters: k2, k1_k2 (required), kc_k2, ks_k2, kr_k2, ko_k2, gamma_n, gt_gn, gr_gn,
+        go_gn, gb_gn, gbr_gn, phi_f (0.05), mu, mu_r, mu_o, density (2000), coulomb."""
+        import difflib
+        import inspect
+
+        names = list(inspect.signature(cls._from_ratios).parameters)
+        unknown = [k for k in kwargs if k not in names]
+        if unknown:
+            hints = [f" (did you mean '{m[0]}'?)" if (m := difflib.get_close_matches(k, names, 1)) else ""
+                     for k in unknown]
+            raise ParameterError("unknown ratio parameter(s) " + ", ".join(f"'{k}'{h}" for k, h in zip(unknown, hints))
+                                 + f"; allowed: {', '.join(names)}")
+        if len(args) > len(names):
+            raise ParameterError(f"Material.from_ratios takes at most {len(names)} positional parameters")
+        for name, v in zip(names, args):
+            if name in kwargs:
+                raise ParameterError(f"ratio parameter '{name}' given twice")
+            kwargs[name] = v
+        missing = [n for n in ("k2", "k1_k2") if n not in kwargs]
+        if missing:
+            raise ParameterError(f"ratio parameter(s) {missing} missing: k2 (N/m) and k1_k2 are required")
+        return cls._from_ratios(**kwargs)
+
+    @classmethod
+    def _from_ratios(
         cls,
         k2: float,
         k1_k2: float,
@@ -130,10 +161,6 @@ class Material:
         density: float = 2000.0,
         coulomb: str = "adhesive_limit",
     ) -> "Material":
-        """The review's way of writing parameters: stiffnesses relative to k2 (k1_k2 = k1/k2,
-        kc_k2 = kc/k2, ks_k2 = k_s/k2, ...), viscosities relative to gamma_n (gt_gn =
-        gamma_t/gamma_n, gb_gn = gamma_b/gamma_n, ...), and one sliding friction mu = mu_s = mu_d.
-        """
         for name, v in (("k2", k2), ("k1_k2", k1_k2)):
             if not (isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
                     and math.isfinite(v) and v > 0):

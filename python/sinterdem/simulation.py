@@ -44,9 +44,8 @@ class Periodic(Trigger):
     """Every `period` steps (at steps that are multiples of the period, plus `phase`)."""
 
     def __init__(self, period: int, phase: int = 0):
-        if int(period) < 1:
-            raise ParameterError(f"parameter 'period' = {period} is invalid: allowed an integer >= 1")
-        self.period, self.phase = int(period), int(phase)
+        self.period = _whole_in("period", period, 1, 2**63 - 1)
+        self.phase = _whole_in("phase", phase, 0, 2**63 - 1)
 
     def next_step(self, step: int) -> int:
         k = (step - self.phase) // self.period + 1
@@ -60,7 +59,7 @@ class After(Trigger):
     """Every step after step `n`."""
 
     def __init__(self, n: int):
-        self.n = int(n)
+        self.n = _whole_in("n", n, 0, 2**63 - 1)
 
     def next_step(self, step: int) -> int:
         return max(step + 1, self.n + 1)
@@ -73,7 +72,10 @@ class When(Trigger):
     """When `condition(sim)` is true, checked every `every` steps."""
 
     def __init__(self, condition: Callable[["Simulation"], bool], every: int = 100):
-        self.condition, self.every = condition, max(1, int(every))
+        if not callable(condition):
+            raise ParameterError(f"parameter 'condition' = {condition!r} is invalid: allowed a function "
+                                 "of the simulation that returns True or False")
+        self.condition, self.every = condition, _whole_in("every", every, 1, 2**63 - 1)
 
     def next_step(self, step: int) -> int:
         return (step // self.every + 1) * self.every
@@ -343,6 +345,13 @@ def _whole_in(name: str, n, lo: int, hi: int) -> int:
     return int(n)
 
 
+def _flag(name: str, v) -> bool:
+    """True or False (numpy's too), named in the error: bool("no") is True."""
+    if not isinstance(v, (bool, np.bool_)):
+        raise ParameterError(f"parameter '{name}' = {v!r} is invalid: allowed True or False")
+    return bool(v)
+
+
 def _vec3(name: str, v) -> Tuple[float, float, float]:
     try:
         out = tuple(float(x) for x in v)
@@ -357,7 +366,12 @@ MAX_THREADS = 4096
 
 
 def _f64(a, shape_last: Optional[int], name: str) -> np.ndarray:
-    arr = np.ascontiguousarray(a, dtype=np.float64)
+    if np.iscomplexobj(a):
+        raise ParameterError(f"'{name}' must hold real numbers, got complex ones")
+    try:
+        arr = np.ascontiguousarray(a, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ParameterError(f"'{name}' must be an array of numbers: {e}") from None
     if shape_last is not None and (arr.ndim != 2 or arr.shape[1] != shape_last):
         raise ParameterError(f"'{name}' must be an (N, {shape_last}) array, got shape {arr.shape}")
     if shape_last is None and arr.ndim != 1:
@@ -468,8 +482,13 @@ class Simulation:
     def add_species(self, name: str, material: Material) -> int:
         """A species with its material (also its contact material with itself, and with the
         species before it until set_pair_material says otherwise)."""
+        if not isinstance(name, str) or not name:
+            raise ParameterError(f"species name {name!r} is invalid: allowed a non-empty string")
         if name in self.species_names:
             raise ParameterError(f"species '{name}' exists already")
+        if not isinstance(material, Material):
+            raise ParameterError(f"the material of species '{name}' must be a sinterdem.Material, got "
+                                 f"{type(material).__name__} (Material(**d) makes one from a dict)")
         idx = self._core.add_species(material.as_dict())
         self.species_names.append(name)
         return idx
@@ -773,7 +792,8 @@ class Simulation:
         if name is not None and any(w.name == name for w in self.walls):
             raise ParameterError(f"wall name {name!r} is taken: each wall needs its own name "
                                  f"(taken: {[w.name for w in self.walls]})")
-        idx = self._core.add_cylinder(int(ax), tuple(map(float, point)), float(radius), bool(inside),
+        idx = self._core.add_cylinder(int(ax), _vec3("point", point), _finite("radius", radius),
+                                      _flag("inside", inside),
                                       material.as_dict(), _motion_pair(motion), spin=_finite("spin", spin),
                                       area=None if area is None else _finite("area", area))
         w = Wall(self, idx, name or f"wall{idx}")
@@ -1115,7 +1135,11 @@ class Simulation:
 
     def by_id(self, array: np.ndarray) -> np.ndarray:
         """Reorders a per-particle array into id order."""
-        return np.asarray(array)[np.argsort(self.ids, kind="stable")]
+        a = np.asarray(array)
+        if a.ndim == 0 or len(a) != self.n:
+            raise ParameterError(f"by_id: the array has {len(a) if a.ndim else 'no'} rows for {self.n} "
+                                 "particles (a per-particle array in the storage order)")
+        return a[np.argsort(self.ids, kind="stable")]
 
     # ---------------------------------------------------------------- computes
     def prepare(self) -> None:
@@ -1123,7 +1147,8 @@ class Simulation:
         as a zero-length step would (a contact pressed here keeps its delta_max when the state
         is edited again). Computes do this by themselves, provisionally: a run, a heal or this
         keeps their evaluation, a further edit puts the contact history back as it was, so a
-        compute between two edits leaves no trace in what follows."""
+        compute between two edits leaves no trace in what follows. Like a run, this may
+        reorder the particles in the storage (computes never do)."""
         self._core.prepare()
 
     def contact_duration(self) -> float:
@@ -1271,7 +1296,7 @@ class Simulation:
     def coordination(self, min_contacts: int = 4) -> Dict[str, float]:
         """C = 2 N_c / N (particle contacts), and C* without rattlers (fewer than
         `min_contacts` contacts, walls counted, removed iteratively)."""
-        c, cs, nr = self._core.coordination(_count("min_contacts", min_contacts))
+        c, cs, nr = self._core.coordination(_whole_in("min_contacts", min_contacts, 0, 2**32 - 1))
         return {"C": c, "C_no_rattlers": cs, "rattlers": nr}
 
     def extent(self, axis: int) -> float:
@@ -1311,7 +1336,9 @@ class Simulation:
         new_contacts=True makes kc the material value too (of the particle pairs, and with
         walls=True of every wall with every species), so contacts formed later are healed as
         well. Returns how many contacts healed."""
-        n = self._core.heal(float(kc), where, float(fraction), bool(walls))
+        kc, fraction = _finite("kc", kc), _finite("fraction", fraction)
+        walls, new_contacts = _flag("walls", walls), _flag("new_contacts", new_contacts)
+        n = self._core.heal(kc, where, fraction, walls)
         if new_contacts:
             for a in range(len(self.species_names)):
                 for b in range(a, len(self.species_names)):
