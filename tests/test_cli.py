@@ -239,3 +239,18 @@ def test_the_lazy_package_still_has_every_submodule_and_name():
             "    raise SystemExit('no AttributeError')\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
+
+
+def test_option_and_stage_errors_name_what_the_user_wrote(capsys, case, tmp_path):
+    """A review found 'parameter threads', 'parameter r1' and a stage's 'strain_rate[0]'
+    with no file or stage: each now names the option or the config's stage."""
+    rc, _, err = run(capsys, "run", case, "--out", tmp_path / "o", "--threads", "0")
+    assert rc == 2 and "--threads = 0 is invalid: allowed an integer 1-" in err
+    assert not (tmp_path / "o").exists()
+    rc, _, err = run(capsys, "contact-figures", "--out", tmp_path / "f", "--radius", "-1")
+    assert rc == 2 and "--radius = -1.0 is invalid" in err
+    bad = tmp_path / "rate.toml"
+    bad.write_text(CASE.replace("[box]", "[box]\nperiodic = true").replace(
+        'name = "two"', 'name = "two"\nstrain_rate = [-1e12, 0.0, 0.0]'))
+    rc, _, err = run(capsys, "run", bad, "--out", tmp_path / "r")
+    assert rc == 2 and f"{bad}: stage[1] ('two'): parameter 'strain_rate[0]'" in err, err

@@ -32,9 +32,20 @@ def _version() -> str:
         return version("sinterdem")
 
 
+def _option(flag: str, value, ok: bool, allowed: str) -> None:
+    """An option's value outside its range, named as the user wrote it."""
+    if not ok:
+        from .errors import ParameterError
+
+        raise ParameterError(f"{flag} = {value!r} is invalid: allowed {allowed}")
+
+
 def _cmd_run(args) -> int:
     from .config import load_config, run_case
+    from .simulation import MAX_THREADS
 
+    if args.threads is not None:
+        _option("--threads", args.threads, 1 <= args.threads <= MAX_THREADS, f"an integer 1-{MAX_THREADS}")
     cfg = load_config(args.config)
     s = run_case(cfg, outdir=args.out, progress=False if args.quiet else None, resume=not args.no_resume,
                  threads=args.threads)
@@ -91,6 +102,11 @@ def _cmd_contact_figures(args) -> int:
         material = _Materials(cfg).get(specs[name], name)
     else:
         material = default_material()
+    import math
+
+    _option("--radius", args.radius, math.isfinite(args.radius) and args.radius > 0, "a finite number > 0 (m)")
+    _option("--kappa-1", args.kappa_1, math.isfinite(args.kappa_1) and 0 < args.kappa_1 <= 1,
+            "a number with 0 < kappa_1 = k1/k2 <= 1")
     a = force_overlap_figure(material, args.radius, path=out / "force_overlap.png")
     b = healing_potential_figure(out / "healing_potential.png", kappa_1=args.kappa_1)
     print(a)

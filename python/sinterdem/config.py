@@ -365,7 +365,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
         "quantity": Key("str", True, range=QUANTITIES,
                         description="energy_ratio E_kin/E_el; kinetic_energy [J]; volume_fraction; pressure [Pa]; "
                                     "coordination C; strain (L0 - L)/L0 along axis; stress component [Pa]; "
-                                    "wall_stress of wall [Pa]; time [s]"),
+                                    "wall_stress of wall [Pa]; time [s]: the simulated time since the run's start, not the "
+                                    "stage's (the criterion is first checked check_every steps into the stage)"),
         "below": Key("float", unit="unit of the quantity", description="stop when the quantity is <= this (give below or above)"),
         "above": Key("float", unit="unit of the quantity", description="stop when the quantity is >= this"),
         "axis": Key("str", range=("x", "y", "z"), description="axis of strain", when=("quantity", ("strain",))),
@@ -1722,7 +1723,12 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
                 st = stages[i]
                 if not case["started"]:
                     with defer_signals():
-                        _apply_stage(sim, cfg, st, i, mats)
+                        try:
+                            _apply_stage(sim, cfg, st, i, mats)
+                        except ConfigError:
+                            raise
+                        except ParameterError as e:  # the core's, in the config's terms
+                            raise ConfigError(f"{source}: stage[{i}] ({st['name']!r}): {e}") from None
                         case.update(started=True, start=sim.step)
                     # a stage's dt, or its materials against the dt it keeps: named in the config's terms
                     _check_dt(sim, source, f"stage[{i}]." + ("dt" if "dt" in st else "dt_factor") if
