@@ -333,7 +333,9 @@ impl Simulation {
             return Err(Error::Parameter {
                 name: format!("density of species {s}"),
                 value: format!("{}", m.density),
-                allowed: format!("a density at which every sphere of the species has a normal mass: {e}"),
+                allowed: format!(
+                    "a density at which every sphere of the species has a normal mass: {e}"
+                ),
             });
         }
         let p = &mut self.particles;

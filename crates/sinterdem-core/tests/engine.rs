@@ -995,7 +995,10 @@ fn a_compute_between_two_edits_leaves_no_trace() {
             s.prepare_for_compute().unwrap();
             assert!(s.list_is_a_computes());
             assert!(measure::stress(s).0[0][0].is_finite());
-            assert_eq!(s.particles.id, ids, "a compute moved particles in the storage");
+            assert_eq!(
+                s.particles.id, ids,
+                "a compute moved particles in the storage"
+            );
             assert_eq!(s.particles.pos, squeezed);
         }
         let back = in_order(s, 1.0);
@@ -1026,7 +1029,10 @@ fn a_compute_between_two_edits_leaves_no_trace() {
         v
     };
     assert!(bits(&a) == bits(&b), "a compute changed the run after it");
-    assert!(bits(&c) == bits(&b), "a compute changed the run after a restart");
+    assert!(
+        bits(&c) == bits(&b),
+        "a compute changed the run after a restart"
+    );
     // every contact's history, by the ids of its particles
     let history = |s: &Simulation| {
         let id = &s.particles.id;
@@ -2506,7 +2512,11 @@ fn a_squeezed_sphere_has_the_walls_traction_as_its_volume_average() {
         assert!((v - l * l * (2.0 * a - 2.0 * delta)).abs() < 1e-12 * v);
         let (c, _) = measure::stress(&sim);
         let traction = f / (l * l);
-        assert!((c[2][2] - traction).abs() < 1e-12 * traction, "{} {traction}", c[2][2]);
+        assert!(
+            (c[2][2] - traction).abs() < 1e-12 * traction,
+            "{} {traction}",
+            c[2][2]
+        );
         let shares = measure::particle_stress(&sim).0;
         assert!((shares[0][2][2] / v - traction).abs() < 1e-12 * traction);
     }
@@ -2538,13 +2548,24 @@ fn a_run_after_a_compute_on_an_edited_state_is_the_run_without_it() {
             }
             s.run(40).unwrap();
             let mut v: Vec<(u64, [u64; 3])> = (0..s.particles.len())
-                .map(|i| (s.particles.id[i], s.particles.vel[i].to_array().map(f64::to_bits)))
+                .map(|i| {
+                    (
+                        s.particles.id[i],
+                        s.particles.vel[i].to_array().map(f64::to_bits),
+                    )
+                })
                 .collect();
             v.sort();
             runs.push((heal_too, v));
         }
-        assert!(runs[0].1 == runs[1].1, "{threads} threads: the compute left a trace");
-        assert!(runs[2].1 == runs[3].1, "{threads} threads: the compute left a trace before a heal");
+        assert!(
+            runs[0].1 == runs[1].1,
+            "{threads} threads: the compute left a trace"
+        );
+        assert!(
+            runs[2].1 == runs[3].1,
+            "{threads} threads: the compute left a trace before a heal"
+        );
         assert!(runs[0].1 != runs[2].1, "the heal changed nothing");
     }
 }
