@@ -5,7 +5,7 @@ import dataclasses
 import math
 import numbers
 from dataclasses import dataclass, field
-from typing import Any, Dict
+from typing import Any, Dict, Sequence
 
 import numpy as np
 
@@ -17,6 +17,30 @@ _UNITS = {
     "mu_s": "-", "mu_d": "-", "mu_r": "-", "mu_o": "-", "gamma_n": "kg/s", "gamma_t": "kg/s",
     "gamma_r": "kg/s", "gamma_o": "kg/s", "gamma_b": "kg/s", "gamma_br": "kg/s", "density": "kg/m^3",
 }
+
+
+def _named_arguments(kind: str, who: str, names: Sequence[str], args: Sequence[Any], kwargs: Dict[str, Any],
+                     required: Sequence[str], required_text: str) -> Dict[str, Any]:
+    """Positional and keyword arguments as one dict of `names`, refusing unknown names (with a
+    "did you mean"), names given twice and missing required ones, each by name."""
+    unknown = [k for k in kwargs if k not in names]
+    if unknown:
+        import difflib
+
+        hints = [f" (did you mean '{m[0]}'?)" if (m := difflib.get_close_matches(k, names, 1)) else "" for k in unknown]
+        raise ParameterError(f"unknown {kind} parameter(s) " + ", ".join(f"'{k}'{h}" for k, h in zip(unknown, hints))
+                             + f"; allowed: {', '.join(names)}")
+    if len(args) > len(names):
+        raise ParameterError(f"{who} takes at most {len(names)} positional parameters")
+    kwargs = dict(kwargs)
+    for name, v in zip(names, args):
+        if name in kwargs:
+            raise ParameterError(f"{kind} parameter '{name}' given twice")
+        kwargs[name] = v
+    missing = [n for n in required if n not in kwargs]
+    if missing:
+        raise ParameterError(f"{kind} parameter(s) {missing} missing: {required_text} are required")
+    return kwargs
 
 
 @dataclass(frozen=True, init=False)
@@ -56,24 +80,7 @@ class Material:
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:  # noqa: D107 (documented above)
         names = [f.name for f in dataclasses.fields(self)]
-        unknown = [k for k in kwargs if k not in names]
-        if unknown:
-            import difflib
-
-            hints = [f" (did you mean '{m[0]}'?)" if (m := difflib.get_close_matches(k, names, 1)) else "" for k in unknown]
-            raise ParameterError(
-                "unknown material parameter(s) " + ", ".join(f"'{k}'{h}" for k, h in zip(unknown, hints))
-                + f"; allowed: {', '.join(names)}"
-            )
-        if len(args) > len(names):
-            raise ParameterError(f"Material takes at most {len(names)} positional parameters")
-        for name, v in zip(names, args):
-            if name in kwargs:
-                raise ParameterError(f"material parameter '{name}' given twice")
-            kwargs[name] = v
-        missing = [n for n in ("k1", "k2") if n not in kwargs]
-        if missing:
-            raise ParameterError(f"material parameter(s) {missing} missing: k1 and k2 (N/m) are required")
+        kwargs = _named_arguments("material", "Material", names, args, kwargs, ("k1", "k2"), "k1 and k2 (N/m)")
         for f in dataclasses.fields(self):
             default = None if f.name == "mu_d" else f.default
             object.__setattr__(self, f.name, kwargs.get(f.name, default))
@@ -118,25 +125,11 @@ class Material:
         gamma_t/gamma_n, gb_gn = gamma_b/gamma_n, ...), and one sliding friction mu = mu_s = mu_d.
         Parameters: k2, k1_k2 (required), kc_k2, ks_k2, kr_k2, ko_k2, gamma_n, gt_gn, gr_gn,
         go_gn, gb_gn, gbr_gn, phi_f (0.05), mu, mu_r, mu_o, density (2000), coulomb."""
-        import difflib
         import inspect
 
         names = list(inspect.signature(cls._from_ratios).parameters)
-        unknown = [k for k in kwargs if k not in names]
-        if unknown:
-            hints = [f" (did you mean '{m[0]}'?)" if (m := difflib.get_close_matches(k, names, 1)) else ""
-                     for k in unknown]
-            raise ParameterError("unknown ratio parameter(s) " + ", ".join(f"'{k}'{h}" for k, h in zip(unknown, hints))
-                                 + f"; allowed: {', '.join(names)}")
-        if len(args) > len(names):
-            raise ParameterError(f"Material.from_ratios takes at most {len(names)} positional parameters")
-        for name, v in zip(names, args):
-            if name in kwargs:
-                raise ParameterError(f"ratio parameter '{name}' given twice")
-            kwargs[name] = v
-        missing = [n for n in ("k2", "k1_k2") if n not in kwargs]
-        if missing:
-            raise ParameterError(f"ratio parameter(s) {missing} missing: k2 (N/m) and k1_k2 are required")
+        kwargs = _named_arguments("ratio", "Material.from_ratios", names, args, kwargs, ("k2", "k1_k2"),
+                                  "k2 (N/m) and k1_k2")
         return cls._from_ratios(**kwargs)
 
     @classmethod
