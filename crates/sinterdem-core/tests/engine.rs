@@ -1180,6 +1180,7 @@ fn radii_growing_past_the_periodic_box_stop_the_run_naming_the_step_and_the_grow
         .unwrap();
     s.skin = 0.2;
     s.growth_rate = 1000.0; // a = e^(0.1 n): 2 (2 a + 0.2) = 10 at a = 2.4, after ~9 steps
+    s.allow_large_dt = true; // (0.1 per step, past the run's limit of 1e-3, to get there fast)
     let err = s.run(50).unwrap_err();
     let msg = err.to_string();
     assert!(
