@@ -6,6 +6,7 @@ io/restart.rs: "continuing from it is bit-identical to running straight through"
 layout (magic "SINTDEM\\0", u32 version, u64 payload length, u32 CRC-32, payload) is from
 crates/sinterdem-core/src/io/restart.rs; the CRC is the IEEE CRC-32 that zlib.crc32 computes.
 """
+import json
 import os
 import struct
 import zlib
@@ -23,6 +24,7 @@ K1, K2, KC, PHI, MU = 1e4, 2e4, 2e3, 0.002, 0.5
 MAT = dict(k1=K1, k2=K2, kc=KC, phi_f=PHI, k_s=2e3, mu_s=MU, gamma_t=1.0, k_r=1e3, mu_r=0.1, gamma_r=0.2,
            k_o=1e3, mu_o=0.1, gamma_o=0.2, gamma_n=5.0, density=1.0)
 HEADER = 24
+DROP = object()  # a metadata key left out
 
 
 def load_pack():
@@ -272,6 +274,67 @@ def test_corrupt_metadata_with_valid_checksum(small_bytes, tmp_path):
     d[len(d) - meta_len:] = b"\xff" * meta_len
     d[20:24] = struct.pack("<I", zlib.crc32(bytes(d[HEADER:])))
     refuses(tmp_path, d, "metadata")
+
+
+def with_meta(data, meta: bytes) -> bytes:
+    """The file with its metadata (the payload's last field: u64 length, then the bytes)
+    replaced, its header's length and checksum made to hold again."""
+    old = len(_core.CoreSimulation.from_restart(bytes(data), 1)[1])
+    payload = bytes(data[HEADER:len(data) - old - 8]) + struct.pack("<Q", len(meta)) + meta
+    return bytes(data[:12]) + struct.pack("<QI", len(payload), zlib.crc32(payload)) + payload
+
+
+def test_metadata_that_does_not_fit_the_state_is_refused(small_bytes, tmp_path):
+    """Valid JSON with a valid checksum, but not what `save` writes for this state (one species
+    'grain', six walls): RestartError naming the key, not AttributeError or TypeError."""
+    meta = json.loads(bytes(_core.CoreSimulation.from_restart(small_bytes, 1)[1]))
+    assert meta["species_names"] == ["grain"] and len(meta["walls"]) == 6
+
+    def edited(**kw):
+        m = dict(meta, **kw)
+        return with_meta(small_bytes, json.dumps({k: v for k, v in m.items() if v is not DROP}).encode())
+
+    # the rewrite itself keeps the file loadable
+    ok = tmp_path / "ok.restart"
+    ok.write_bytes(edited())
+    back = sd.Simulation.load(ok)
+    assert back.species_names == ["grain"] and [w.name for w in back.walls] == meta["walls"]
+    for data, words in [
+        (with_meta(small_bytes, b"[1, 2]"), ("metadata is an array, not a JSON object",)),
+        (with_meta(small_bytes, b"null"), ("metadata is null, not a JSON object",)),
+        (with_meta(small_bytes, b'"text"'), ("a string, not a JSON object",)),
+        (with_meta(small_bytes, b"3"), ("a number, not a JSON object",)),
+        (edited(species_names=5), ("'species_names' = 5", "a list of names")),
+        (edited(species_names="grain"), ("'species_names'", "a list of names")),
+        (edited(species_names=[]), ("'species_names' holds 0 names for the file's 1 species",)),
+        (edited(species_names=DROP), ("'species_names' holds 0 names",)),
+        (edited(species_names=["grain", "sand"]), ("'species_names' holds 2 names",)),
+        (edited(walls={"a": 1}), ("'walls'", "a list of names")),
+        (edited(walls=meta["walls"][:5]), ("'walls' holds 5 names for the file's 6 walls",)),
+        (edited(walls=meta["walls"] + ["extra"]), ("'walls' holds 7 names",)),
+        (edited(seed="seven"), ("'seed' = 'seven'", "a whole number")),
+        (edited(seed=-1), ("'seed' = -1",)),
+        (edited(seed=2.5), ("'seed' = 2.5",)),
+    ]:
+        refuses(tmp_path, data, *words)
+
+
+def test_repeated_species_names_are_refused(tmp_path):
+    sim = sd.Simulation(box=((0, 0, 0), (4, 4, 4)), dt=1e-4, periodic=(True, True, False), seed=2)
+    mat = sd.Material(**MAT)
+    sim.add_species("a", mat)
+    sim.add_species("b", mat)
+    # two walls may share a name (an unnamed wall's default "wall1" and one named so): kept
+    sim.add_wall((0, 0, 1), (0, 0, 0), mat, name="wall1")
+    sim.add_wall((0, 0, -1), (0, 0, 4), mat)
+    data = sim._core.to_restart(sim._meta_bytes())
+    p = tmp_path / "two.restart"
+    p.write_bytes(data)
+    back = sd.Simulation.load(p)
+    assert back.species_names == ["a", "b"] and [w.name for w in back.walls] == ["wall1", "wall1"]
+    meta = json.loads(bytes(_core.CoreSimulation.from_restart(data, 1)[1]))
+    meta["species_names"] = ["a", "a"]
+    refuses(tmp_path, with_meta(data, json.dumps(meta).encode()), "'species_names' repeats 'a'")
 
 
 def test_corrupt_box_is_a_restart_error(small_bytes, tmp_path):

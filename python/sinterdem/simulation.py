@@ -352,6 +352,35 @@ def _flag(name: str, v) -> bool:
     return bool(v)
 
 
+def _restart_names(meta, n_species: int, n_walls: int, path) -> Tuple[List[str], List[str], int]:
+    """The species names, wall names and seed that `Simulation.save` writes into a restart's
+    metadata, checked against the core's state read from the same file (a hand-edited file
+    whose checksum holds can carry anything JSON can); the keys are taken out of `meta`. A
+    missing list is an empty one (a file of no species and no walls needs none)."""
+    if not isinstance(meta, dict):
+        kind = {list: "an array", str: "a string", bool: "a boolean", type(None): "null"}.get(type(meta), "a number")
+        raise RestartError(f"'{path}': metadata is {kind}, not a JSON object (keys 'species_names', "
+                           "'walls', 'seed', ...)")
+    out = []
+    for key, count, what in (("species_names", n_species, "species"), ("walls", n_walls, "walls")):
+        names = meta.pop(key, [])
+        if not isinstance(names, list):
+            raise RestartError(f"'{path}': metadata '{key}' = {names!r}: allowed a list of names, one per "
+                               f"{'species' if what == 'species' else 'wall'}")
+        if len(names) != count:
+            raise RestartError(f"'{path}': metadata '{key}' holds {len(names)} names for the file's {count} "
+                               f"{what}: allowed one name each")
+        # (`add_species` refuses a name twice; two walls may share one, an unnamed wall's default)
+        dup = [x for i, x in enumerate(names) if x in names[:i]]
+        if key == "species_names" and dup:
+            raise RestartError(f"'{path}': metadata '{key}' repeats {dup[0]!r}: each species name once")
+        out.append(names)
+    seed = meta.pop("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= 2**64 - 1:
+        raise RestartError(f"'{path}': metadata 'seed' = {seed!r}: allowed a whole number 0..{2**64 - 1}")
+    return out[0], out[1], seed
+
+
 def _vec3(name: str, v) -> Tuple[float, float, float]:
     try:
         out = tuple(float(x) for x in v)
@@ -1381,10 +1410,10 @@ class Simulation:
             meta = json.loads(bytes(meta_b).decode() or "{}")
         except ValueError:
             raise RestartError(f"'{path}': metadata is not valid JSON") from None
-        sim = cls(box=None, dt=core.dt, _core_sim=core, seed=meta.get("seed", 0))
-        sim.species_names = list(meta.pop("species_names", []))
-        sim.walls = [Wall(sim, i, nm) for i, nm in enumerate(meta.pop("walls", []))]
-        meta.pop("seed", None)
+        species, walls, seed = _restart_names(meta, core.n_species(), core.n_walls(), path)
+        sim = cls(box=None, dt=core.dt, _core_sim=core, seed=seed)
+        sim.species_names = species
+        sim.walls = [Wall(sim, i, nm) for i, nm in enumerate(walls)]
         sim.meta = meta
         return sim
 

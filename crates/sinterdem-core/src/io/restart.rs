@@ -273,6 +273,47 @@ fn read_motion(r: &mut R) -> Result<WallMotion> {
     })
 }
 
+/// What is out of range in a contact's history (delta_max and kc finite and >= 0, the springs
+/// finite), or None: a run makes no other, and `from_bytes` refuses a file that holds one.
+fn bad_history(h: &ContactHistory) -> Option<String> {
+    for (name, x) in [("delta_max", h.normal.delta_max), ("kc", h.normal.kc)] {
+        if !(x.is_finite() && x >= 0.0) {
+            return Some(format!("history {name} {x:e}: a finite number >= 0"));
+        }
+    }
+    for (name, v) in [("xi_t", h.xi_t), ("xi_r", h.xi_r)] {
+        if !v.is_finite() {
+            return Some(format!("spring {name} {:?}: finite (m)", v.to_array()));
+        }
+    }
+    if !h.xi_o.is_finite() {
+        return Some(format!("spring xi_o {:e}: finite (m)", h.xi_o));
+    }
+    None
+}
+
+/// Mutable access to the state a restart holds that is not in public fields, so that tests can
+/// write files with values no run makes (`to_bytes` writes what it is given).
+#[doc(hidden)]
+pub struct Internals<'a> {
+    pub next_id: &'a mut u64,
+    pub pos_ref: &'a mut Vec<Vec3>,
+    pub radius_ref: &'a mut Vec<f64>,
+    pub wall_ref: &'a mut Vec<f64>,
+    pub force_dt: &'a mut f64,
+}
+
+#[doc(hidden)]
+pub fn internals(sim: &mut Simulation) -> Internals<'_> {
+    Internals {
+        next_id: &mut sim.next_id,
+        pos_ref: &mut sim.pos_ref,
+        radius_ref: &mut sim.radius_ref,
+        wall_ref: &mut sim.wall_ref,
+        force_dt: &mut sim.force_dt,
+    }
+}
+
 /// Serialises the whole state; `meta` is stored verbatim (the Python layer keeps the protocol
 /// stage and its own RNG state there).
 pub fn to_bytes(sim: &Simulation, meta: &[u8]) -> Vec<u8> {
@@ -534,6 +575,46 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
                 "wall {k}: inconsistent contact list"
             )));
         }
+        // what `add_wall` and `add_cylinder` refuse, and what no run makes of what they accept
+        let wall_err = |what: String| Err(Error::Restart(format!("wall {k}: {what}")));
+        if !(normal.is_finite() && (normal.norm() - 1.0).abs() <= 1e-12) {
+            return wall_err(format!(
+                "normal {:?}: a finite unit vector",
+                normal.to_array()
+            ));
+        }
+        for (name, x) in [
+            ("offset", offset),
+            ("speed", speed),
+            ("motion start time", motion_t0),
+            ("motion start offset", motion_u0),
+            ("work", work),
+        ] {
+            if !x.is_finite() {
+                return wall_err(format!("{name} {x:e}: a finite number"));
+            }
+        }
+        if !force.is_finite() {
+            return wall_err(format!("force {:?}: finite (N)", force.to_array()));
+        }
+        if let Err(e) = motion.validate() {
+            return wall_err(format!("motion: {e}"));
+        }
+        if has_area && !(area.is_finite() && area > 0.0) {
+            return wall_err(format!("area {area:e}: a finite number > 0 (m^2)"));
+        }
+        for c in 0..particle.len() {
+            if let Some(what) = bad_history(&hist[c]) {
+                return wall_err(format!("contact {c}: {what}"));
+            }
+            if !(lforce[c].is_finite() && branch[c].is_finite()) {
+                return wall_err(format!(
+                    "contact {c}: force {:?} and branch vector {:?}: finite",
+                    lforce[c].to_array(),
+                    branch[c].to_array()
+                ));
+            }
+        }
         sim.walls.push(Wall {
             shape: WallShape::Plane,
             normal,
@@ -656,11 +737,48 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
         {
             return bad("mass or moment of inertia not a normal number > 0", i);
         }
+        // every path that sets a radius or a density sets the mass and inertia of the sphere
+        let rho = sim.species[p.species[i] as usize].density;
+        let (m0, i0) = Particles::sphere_mass(p.radius[i], rho);
+        if (p.mass[i] - m0).abs() > 1e-12 * m0 || (p.inertia[i] - i0).abs() > 1e-12 * i0 {
+            return bad(
+                &format!(
+                    "mass {:e} kg and moment of inertia {:e} kg m^2: those of its sphere at its \
+                     species' density, 4/3 pi a^3 rho = {m0:e} kg and 2/5 m a^2 = {i0:e} kg m^2 \
+                     (relative tolerance 1e-12)",
+                    p.mass[i], p.inertia[i]
+                ),
+                i,
+            );
+        }
         if !(p.pos[i].is_finite() && p.vel[i].is_finite() && p.omega[i].is_finite()) {
             return bad("position, velocity or angular velocity not finite", i);
         }
+        if !(p.force[i].is_finite() && p.torque[i].is_finite()) {
+            return bad("force or torque not finite", i);
+        }
         if version < 7 && p.frozen[i] && (p.vel[i] != Vec3::ZERO || p.omega[i] != Vec3::ZERO) {
             return bad("frozen but moving (format 6 has no drive work)", i);
+        }
+    }
+    // ids are unique, and the next particle added gets a new one
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_unstable_by_key(|&i| p.id[i]);
+    if let Some(w) = order.windows(2).find(|w| p.id[w[0]] == p.id[w[1]]) {
+        return Err(Error::Restart(format!(
+            "particle id {} held by particles {} and {}: each id once",
+            p.id[w[0]],
+            w[0].min(w[1]),
+            w[0].max(w[1])
+        )));
+    }
+    if let Some(&last) = order.last() {
+        if next_id <= p.id[last] {
+            return Err(Error::Restart(format!(
+                "next id {next_id}: greater than every particle id (the largest is {}, particle \
+                 {last})",
+                p.id[last]
+            )));
         }
     }
     let scalars = [
@@ -692,6 +810,13 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
         });
     }
     let hist = r.hists()?;
+    if let Some((c, what)) = hist
+        .iter()
+        .enumerate()
+        .find_map(|(c, h)| bad_history(h).map(|w| (c, w)))
+    {
+        return Err(Error::Restart(format!("pair list entry {c}: {what}")));
+    }
     let slab_start = r.u32s()?;
     if !row_start.is_empty() {
         let ok = row_start.len() == n + 1
@@ -731,6 +856,34 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     sim.forces_valid = r.u8()? != 0;
     sim.forces_at_half_step = r.u8()? != 0;
     sim.force_dt = if version >= 5 { r.f64()? } else { dt };
+    if let Some(i) = sim.pos_ref.iter().position(|x| !x.is_finite()) {
+        return Err(Error::Restart(format!(
+            "rebuild reference position {i} {:?}: finite (m)",
+            sim.pos_ref[i].to_array()
+        )));
+    }
+    if let Some(i) = sim
+        .radius_ref
+        .iter()
+        .position(|&a| !(a.is_finite() && a >= 0.0))
+    {
+        return Err(Error::Restart(format!(
+            "rebuild reference radius {i} {:e}: a finite number >= 0 (m)",
+            sim.radius_ref[i]
+        )));
+    }
+    if let Some(k) = sim.wall_ref.iter().position(|x| !x.is_finite()) {
+        return Err(Error::Restart(format!(
+            "rebuild reference offset of wall {k} {:e}: a finite number (m)",
+            sim.wall_ref[k]
+        )));
+    }
+    if !(sim.force_dt.is_finite() && sim.force_dt >= 0.0) {
+        return Err(Error::Restart(format!(
+            "time step of the last force evaluation (force_dt) {:e}: a finite number >= 0 (s)",
+            sim.force_dt
+        )));
+    }
     if version >= 6 {
         sim.track_losses = match r.u8()? {
             0 => false,
@@ -933,6 +1086,57 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
     sim.tilt_ref = tilt_ref;
     sim.len_ref = len_ref;
     sim.a_max_ref = sim.radius_ref.iter().cloned().fold(0.0, f64::max);
+    // a plane's point, and its normal, which `add_wall` keeps off the periodic axes (a plane
+    // tilted towards one is not periodic itself); a cylinder's are checked with its shape (its
+    // axis may be periodic: its cross axes are bounded)
+    for (k, wall) in sim.walls.iter().enumerate().filter(|(_, w)| w.is_plane()) {
+        if !wall.origin.is_finite() {
+            return Err(Error::Restart(format!(
+                "wall {k}: point {:?}: finite coordinates (m)",
+                wall.origin.to_array()
+            )));
+        }
+        if let Some(a) = (0..3).find(|&a| periodic[a] && wall.normal.get(a).abs() > 1e-12) {
+            return Err(Error::Restart(format!(
+                "wall {k}: normal {:?}: perpendicular to every periodic axis (its {} component \
+                 must be 0: axis {a} is periodic)",
+                wall.normal.to_array(),
+                ["x", "y", "z"][a]
+            )));
+        }
+    }
+    // the minimum image's 2 (2 a_max + skin) along each periodic axis, as a rebuild asks: with
+    // the radii the list was built with while it is valid (a rebuild checked it, and a box that
+    // shrinks or shears is checked before each step), else with the radii now (the next step
+    // rebuilds with them, and would refuse it)
+    if n > 0 {
+        let a_max = if sim.list_valid {
+            sim.a_max_ref
+        } else {
+            sim.particles.radius.iter().cloned().fold(0.0, f64::max)
+        };
+        let s = if skin > 0.0 { skin } else { 0.2 * a_max };
+        let need = 2.0 * (2.0 * a_max + s);
+        let d = &sim.domain;
+        if let Some(k) = (0..3).find(|&k| d.periodic[k] && d.width(k) < need * (1.0 - 1e-9)) {
+            let what = match d.tilted() {
+                true => format!("width across its faces, tilt {:?},", d.tilt),
+                false => "length".to_string(),
+            };
+            return Err(Error::Restart(format!(
+                "skin {s:e} m{}: at most L/2 - 2 a_max = {:e} m, since the periodic box along \
+                 axis {k} ({what} L = {:e} m) must hold 2 (2 a_max + skin) = {need:e} m (a_max \
+                 = {a_max:e} m)",
+                if skin > 0.0 {
+                    ""
+                } else {
+                    " (the default, 0.2 a_max)"
+                },
+                0.5 * d.width(k) - 2.0 * a_max,
+                d.width(k)
+            )));
+        }
+    }
     sim.refresh_params_pub();
     Ok((sim, meta))
 }
