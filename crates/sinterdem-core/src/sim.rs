@@ -66,6 +66,29 @@ struct ListBefore {
     rebuilds: u64,
     prunes: u64,
     forces_valid: bool,
+    /// The skin the compute's rebuild set where it was automatic (0): put back as 0 unless
+    /// changed since.
+    auto_skin: Option<f64>,
+    /// A compute's provisional evaluation of this list, pending when the next compute listed
+    /// anew: an edit puts its history back, a run keeps it (`Simulation::provisional`).
+    provisional: Option<Provisional>,
+}
+
+/// The neighbour list, history and flags as a restart file keeps them (`Simulation::saved_list`).
+pub(crate) struct SavedList<'a> {
+    pub pairs: &'a PairList,
+    pub candidates: &'a Candidates,
+    pub pair_hist: &'a HistoryStore,
+    pub wall_lists: &'a [WallList],
+    pub pos_ref: &'a [Vec3],
+    pub radius_ref: &'a [f64],
+    pub wall_ref: &'a [f64],
+    pub len_ref: Vec3,
+    pub tilt_ref: [f64; 3],
+    pub skin: f64,
+    pub rebuilds: u64,
+    pub list_valid: bool,
+    pub forces_valid: bool,
 }
 
 #[derive(Debug)]
@@ -308,6 +331,9 @@ impl Simulation {
             w.push(first);
         }
         self.refresh_params();
+        // each listed pair's material code is species_i * species + species_j: list anew
+        self.invalidate();
+        self.invalidate_forces();
         Ok(s_old)
     }
 
@@ -442,6 +468,9 @@ impl Simulation {
         m: Material,
     ) -> usize {
         self.restore_list();
+        // (its contacts change the forces; a pending provisional evaluation's walls were one
+        // fewer)
+        self.invalidate_forces();
         self.walls.push(Wall {
             shape,
             normal,
@@ -818,6 +847,9 @@ impl Simulation {
     /// Marks the forces as stale (velocities or force parameters edited from outside): the next
     /// step first recomputes them, without advancing any spring.
     pub fn invalidate_forces(&mut self) {
+        if let Some(b) = &mut self.compute_list {
+            b.forces_valid = false; // (the list before the compute's holds them stale too)
+        }
         self.discard_provisional();
         self.forces_valid = false;
     }
@@ -830,14 +862,73 @@ impl Simulation {
             self.wall_lists = p.walls;
             self.forces_valid = false;
         }
+        // and that of the list before a compute's, if one was pending when it was made
+        if let Some(b) = &mut self.compute_list {
+            if let Some(p) = b.provisional.take() {
+                b.pairs.hist = p.pairs;
+                b.wall_lists = p.walls;
+                b.forces_valid = false;
+            }
+        }
     }
 
-    /// The history and force flag as a restart file keeps them: from before a provisional
-    /// evaluation, if one is pending.
-    pub(crate) fn saved_history(&self) -> (&HistoryStore, &[WallList], bool) {
-        match &self.provisional {
-            Some(p) => (&p.pairs, &p.walls, false),
-            None => (&self.pairs.hist, &self.wall_lists, self.forces_valid),
+    /// The list, history and flags as a restart file keeps them: the history from before a
+    /// provisional evaluation, if one is pending, and the list from before a compute's (which
+    /// is in the storage order), marked stale, so that reading the file and going on evolves
+    /// as the simulation itself would.
+    pub(crate) fn saved_list(&self) -> SavedList<'_> {
+        let Some(b) = &self.compute_list else {
+            let (pair_hist, wall_lists, forces_valid) = match &self.provisional {
+                Some(p) => (&p.pairs, &p.walls[..], false),
+                None => (&self.pairs.hist, &self.wall_lists[..], self.forces_valid),
+            };
+            return SavedList {
+                pairs: &self.pairs,
+                candidates: &self.candidates,
+                pair_hist,
+                wall_lists,
+                pos_ref: &self.pos_ref,
+                radius_ref: &self.radius_ref,
+                wall_ref: &self.wall_ref,
+                len_ref: self.len_ref,
+                tilt_ref: self.tilt_ref,
+                skin: self.skin,
+                rebuilds: self.rebuilds,
+                list_valid: self.list_valid,
+                forces_valid,
+            };
+        };
+        let (pair_hist, wall_lists, forces_valid) = match &b.provisional {
+            Some(p) => (&p.pairs, &p.walls[..], false),
+            None => (
+                &b.pairs.hist,
+                &b.wall_lists[..],
+                b.forces_valid && self.forces_valid,
+            ),
+        };
+        SavedList {
+            pairs: &b.pairs,
+            candidates: &b.candidates,
+            pair_hist,
+            wall_lists,
+            pos_ref: &b.pos_ref,
+            radius_ref: &b.radius_ref,
+            wall_ref: &b.wall_ref,
+            len_ref: b.len_ref,
+            tilt_ref: b.tilt_ref,
+            skin: self.restored_skin(b),
+            rebuilds: b.rebuilds,
+            list_valid: false,
+            forces_valid,
+        }
+    }
+
+    /// The skin with a compute's list put back: its automatic value unset again, unless the
+    /// skin was set since.
+    fn restored_skin(&self, b: &ListBefore) -> f64 {
+        match b.auto_skin {
+            Some(a) if self.skin == a => b.skin,
+            _ => self.skin,
         }
     }
 
@@ -2302,11 +2393,20 @@ impl Simulation {
             rebuilds: self.rebuilds,
             prunes: self.prunes,
             forces_valid: self.forces_valid,
+            auto_skin: None,
+            provisional: self.provisional.take(),
         };
         self.compute_list = Some(Box::new(before));
         let built = self.rebuild_sorted(self.step, false);
         if built.is_err() {
             self.restore_list();
+            return built;
+        }
+        let skin = self.skin;
+        if let Some(b) = &mut self.compute_list {
+            if b.skin != skin {
+                b.auto_skin = Some(skin);
+            }
         }
         built
     }
@@ -2318,6 +2418,7 @@ impl Simulation {
         let Some(b) = self.compute_list.take() else {
             return;
         };
+        let skin = self.restored_skin(&b);
         let b = *b;
         self.pairs = b.pairs;
         self.candidates = b.candidates;
@@ -2336,11 +2437,13 @@ impl Simulation {
         self.pruned_reach = b.pruned_reach;
         self.last_prune_step = b.last_prune_step;
         self.prune_fraction = b.prune_fraction;
-        self.skin = b.skin;
+        self.skin = skin;
         self.rebuilds = b.rebuilds;
         self.prunes = b.prunes;
-        self.provisional = None;
-        self.forces_valid = b.forces_valid;
+        // (the compute's own provisional evaluation goes with its list; one of the list before
+        // comes back pending, and forces edited stale since stay stale)
+        self.provisional = b.provisional;
+        self.forces_valid = b.forces_valid && self.forces_valid;
         self.list_valid = false;
         self.refresh_kc_source();
     }
@@ -2348,15 +2451,6 @@ impl Simulation {
     /// Whether the list is a compute's, in the storage order (`compute_list`).
     pub fn list_is_a_computes(&self) -> bool {
         self.compute_list.is_some()
-    }
-
-    /// The rebuild counter and list flag as a restart file keeps them: those before a
-    /// compute's list, which reading the file then rebuilds (its history is the same).
-    pub(crate) fn saved_list_state(&self) -> (u64, bool) {
-        match &self.compute_list {
-            Some(b) => (b.rebuilds, false),
-            None => (self.rebuilds, self.list_valid),
-        }
     }
 
     /// `rebuild_at`; `sort`: reorder the particles by cell and make the force loop's slabs

@@ -334,7 +334,9 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     // a compute's provisional evaluation is not part of the state: the file holds the history
     // before it, with the forces stale, so that reading it and editing it evolves as the
     // simulation itself would
-    let (pair_hist, wall_lists, forces_valid) = sim.saved_history();
+    let saved = sim.saved_list();
+    let (pair_hist, wall_lists, forces_valid) =
+        (saved.pair_hist, saved.wall_lists, saved.forces_valid);
     let d = &sim.domain;
     w.v3(d.lo);
     w.v3(d.hi);
@@ -344,7 +346,7 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     for x in [
         sim.dt,
         sim.time,
-        sim.skin,
+        saved.skin,
         sim.growth_rate,
         sim.gravity_work,
     ] {
@@ -355,7 +357,7 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     w.u8(sim.allow_large_dt as u8);
     w.u64(sim.rng.state);
     // (a compute's list, in the storage order, is written stale: reading rebuilds it)
-    let (rebuilds, list_valid) = sim.saved_list_state();
+    let (rebuilds, list_valid) = (saved.rebuilds, saved.list_valid);
     w.u64(rebuilds);
     w.u64(sim.next_id);
     w.len(sim.species.len());
@@ -411,7 +413,7 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         w.v3s(&p.ext_torque);
     }
     // the Verlet list with the history of its listed pairs (pruning is redone on reading)
-    let (pl, cand) = (&sim.pairs, &sim.candidates);
+    let (pl, cand) = (saved.pairs, saved.candidates);
     w.u32s(&cand.row_start);
     w.len(cand.entry.len());
     for e in &cand.entry {
@@ -421,9 +423,9 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     }
     w.hists(&pl.history_of_on(pair_hist, cand));
     w.u32s(&pl.slab_start);
-    w.v3s(&sim.pos_ref);
-    w.f64s(&sim.radius_ref);
-    w.f64s(&sim.wall_ref);
+    w.v3s(saved.pos_ref);
+    w.f64s(saved.radius_ref);
+    w.f64s(saved.wall_ref);
     w.u8(list_valid as u8);
     w.u8(forces_valid as u8);
     w.u8(sim.forces_at_half_step as u8);
@@ -442,13 +444,13 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
         w.v3(sim.strain_rate);
         w.f64(sim.box_work);
         w.v3(sim.box_virial);
-        w.v3(sim.len_ref);
+        w.v3(saved.len_ref);
     }
     if version >= 9 {
         sim.shear_rate.iter().for_each(|&x| w.f64(x));
         sim.domain.tilt.iter().for_each(|&x| w.f64(x));
         w.v3(sim.box_virial_shear);
-        sim.tilt_ref.iter().for_each(|&x| w.f64(x));
+        saved.tilt_ref.iter().for_each(|&x| w.f64(x));
         sim.shear_strain.iter().for_each(|&x| w.f64(x));
     }
     if version >= 10 {
