@@ -718,6 +718,14 @@ def test_api_misuses_get_errors_that_name_the_parameter():
     for call, pattern in cases:
         with pytest.raises(sd.ParameterError, match=pattern):
             call()
+    for call, pattern in [
+        (lambda: sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=None), r"'dt' = None"),
+        (lambda: sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=1e-3, periodic=1), r"'periodic' = 1"),
+        (lambda: sim.set_pair_material(0, 0, {"k1": 1}), r"must be a sinterdem.Material, got dict"),
+        (lambda: sim_().add_wall((0, 1), (0, 0, 0), m), r"'normal' = \(0, 1\)"),
+    ]:
+        with pytest.raises(sd.ParameterError, match=pattern):
+            call()
     box = sim_()
     with pytest.raises(sd.ParameterError, match=r"'inside' = 'no'"):
         box.add_cylinder("z", (5, 5, 5), 3.0, m, inside="no")

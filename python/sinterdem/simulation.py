@@ -296,7 +296,7 @@ class Wall:
         sims = self._sim
         targets = range(sims._core.n_species()) if species is None else [sims._species_index(species)]
         for s in targets:
-            sims._core.set_wall_material(self.index, s, material.as_dict())
+            sims._core.set_wall_material(self.index, s, _material(material).as_dict())
 
     def material(self, species: Union[int, str] = 0) -> Material:
         return Material(**self._sim._core.wall_material(self.index, self._sim._species_index(species)))
@@ -343,6 +343,14 @@ def _whole_in(name: str, n, lo: int, hi: int) -> int:
     if not ok:
         raise ParameterError(f"parameter '{name}' = {n!r} is invalid: allowed a whole number {lo}..{hi}")
     return int(n)
+
+
+def _material(m) -> Material:
+    """A sinterdem.Material, or a ParameterError saying how to make one."""
+    if not isinstance(m, Material):
+        raise ParameterError(f"the material must be a sinterdem.Material, got {type(m).__name__} "
+                             "(Material(**d) makes one from a dict)")
+    return m
 
 
 def _flag(name: str, v) -> bool:
@@ -480,18 +488,22 @@ class Simulation:
     ):
         if isinstance(periodic, (bool, np.bool_)):
             periodic = (bool(periodic),) * 3
-        if isinstance(periodic, (str, bytes)) or len(tuple(periodic)) != 3 or \
-                not all(isinstance(p, (bool, np.bool_)) for p in periodic):
+        if isinstance(periodic, (str, bytes)) or not isinstance(periodic, (Sequence, np.ndarray)) or \
+                len(tuple(periodic)) != 3 or not all(isinstance(p, (bool, np.bool_)) for p in periodic):
             raise ParameterError(f"parameter 'periodic' = {periodic!r} is invalid: allowed one bool or "
                                  "three (x, y, z)")
         seed = _whole_in("seed", seed, 0, 2**64 - 1)
         threads = _whole_in("threads", threads, 1, MAX_THREADS)
         gravity = _vec3("gravity", gravity)
         if _core_sim is None:
-            lo, hi = (tuple(float(x) for x in v) for v in box)
+            try:
+                lo, hi = (tuple(float(x) for x in v) for v in box)
+            except (TypeError, ValueError):
+                lo = hi = ()
             if len(lo) != 3 or len(hi) != 3:
                 raise ParameterError("parameter 'box' must be ((xlo, ylo, zlo), (xhi, yhi, zhi)) in m")
-            _core_sim = _core.CoreSimulation(lo, hi, tuple(bool(p) for p in periodic), float(dt), int(seed))
+            _core_sim = _core.CoreSimulation(lo, hi, tuple(bool(p) for p in periodic), _finite("dt", dt),
+                                             int(seed))
             _core_sim.threads = int(threads)
             _core_sim.allow_large_dt = bool(allow_large_dt)
             _core_sim.gravity = tuple(float(g) for g in gravity)
@@ -538,12 +550,12 @@ class Simulation:
 
     def set_pair_material(self, a: Union[int, str], b: Union[int, str], material: Material) -> None:
         """The contact material of species pair (a, b); contacts made from now on use it."""
-        self._core.set_pair_material(self._species_index(a), self._species_index(b), material.as_dict())
+        self._core.set_pair_material(self._species_index(a), self._species_index(b), _material(material).as_dict())
 
     def set_species_material(self, s: Union[int, str], material: Material) -> None:
         """A species' own material (density, background damping); masses follow the density.
         Its contact materials are set with set_pair_material."""
-        self._core.set_species_material(self._species_index(s), material.as_dict())
+        self._core.set_species_material(self._species_index(s), _material(material).as_dict())
 
     def species_material(self, s: Union[int, str] = 0) -> Material:
         return Material(**self._core.species_material(self._species_index(s)))
@@ -797,7 +809,7 @@ class Simulation:
             raise ParameterError(f"wall name {name!r} is taken: each wall needs its own name "
                                  f"(taken: {[w.name for w in self.walls]})")
         # (the core checks everything before it makes the wall: a refusal leaves none behind)
-        idx = self._core.add_wall(tuple(map(float, normal)), tuple(map(float, point)), material.as_dict(),
+        idx = self._core.add_wall(_vec3("normal", normal), _vec3("point", point), _material(material).as_dict(),
                                   _motion_pair(motion), area=None if area is None else _finite("area", area))
         w = Wall(self, idx, name or f"wall{idx}")
         self._warn_late_wall(w)
@@ -823,7 +835,7 @@ class Simulation:
                                  f"(taken: {[w.name for w in self.walls]})")
         idx = self._core.add_cylinder(int(ax), _vec3("point", point), _finite("radius", radius),
                                       _flag("inside", inside),
-                                      material.as_dict(), _motion_pair(motion), spin=_finite("spin", spin),
+                                      _material(material).as_dict(), _motion_pair(motion), spin=_finite("spin", spin),
                                       area=None if area is None else _finite("area", area))
         w = Wall(self, idx, name or f"wall{idx}")
         self._warn_late_wall(w)
