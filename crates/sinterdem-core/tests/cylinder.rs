@@ -14,27 +14,16 @@ use sinterdem_core::measure;
 use sinterdem_core::rng::Rng;
 use sinterdem_core::{Simulation, Vec3};
 
+mod common;
+
 /// Frictional, rolling-resistant and damped; linear normal force (k1 = k2, no adhesion).
 fn material() -> Material {
     Material {
-        k1: 1.0e4,
         k2: 1.0e4,
         kc: 0.0,
         phi_f: 0.05,
-        k_s: 2.0e3,
-        mu_s: 0.5,
-        mu_d: 0.5,
-        gamma_t: 0.5,
-        k_r: 1.0e3,
-        mu_r: 0.1,
-        gamma_r: 0.1,
-        k_o: 1.0e3,
-        mu_o: 0.1,
-        gamma_o: 0.1,
-        gamma_n: 2.0,
-        density: 1.0,
         coulomb: CoulombLimit::AbsNormalForce,
-        ..Default::default()
+        ..common::material()
     }
 }
 

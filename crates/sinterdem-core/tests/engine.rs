@@ -21,27 +21,8 @@ use sinterdem_core::simd::Isa;
 use sinterdem_core::{Simulation, Vec3};
 use std::collections::BTreeSet;
 
-fn material() -> Material {
-    Material {
-        k1: 1.0e4,
-        k2: 3.0e4,
-        kc: 2.0e3,
-        phi_f: 0.01,
-        k_s: 2.0e3,
-        mu_s: 0.5,
-        mu_d: 0.5,
-        gamma_t: 0.5,
-        k_r: 1.0e3,
-        mu_r: 0.1,
-        gamma_r: 0.1,
-        k_o: 1.0e3,
-        mu_o: 0.1,
-        gamma_o: 0.1,
-        gamma_n: 2.0,
-        density: 1.0,
-        ..Default::default()
-    }
-}
+mod common;
+use common::material;
 
 /// `material` without plastic limit and with the |f_n| Coulomb limit: a normal force without
 /// history (kc acts nowhere; contacts get it when they form); with rolling and torsion, or

@@ -12,27 +12,8 @@ use sinterdem_core::material::Material;
 use sinterdem_core::rng::Rng;
 use sinterdem_core::{Error, Simulation, Vec3};
 
-fn material() -> Material {
-    Material {
-        k1: 1.0e4,
-        k2: 3.0e4,
-        kc: 2.0e3,
-        phi_f: 0.01,
-        k_s: 2.0e3,
-        mu_s: 0.5,
-        mu_d: 0.5,
-        gamma_t: 0.5,
-        k_r: 1.0e3,
-        mu_r: 0.1,
-        gamma_r: 0.1,
-        k_o: 1.0e3,
-        mu_o: 0.1,
-        gamma_o: 0.1,
-        gamma_n: 2.0,
-        density: 1.0,
-        ..Default::default()
-    }
-}
+mod common;
+use common::material;
 
 /// A jittered lattice of overlapping spheres (spacing 0.95, radii 0.48 to 0.52) with random
 /// velocities, periodic along `periodic`, between a fixed floor and a wall moving in along
