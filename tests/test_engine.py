@@ -958,3 +958,46 @@ def test_tilted_walls_bound_the_volume_as_their_planes_cut_the_box():
     # the stress divides by that volume: the kinetic part of two spheres at +-v, 2 m v^2 / V
     mass = 4.0 / 3.0 * math.pi * 0.3**3
     assert hop.stress("kinetic")[2, 2] == pytest.approx(2 * mass * 0.2**2 / 18.0, rel=1e-12)
+
+
+def test_spheres_touching_only_to_rounding_are_no_contact_and_the_restart_loads(tmp_path):
+    """A review's pair: d^2 < (a_i + a_j)^2, yet the overlap the law computes (sum - d2/sqrt
+    d2) rounds to -7e-20. It became a contact whose tensile branch stored delta_max = -1e-19,
+    and the restart the engine wrote was refused at load. The spec's contact exists while
+    delta > 0: now neither the vector law (the run) nor the scalar one (the compute) takes
+    it, and the file loads."""
+    mat = sd.Material(k1=1e3, k2=5e3, kc=1e3, density=2000.0)
+    sim = sd.Simulation(((-1e-2,) * 3, (1e-2,) * 3), dt=1e-8, periodic=False)
+    sim.add_species("a", mat)
+    r = [0.0014056384754262791, 0.0018565412605498037, 0.0024753883473997386]
+    a = [1.5500000000000002e-3, 1.8485456369107323e-3]
+    assert math.fsum(x * x for x in r) < (a[0] + a[1]) ** 2  # within reach: the edge case
+    sim.add_particles([r, [0.0, 0.0, 0.0]], a)
+    sim.run(3)
+    assert len(sim.contacts()["overlap"]) == 0
+    assert np.all(sim.forces == 0.0)
+    sim.save(tmp_path / "x.restart")
+    sd.Simulation.load(tmp_path / "x.restart").run(3)
+
+
+def test_local_healing_at_fraction_one_takes_the_contacts_on_the_adhesive_branch():
+    """On the adhesive branch f = -kc delta the law moves the contact's limit to its overlap,
+    so each such contact is at its tensile limit; rounding put f_min a few ulps beyond f and
+    fraction = 1 healed 1 of 17 (a review). Pairs pulled apart from different compressions."""
+    k1, k2, kc = 1e3, 5e3, 1e3
+    mat = sd.Material(k1=k1, k2=k2, kc=kc, phi_f=0.05, density=2000.0)
+    on_branch = healed = 0
+    for t in range(20):
+        sim = sd.Simulation(((0, 0, 0), (1e-2, 1e-2, 1e-2)), dt=1e-7, periodic=False)
+        sim.add_species("a", mat)
+        ids = sim.add_particles([[4e-3, 5e-3, 5e-3], [6e-3 - 2e-5, 5e-3, 5e-3]], [1e-3, 1e-3])
+        sim.freeze(ids, velocity=np.array([[0, 0, 0], [-0.5, 0, 0]]))
+        sim.run(100 + 7 * t)
+        sim.freeze(ids, velocity=np.array([[0, 0, 0], [0.5, 0, 0]]))
+        sim.run(300 + 3 * t)
+        c = sim.contacts()
+        if len(c["overlap"]) == 0 or c["f_hys"][0] != -kc * c["overlap"][0]:
+            continue
+        on_branch += 1
+        healed += sim.heal(2 * kc, where="near_tensile_limit", fraction=1.0)
+    assert on_branch >= 10 and healed == on_branch

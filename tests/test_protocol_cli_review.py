@@ -294,6 +294,15 @@ def test_every_protocol_option_is_documented():
                 if f"`{opt}" not in sec[cmd] and f"`{opt}" not in sec["*"]:
                     missing.append(f"{cmd} {opt}")
     assert not missing, f"undocumented in docs/protocols.md: {missing}"
+    # and each option a section's table documents exists (a review found `paper --track-losses`,
+    # heal's row copied into paper's table)
+    absent = []
+    for cmd in COMMANDS:
+        have = set(sub.choices[cmd]._option_string_actions)
+        for opt in re.findall(r"^\| `(--[\w-]+)", sec[cmd], flags=re.M):
+            if opt not in have:
+                absent.append(f"{cmd} {opt}")
+    assert not absent, f"documented in docs/protocols.md but not an option: {absent}"
     # the command-line summary points there
     assert "protocols.md#command-line-options" in (ROOT / "docs" / "cli.md").read_text()
 

@@ -63,6 +63,17 @@ def test_servo_reaches_and_holds_pressure(prepared):
     assert s1["C"] > 5.5
 
 
+def test_sigma0_is_k1_over_twice_the_samples_mean_radius(prepared):
+    """The spec's sigma_0 = k1/(2 R_mean) with R_mean the sample's mean radius (it took the
+    nominal R until a review found the docs and spec saying R_mean)."""
+    _, pr = prepared
+    sim = sd.Simulation.load(pr["restart"])
+    m = sim.meta["protocol"]
+    assert m["R_mean"] == pytest.approx(float(np.mean(sim.radii)), rel=1e-12)
+    assert m["R_mean"] != m["R_nominal"]
+    assert m["sigma0"] == pytest.approx(m["k1"] / (2.0 * m["R_mean"]), rel=1e-15)
+
+
 def test_stage2_relaxes_to_small_confinement(prepared):
     _, res = prepared
     s2 = res["stage2"]
@@ -598,3 +609,35 @@ def test_uniaxial_books_the_losses_by_mechanism_when_asked(prepared, tmp_path):
     diss = c["E_diss"] - c["E_diss"][0]
     assert booked[-1] - booked[0] == pytest.approx(diss[-1], rel=2e-2)
     assert ux.read_curve(plain["csv"])["sigma_axial_sigma0"] == pytest.approx(c["sigma_axial_sigma0"], rel=1e-12)
+
+
+def test_a_new_sample_or_loading_at_the_same_path_is_run_again(prepared, healing_run, tmp_path):
+    """Done-markers hold the identity of the restart they started from (format, length and
+    CRC-32 of its header), not only its path: a review found a uniaxial run returning the
+    result of a sample prepared earlier at the same path (N = 100 for a sample of 130), and
+    healing branches of a loading recomputed at another rate reused with the old one."""
+    import shutil
+    from pathlib import Path
+
+    _, pr = prepared
+    sample = tmp_path / "sample.restart"
+    shutil.copyfile(pr["restart"], sample)
+    args = dict(mode="tension", eps_max=0.002, rate=8000.0, scale="quick", progress=False)
+    first = ux.uniaxial(sample, tmp_path / "u", **args)
+    assert ux.uniaxial(sample, tmp_path / "u", **args) == first  # the same file: done already
+    other = sd.Simulation.load(sample)
+    other.run(50)
+    other.save(sample)
+    again = ux.uniaxial(sample, tmp_path / "u", **args)
+    marker = cm.read_json(tmp_path / "u" / "done.json")
+    assert marker["config"]["prepared_id"] == cm.restart_identity(sample) != None  # noqa: E711
+    assert again["peak_sigma0"] != first["peak_sigma0"]
+    # a healing branch whose restart was overwritten by another state of the loading
+    saved = sorted(Path(healing_run["unhealed"]["csv"]).parent.glob("restarts/eps_-*.restart"))
+    state = tmp_path / "state.restart"
+    shutil.copyfile(saved[1], state)
+    b1 = hl.heal_branch(state, tmp_path / "b", 20.0, progress=False)
+    shutil.copyfile(saved[2], state)
+    b2 = hl.heal_branch(state, tmp_path / "b", 20.0, progress=False)
+    assert b2["eps_heal"] != b1["eps_heal"]
+    assert cm.restart_identity(tmp_path / "nothing") is None

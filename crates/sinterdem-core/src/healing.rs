@@ -16,6 +16,19 @@ pub enum HealSelector {
     NearTensileLimit(f64),
 }
 
+/// The relative slack of `NearTensileLimit`'s comparison. A contact on the adhesive branch
+/// f = -kc delta has its limit moved to its own overlap (the law re-solves delta_max so that
+/// delta_min = delta), so in exact arithmetic it sits at f_min; rounding in that solution puts
+/// delta_min a few ulps above delta, and without slack fraction = 1 missed almost every one
+/// (1 of 17 in a review's case).
+const AT_LIMIT_SLACK: f64 = 1e-9;
+
+/// Whether a hysteretic force `f` has reached the fraction `q` of its tensile limit `f_min`.
+#[inline]
+fn near_tensile_limit(f: f64, f_min: f64, q: f64) -> bool {
+    f < 0.0 && f <= q * f_min * (1.0 - AT_LIMIT_SLACK)
+}
+
 /// Sets kc = `kc_heal` at the selected contacts; returns how many healed. Wall contacts heal
 /// too when `walls` is true.
 pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) -> Result<usize> {
@@ -50,7 +63,7 @@ pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) 
                             let h = pl.hist.get(k).normal;
                             let f = peek_force(prm, g.delta, g.d_star, &h).f_hys;
                             let f_min = tensile_extremum(prm, g.d_star, &h).1;
-                            f < 0.0 && f <= q * f_min
+                            near_tensile_limit(f, f_min, q)
                         }
                         None => false,
                     }
@@ -79,7 +92,7 @@ pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) 
                                     &sim.wall_params[wall.material_row][p.species[i] as usize];
                                 let h = &list.hist[c].normal;
                                 let f = peek_force(prm, g.delta, g.d_star, h).f_hys;
-                                f < 0.0 && f <= q * tensile_extremum(prm, g.d_star, h).1
+                                near_tensile_limit(f, tensile_extremum(prm, g.d_star, h).1, q)
                             }
                             None => false,
                         }

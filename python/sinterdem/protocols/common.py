@@ -133,6 +133,24 @@ def config_key(config: Mapping[str, Any]) -> str:
     return json.dumps(_clean(dict(config)), sort_keys=True, default=_json_default)
 
 
+def restart_identity(path: os.PathLike) -> Optional[str]:
+    """What a restart file holds, for done-markers: its format, payload length and CRC-32 from
+    the 24-byte header the core writes (a new sample or ramp saved at the same path gives
+    another one, without reading the whole file). None for a file that is not one (loading it
+    then says why)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(24)
+    except OSError:
+        return None
+    if len(head) < 24 or head[:8] != b"SINTDEM\x00":
+        return None
+    version = int.from_bytes(head[8:12], "little")
+    length = int.from_bytes(head[12:20], "little")
+    crc = int.from_bytes(head[20:24], "little")
+    return f"v{version}-{length}-{crc:08x}"
+
+
 def cached_result(outdir: os.PathLike, config: Mapping[str, Any], resume: bool,
                   name: str = "done.json") -> Optional[Dict[str, Any]]:
     """The stored result of a finished stage in `outdir` if it was made with `config`."""
@@ -189,7 +207,7 @@ def save_figure(fig, path: os.PathLike, dpi: int = 120) -> str:
 
 
 def curve_analysis(strain: Sequence[float], stress: Sequence[float], sign: float = 1.0,
-                   fit_fraction: float = 0.25, fit_max: float = 0.005, start_index: int = 0,
+                   fit_fraction: float = 0.25, fit_max: float = 5e-4, start_index: int = 0,
                    min_points: int = 5) -> Dict[str, float]:
     """Peak stress, strain at the peak and initial stiffness of one stress-strain curve.
 
@@ -197,7 +215,9 @@ def curve_analysis(strain: Sequence[float], stress: Sequence[float], sign: float
     the extremum of sign*stress. The initial stiffness C_i is the least-squares slope
     d(stress)/d(strain) over the initial part of the loading branch: strains within
     min(fit_fraction |eps_peak - eps_0|, fit_max) of the first point (at least `min_points`
-    points). All values keep their sign (tension: negative stress and strain, positive
+    points). fit_max = 5e-4 since 2026-12-21 (0.005 before, a slope over a quarter of the
+    way to a tensile peak, where the curve already bends: 0.22 against 0.38 at 5e-4 in the
+    paper run's tension, docs/differences-to-the-review.md section 2). All values keep their sign (tension: negative stress and strain, positive
     stiffness). `peak_at_end`: the extremum is in the curve's last rows (the last one or
     1 %), so the curve may not have peaked (the value is then a lower bound of the
     strength); `no_strength`: sign*peak <= 0 (e.g. no tensile stress at all without

@@ -17,6 +17,7 @@ References: the unhealed weak sample and the strong sample healed at zero strain
 """
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence
@@ -50,7 +51,10 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
     outdir = Path(outdir)
     if new_contacts is None:
         new_contacts = where == "all"
-    cfg = {"restart": str(Path(restart).resolve()), "kc_k2": kc_k2, "where": where, "fraction": fraction,
+    # (the restart's identity too: a loading recomputed with other options saves its states at
+    # the same paths)
+    cfg = {"restart": str(Path(restart).resolve()), "restart_id": cm.restart_identity(restart),
+           "kc_k2": kc_k2, "where": where, "fraction": fraction,
            "repeat_every": int(repeat_every), "new_contacts": bool(new_contacts), "walls": walls, "name": name}
     if track_losses:  # (left out otherwise: the done-markers of runs without it stay valid)
         cfg["track_losses"] = True
@@ -105,6 +109,13 @@ def heal_branch(restart: os.PathLike, outdir: os.PathLike, kc_k2: float, where: 
     cm.log(progress, f"heal {name}: peak after healing {res['peak_after_sigma0']:.4g} sigma0 "
                      f"at eps {res['strain_at_peak_after']:.4g} ({wall:.1f} s)")
     return res
+
+
+def _loading_key(outdir: Path) -> Optional[str]:
+    """A short digest of the done-marker key of the uniaxial run in `outdir`."""
+    rec = cm.read_json(outdir / "done.json")
+    key = rec.get("config_key") if isinstance(rec, dict) else None
+    return hashlib.sha1(key.encode()).hexdigest()[:16] if isinstance(key, str) else None
 
 
 def run_branch(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
@@ -177,7 +188,10 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
         e_actual[best] = e
         targets.append(best)
     targets = sorted(set(round(t, 6) for t in targets), key=abs)
-    base = {"unhealed_dir": str(ud.resolve()), "kc_k2": kc_h, "where": where, "fraction": fraction,
+    # the unhealed loading's own key (sample, rate, eps_max, saves): a branch of another
+    # loading is another point, for the sweep's result.json too
+    base = {"unhealed_dir": str(ud.resolve()), "unhealed": _loading_key(ud), "kc_k2": kc_h, "where": where,
+            "fraction": fraction,
             "repeat_every": int(repeat_every), "eps_heal": 0.0,
             "new_contacts": "auto" if new_contacts is None else bool(new_contacts)}
     if track_losses:  # (left out otherwise: the points of earlier sweeps keep their keys)

@@ -147,7 +147,8 @@ def paper(outdir: os.PathLike = "paper", scale: str = "paper", resume: bool = Tr
         modes += ["tension", "compression", "tension"]
         kcs += [hl.HEALED["tension"], -1.0, -1.0]
         rates += [rate0, 0.5 * rate0, 0.5 * rate0]
-        base = {"prepared": prepared, "scale": uscale, "mode": "compression", "kc_k2": -1.0, "rate": rate0,
+        base = {"prepared": prepared, "prepared_id": cm.restart_identity(prepared), "scale": uscale,
+                "mode": "compression", "kc_k2": -1.0, "rate": rate0,
                 "eps_max": 0.0, "save_at": [], "save_grid": 0}
         s3 = cm.run_points("sinterdem.protocols.healing:run_uniaxial_point", base,
                            [("mode", modes), ("kc_k2", kcs), ("rate", rates)], out / "fig3", threads=threads, **kw)
@@ -178,7 +179,8 @@ def paper(outdir: os.PathLike = "paper", scale: str = "paper", resume: bool = Tr
     if "fig4" in parts or "failure" in parts:
         cm.log(progress, "paper: Fig. 4 (self-healing)")
         grid = 40
-        base = {"prepared": prepared, "scale": uscale, "mode": "compression", "kc_k2": -1.0, "rate": rate0,
+        base = {"prepared": prepared, "prepared_id": cm.restart_identity(prepared), "scale": uscale,
+                "mode": "compression", "kc_k2": -1.0, "rate": rate0,
                 "eps_max": 0.0, "save_at": [], "save_grid": grid}
         s4 = cm.run_points("sinterdem.protocols.healing:run_uniaxial_point", base,
                            [("mode", list(ux.MODES)), ("save_at", [hl.STRAINS[m] for m in ux.MODES])],

@@ -151,7 +151,7 @@ def build(cfg: Mapping[str, Any], threads: int = 1) -> Simulation:
             normal[ax] = sgn
             point = [0.0, 0.0, 0.0] if sgn > 0 else [side, side, side]
             sim.add_wall(normal, point, wall_ax if ax == 2 else wall_lat, name=f"{AXES[ax]}{tag}")
-    s0 = cm.sigma0(mat, r)
+    s0 = cm.sigma0(mat, float(np.mean(radii)))  # (the spec's R_mean: the sample's, not the nominal R)
     tc = cm.crossing_time(1.0, r, mat.k1, mat.density)  # per metre of sample
     sim.meta["protocol"] = {
         "sigma0": s0, "R_mean": float(np.mean(radii)), "R_nominal": r, "k1": mat.k1, "k2": mat.k2,

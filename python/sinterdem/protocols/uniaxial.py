@@ -294,8 +294,10 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
     if why:
         _refuse_sample(prepared, why, "prepared")
     relax = relax_needed(sample, kc_k2) if relax is None else bool(relax)
-    cfg = {"prepared": str(Path(prepared).resolve()), "mode": mode, "kc_k2": kc_k2,
-           "eps_max": eps_max, "rate": rate, "rows": rows, "saves": saves, "name": name}
+    # (the sample's identity too: a new sample prepared at the same path is another run)
+    cfg = {"prepared": str(Path(prepared).resolve()), "prepared_id": cm.restart_identity(prepared),
+           "mode": mode, "kc_k2": kc_k2, "eps_max": eps_max, "rate": rate, "rows": rows, "saves": saves,
+           "name": name}
     if relax:  # (left out otherwise: the done-markers of runs without it stay valid)
         cfg["relax"] = {k: base[k] for k in ("relax_ratio", "relax_tol", "relax_max_steps", "relax_check_every")}
     if track_losses:  # (likewise)

@@ -33,6 +33,11 @@ pub fn sphere_sphere(r_ij: Vec3, a_i: f64, a_j: f64) -> Option<ContactGeometry> 
     let inv_d = rsqrt(d2);
     // delta = sum - d, d = d2 / sqrt(d2) (fused multiply-adds: see Vec3::mul_add)
     let delta = (-d2).mul_add(inv_d, sum);
+    if delta <= 0.0 {
+        // touching to rounding: d2 < sum^2, yet the overlap rounds to <= 0 (the spec's contact
+        // exists while delta > 0; the law's tensile branch would store a negative delta_max)
+        return None;
+    }
     let prod = a_i * a_j;
     let q = 1.0 / (prod * sum);
     Some(ContactGeometry {

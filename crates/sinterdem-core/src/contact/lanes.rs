@@ -388,11 +388,10 @@ fn evaluate<
     // geometry (contact::sphere_sphere)
     let sum = a_i + a_j;
     let d2 = dot(r, r);
-    let touching = d2.ge(sum * sum).not();
-    b.touching |= touching.bits() << o;
+    let in_reach = d2.ge(sum * sum).not();
     // kc from the material, not from each contact (`ContactParams::kc_per_contact`)
     let kc_of_material = STORE && normal && !p.kc_per_contact;
-    if !touching.any() {
+    if !in_reach.any() {
         let was_active = (b.hist.active >> o) & (u32::MAX >> (32 - S::W)) != 0;
         for f in 0..9 {
             if f == 1 && kc_of_material && !was_active {
@@ -413,6 +412,9 @@ fn evaluate<
     }
     let inv_d = rsqrt_lanes(d2);
     let delta = (-d2).mul_add(inv_d, sum);
+    // a pair within reach whose overlap rounds to <= 0 is no contact (as in `sphere_sphere`)
+    let touching = in_reach.and(delta.gt(zero));
+    b.touching |= touching.bits() << o;
     let prod = a_i * a_j;
     let n = scale(r, inv_d);
     // d* and 1/d* need a division; a linear spring without rolling and torsion needs neither

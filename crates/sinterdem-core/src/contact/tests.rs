@@ -456,3 +456,20 @@ fn rigid_corotation_carries_the_spring_without_changing_the_force() {
         );
     }
 }
+
+/// A pair within reach (d^2 < (a_i + a_j)^2) whose overlap rounds to <= 0 is no contact (a
+/// review's pair: delta = -7e-20 became a contact with a negative delta_max); the vector law
+/// agrees, lane by lane (`lanes`' tests run both on random batches; this one is pinned).
+#[test]
+fn spheres_touching_only_to_rounding_are_no_contact() {
+    let r = Vec3::new(
+        0.0014056384754262791,
+        0.0018565412605498037,
+        0.0024753883473997386,
+    );
+    let (a_i, a_j) = (1.5500000000000002e-3, 1.8485456369107323e-3);
+    assert!(r.dot_fused(r) < (a_i + a_j) * (a_i + a_j));
+    assert!(sphere_sphere(r, a_i, a_j).is_none());
+    let g = sphere_sphere(r * 0.999, a_i, a_j).unwrap();
+    assert!(g.delta > 0.0);
+}
