@@ -276,6 +276,26 @@ def test_healing_prefactor_vectorised_and_potential():
     assert contact.healing_prefactor(0.2, 1e12) == pytest.approx(4.0, rel=1e-10)
 
 
+@pytest.mark.parametrize("kt", [0.1, 0.2, 0.4, 1.0, 5.0])
+def test_the_laws_healing_potential_is_the_compiled_laws_largest_attraction(kt):
+    """`healing_potential_of_the_law` against the compiled law: load to Phi delta_lim, unload
+    finely into tension; the most negative force over k1 delta_lim. The review's B-form agrees
+    only at kappa_t = kappa_1 (a review found 0.1333 against 0.1714 at kappa_t = 0.4)."""
+    k2, k1 = 5.0e3, 1.0e3  # kappa_1 = 0.2
+    m = mat(k1=k1, k2=k2, kc=kt * k2)
+    dl = lim(k1=k1, k2=k2)
+    for phi in (0.3, 0.7, 1.0):
+        # the unloading passes through the extremum (spec: delta_min = k* delta_0/(k* + kc))
+        ks = k1 + (k2 - k1) * phi
+        d_min = ks * (1.0 - k1 / ks) * phi * dl / (ks + kt * k2)
+        down = np.sort(np.append(np.linspace(phi * dl, 1e-9 * dl, 2001), d_min))[::-1]
+        f = contact.normal_path(m, np.concatenate([np.linspace(0, phi * dl, 200)[1:], down]), A1, A2)
+        law = contact.healing_potential_of_the_law(phi, 0.2, kt)
+        assert -f.min() / (k1 * dl) == pytest.approx(law, rel=1e-9)
+        review = contact.healing_potential(phi, 0.2, kt)
+        assert (review == pytest.approx(law, rel=1e-12)) == (kt == 0.2)
+
+
 # ----------------------------------------------------------------------------- tangential
 
 

@@ -78,10 +78,38 @@ def healing_prefactor(kappa_1, kappa_t):
     return float(b) if b.ndim == 0 else b
 
 
-def healing_potential(phi, kappa_1, kappa_t):
-    """-c/p_max = B Phi^2 / (B Phi + 1) (review eq. 1), Phi = p/p_max in [0, 1]."""
+def _phi(phi) -> np.ndarray:
     phi = np.asarray(phi, dtype=float)
     if not np.all((phi >= 0) & (phi <= 1)):
         raise ParameterError(f"parameter 'phi' = {phi} is invalid: allowed 0 <= phi <= 1 (p/p_max)")
+    return phi
+
+
+def healing_potential(phi, kappa_1, kappa_t):
+    """-c/p_max = B Phi^2 / (B Phi + 1) (review eq. 1, its last line, and the spec), Phi =
+    p/p_max in [0, 1].
+
+    This B-form is the review's; it equals what the contact law gives only where kappa_t =
+    kappa_1: the review's first line of eq. 1 (`healing_potential_of_the_law`) has
+    kappa_t (1 - kappa_1) Phi where this form's denominator, times kappa_1 (kappa_1 +
+    kappa_t), has kappa_1 (1 - kappa_1) Phi (a review of 2026-12-21: 0.1333 against the law's
+    0.1714 at kappa_1 = 0.2, kappa_t = 0.4, Phi = 0.3). Kept because the spec and the review's
+    B table use it."""
+    phi = _phi(phi)
     b = healing_prefactor(kappa_1, kappa_t)
     return b * phi**2 / (b * phi + 1.0)
+
+
+def healing_potential_of_the_law(phi, kappa_1, kappa_t):
+    """The largest attraction -f_min/(k1 delta_lim) after loading to delta_max = Phi
+    delta_lim, as Luding's law gives it (review eq. 1, first line): (kappa_t/kappa_1)
+    (1 - kappa_1) Phi^2 / (kappa_1 + kappa_t + (1 - kappa_1) Phi). The unloading stiffness
+    is k* = k1 + (k2 - k1) Phi, the plastic overlap delta_0 = (1 - k1/k*) delta_max, and the
+    unloading line k* (delta - delta_0) meets the adhesive line -kc delta at f_min = -kc k*
+    delta_0/(k* + kc). Equal to `healing_potential` where kappa_t = kappa_1."""
+    phi = _phi(phi)
+    healing_prefactor(kappa_1, kappa_t)  # (the same checks of kappa_1 and kappa_t)
+    k1 = np.asarray(kappa_1, dtype=float)
+    kt = np.asarray(kappa_t, dtype=float)
+    out = kt / k1 * (1.0 - k1) * phi**2 / (k1 + kt + (1.0 - k1) * phi)
+    return float(out) if np.ndim(out) == 0 else out
