@@ -59,6 +59,9 @@ BAD = [
     (["uniaxial", "--quick", "--sample", "S", "--save-at", "0.01 abc"], "--save-at", "numbers separated"),
     (["uniaxial", "--quick", "--sample", "S", "--save-at", "0.5"], "--save-at", "eps_max = 0.08"),
     (["uniaxial", "--quick", "--sample", "S", "--save-at", "nan"], "--save-at", "finite"),
+    (["uniaxial", "--quick", "--sample", "S", "--lateral-gain", "0"], "--lateral-gain", "> 0"),
+    (["uniaxial", "--quick", "--sample", "S", "--lateral-gain", "nan"], "--lateral-gain", "> 0"),
+    (["heal", "--quick", "--sample", "S", "--lateral-gain", "-3"], "--lateral-gain", "> 0"),
     (["heal", "--quick", "--sample", "S", "--e-values", "abc"], "--e-values", "numbers separated"),
     (["heal", "--quick", "--sample", "S", "--e-values", "0.5 -1"], "--e-values", "> 0"),
     (["heal", "--quick", "--sample", "S", "--strains", "0.1"], "--strains", "eps_max = 0.04"),
@@ -246,11 +249,14 @@ def test_valid_values_reach_the_protocols(monkeypatch, tmp_path, capsys):
     assert main(["uniaxial", "--quick", "--quiet", "--out", o, "--sample", "S", "--mode", "tension",
                  "--save-at", "0.01,-0.04", "--eps-max", "-0.04", "--rate", "1e-3"]) == 0
     assert calls["uniaxial"][1]["save_at"] == [0.01, -0.04]
+    assert calls["uniaxial"][1]["lateral_gain"] == 30.0  # uniaxial.LATERAL_GAIN
+    assert main(["uniaxial", "--quick", "--quiet", "--out", o, "--sample", "S", "--lateral-gain", "1"]) == 0
+    assert calls["uniaxial"][1]["lateral_gain"] == 1.0
     assert main(["heal", "--quiet", "--out", o, "--sample", "S", "--strains", "", "--e-values", "0.5,1",
                  "--fraction", "1", "--where", "near_tensile_limit", "--scheduler", "tcp://127.0.0.1:8786",
                  "--workers", "1", "--kc-heal", "0", "--track-losses"]) == 0
     k = calls["heal"][1]
-    assert k["track_losses"] is True
+    assert k["track_losses"] is True and k["lateral_gain"] == uniaxial.LATERAL_GAIN
     assert k["strains"] == [] and k["e_values"] == [0.5, 1.0] and k["scheduler"] == "tcp://127.0.0.1:8786"
     assert main(["heal", "--quiet", "--out", o, "--sample", "S", "--mode", "compression", "--scheduler",
                  "local"]) == 0

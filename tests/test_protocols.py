@@ -128,6 +128,14 @@ def test_tensile_peak_below_compressive_peak(prepared, healing_run, tmp_path):
     for col in ("strain", "sigma_axial_sigma0", "sigma_zz_sigma0", "sigma_xx", "volume_fraction", "C", "E_kin"):
         assert col in c
     assert c["strain"][-1] == pytest.approx(0.05, rel=1e-3)
+    # the lateral walls keep p_s (spec): at the preparation's gain they lagged the lateral
+    # expansion by several p_s (median 11.5 p_s in a review's quick compression), at 30 times
+    # it 1.0-1.4 p_s
+    p_s = 4e-5
+    for curve in (c, ux.read_curve(ten["csv"])):
+        lateral = np.asarray(curve["lateral_stress_sigma0"]) / p_s
+        assert np.median(lateral) < 2.0 and lateral.max() < 4.0, (np.median(lateral), lateral.max())
+    assert cm.read_json(tmp_path / "c" / "done.json")["config"]["lateral_gain"] == ux.LATERAL_GAIN == 30.0
 
 
 # ----------------------------------------------------------------------------- healing

@@ -25,6 +25,8 @@ PARTS = ("prep", "fig2", "fig3", "fig4", "failure")
 #: Named schedulers of `paper` and `heal` (anything else must be a Dask address, host:port).
 SCHEDULERS = ("local", "inline", "sync")
 MAX_THREADS = 4096  # as the config key `threads`
+#: uniaxial.LATERAL_GAIN, without importing the simulation for a parser (a test keeps them equal)
+LATERAL_GAIN = 30.0
 MAX_SEED = 2**63 - 1  # as the config key `seed`
 
 
@@ -95,6 +97,8 @@ def _check_loading(args: argparse.Namespace) -> None:
     _check(args, "--eps-max", lambda e: 0 < abs(e) < 1,
            "a strain with 0 < |eps_max| < 1 (its sign follows --mode)")
     _check(args, "--rate", lambda r: r > 0, "a finite number > 0 (largest strain rate, 1/s)")
+    _check(args, "--lateral-gain", lambda g: g > 0,
+           "a finite number > 0 (the lateral walls' servo gain over the preparation's)")
 
 
 def _check_strains(option: str, text: Optional[str], strains: Sequence[float], eps_max: float,
@@ -254,11 +258,11 @@ def cmd_uniaxial(args):
         return ux.convergence(args.sample, args.out, mode=args.mode, rate=args.rate, scale=_scale(args),
                               kc_k2=args.kc, eps_max=args.eps_max, save_at=save_at, vtk=args.vtk,
                               progress=not args.quiet, resume=args.resume, threads=args.threads,
-                              relax=args.relax, track_losses=args.track_losses)
+                              relax=args.relax, track_losses=args.track_losses, lateral_gain=args.lateral_gain)
     r = ux.uniaxial(args.sample, args.out, mode=args.mode, kc_k2=args.kc, eps_max=args.eps_max, rate=args.rate,
                     scale=_scale(args), save_at=save_at, progress=not args.quiet,
                     resume=args.resume, threads=args.threads, vtk=args.vtk, relax=args.relax,
-                    track_losses=args.track_losses)
+                    track_losses=args.track_losses, lateral_gain=args.lateral_gain)
     return {k: v for k, v in r.items() if k != "restarts"}
 
 
@@ -284,7 +288,7 @@ def cmd_heal(args):
                         repeat_every=args.repeat_every, scale=_scale(args), eps_max=args.eps_max,
                         rate=args.rate, scheduler=_sched(args.scheduler), workers=args.workers,
                         progress=not args.quiet, resume=args.resume, threads=args.threads,
-                        track_losses=args.track_losses)
+                        track_losses=args.track_losses, lateral_gain=args.lateral_gain)
     return {"efficiency": r["efficiency"], "unhealed_peak": r["unhealed"]["peak_sigma0"],
             "strong_peak": r["strong"]["peak_sigma0"], "figure": r.get("figure")}
 
@@ -369,6 +373,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--track-losses", dest="track_losses", action="store_true",
                    help="book the dissipation by mechanism (viscous, friction, plastic, background; "
                         "about 2.5x the time per step)")
+    p.add_argument("--lateral-gain", dest="lateral_gain", type=float, default=LATERAL_GAIN,
+                   help=f"the lateral walls' servo gain during the loading over the preparation's, > 0 "
+                        f"(default {LATERAL_GAIN:g}: they hold p_s to about 1.5 p_s)")
     p.add_argument("--convergence", action="store_true", help="also at half the rate, compare the peaks")
     p.add_argument("--no-relax", dest="relax", action="store_const", const=False, default=None,
                    help="load at once after --kc lowers kc (default: relax at p_s first, as the preparation's "
@@ -393,6 +400,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--eps-max", dest="eps_max", type=float, default=None,
                    help="ramp amplitude as in uniaxial (default 0.08 compression, 0.04 tension)")
     p.add_argument("--rate", type=float, default=None, help="largest strain rate 1/s, > 0 (default 500; quick 2000)")
+    p.add_argument("--lateral-gain", dest="lateral_gain", type=float, default=LATERAL_GAIN,
+                   help=f"the lateral walls' servo gain during the loading over the preparation's, > 0 "
+                        f"(default {LATERAL_GAIN:g}: they hold p_s to about 1.5 p_s)")
     p.add_argument("--scheduler", default="inline",
                    help="branches: 'inline' (default), 'local' (Dask), 'sync', or a Dask address (host:port)")
     p.add_argument("--workers", type=int, default=None, metavar="N",

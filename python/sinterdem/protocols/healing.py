@@ -132,14 +132,16 @@ def run_branch(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
 
 def run_uniaxial_point(config: Dict[str, Any], outdir: str) -> Dict[str, Any]:
     """Sweep runner: one uniaxial curve. Config: prepared, mode, kc_k2 (< 0: keep the
-    sample's), eps_max (<= 0: the default), rate, scale, save_at, save_grid, threads, resume."""
+    sample's), eps_max (<= 0: the default), rate, scale, save_at, save_grid, lateral_gain
+    (optional), threads, resume."""
     kc = float(config.get("kc_k2", -1.0))
     em = float(config.get("eps_max", 0.0))
     res = ux.uniaxial(config["prepared"], outdir, mode=config["mode"], kc_k2=None if kc < 0 else kc,
                       eps_max=em if em > 0 else None, rate=float(config["rate"]) if config.get("rate") else None,
                       scale=config.get("scale", "paper"), save_at=list(config.get("save_at", [])),
                       save_grid=int(config.get("save_grid", 0)), progress=False,
-                      resume=bool(config.get("resume", True)), threads=int(config.get("threads", 1)))
+                      resume=bool(config.get("resume", True)), threads=int(config.get("threads", 1)),
+                      lateral_gain=float(config.get("lateral_gain", ux.LATERAL_GAIN)))
     res.pop("restarts", None)
     return res
 
@@ -152,7 +154,8 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
                  scheduler: Any = "inline", workers: Optional[int] = None, progress: bool = True,
                  resume: bool = True, threads: int = 1, unhealed_dir: Optional[os.PathLike] = None,
                  strong_dir: Optional[os.PathLike] = None,
-                 unhealed_saves: Sequence[float] = (), track_losses: bool = False) -> Dict[str, Any]:
+                 unhealed_saves: Sequence[float] = (), track_losses: bool = False,
+                 lateral_gain: float = ux.LATERAL_GAIN) -> Dict[str, Any]:
     """Self-healing at a list of strains, each branch from the same unhealed run.
 
     strains: absolute healing strains (default: the review's for `mode`); e_values: healing
@@ -175,7 +178,7 @@ def self_healing(prepared: os.PathLike, outdir: os.PathLike, mode: str = "tensio
     ud = Path(unhealed_dir) if unhealed_dir else outdir / "unhealed"
     sd_ = Path(strong_dir) if strong_dir else outdir / "strong"
     common = dict(scale=scale, eps_max=eps_max, rate=rate, progress=progress, resume=resume, threads=threads,
-                  track_losses=track_losses)
+                  track_losses=track_losses, lateral_gain=lateral_gain)
     saves = strains + [sgn * abs(float(s)) for s in unhealed_saves]
     unhealed = ux.uniaxial(prepared, ud, mode, kc_k2=None, save_at=saves, save_grid=grid, **common)
     strong = ux.uniaxial(prepared, sd_, mode, kc_k2=kc_h, **common)

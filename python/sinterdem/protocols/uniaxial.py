@@ -41,6 +41,25 @@ QUICK = dict(eps_max={"compression": 0.08, "tension": 0.04}, rate=2000.0, rows=2
 
 MODES = ("compression", "tension")
 
+#: The lateral walls' servo gain during the loading, as a multiple of the preparation's (which
+#: relaxes a stress error in 10 sound-crossing times). At 1 the walls lag the sample's lateral
+#: expansion by several p_s (quick compression at 2000/s: median 11.5 p_s, the peak 0.0074
+#: against 0.0049 at 30); at 30 the median is 1.4 p_s, some 13 times below the servo's
+#: discrete stability limit (about 390 for Table 2's stiffnesses and time step; 100 ran
+#: stable). docs/protocols.md, "Servo gains".
+LATERAL_GAIN = 30.0
+
+
+def _lateral_gain(v: Any) -> float:
+    try:
+        g = float(v)
+    except (TypeError, ValueError):
+        g = math.nan
+    if isinstance(v, bool) or not (math.isfinite(g) and g > 0):
+        raise ParameterError(f"lateral_gain = {v!r} is invalid: allowed a finite number > 0 (the lateral "
+                             f"walls' servo gain over the preparation's; default {LATERAL_GAIN:g})")
+    return g
+
 
 def _sign(mode: str) -> float:
     if mode not in MODES:
@@ -145,8 +164,10 @@ def relax_at_ps(sim: Simulation, outdir: Path, name: str, base: Mapping[str, Any
     return rec
 
 
-def start_loading(sim: Simulation, mode: str, eps_max: float, rate: float, rows: int = 400) -> Dict[str, Any]:
-    """Sets the walls' motions of the uniaxial test and records the loading in sim.meta."""
+def start_loading(sim: Simulation, mode: str, eps_max: float, rate: float, rows: int = 400,
+                  lateral_gain: float = LATERAL_GAIN) -> Dict[str, Any]:
+    """Sets the walls' motions of the uniaxial test and records the loading in sim.meta;
+    `lateral_gain`: the lateral servo's gain over the preparation's (`LATERAL_GAIN`)."""
     sgn = _sign(mode)
     p = sim.meta["protocol"]
     l0 = sim.extent(2)
@@ -154,12 +175,13 @@ def start_loading(sim: Simulation, mode: str, eps_max: float, rate: float, rows:
     period = math.pi * abs(eps_max) / (2.0 * rate)
     sim.wall("zlo").set_motion(Fixed())
     sim.wall("zhi").set_motion(CosineRamp(amplitude=amp, period=period))
-    servo(sim, p["p2"], walls=LATERAL)
+    servo(sim, p["p2"], walls=LATERAL, gain=lateral_gain * p["gain"])
     nsteps = int(math.ceil(period / sim.dt))
     load = {
         "mode": mode, "sign": sgn, "eps_max": sgn * abs(eps_max), "rate": rate, "L0": l0,
         "amplitude": amp, "period": period, "t0": sim.time, "step0": sim.step,
         "step_end": sim.step + nsteps, "every": max(1, nsteps // max(1, int(rows))),
+        "lateral_gain": lateral_gain,
     }
     sim.meta["loading"] = load
     return load
@@ -266,7 +288,7 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
              save_grid: int = 0, rows: Optional[int] = None, progress: bool = True,
              resume: bool = True, threads: int = 1, vtk: bool = False,
              name: str = "uniaxial", relax: Optional[bool] = None,
-             track_losses: bool = False) -> Dict[str, Any]:
+             track_losses: bool = False, lateral_gain: float = LATERAL_GAIN) -> Dict[str, Any]:
     """Uniaxial compression or tension of the prepared sample (restart `prepared`) in `outdir`.
 
     kc_k2: set kc/k2 at all particle contacts (and for new ones) before loading (None: keep
@@ -280,6 +302,9 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
     (`Simulation.track_losses`; about 2.5x the time per step): <name>.csv gets the
     E_diss_viscous, _friction, _plastic and _background columns, the result `losses` (those
     of this run, J).
+    lateral_gain: the lateral walls' servo gain during the loading over the preparation's
+    (`LATERAL_GAIN`, 30; 1 was the default until 2026-12-21, when the walls lagged by several
+    p_s); > 0.
     Writes <name>.csv (time series with strain/stress columns), <name>.png, done.json (done-marker with the results)."""
     outdir = Path(outdir)
     base = cm.scale_table(scale, {"paper": PAPER, "quick": QUICK})
@@ -287,6 +312,7 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
     eps_max = float(eps_max if eps_max is not None else base["eps_max"][mode])
     rate = float(rate if rate is not None else base["rate"])
     rows = int(rows if rows is not None else base["rows"])
+    lateral_gain = _lateral_gain(lateral_gain)
     grid = [sgn * abs(eps_max) * (i + 1) / (save_grid + 1) for i in range(save_grid)] if save_grid else []
     saves = sorted({round(sgn * abs(float(e)), 6) for e in list(save_at) + grid}, key=abs)
     sample = Simulation.load(prepared, threads=threads)
@@ -297,7 +323,7 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
     # (the sample's identity too: a new sample prepared at the same path is another run)
     cfg = {"prepared": str(Path(prepared).resolve()), "prepared_id": cm.restart_identity(prepared),
            "mode": mode, "kc_k2": kc_k2, "eps_max": eps_max, "rate": rate, "rows": rows, "saves": saves,
-           "name": name}
+           "name": name, "lateral_gain": lateral_gain}
     if relax:  # (left out otherwise: the done-markers of runs without it stay valid)
         cfg["relax"] = {k: base[k] for k in ("relax_ratio", "relax_tol", "relax_max_steps", "relax_check_every")}
     if track_losses:  # (likewise)
@@ -329,7 +355,7 @@ def uniaxial(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compressio
             cm.log(progress, f"uniaxial {name}: relaxed at p_s after kc/k2 -> {sim.meta['kc_k2']}: "
                              f"{rec['steps']} steps, E_kin/E_el={rec['energy_ratio']:.3g}, v={rec['v']:.4f}, "
                              f"C={rec['C']:.3f}" + ("" if rec["met"] else " (criterion not met)"))
-        start_loading(sim, mode, eps_max, rate, rows)
+        start_loading(sim, mode, eps_max, rate, rows, lateral_gain)
         if rck.exists():
             rck.unlink()
     del sample
@@ -398,7 +424,8 @@ def convergence(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compres
                 rate: Optional[float] = None, factor: float = 0.5, scale: str = "paper",
                 kc_k2: Optional[float] = None, progress: bool = True, resume: bool = True,
                 threads: int = 1, eps_max: Optional[float] = None, save_at: Sequence[float] = (),
-                vtk: bool = False, relax: Optional[bool] = None, track_losses: bool = False) -> Dict[str, Any]:
+                vtk: bool = False, relax: Optional[bool] = None, track_losses: bool = False,
+                lateral_gain: float = LATERAL_GAIN) -> Dict[str, Any]:
     """The quasi-static check: the same test at `rate` and factor*rate (each with `eps_max`,
     `save_at`, `vtk` as in `uniaxial`); returns both peaks, strains at peak and initial
     stiffnesses and their relative changes (convergence.json, convergence.png)."""
@@ -406,7 +433,8 @@ def convergence(prepared: os.PathLike, outdir: os.PathLike, mode: str = "compres
     base = cm.scale_table(scale, {"paper": PAPER, "quick": QUICK})
     rate = float(rate if rate is not None else base["rate"])
     kw = dict(mode=mode, kc_k2=kc_k2, scale=scale, progress=progress, resume=resume, threads=threads,
-              eps_max=eps_max, save_at=save_at, vtk=vtk, relax=relax, track_losses=track_losses)
+              eps_max=eps_max, save_at=save_at, vtk=vtk, relax=relax, track_losses=track_losses,
+              lateral_gain=lateral_gain)
     a = uniaxial(prepared, outdir / "rate_1", rate=rate, **kw)
     b = uniaxial(prepared, outdir / "rate_half", rate=rate * factor, **kw)
 
