@@ -201,7 +201,7 @@ def test_setter_and_operation_errors():
     names(ei, "kc_heal")
     with pytest.raises(sd.ParameterError) as ei:
         sim.heal(1.0, where="everywhere")
-    names(ei, "mode")
+    names(ei, "where")  # the argument's name (it said 'mode', a review found)
     with pytest.raises(sd.ParameterError) as ei:
         sim.heal(1.0, where="near_tensile_limit", fraction=1.5)
     names(ei, "fraction")
@@ -730,3 +730,25 @@ def test_api_misuses_get_errors_that_name_the_parameter():
     with pytest.raises(sd.ParameterError, match=r"'inside' = 'no'"):
         box.add_cylinder("z", (5, 5, 5), 3.0, m, inside="no")
     assert len(box.walls) == 0
+
+
+def test_writers_updaters_and_triggers_that_cannot_work_are_refused_when_added(tmp_path):
+    """A review: add_writer(object(), ...) was accepted and failed mid-run with an
+    AttributeError; a Thermo appended to another writer's file raised a bare ValueError."""
+    from sinterdem.writers import Thermo
+
+    m = sd.Material(**BASE)
+    sim = sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=1e-3)
+    sim.add_species("a", m)
+    with pytest.raises(sd.ParameterError, match="write"):
+        sim.add_writer(object(), sd.Periodic(1))
+    thermo = Thermo(tmp_path / "t.csv", sim)
+    with pytest.raises(sd.ParameterError, match="trigger"):
+        sim.add_writer(thermo, 5)
+    thermo.close()
+    with pytest.raises(sd.ParameterError, match="updater"):
+        sim.add_updater("grow", sd.Periodic(1))
+    other = tmp_path / "other.csv"
+    other.write_text("a,b\n1,2\n")
+    with pytest.raises(sd.ConfigError, match="append"):
+        Thermo(other, sim, append=True)

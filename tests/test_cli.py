@@ -102,6 +102,19 @@ def test_run_resume_and_no_resume(capsys, case, tmp_path):
     assert rc == 2 and "different configuration (changed: stage[0].steps)" in err and "--no-resume" in err
 
 
+def test_no_resume_clears_the_stage_restarts_of_the_run_before(capsys, case, tmp_path):
+    """A review: --no-resume removed <k>_<stage>.restart by the new config's stage names, so a
+    renamed stage left the earlier run's restart behind, easy to take for the new run's."""
+    out_dir = tmp_path / "out"
+    assert run(capsys, "run", case, "--out", out_dir, "-q")[0] == 0
+    before = sorted(p.name for p in out_dir.glob("[0-9]*_*.restart"))
+    assert before, list(out_dir.iterdir())
+    case.write_text(CASE.replace('name = "one"', 'name = "uno"'))
+    assert run(capsys, "run", case, "--out", out_dir, "-q", "--no-resume")[0] == 0
+    after = sorted(p.name for p in out_dir.glob("[0-9]*_*.restart"))
+    assert "1_one.restart" in before and "1_one.restart" not in after and "1_uno.restart" in after, after
+
+
 def test_run_time_step_error(capsys, case, tmp_path):
     case.write_text(CASE.replace("dt_factor = 0.02", "dt = 1e-7"))
     rc, _, err = run(capsys, "run", case, "--out", tmp_path / "o", "-q")

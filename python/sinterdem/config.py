@@ -1557,7 +1557,16 @@ def _clean(out: Path, cfg: Dict[str, Any]) -> None:
     writes (restart.restart, <k>_<stage>.restart, thermo.csv, summary.json, vtk/particles_*,
     contacts_*, walls_*, cell_*): a file of another name in the directory is not touched."""
     names = [RESTART, RESTART + ".tmp", SUMMARY, THERMO]
-    names += [f"{k}_{st['name']}.restart{tmp}" for k, st in enumerate(cfg["stage"], 1) for tmp in ("", ".tmp")]
+    # the stage restarts of this config and of the one run here before (its config.json): a
+    # renamed stage left the old run's <k>_<stage>.restart behind (a review)
+    runs = [cfg["stage"]]
+    with contextlib.suppress(OSError, ValueError, TypeError, AttributeError):
+        runs.append(json.loads((out / "config.json").read_text(encoding="utf-8")).get("stage", []))
+    for stages in runs:
+        for k, st in enumerate(stages, 1):
+            name = st.get("name") if isinstance(st, dict) else None
+            if isinstance(name, str) and name:
+                names += [f"{k}_{name}.restart", f"{k}_{name}.restart.tmp"]
     from .writers import KINDS
 
     pats = [f"vtk/{kind}_[0-9]*.vtu" for kind in KINDS]

@@ -333,6 +333,12 @@ def _count(name: str, n) -> int:
     return int(n)
 
 
+def _check_trigger(trigger: Any) -> None:
+    if not callable(trigger):
+        raise ParameterError(f"trigger = {trigger!r} is invalid: allowed a Trigger (Periodic(n), After(t), "
+                             "When(f), ...) or a callable f(sim) -> bool")
+
+
 def _whole_in(name: str, n, lo: int, hi: int) -> int:
     """A whole number in [lo, hi], named in the error (Python's own OverflowError or a silent
     truncation of 2.7 to 2 named nothing)."""
@@ -859,10 +865,17 @@ class Simulation:
     def add_writer(self, writer: Any, trigger: Trigger) -> None:
         """A writer (an object with write(sim), optional flush()/close()) run when triggered.
         Writers only read the state."""
+        if not callable(getattr(writer, "write", None)):
+            raise ParameterError(f"writer = {writer!r} is invalid: allowed an object with a write(sim) method "
+                                 "(Thermo, VTKSeries, ...)")
+        _check_trigger(trigger)
         self._ops.append(("writer", trigger, writer))
 
     def add_updater(self, updater: Callable[["Simulation"], None], trigger: Trigger) -> None:
         """An updater (a callable that may change the state) run when triggered."""
+        if not callable(updater):
+            raise ParameterError(f"updater = {updater!r} is invalid: allowed a callable f(sim)")
+        _check_trigger(trigger)
         self._ops.append(("updater", trigger, updater))
 
     def remove(self, op: Any) -> None:

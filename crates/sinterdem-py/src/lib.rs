@@ -1382,7 +1382,7 @@ impl PySim {
                 "near_tensile_limit" => HealSelector::NearTensileLimit(fraction),
                 _ => {
                     return Err(Error::Parameter {
-                        name: "mode".into(),
+                        name: "where".into(),
                         value: mode.into(),
                         allowed: "'all' or 'near_tensile_limit'".into(),
                     })

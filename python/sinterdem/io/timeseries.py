@@ -95,7 +95,12 @@ class CSVWriter:
         if header.startswith(text):
             text = ""  # killed while writing the header: start the file afresh
         elif not text.startswith(header):
-            raise ValueError("existing file %s has a different header; expected:\n%s" % (self.path, header))
+            from ..errors import ConfigError  # (a ValueError too)
+
+            self._f.close()
+            raise ConfigError("append = True to %s, whose header is another writer's: allowed a file this "
+                              "writer made, with its columns:\n%s(write to a new file, or drop append)"
+                              % (self.path, header))
         # Keep complete lines only (a killed writer may have left a torn row),
         # and optionally only rows up to the resume time.
         lines = text[len(header) :].splitlines(keepends=True) if text else []
