@@ -87,9 +87,6 @@ pub(crate) struct SavedList<'a> {
     pub tilt_ref: [f64; 3],
     pub skin: f64,
     pub rebuilds: u64,
-    pub prunes: u64,
-    /// The automatic prune reach's fraction of the skin (`adapt_prune_fraction`).
-    pub prune_fraction: f64,
     pub list_valid: bool,
     pub forces_valid: bool,
 }
@@ -897,8 +894,6 @@ impl Simulation {
                 tilt_ref: self.tilt_ref,
                 skin: self.skin,
                 rebuilds: self.rebuilds,
-                prunes: self.prunes,
-                prune_fraction: self.prune_fraction,
                 list_valid: self.list_valid,
                 forces_valid,
             };
@@ -923,8 +918,6 @@ impl Simulation {
             tilt_ref: b.tilt_ref,
             skin: self.restored_skin(b),
             rebuilds: b.rebuilds,
-            prunes: b.prunes,
-            prune_fraction: b.prune_fraction,
             list_valid: false,
             forces_valid,
         }
@@ -2584,12 +2577,6 @@ impl Simulation {
         // the rebuild pruned the list
         self.pruned_at(self.prune_reach());
         Ok(())
-    }
-
-    /// A restart's prune state: the automatic reach's fraction of the skin and the count.
-    pub(crate) fn set_prune_state(&mut self, fraction: f64, prunes: u64) {
-        self.prune_fraction = fraction;
-        self.prunes = prunes;
     }
 
     /// The gap below which a listed pair stays in the force loop's list (`prune_skin`).

@@ -418,9 +418,11 @@ fn masses_that_are_not_their_spheres_are_refused() {
     load(&ok).unwrap();
 }
 
-/// The prune reach the user set and the automatic reach's state travel with the file (format
-/// 11; before, a loaded run pruned at the automatic reach whatever was set), and the run goes
-/// on with the same bits; a reach that is no length >= 0 is refused.
+/// The prune reach the user set travels with the file (format 11; before, a loaded run pruned
+/// at the automatic reach whatever was set), and the run goes on with the same bits; a reach
+/// that is no length >= 0 is refused. (The automatic reach's state and the prune count are
+/// not kept: a loaded run prunes at its first step, and a file written later must have the
+/// uninterrupted run's bytes, which a count one higher would break.)
 #[test]
 fn the_prune_reach_survives_a_restart() {
     let mut a = gas([true, true, false], [6.4, 4.6, 6.0], 5);
@@ -428,27 +430,10 @@ fn the_prune_reach_survives_a_restart() {
     a.run(40).unwrap();
     let mut b = load(&a).unwrap();
     assert_eq!(b.prune_skin, 0.02);
-    assert_eq!((b.prunes, b.rebuilds), (a.prunes, a.rebuilds));
     a.run(60).unwrap();
     b.run(60).unwrap();
     assert_eq!(b.prune_reach(), a.prune_reach());
-    // (the file holds the candidates: the loaded run prunes once more, at its first step)
-    assert_eq!(b.prunes, a.prunes + 1);
-    for (p, q) in a.particles.pos.iter().zip(&b.particles.pos) {
-        assert_eq!(
-            p.to_array().map(f64::to_bits),
-            q.to_array().map(f64::to_bits)
-        );
-    }
-    // the automatic reach adapts from where it was, not from its start
-    let mut c = gas([true, true, false], [6.4, 4.6, 6.0], 5);
-    c.run(300).unwrap();
-    assert_ne!(
-        c.prune_reach(),
-        0.125 * c.skin,
-        "the automatic reach has adapted"
-    );
-    assert_eq!(load(&c).unwrap().prune_reach(), c.prune_reach());
+    assert_eq!(restart::to_bytes(&a, b""), restart::to_bytes(&b, b""));
     for bad in [f64::NAN, -1.0, f64::INFINITY] {
         check(&a, |s| s.prune_skin = bad, &["prune_skin", ">= 0"]);
     }

@@ -412,8 +412,10 @@ fn evaluate<
     }
     let inv_d = rsqrt_lanes(d2);
     let delta = (-d2).mul_add(inv_d, sum);
-    // a pair within reach whose overlap rounds to <= 0 is no contact (as in `sphere_sphere`)
-    let touching = in_reach.and(delta.gt(zero));
+    // a pair within reach whose overlap rounds to <= 0 is no contact (as in `sphere_sphere`;
+    // a NaN overlap, of coincident centres, stays a contact there and here: its NaN force
+    // stops the run by name)
+    let touching = in_reach.and(delta.le(zero).not());
     b.touching |= touching.bits() << o;
     let prod = a_i * a_j;
     let n = scale(r, inv_d);

@@ -39,10 +39,11 @@ pub const MAGIC: &[u8; 8] = b"SINTDEM\0";
 /// give a rectangular box that does not shear.
 /// 10: each wall's shape (plane, or cylinder with its radius, side and spin) and a cylinder's
 /// last pressing force and torque follow the shear strain; older files give planes.
-/// 11: the prune reach the user set (`Simulation::prune_skin`), the automatic reach's
-/// fraction of the skin and the prune count follow the walls' shapes; older files give the
-/// automatic reach at its start (the results are the same bits either way: pruning drops only
-/// pairs that cannot touch before the next prune).
+/// 11: the prune reach the user set (`Simulation::prune_skin`) follows the walls' shapes;
+/// older files give the automatic reach (the results are the same bits either way: pruning
+/// drops only pairs that cannot touch before the next prune). The automatic reach's state and
+/// the prune count are not kept: a loaded run prunes at its first step, so they differ from
+/// the uninterrupted run's, and a file written later must not (its bytes equal that run's).
 pub const VERSION: u32 = 11;
 
 struct W(Vec<u8>, u32);
@@ -478,8 +479,6 @@ pub fn to_bytes_in(sim: &Simulation, meta: &[u8], version: u32) -> Vec<u8> {
     }
     if version >= 11 {
         w.f64(sim.prune_skin);
-        w.f64(saved.prune_fraction);
-        w.u64(saved.prunes);
     }
     w.bytes(meta);
 
@@ -1072,19 +1071,13 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Simulation, Vec<u8>)> {
         }
     }
     if version >= 11 {
-        let (prune_skin, fraction, prunes) = (r.f64()?, r.f64()?, r.u64()?);
+        let prune_skin = r.f64()?;
         if !(prune_skin.is_finite() && prune_skin >= 0.0) {
             return Err(Error::Restart(format!(
                 "prune_skin {prune_skin:e} m: a finite length >= 0 (0: automatic)"
             )));
         }
-        if !(fraction > 0.0 && fraction <= 1.0) {
-            return Err(Error::Restart(format!(
-                "automatic prune reach {fraction} of the skin: in (0, 1]"
-            )));
-        }
         sim.prune_skin = prune_skin;
-        sim.set_prune_state(fraction, prunes);
     }
     let meta = r.bytes()?;
     if r.at != payload.len() {
