@@ -247,10 +247,11 @@ fn a_drum_gives_the_same_bits_for_two_threads_and_across_a_restart() {
     assert_same_bits(&one, &resumed);
     assert!(one.walls[0].work > 0.0);
 
-    // an unknown shape code is refused by name (the wall section ends 34 bytes before the
-    // metadata's 8-byte length: code, radius, side, spin, pressing force, torque)
+    // an unknown shape code is refused by name (the wall section ends 34 bytes before format
+    // 11's prune reach (8 bytes) and the metadata's 8-byte length: code, radius, side, spin,
+    // pressing force, torque)
     let mut bad = bytes.clone();
-    let at = bad.len() - 8 - 34;
+    let at = bad.len() - 8 - 8 - 34;
     assert_eq!(bad[at], 1);
     bad[at] = 7;
     let crc = crc32fast::hash(&bad[24..]);
