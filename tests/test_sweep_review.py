@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import ast
 import copy
+import json
+import os
 import re
 import shutil
 import sys
@@ -363,3 +365,42 @@ def test_a_bad_point_of_the_default_runner_names_its_config_file(tmp_path):
     assert config_toml.is_file()
     assert message.startswith("ConfigError: ") and str(config_toml) in message and "dt_factor" in message
     assert "<dict>" not in message
+
+
+# ----------------------------------------------------------------- 6: second review
+
+
+def test_sweep_files_are_readable_by_the_group_and_others(tmp_path):
+    import stat
+
+    out = tmp_path / "out"
+    axes = [{"key": "fail", "values": [False, True]}]
+    old = os.umask(0o022)
+    try:
+        sw.run_sweep(spec_dict(FAIL_IF, axes), out, scheduler="sync", progress=False)
+    finally:
+        os.umask(old)
+    files = [out / "results.csv", out / "sweep.json"]
+    for p in ("p0000-fail=false", "p0001-fail=true"):
+        files += [out / p / "config.toml"]
+    files += [out / "p0000-fail=false" / "result.json", out / "p0001-fail=true" / "error.json"]
+    assert {f.name: oct(stat.S_IMODE(f.stat().st_mode)) for f in files} == {f.name: "0o644" for f in files}
+
+
+def test_a_utf8_bom_is_accepted(tmp_path):
+    text = sw.dumps_toml(spec_dict())
+    plain, bom = tmp_path / "plain.toml", tmp_path / "bom.toml"
+    plain.write_text(text, encoding="utf-8")
+    bom.write_bytes(b"\xef\xbb\xbf" + text.encode("utf-8"))
+    assert [p.config_hash for p in sw.expand(bom)] == [p.config_hash for p in sw.expand(plain)]
+    # and a base_file saved with one
+    (tmp_path / "base.toml").write_bytes(b"\xef\xbb\xbfphi = 0.5\n[material]\nkc_k2 = 0.1\n")
+    spec = tmp_path / "s.toml"
+    spec.write_text(f'[sweep]\nbase_file = "base.toml"\nrunner = "{ANALYTIC}"\n'
+                    '[[sweep.axis]]\nkey = "phi"\nvalues = [0.5]\n')
+    (p,) = sw.expand(spec)
+    assert p.config["material"] == {"kc_k2": 0.1}
+    # a BOM anywhere else is still an error
+    (tmp_path / "base.toml").write_bytes(b"phi = 0.5\n\xef\xbb\xbf[material]\n")
+    with pytest.raises(sw.SweepSpecError, match="not valid TOML"):
+        sw.expand(spec)

@@ -55,7 +55,6 @@ import math
 import os
 import re
 import sys
-import tempfile
 import time
 import traceback
 import uuid
@@ -204,10 +203,13 @@ def _load_toml(path: Union[str, Path]) -> Dict[str, Any]:
                 "reading TOML needs Python >= 3.11 or the 'tomli' package"
             ) from exc
     with open(path, "rb") as fh:
-        try:
-            return tomllib.load(fh)
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise SweepSpecError(f"{path}: not valid TOML: {exc}") from None
+        data = fh.read()
+    if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark (Windows editors): as utf-8-sig reads it
+        data = data[3:]
+    try:
+        return tomllib.loads(data.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SweepSpecError(f"{path}: not valid TOML: {exc}") from None
 
 
 def _check_keys(table: Mapping[str, Any], allowed: set, where: str) -> None:
@@ -540,20 +542,28 @@ def config_hash(config: Mapping[str, Any]) -> str:
 
 
 def _atomic_write(path: Union[str, Path], text: str) -> None:
+    """Write `text` to `path` via a temp file in the same folder + ``os.replace``.
+
+    sinterdem.io.files.atomic_write's job, repeated (this module loads without the package):
+    the temp file is created with mode 0o666 & ~umask, as ``open()`` would, not mkstemp's
+    0600, so colleagues on a shared file system can read the sweep's files."""
     path = Path(path)
-    # sinterdem.io.files.atomic_write's job, repeated: this module loads without the package
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    tmp = path.parent / f"{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(e, OSError) and e.filename is None and e.errno is not None:
-            raise OSError(e.errno, e.strerror or str(e), str(path)) from e  # a full disk names no file
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+    except OSError as e:
+        if e.errno is not None and (e.filename is None or str(e.filename) == str(tmp)):
+            raise OSError(e.errno, e.strerror or str(e), str(path)) from e  # name the file meant
         raise
 
 
