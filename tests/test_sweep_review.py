@@ -387,6 +387,39 @@ def test_sweep_files_are_readable_by_the_group_and_others(tmp_path):
     assert {f.name: oct(stat.S_IMODE(f.stat().st_mode)) for f in files} == {f.name: "0o644" for f in files}
 
 
+@pytest.mark.parametrize("option, value, allowed", [
+    ("--threads-per-run", "0", "an integer >= 1"),
+    ("--workers", "-1", "an integer >= 1"),
+    ("--workers", "0", "an integer >= 1"),
+    ("--scheduler", "foo", "'sync', 'local'"),
+    ("--scheduler", "tcp://host", "'sync', 'local'"),
+    ("--scheduler", "host:0", "'sync', 'local'"),
+])
+def test_bad_sweep_options_are_one_line_and_status_2(tmp_path, capsys, option, value, allowed):
+    spec = tmp_path / "s.toml"
+    spec.write_text(sw.dumps_toml(spec_dict()))
+    out = tmp_path / "out"
+    assert sw.main([str(spec), "--out", str(out), option, value]) == 2
+    err = capsys.readouterr().err
+    shown = value if option != "--scheduler" else repr(value)  # as `sinterdem run --threads 0` says it
+    assert err.startswith(f"sinterdem: error: {option} = {shown} is invalid: allowed {allowed}"), err
+    assert len(err.strip().splitlines()) == 1
+    assert not out.exists()  # refused before anything was written
+    cli = pytest.importorskip("sinterdem.cli")
+    assert cli.main(["sweep", str(spec), "--out", str(out), option, value]) == 2
+    assert capsys.readouterr().err == err and not out.exists()
+
+
+def test_good_scheduler_options_pass_the_check():
+    parser = sw.build_parser()
+    for sched in ("sync", "local", "tcp://10.1.2.3:8786", "node12:8786", "tls://h.example.org:8786",
+                  "[::1]:8786"):
+        assert sw._check_options(parser.parse_args(["s.toml", "--scheduler", sched])) is None, sched
+    with pytest.raises(ValueError, match="workers"):
+        sw.run_sweep(spec_dict(), "never", workers=-1, progress=False)
+    assert not os.path.exists("never")
+
+
 def test_a_utf8_bom_is_accepted(tmp_path):
     text = sw.dumps_toml(spec_dict())
     plain, bom = tmp_path / "plain.toml", tmp_path / "bom.toml"

@@ -1045,8 +1045,10 @@ def run_sweep(
     and each re-imports the script's main module (docs/sweeps.md).
     """
     spec = load_spec(spec_or_path)
-    if threads_per_run < 1:
-        raise ValueError("threads_per_run must be >= 1")
+    if isinstance(threads_per_run, bool) or not isinstance(threads_per_run, int) or threads_per_run < 1:
+        raise ValueError(f"threads_per_run must be an integer >= 1, got {threads_per_run!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers must be None or an integer >= 1, got {workers!r}")
     runner_fn: Optional[Callable] = None
     runner_name = spec.runner
     if callable(runner):
@@ -1261,8 +1263,8 @@ def build_parser(prog: str = "sinterdem sweep") -> argparse.ArgumentParser:
     ap.add_argument("spec", help="sweep TOML file ([base] + [sweep] with [[sweep.axis]])")
     ap.add_argument("--out", "-o", help="output directory (one sub-directory per point); required unless --dry-run")
     ap.add_argument("--scheduler", default=None,
-                    help="Dask scheduler address, e.g. tcp://host:8786 (default: a local cluster); "
-                         "'sync' runs serially in this process")
+                    help="Dask scheduler address, e.g. tcp://host:8786 (default, or 'local': a local "
+                         "cluster); 'sync' runs serially in this process")
     ap.add_argument("--workers", "-n", type=int, default=None,
                     help="local worker processes (default: CPU count / threads-per-run)")
     ap.add_argument("--threads-per-run", type=int, default=1, help="threads each run may use (default 1)")
@@ -1272,18 +1274,49 @@ def build_parser(prog: str = "sinterdem sweep") -> argparse.ArgumentParser:
     return ap
 
 
+_SCHEDULER_ADDRESS = re.compile(
+    r"^(?:(?:tcp|tls|ucx|ws|wss)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9._-]*[A-Za-z0-9])?)"
+    r":(\d{1,5})$")
+
+
+def _option_error(flag: str, value: Any, allowed: str) -> int:
+    """An option's value outside its range, named as the user wrote it (as `sinterdem run`)."""
+    print(f"sinterdem: error: {flag} = {value!r} is invalid: allowed {allowed}", file=sys.stderr)
+    return 2
+
+
+def _check_options(args: argparse.Namespace) -> Optional[int]:
+    """The options' values, before anything is written or started: None, or the exit status 2."""
+    if args.workers is not None and args.workers < 1:
+        return _option_error("--workers", args.workers, "an integer >= 1 (local worker processes)")
+    if args.threads_per_run < 1:
+        return _option_error("--threads-per-run", args.threads_per_run, "an integer >= 1")
+    sched = args.scheduler
+    if sched is not None and sched not in ("sync", "local"):
+        m = _SCHEDULER_ADDRESS.match(sched)
+        if m is None or not 1 <= int(m.group(1)) <= 65535:
+            return _option_error("--scheduler", sched, "'sync', 'local' (the default: a local cluster) "
+                                                       "or a scheduler address HOST:PORT or tcp://HOST:PORT")
+    return None
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``sinterdem sweep`` entry point; returns the exit status (1 if a point failed)."""
+    """``sinterdem sweep`` entry point; returns the exit status (1 if a point failed, 2 for a
+    usage or input error)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.dry_run and not args.out:
         parser.error("the following arguments are required: --out/-o")
+    rc = _check_options(args)
+    if rc is not None:
+        return rc
+    scheduler = None if args.scheduler == "local" else args.scheduler
     try:
         if args.dry_run:
             for p in expand(args.spec):
                 print(f"{p.name}\t{json.dumps(p.params, default=_json_default)}")
             return 0
-        res = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
+        res = run_sweep(args.spec, args.out, scheduler=scheduler, workers=args.workers,
                         threads_per_run=args.threads_per_run, resume=not args.no_resume,
                         progress=not args.quiet)
     except (SweepSpecError, FileNotFoundError, MissingDependencyError) as exc:
