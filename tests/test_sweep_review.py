@@ -370,6 +370,115 @@ def test_a_bad_point_of_the_default_runner_names_its_config_file(tmp_path):
 # ----------------------------------------------------------------- 6: second review
 
 
+TINY_RUN = """
+dt_factor = 0.02
+seed = 1
+[box]
+lo = [0.0, 0.0, 0.0]
+hi = [4e-5, 4e-5, 4e-5]
+periodic = [true, true, true]
+[materials.grain]
+ratios = { k2 = 5e4, k1_k2 = 0.5, kc_k2 = 0.2, ks_k2 = 0.2, gamma_n = 5e-6, mu = 1.0 }
+[[species]]
+name = "grain"
+material = "grain"
+[packing]
+kind = "file"
+file = "pack.txt"
+[[stage]]
+name = "run"
+steps = 5
+"""
+
+
+def tiny_run_sweep(tmp_path, dt_factor=0.02):
+    """A sweep of the default runner over a 5-step run of 8 spheres (milliseconds a point)."""
+    lines = ["# 8 spheres on a lattice", "8 4e-5"]
+    lines += [f"{x} {y} {z} 5e-6" for x in (1e-5, 3e-5) for y in (1e-5, 3e-5) for z in (1e-5, 3e-5)]
+    (tmp_path / "pack.txt").write_text("\n".join(lines) + "\n")
+    (tmp_path / "base.toml").write_text(TINY_RUN.replace("dt_factor = 0.02", f"dt_factor = {dt_factor}"))
+    spec = tmp_path / "sweep.toml"
+    spec.write_text('[sweep]\nbase_file = "base.toml"\nseed_key = ""\n'
+                    '[[sweep.axis]]\nkey = "stage.0.steps"\nvalues = [5, 6]\n')
+    return spec
+
+
+@pytest.fixture
+def recorded_run_case(monkeypatch):
+    """sinterdem.config.run_case replaced by a recorder of what the sweep passes it."""
+    config = pytest.importorskip("sinterdem.config")
+    calls = []
+
+    def fake(cfg, outdir, progress=None, resume=True, threads=None, source=None):
+        calls.append({"name": cfg.get("name"), "resume": resume, "source": source, "outdir": outdir})
+        return {"name": cfg.get("name", "case"), "x": 1.0}
+
+    monkeypatch.setattr(config, "run_case", fake)
+    return calls
+
+
+def default_runner_spec(base=None):
+    return {"base": base or {"a": 1.0}, "sweep": {"seed_key": "", "axis": [{"key": "a", "values": [1.0, 2.0]}]}}
+
+
+def test_default_runner_gets_resume_only_for_a_run_of_the_same_point_config(tmp_path, recorded_run_case):
+    calls, out = recorded_run_case, tmp_path / "out"
+    res = sw.run_sweep(default_runner_spec(), out, scheduler="sync", progress=False)
+    assert res.ok == 2
+    assert [c["resume"] for c in calls] == [False, False]  # nothing of these configs there yet
+    # a point interrupted mid-run (no result.json yet), same config: its restart is continued
+    (out / res.points[0].name / "result.json").unlink()
+    calls.clear()
+    sw.run_sweep(default_runner_spec(), out, scheduler="sync", progress=False)
+    assert [c["resume"] for c in calls] == [True]
+    # --no-resume: every point from scratch, a finished run's summary not handed back
+    calls.clear()
+    sw.run_sweep(default_runner_spec(), out, scheduler="sync", resume=False, progress=False)
+    assert [c["resume"] for c in calls] == [False, False]
+    # [base] edited: the directories hold runs of other configs, which are started over
+    calls.clear()
+    res = sw.run_sweep(default_runner_spec({"a": 1.0, "b": 2}), out, scheduler="sync", progress=False)
+    assert [c["resume"] for c in calls] == [False, False] and res.ok == 2
+
+
+def test_default_runner_point_is_named_after_its_directory(tmp_path, recorded_run_case):
+    out = tmp_path / "out"
+    points = sw.expand(default_runner_spec())
+    hashes = [p.config_hash for p in points]
+    res = sw.run_sweep(default_runner_spec(), out, scheduler="sync", progress=False)
+    assert [c["name"] for c in recorded_run_case] == [p.name for p in points] == ["p0000-a=1", "p0001-a=2"]
+    assert [p.config_hash for p in res.points] == hashes  # the name is not part of the point's hash
+    assert [r["result.name"] for r in res.table] == ["p0000-a=1", "p0001-a=2"]
+    assert tomllib.loads((out / "p0000-a=1" / "config.toml").read_text())["name"] == "p0000-a=1"
+    again = sw.run_sweep(default_runner_spec(), out, scheduler="sync", progress=False)
+    assert (again.computed, again.skipped) == (0, 2)
+    # a config's own name is kept
+    recorded_run_case.clear()
+    sw.run_sweep(default_runner_spec({"a": 1.0, "name": "mine"}), out, scheduler="sync", progress=False)
+    assert [c["name"] for c in recorded_run_case] == ["mine", "mine"]
+
+
+def test_no_resume_and_edited_base_with_the_real_run_case(tmp_path):
+    config = pytest.importorskip("sinterdem.config")
+    assert config.run_case  # the compiled package is there
+    spec, out = tiny_run_sweep(tmp_path), tmp_path / "out"
+    res = sw.run_sweep(spec, out, scheduler="sync", progress=False)
+    assert res.ok == 2, res.failed
+    p0 = out / res.points[0].name
+    summary = json.loads((p0 / "summary.json").read_text())
+    summary["marker"] = "old run"  # tells the old summary from a new one
+    (p0 / "summary.json").write_text(json.dumps(summary))
+    (p0 / "result.json").unlink()
+    res = sw.run_sweep(spec, out, scheduler="sync", progress=False)  # same config: the finished run's
+    assert res.table[0]["marker"] == "old run" and res.table[0]["result.name"] == res.points[0].name
+    res = sw.run_sweep(spec, out, scheduler="sync", resume=False, progress=False)
+    assert res.ok == 2 and "marker" not in res.table[0]  # recomputed
+    # an edited [base]: recomputed, not "holds a run of a different configuration"
+    tiny_run_sweep(tmp_path, dt_factor=0.03)
+    res = sw.run_sweep(spec, out, scheduler="sync", progress=False)
+    assert (res.computed, res.ok, res.failed) == (2, 2, [])
+
+
 def test_sweep_files_are_readable_by_the_group_and_others(tmp_path):
     import stat
 
@@ -382,7 +491,7 @@ def test_sweep_files_are_readable_by_the_group_and_others(tmp_path):
         os.umask(old)
     files = [out / "results.csv", out / "sweep.json"]
     for p in ("p0000-fail=false", "p0001-fail=true"):
-        files += [out / p / "config.toml"]
+        files += [out / p / "config.toml", out / p / ".sweep-point.json"]
     files += [out / "p0000-fail=false" / "result.json", out / "p0001-fail=true" / "error.json"]
     assert {f.name: oct(stat.S_IMODE(f.stat().st_mode)) for f in files} == {f.name: "0o644" for f in files}
 

@@ -88,6 +88,7 @@ ERROR_FILE = "error.json"
 CONFIG_FILE = "config.toml"
 TABLE_FILE = "results.csv"
 MANIFEST_FILE = "sweep.json"
+POINT_FILE = ".sweep-point.json"  # the config hash of the run the point's directory holds
 
 _SWEEP_KEYS = {"runner", "seed", "mode", "axis", "sys_path", "seed_key", "base_file"}
 _AXIS_KEYS = {"key", "values", "range", "group", "name"}
@@ -745,6 +746,15 @@ def _hostname() -> str:
     return socket.gethostname()
 
 
+def _read_point_hash(pdir: Path) -> Optional[str]:
+    try:
+        with open(pdir / POINT_FILE, encoding="utf-8") as fh:
+            rec = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    return rec.get("config_hash") if isinstance(rec, dict) else None
+
+
 def _run_point(payload: str, runner: Union[Callable, bytes, None] = None) -> Dict[str, Any]:
     """Run one point (executed on a Dask worker). Never raises for runner errors.
 
@@ -759,8 +769,17 @@ def _run_point(payload: str, runner: Union[Callable, bytes, None] = None) -> Dic
         for stale in (RESULT_FILE, ERROR_FILE):
             with contextlib.suppress(FileNotFoundError):
                 (pdir / stale).unlink()
+        # what the directory holds is a run of this point's config (a restart to continue),
+        # or of another (edited [base], swept value, seed): that one is started over
+        same_config = _read_point_hash(pdir) == task["config_hash"]
+        _write_json(pdir / POINT_FILE, {"name": task["name"], "config_hash": task["config_hash"]})
         config = task["config"]
         config["threads"] = task["threads"]
+        default = task["runner"] == DEFAULT_RUNNER
+        if default and "name" not in config:
+            # the summary's name: the point's (as `sinterdem run p0003/config.toml` would give);
+            # the point's config hash is the client's, of the config without it
+            config["name"] = pdir.name
         _atomic_write(pdir / CONFIG_FILE, dumps_toml(config))
         if isinstance(runner, bytes):
             import pickle
@@ -770,8 +789,10 @@ def _run_point(payload: str, runner: Union[Callable, bytes, None] = None) -> Dic
             fn = runner
         else:
             fn = _import_runner(task["runner"], task["sys_path"])
-        # the default runner's errors cite the point's config.toml, which holds what it checks
-        named = {"source": str(pdir / CONFIG_FILE)} if task["runner"] == DEFAULT_RUNNER else {}
+        # the default runner's errors cite the point's config.toml, which holds what it checks;
+        # it continues a restart in the directory only when asked to and of this config
+        named = ({"source": str(pdir / CONFIG_FILE), "resume": bool(task.get("resume", True)) and same_config}
+                 if default else {})
         with _thread_env(task["threads"]):
             summary = fn(copy.deepcopy(config), str(pdir), **named)
         if not isinstance(summary, Mapping):
@@ -1075,7 +1096,7 @@ def run_sweep(
             "name": p.name, "index": p.index, "params": p.params, "seed": p.seed,
             "config": p.config, "config_hash": p.config_hash, "dir": str(out / p.name),
             "runner": runner_name, "runner_name": runner_name, "sys_path": spec.sys_path,
-            "threads": threads_per_run,
+            "threads": threads_per_run, "resume": bool(resume),
         }, default=_json_default)
 
     done = 0
