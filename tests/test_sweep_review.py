@@ -479,6 +479,185 @@ def test_no_resume_and_edited_base_with_the_real_run_case(tmp_path):
     assert (res.computed, res.ok, res.failed) == (2, 2, [])
 
 
+INTERRUPTING = '''
+import os
+
+def runner(config, outdir):
+    if config["phi"] == 0.9:
+        raise KeyboardInterrupt("SIGTERM")
+    return {"phi": config["phi"], "pid": os.getpid()}
+
+def interrupted(config, outdir):
+    from sinterdem.runner import Interrupted
+    if config["phi"] == 0.9:
+        raise Interrupted("run interrupted (SIGINT); last restart: x", restart="x")
+    return {"phi": config["phi"]}
+'''
+
+
+def interrupt_spec(tmp_path, fn="runner"):
+    (tmp_path / "interrupting.py").write_text(INTERRUPTING)
+    return {"base": {"phi": 0.5}, "sweep": {"runner": f"{tmp_path / 'interrupting.py'}:{fn}",
+                                            "axis": [{"key": "phi", "values": [0.5, 0.9, 0.7]}]}}
+
+
+def test_an_interrupt_stops_a_sync_sweep_and_keeps_the_table(tmp_path):
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt) as info:
+        sw.run_sweep(interrupt_spec(tmp_path), out, scheduler="sync", progress=False)
+    part = info.value.sweep_result
+    assert (part.ok, part.not_run, part.computed) == (1, 2, 1)
+    rows = read_csv(out / "results.csv")
+    assert [(r["status"], r["error"]) for r in rows] == [("ok", ""), ("failed", "not run"), ("failed", "not run")]
+    assert not (out / part.points[1].name / "error.json").exists()  # not recorded as a failure
+    assert not (out / part.points[2].name).exists()  # the sweep stopped there
+
+
+def read_csv(path):
+    import csv
+
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_an_interrupted_run_stops_the_sweep_cli_status_130(tmp_path, capsys):
+    cli = pytest.importorskip("sinterdem.cli")
+    spec = tmp_path / "s.toml"
+    spec.write_text(sw.dumps_toml(interrupt_spec(tmp_path, "interrupted")))
+    rc = cli.main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--scheduler", "sync", "-q"])
+    err = capsys.readouterr().err
+    assert rc == 130
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "interrupted" in err and "1/3 points done" in err
+    assert [r["status"] for r in read_csv(tmp_path / "out" / "results.csv")] == ["ok", "failed", "failed"]
+
+
+SIGNALLED = """
+import importlib.util, sys
+spec = importlib.util.spec_from_file_location("sweep_under_signal", sys.argv[1])
+m = importlib.util.module_from_spec(spec); sys.modules["sweep_under_signal"] = m
+spec.loader.exec_module(m)
+sys.exit(m.main(sys.argv[2:]))
+"""
+
+
+def run_until_sigterm(tmp_path, *options):
+    """A sweep in a child process whose second point sleeps 60 s; SIGTERM once it started."""
+    import signal
+    import subprocess
+    import time
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(sw.dumps_toml({
+        "base": {"phi": 0.5, "sleep_s": 0.0, "material": {"kc_k2": 0.1}},
+        "sweep": {"runner": ANALYTIC, "axis": [{"key": "sleep_s", "values": [0.0, 60.0, 0.0]}]}}))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-c", SIGNALLED, str(PKG / "sweep.py"), str(spec), "--out", str(out),
+                             "-q", *options], stderr=subprocess.PIPE, text=True)
+    started = out / "p0001-sleep_s=60" / "config.toml"
+    t0 = time.monotonic()
+    while not started.exists() and proc.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=90)
+    except subprocess.TimeoutExpired:  # pragma: no cover - the bug
+        proc.kill()
+        raise
+    return proc.returncode, err, out
+
+
+def test_sigterm_stops_a_sync_sweep(tmp_path):
+    rc, err, out = run_until_sigterm(tmp_path, "--scheduler", "sync")
+    assert rc == 130, err
+    assert err.strip().splitlines()[-1].startswith("sinterdem sweep: interrupted (SIGTERM)"), err
+    rows = read_csv(out / "results.csv")
+    assert [r["status"] for r in rows] == ["ok", "failed", "failed"]
+    assert rows[1]["error"] == "not run"
+
+
+def test_sigterm_stops_a_dask_sweep_with_the_table(tmp_path):
+    pytest.importorskip("distributed")
+    rc, err, out = run_until_sigterm(tmp_path, "--workers", "1")
+    assert rc == 130, err
+    assert "interrupted (SIGTERM)" in err and "Traceback" not in err, err
+    rows = read_csv(out / "results.csv")
+    assert [r["status"] for r in rows] == ["ok", "failed", "failed"]
+    assert (out / "sweep.json").is_file()
+
+
+def hold_lock(pdir, text="pid 4242 on host elsewhere"):
+    import fcntl
+
+    pdir.mkdir(parents=True, exist_ok=True)
+    f = open(pdir / ".sweep.lock", "a+", encoding="utf-8")
+    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    f.seek(0)
+    f.truncate()
+    f.write(text + "\n")
+    f.flush()
+    return f
+
+
+def test_a_point_running_elsewhere_is_not_run_nor_failed(tmp_path, capsys):
+    out = tmp_path / "out"
+    spec = tmp_path / "s.toml"
+    spec.write_text(sw.dumps_toml(spec_dict()))
+    name = sw.expand(spec_dict())[1].name
+    lock = hold_lock(out / name)
+    try:
+        rc = sw.main([str(spec), "--out", str(out), "--scheduler", "sync"])
+        res = sw.load_result(out)
+    finally:
+        lock.close()
+    text = capsys.readouterr()
+    assert rc == 0, text
+    assert "running elsewhere (pid 4242 on host elsewhere)" in text.out + text.err
+    rows = {r["name"]: r for r in read_csv(out / "results.csv")}
+    assert rows[name]["status"] == "running"
+    assert rows[name]["error"] == "running elsewhere (pid 4242 on host elsewhere)"
+    assert sum(r["status"] == "ok" for r in rows.values()) == 5
+    assert (res.ok, res.failed, res.running) == (5, [], [(name, "running elsewhere (pid 4242 on host elsewhere)")])
+    assert not (out / name / "config.toml").exists()  # not touched
+    # released: the next run does it
+    again = sw.run_sweep(spec, out, scheduler="sync", progress=False)
+    assert (again.computed, again.skipped, again.ok, again.running) == (1, 5, 6, [])
+
+
+def test_two_sweeps_on_one_directory_run_each_point_once(tmp_path):
+    import threading
+    import time
+
+    def slow(config, outdir):
+        with open(f"{outdir}/runs.txt", "a") as fh:
+            fh.write(f"{threading.get_ident()}\n")
+        time.sleep(0.15)
+        return {"phi": config["phi"]}
+
+    out = tmp_path / "out"
+    results, errors = [], []
+
+    def one():
+        try:
+            results.append(sw.run_sweep(spec_dict(), out, scheduler="sync", runner=slow, progress=False))
+        except BaseException as e:  # pragma: no cover
+            errors.append(e)
+
+    threads = [threading.Thread(target=one) for _ in range(2)]
+    for t in threads:
+        t.start()
+        time.sleep(0.05)
+    for t in threads:
+        t.join(60)
+    assert not errors and len(results) == 2
+    names = [p.name for p in results[0].points]
+    assert [len((out / n / "runs.txt").read_text().splitlines()) for n in names] == [1] * 6
+    assert sum(r.computed for r in results) == 6
+    assert all(not r.failed for r in results)  # the other's points: running, or done, never failed
+    assert sw.load_result(out).ok == 6
+
+
 def test_sweep_files_are_readable_by_the_group_and_others(tmp_path):
     import stat
 
@@ -491,7 +670,7 @@ def test_sweep_files_are_readable_by_the_group_and_others(tmp_path):
         os.umask(old)
     files = [out / "results.csv", out / "sweep.json"]
     for p in ("p0000-fail=false", "p0001-fail=true"):
-        files += [out / p / "config.toml", out / p / ".sweep-point.json"]
+        files += [out / p / "config.toml", out / p / ".sweep.lock", out / p / ".sweep-point.json"]
     files += [out / "p0000-fail=false" / "result.json", out / "p0001-fail=true" / "error.json"]
     assert {f.name: oct(stat.S_IMODE(f.stat().st_mode)) for f in files} == {f.name: "0o644" for f in files}
 

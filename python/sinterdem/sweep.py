@@ -88,6 +88,7 @@ ERROR_FILE = "error.json"
 CONFIG_FILE = "config.toml"
 TABLE_FILE = "results.csv"
 MANIFEST_FILE = "sweep.json"
+LOCK_FILE = ".sweep.lock"  # a point's lock, held while it runs (pid and host in it)
 POINT_FILE = ".sweep-point.json"  # the config hash of the run the point's directory holds
 
 _SWEEP_KEYS = {"runner", "seed", "mode", "axis", "sys_path", "seed_key", "base_file"}
@@ -746,6 +747,55 @@ def _hostname() -> str:
     return socket.gethostname()
 
 
+def _lock_holder(f) -> str:
+    f.seek(0)
+    return f.read().strip() or "another process"
+
+
+def _try_lock_point(pdir: Path):
+    """The point's exclusive lock (``fcntl.flock``, non-blocking, on ``pdir/.sweep.lock``),
+    held while the point runs, so that two sweeps on one directory (a resubmitted batch
+    job, array jobs) never run the same point at once. Returns ``(file, None)`` with the
+    lock taken (pid and host written in the file), or ``(None, holder)`` when another
+    process holds it (``holder`` as "pid P on host H")."""
+    import fcntl
+
+    fd = os.open(pdir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
+    f = os.fdopen(fd, "r+", encoding="utf-8")
+    for attempt in range(3):  # a table being gathered holds a shared lock for an instant
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except OSError:
+            if attempt == 2:
+                holder = _lock_holder(f)
+                f.close()
+                return None, holder
+            time.sleep(0.05)
+    f.seek(0)
+    f.truncate()
+    f.write(f"pid {os.getpid()} on host {_hostname()}\n")
+    f.flush()
+    return f, None
+
+
+def _point_lock_holder(pdir: Path) -> Optional[str]:
+    """Who holds the point's lock now ("pid P on host H"), or None if nobody does."""
+    import fcntl
+
+    try:
+        f = open(pdir / LOCK_FILE, "r", encoding="utf-8")
+    except OSError:
+        return None
+    with f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return _lock_holder(f)
+        fcntl.flock(f, fcntl.LOCK_UN)
+        return None
+
+
 def _read_point_hash(pdir: Path) -> Optional[str]:
     try:
         with open(pdir / POINT_FILE, encoding="utf-8") as fh:
@@ -756,16 +806,32 @@ def _read_point_hash(pdir: Path) -> Optional[str]:
 
 
 def _run_point(payload: str, runner: Union[Callable, bytes, None] = None) -> Dict[str, Any]:
-    """Run one point (executed on a Dask worker). Never raises for runner errors.
+    """Run one point (executed on a Dask worker). Never raises for runner errors; an
+    interrupt (KeyboardInterrupt, ``sinterdem.runner.Interrupted``) propagates.
 
     ``runner`` is None (import ``task["runner"]``), a callable, or a pickled
     callable, unpickled here so that a failure to do so is a point error.
+
+    Returns ``{"status": "ok" | "failed" | "running", "record": ...}``: "running" when
+    another process holds the point's lock (nothing here is touched); "ok" with
+    ``"reused": True`` when, the lock taken, a valid result of the point is there
+    (another sweep finished it meanwhile).
     """
     task = json.loads(payload)
     pdir = Path(task["dir"])
     t0 = time.perf_counter()
+    lock = None
     try:
         pdir.mkdir(parents=True, exist_ok=True)
+        lock, holder = _try_lock_point(pdir)
+        if lock is None:
+            return {"status": "running", "record": {
+                "name": task["name"], "index": task["index"], "config_hash": task["config_hash"],
+                "message": f"running elsewhere ({holder})"}}
+        if task.get("resume", True):
+            rec = _read_valid_result(pdir, task["config_hash"])
+            if rec is not None:  # done by another sweep since this one looked
+                return {"status": "ok", "record": rec, "reused": True}
         for stale in (RESULT_FILE, ERROR_FILE):
             with contextlib.suppress(FileNotFoundError):
                 (pdir / stale).unlink()
@@ -807,12 +873,17 @@ def _run_point(payload: str, runner: Union[Callable, bytes, None] = None) -> Dic
         }
         _write_json(pdir / RESULT_FILE, record)
         return {"status": "ok", "record": record}
+    except KeyboardInterrupt:
+        raise  # Ctrl-C, SIGTERM, sinterdem.runner.Interrupted: the sweep stops (the point is not run)
     except Exception as exc:  # noqa: BLE001 - a failed point must not stop the sweep
         record = _error_record(task, exc, traceback.format_exc(), time.perf_counter() - t0)
         with contextlib.suppress(Exception):
             pdir.mkdir(parents=True, exist_ok=True)
             _write_json(pdir / ERROR_FILE, record)
         return {"status": "failed", "record": record}
+    finally:
+        if lock is not None:
+            lock.close()  # releases the lock
 
 
 def _dumps_by_value(fn: Callable) -> bytes:
@@ -879,7 +950,9 @@ class SweepResult:
     disk** (each point's ``result.json``/``error.json``), read after the call: they
     include points computed by earlier calls. ``failed`` lists ``(name, message)`` for
     every point without a valid result, the ``not_run`` ones (message ``"not run"``)
-    included.
+    included, but not the points another process is running now (a second sweep on the
+    same directory holds their lock): those are in ``running``, ``(name, "running
+    elsewhere (pid P on host H)")``, with status ``running`` in the table.
 
     ``computed`` and ``skipped`` count what **this** :func:`run_sweep` call did (points
     run now; points skipped because a valid result was already there). They are
@@ -892,11 +965,12 @@ class SweepResult:
     failed: List[Tuple[str, str]]
     computed: Optional[int] = None
     skipped: Optional[int] = None
+    running: List[Tuple[str, str]] = field(default_factory=list)
 
     @property
     def ok(self) -> int:
         """Points with a valid result on disk."""
-        return len(self.points) - len(self.failed)
+        return len(self.points) - len(self.failed) - len(self.running)
 
     @property
     def not_run(self) -> int:
@@ -911,7 +985,8 @@ class SweepResult:
     def __repr__(self) -> str:
         nr = self.not_run
         text = (f"SweepResult({len(self.points)} points: {self.ok} ok, {len(self.failed)} failed"
-                + (f" ({nr} not run)" if nr else ""))
+                + (f" ({nr} not run)" if nr else "")
+                + (f", {len(self.running)} running elsewhere" if self.running else ""))
         if self.computed is not None or self.skipped is not None:
             text += f"; this call: {self.computed or 0} computed, {self.skipped or 0} skipped"
         return text + f"; outdir={str(self.outdir)!r})"
@@ -949,8 +1024,10 @@ def _flatten(d: Mapping[str, Any], prefix: str = "") -> Dict[str, Any]:
     return out
 
 
-def _gather(points: Sequence[Point], outdir: Path) -> Tuple[List[Dict[str, Any]], List[Tuple[str, str]]]:
-    table, failed = [], []
+def _gather(points: Sequence[Point], outdir: Path
+            ) -> Tuple[List[Dict[str, Any]], List[Tuple[str, str]], List[Tuple[str, str]]]:
+    """The table, the failed points and the points running elsewhere (their lock held)."""
+    table, failed, running = [], [], []
     for p in points:
         pdir = outdir / p.name
         row: Dict[str, Any] = {"index": p.index, "name": p.name}
@@ -963,6 +1040,11 @@ def _gather(points: Sequence[Point], outdir: Path) -> Tuple[List[Dict[str, Any]]
             row["elapsed_s"] = rec.get("elapsed_s")
             for k, v in _flatten(rec["summary"]).items():
                 row[f"result.{k}" if k in row else k] = v
+        elif (holder := _point_lock_holder(pdir)) is not None:
+            msg = f"running elsewhere ({holder})"
+            row["status"] = "running"
+            row["error"] = msg
+            running.append((p.name, msg))
         else:
             err = _read_error(pdir)
             if err is not None and err.get("config_hash") == p.config_hash:
@@ -973,7 +1055,7 @@ def _gather(points: Sequence[Point], outdir: Path) -> Tuple[List[Dict[str, Any]]
             row["error"] = msg
             failed.append((p.name, msg))
         table.append(row)
-    return table, failed
+    return table, failed, running
 
 
 def _write_csv(path: Path, table: Sequence[Mapping[str, Any]]) -> None:
@@ -1100,12 +1182,17 @@ def run_sweep(
         }, default=_json_default)
 
     done = 0
+    computed = 0
 
     def report(p: Point, res: Mapping[str, Any]) -> None:
         nonlocal done
         done += 1
         rec = res.get("record", {})
-        if res.get("status") == "ok":
+        if res.get("status") == "running":
+            _log(progress, f"[{done}/{len(todo)}] {p.name} {rec.get('message')}: not run here")
+        elif res.get("reused"):
+            _log(progress, f"[{done}/{len(todo)}] {p.name} ok (finished elsewhere meanwhile)")
+        elif res.get("status") == "ok":
             _log(progress, f"[{done}/{len(todo)}] {p.name} ok ({rec.get('elapsed_s', 0):.2f} s)")
         else:
             _log(progress, f"[{done}/{len(todo)}] {p.name} FAILED: "
@@ -1114,6 +1201,11 @@ def run_sweep(
     def store(p: Point, res: Mapping[str, Any]) -> None:
         # the client's copy is authoritative (works without a shared file system;
         # identical content when the worker already wrote it there)
+        nonlocal computed, skipped
+        if res.get("status") == "running" or res.get("reused"):
+            skipped += bool(res.get("reused"))
+            return  # another process's point: its files are its own
+        computed += 1
         pdir = out / p.name
         pdir.mkdir(parents=True, exist_ok=True)
         if res.get("status") == "ok":
@@ -1123,47 +1215,120 @@ def run_sweep(
         else:
             _write_json(pdir / ERROR_FILE, res["record"])
 
-    if todo and scheduler == "sync":
-        for p in todo:
-            res = _run_point(payload(p), runner_fn)
-            store(p, res)
-            report(p, res)
-    elif todo:
-        task_fn = _ByValue(_run_point)
-        shipped_runner = _dumps_by_value(runner_fn) if runner_fn is not None else None
-        run_id = uuid.uuid4().hex[:8]
-        with _dask_client(scheduler, workers, threads_per_run, dashboard) as client:
-            from distributed import as_completed
+    def finish(interrupted: Optional[BaseException] = None) -> SweepResult:
+        table, failed, running = _gather(points, out)
+        _write_csv(out / TABLE_FILE, table)
+        result = SweepResult(outdir=out, points=points, table=table, failed=failed,
+                             computed=computed, skipped=skipped, running=running)
+        what = f"sweep: {result.ok}/{len(points)} ok, {len(failed)} failed"
+        what += f", {len(running)} running elsewhere" if running else ""
+        if interrupted is not None:
+            what = f"sweep interrupted ({str(interrupted) or type(interrupted).__name__}): " + what[7:]
+        _log(progress, f"{what}; table: {out / TABLE_FILE}")
+        return result
 
-            futures = {}
+    try:
+        with _signals_as_interrupt():
+            if todo and scheduler == "sync":
+                for p in todo:
+                    res = _run_point(payload(p), runner_fn)
+                    store(p, res)
+                    report(p, res)
+            elif todo:
+                _run_on_dask(todo, payload, runner_fn, scheduler, workers, threads_per_run, dashboard,
+                             store, report, lambda: _write_manifest(out, spec, points))
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, sinterdem.runner.Interrupted
+        # what is done stays done: the table (and the manifest) on the way out, then stop
+        with _signals_deferred():
+            exc.sweep_result = finish(exc)  # type: ignore[attr-defined]
+        raise
+    return finish()
+
+
+def _run_on_dask(todo, payload, runner_fn, scheduler, workers, threads_per_run, dashboard,
+                 store, report, write_manifest) -> None:
+    task_fn = _ByValue(_run_point)
+    shipped_runner = _dumps_by_value(runner_fn) if runner_fn is not None else None
+    run_id = uuid.uuid4().hex[:8]
+    with _dask_client(scheduler, workers, threads_per_run, dashboard) as client:
+        from distributed import as_completed
+
+        futures = {}
+        try:
             for p in todo:
                 fut = client.submit(task_fn, payload(p), shipped_runner,
                                     key=f"sweep-{run_id}-{p.name}", pure=False)
                 futures[fut] = p
-            try:
-                for fut in as_completed(list(futures)):
-                    p = futures[fut]
+            for fut in as_completed(list(futures)):
+                p = futures[fut]
+                try:
+                    res = fut.result()
+                except Exception as exc:  # worker died, (de)serialisation error...
                     try:
-                        res = fut.result()
-                    except Exception as exc:  # worker died, (de)serialisation error...
-                        try:
-                            tb = "".join(traceback.format_tb(fut.traceback()))
-                        except Exception:  # noqa: BLE001
-                            tb = ""
-                        task = json.loads(payload(p))
-                        res = {"status": "failed", "record": _error_record(task, exc, tb, 0.0)}
-                    store(p, res)
-                    report(p, res)
-            finally:
-                for fut in futures:
+                        tb = "".join(traceback.format_tb(fut.traceback()))
+                    except Exception:  # noqa: BLE001
+                        tb = ""
+                    task = json.loads(payload(p))
+                    res = {"status": "failed", "record": _error_record(task, exc, tb, 0.0)}
+                store(p, res)
+                report(p, res)
+        except KeyboardInterrupt:
+            # stop the outstanding points: a run_case point on a worker loses what it computed
+            # since its last periodic restart (output.restart_every_s); a rerun continues it
+            with _signals_deferred():
+                pending = [f for f in futures if not f.done()]
+                with contextlib.suppress(Exception):
+                    client.cancel(pending, force=True)
+                for fut in futures:  # what finished meanwhile is kept
+                    if fut.done() and fut.status == "finished":
+                        with contextlib.suppress(Exception):
+                            store(futures[fut], fut.result(timeout=5))
+                with contextlib.suppress(Exception):
+                    write_manifest()
+            raise
+        finally:
+            for fut in futures:
+                with contextlib.suppress(Exception):
                     fut.release()
 
-    table, failed = _gather(points, out)
-    _write_csv(out / TABLE_FILE, table)
-    result = SweepResult(outdir=out, points=points, table=table, failed=failed,
-                         computed=len(todo), skipped=skipped)
-    _log(progress, f"sweep: {result.ok}/{len(points)} ok, {len(failed)} failed; table: {out / TABLE_FILE}")
-    return result
+
+@contextlib.contextmanager
+def _signals_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt("SIGTERM") while inside (the main thread only; SIGINT
+    does already), so a batch system's stop ends a sweep as Ctrl-C does."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt("SIGTERM")
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """SIGINT and SIGTERM ignored while inside (the main thread only): the way out of an
+    interrupted sweep (cancel, table, manifest) is not cut short by a second signal."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def load_result(outdir: Union[str, os.PathLike]) -> SweepResult:
@@ -1177,8 +1342,8 @@ def load_result(outdir: Union[str, os.PathLike]) -> SweepResult:
         man = json.load(fh)
     points = [Point(index=m["index"], name=m["name"], params=m["params"], config={},
                     seed=m.get("seed"), stored_hash=m["config_hash"]) for m in man["points"]]
-    table, failed = _gather(points, out)
-    return SweepResult(outdir=out, points=points, table=table, failed=failed)
+    table, failed, running = _gather(points, out)
+    return SweepResult(outdir=out, points=points, table=table, failed=failed, running=running)
 
 
 # --------------------------------------------------------------------------- plotting
@@ -1323,7 +1488,7 @@ def _check_options(args: argparse.Namespace) -> Optional[int]:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """``sinterdem sweep`` entry point; returns the exit status (1 if a point failed, 2 for a
-    usage or input error)."""
+    usage or input error, 130 when interrupted)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.dry_run and not args.out:
@@ -1343,11 +1508,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (SweepSpecError, FileNotFoundError, MissingDependencyError) as exc:
         print(f"sinterdem sweep: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, a run's Interrupted
+        part = getattr(exc, "sweep_result", None)
+        where = (f": {part.ok}/{len(part.points)} points done, table {part.csv_path}" if part is not None else "")
+        print(f"sinterdem sweep: interrupted ({str(exc) or 'SIGINT'}){where}; the same command continues it",
+              file=sys.stderr)
+        return 130
     if not args.quiet:
-        print(f"{len(res.points)} points: {res.ok} ok, {len(res.failed)} failed; this run: "
-              f"{res.computed} computed, {res.skipped} skipped; table: {res.csv_path}")
+        print(f"{len(res.points)} points: {res.ok} ok, {len(res.failed)} failed"
+              + (f", {len(res.running)} running elsewhere" if res.running else "")
+              + f"; this run: {res.computed} computed, {res.skipped} skipped; table: {res.csv_path}")
         for name, msg in res.failed:
             print(f"  failed: {name}: {msg}")
+        for name, msg in res.running:
+            print(f"  {msg}: {name}")
     return 1 if res.failed else 0
 
 
