@@ -115,7 +115,7 @@ def test_doc_simulation_example_points_are_valid_run_configs(tmp_path):
         checked = config.validate(cfg, source=p.name, base_dir=tmp_path)
         assert checked["stage"][1]["name"] == "relax"
         assert checked["stage"][1]["heal"]["kc_k2"] == p.params["stage.1.heal.kc_k2"]
-        assert checked["seed"] == p.seed
+        assert p.seed is None and checked["seed"] == 1  # seed_key = "": compression.toml's, one packing
 
 
 # ----------------------------------------------------------------- 2: the Python snippet
@@ -706,6 +706,15 @@ def test_good_scheduler_options_pass_the_check():
     with pytest.raises(ValueError, match="workers"):
         sw.run_sweep(spec_dict(), "never", workers=-1, progress=False)
     assert not os.path.exists("never")
+
+
+def test_adhesion_example_compares_kc_on_one_packing():
+    points = sw.expand(EXAMPLES / "sweep_adhesion.toml")
+    assert sw.load_spec(EXAMPLES / "sweep_adhesion.toml").seed_key == ""
+    assert [p.seed for p in points] == [None] * 3
+    base_seed = tomllib.loads((EXAMPLES / "compression.toml").read_text(encoding="utf-8"))["seed"]
+    assert [p.config["seed"] for p in points] == [base_seed] * 3  # one packing for every kc/k2
+    assert "seed_key" in DOC.read_text(encoding="utf-8").split("### `[sweep]` keys")[0]
 
 
 def test_a_utf8_bom_is_accepted(tmp_path):
