@@ -431,6 +431,12 @@ def test_default_runner_gets_resume_only_for_a_run_of_the_same_point_config(tmp_
     calls.clear()
     sw.run_sweep(default_runner_spec(), out, scheduler="sync", progress=False)
     assert [c["resume"] for c in calls] == [True]
+    # the same, in a directory of a sweep from before .sweep-point.json: its config.toml tells
+    (out / res.points[0].name / "result.json").unlink()
+    (out / res.points[0].name / ".sweep-point.json").unlink()
+    calls.clear()
+    sw.run_sweep(default_runner_spec(), out, scheduler="sync", progress=False)
+    assert [c["resume"] for c in calls] == [True]
     # --no-resume: every point from scratch, a finished run's summary not handed back
     calls.clear()
     sw.run_sweep(default_runner_spec(), out, scheduler="sync", resume=False, progress=False)

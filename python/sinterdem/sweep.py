@@ -797,12 +797,29 @@ def _point_lock_holder(pdir: Path) -> Optional[str]:
 
 
 def _read_point_hash(pdir: Path) -> Optional[str]:
+    """The config hash of the run `pdir` holds: its .sweep-point.json's, else (a directory of
+    a sweep before that file) its config.toml's, less 'threads' and the point's default
+    name; None if neither is there."""
     try:
         with open(pdir / POINT_FILE, encoding="utf-8") as fh:
             rec = json.load(fh)
+        return rec.get("config_hash") if isinstance(rec, dict) else None
+    except FileNotFoundError:
+        pass
     except (OSError, ValueError):
         return None
-    return rec.get("config_hash") if isinstance(rec, dict) else None
+    try:  # (not _load_toml: this runs on the workers, and its error class is not to be shipped)
+        try:
+            import tomllib  # type: ignore[import-not-found]
+        except ModuleNotFoundError:  # Python < 3.11
+            import tomli as tomllib  # type: ignore[no-redef]
+        with open(pdir / CONFIG_FILE, "rb") as fh:
+            cfg = tomllib.load(fh)
+    except Exception:  # noqa: BLE001 - missing or damaged: nothing of it is continued
+        return None
+    if cfg.get("name") == pdir.name:
+        del cfg["name"]  # the default runner's name for the point, not in its hash
+    return config_hash(cfg)
 
 
 def _run_point(payload: str, runner: Union[Callable, bytes, None] = None) -> Dict[str, Any]:
