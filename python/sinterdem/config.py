@@ -1714,10 +1714,11 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
             at_boundary = resumed and (sim.step == 0 or sim.step in case["stage_ends"])
             try:
                 ops = _CaseOps(sim, cfg, out, sim.time if resumed else None, keep_resume_step=at_boundary)
-            except SinterdemError:
-                raise
-            except (ValueError, ET.ParseError) as e:
-                # thermo.csv or a .pvd of the run to be continued is damaged or not ours
+            except (SinterdemError, ValueError, ET.ParseError) as e:
+                # thermo.csv or a .pvd of the run to be continued is damaged or not ours (a
+                # writer's own refusal of another file says so by `output_mismatch`)
+                if isinstance(e, SinterdemError) and not getattr(e, "output_mismatch", False):
+                    raise
                 raise ConfigError(f"{source}: cannot continue the output in {out}: {e}; start over with "
                                   "--no-resume (resume=False) or use another output directory") from None
             sim.add_updater(ops.update, ops)

@@ -95,12 +95,16 @@ class CSVWriter:
         if header.startswith(text):
             text = ""  # killed while writing the header: start the file afresh
         elif not text.startswith(header):
-            from ..errors import ConfigError  # (a ValueError too)
-
+            try:  # (a ValueError too; this module also loads on its own, without the package)
+                from ..errors import ConfigError as Mismatch
+            except ImportError:
+                Mismatch = ValueError
             self._f.close()
-            raise ConfigError("append = True to %s, whose header is another writer's: allowed a file this "
-                              "writer made, with its columns:\n%s(write to a new file, or drop append)"
-                              % (self.path, header))
+            err = Mismatch("append = True to %s, whose header is another writer's: allowed a file this "
+                           "writer made, with its columns:\n%s(write to a new file, or drop append)"
+                           % (self.path, header))
+            err.output_mismatch = True  # (a run continuing its output says where and how to start over)
+            raise err
         # Keep complete lines only (a killed writer may have left a torn row),
         # and optionally only rows up to the resume time.
         lines = text[len(header) :].splitlines(keepends=True) if text else []
