@@ -964,3 +964,12 @@ def test_summary_json_is_standard_json_when_a_value_is_not_finite(tmp_path):
 
     s = json.loads((tmp_path / "out" / "summary.json").read_text(), parse_constant=refuse)
     assert s["stages"][0]["value"] is None and s["stages"][0]["met"] is False
+
+
+def test_summary_files_keep_the_order_of_their_keys(tmp_path):
+    """A finished run read back printed its wall stresses alphabetically, the run itself in the
+    config's order (a review): the JSON files keep the keys' order."""
+    from sinterdem.config import _atomic_json
+
+    _atomic_json(tmp_path / "s.json", {"wall_stress": {"zhi": 1.0, "xlo": 2.0, "ylo": float("nan")}})
+    assert list(json.loads((tmp_path / "s.json").read_text())["wall_stress"]) == ["zhi", "xlo", "ylo"]

@@ -1297,8 +1297,9 @@ def config_hash(cfg: Dict[str, Any]) -> str:
 
 def _atomic_json(path: Path, data: Any) -> None:
     # (standard JSON: a value that is not finite, such as a stop criterion's on a gas with
-    # no contacts, is written as null)
-    atomic_write(path, json.dumps(json_safe(data), indent=2, sort_keys=True, allow_nan=False) + "\n")
+    # no contacts, is written as null; keys in the order they were made, so that a finished
+    # run read back prints its walls in the config's order, as the run itself did)
+    atomic_write(path, json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n")
 
 
 class _CaseOps:
