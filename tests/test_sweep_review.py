@@ -300,19 +300,10 @@ def test_validate_says_a_base_file_sweep_is_a_sweep_spec(capsys):
     assert rc == 2 and "sweep spec" in err and "problems" not in err
 
 
-def test_relative_paths_of_a_swept_run_config_are_its_files(tmp_path, monkeypatch):
-    """The default runner's relative `packing.file` means the file next to the config that
-    names it (base_file's folder, or the sweep file's for [base] and axis values), as for
-    `sinterdem run`, whatever the worker's directory."""
-    pytest.importorskip("sinterdem.config")
-    cases = tmp_path / "cases"
-    (cases / "packs").mkdir(parents=True)
-    lines = ["# 8 spheres on a lattice", "8 4e-5"]
-    lines += [f"{x} {y} {z} 5e-6" for x in (1e-5, 3e-5) for y in (1e-5, 3e-5) for z in (1e-5, 3e-5)]
-    (cases / "packs" / "a.txt").write_text("\n".join(lines) + "\n")
-    (cases / "packs" / "b.txt").write_text("\n".join(lines[:2] + [ln.replace(" 5e-6", " 4e-6") for ln in lines[2:]]) + "\n")
-    (cases / "base.toml").write_text("""
+#: A 5-step run of 8 spheres read from `pack.txt` (milliseconds), and that packing's lines.
+TINY_RUN = """
 dt_factor = 0.02
+seed = 1
 [box]
 lo = [0.0, 0.0, 0.0]
 hi = [4e-5, 4e-5, 4e-5]
@@ -324,11 +315,26 @@ name = "grain"
 material = "grain"
 [packing]
 kind = "file"
-file = "packs/a.txt"
+file = "pack.txt"
 [[stage]]
 name = "run"
 steps = 5
-""")
+"""
+PACK_8 = ["# 8 spheres on a lattice", "8 4e-5"] + [
+    f"{x} {y} {z} 5e-6" for x in (1e-5, 3e-5) for y in (1e-5, 3e-5) for z in (1e-5, 3e-5)]
+
+
+def test_relative_paths_of_a_swept_run_config_are_its_files(tmp_path, monkeypatch):
+    """The default runner's relative `packing.file` means the file next to the config that
+    names it (base_file's folder, or the sweep file's for [base] and axis values), as for
+    `sinterdem run`, whatever the worker's directory."""
+    pytest.importorskip("sinterdem.config")
+    cases = tmp_path / "cases"
+    (cases / "packs").mkdir(parents=True)
+    lines = list(PACK_8)
+    (cases / "packs" / "a.txt").write_text("\n".join(lines) + "\n")
+    (cases / "packs" / "b.txt").write_text("\n".join(lines[:2] + [ln.replace(" 5e-6", " 4e-6") for ln in lines[2:]]) + "\n")
+    (cases / "base.toml").write_text(TINY_RUN.replace('file = "pack.txt"', 'file = "packs/a.txt"'))
     spec = tmp_path / "sweep.toml"
     spec.write_text("""
 [sweep]
@@ -370,31 +376,11 @@ def test_a_bad_point_of_the_default_runner_names_its_config_file(tmp_path):
 # ----------------------------------------------------------------- 6: second review
 
 
-TINY_RUN = """
-dt_factor = 0.02
-seed = 1
-[box]
-lo = [0.0, 0.0, 0.0]
-hi = [4e-5, 4e-5, 4e-5]
-periodic = [true, true, true]
-[materials.grain]
-ratios = { k2 = 5e4, k1_k2 = 0.5, kc_k2 = 0.2, ks_k2 = 0.2, gamma_n = 5e-6, mu = 1.0 }
-[[species]]
-name = "grain"
-material = "grain"
-[packing]
-kind = "file"
-file = "pack.txt"
-[[stage]]
-name = "run"
-steps = 5
-"""
 
 
 def tiny_run_sweep(tmp_path, dt_factor=0.02):
     """A sweep of the default runner over a 5-step run of 8 spheres (milliseconds a point)."""
-    lines = ["# 8 spheres on a lattice", "8 4e-5"]
-    lines += [f"{x} {y} {z} 5e-6" for x in (1e-5, 3e-5) for y in (1e-5, 3e-5) for z in (1e-5, 3e-5)]
+    lines = list(PACK_8)
     (tmp_path / "pack.txt").write_text("\n".join(lines) + "\n")
     (tmp_path / "base.toml").write_text(TINY_RUN.replace("dt_factor = 0.02", f"dt_factor = {dt_factor}"))
     spec = tmp_path / "sweep.toml"
