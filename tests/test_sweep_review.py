@@ -726,3 +726,84 @@ def test_a_utf8_bom_is_accepted(tmp_path):
     (tmp_path / "base.toml").write_bytes(b"phi = 0.5\n\xef\xbb\xbf[material]\n")
     with pytest.raises(sw.SweepSpecError, match="not valid TOML"):
         sw.expand(spec)
+
+
+# ----------------------------------------------------------------- array jobs: --point, --collect
+
+
+def _spec_file(tmp_path, axes=None, runner=FAIL_IF):
+    spec = spec_dict(runner, axes or (AXES + [{"key": "fail", "values": [False, True]}]))
+    path = tmp_path / "sweep.toml"
+    path.write_text(sw.dumps_toml(spec), encoding="utf-8")
+    return path
+
+
+def test_select_points_by_index_range_and_name():
+    pts = sw.expand(spec_dict())
+    assert [p.index for p in sw.select_points(pts, ["4", 1, "0-1"])] == [0, 1, 4]
+    assert [p.index for p in sw.select_points(pts, [pts[3].name])] == [3]
+    for bad in ("6", "-1", "2-1", "x", True, "1.0"):
+        with pytest.raises(sw.SweepSpecError, match=r"point .* is invalid: allowed point indices 0 to 5"):
+            sw.select_points(pts, [bad])
+
+
+def test_array_job_tasks_run_their_points_and_collect_writes_the_table(tmp_path, capsys):
+    """Each task of an array job runs its own point in its own process (no Dask: sync), its
+    exit status is its points', and --collect afterwards gives the table of the whole sweep,
+    identical to one sweep run at once."""
+    path = _spec_file(tmp_path)
+    out = tmp_path / "array"
+    pts = sw.expand(str(path))
+    assert len(pts) == 12
+    for task in range(len(pts)):
+        rc = sw.main([str(path), "--out", str(out), "--point", str(task), "--quiet"])
+        assert rc == (1 if pts[task].params["fail"] else 0), task
+        # the task ran its point only: the later points have no directory yet
+        assert not any((out / p.name).exists() for p in pts[task + 1:])
+    capsys.readouterr()
+    assert sw.main([str(path), "--out", str(out), "--collect"]) == 1  # the failing points
+    text = capsys.readouterr().out
+    assert "12 points: 6 ok, 6 failed; this run: 0 computed, 0 skipped" in text
+    assert text.count("  failed: ") == 6
+    whole = sw.run_sweep(str(path), tmp_path / "whole", scheduler="sync", progress=False)
+    arr = sw.load_result(out)
+    strip = lambda t: [{k: v for k, v in r.items() if k not in ("elapsed_s", "pid")} for r in t]  # noqa: E731
+    assert strip(arr.table) == strip(whole.table)
+    assert (out / "results.csv").read_text().splitlines()[0] == (tmp_path / "whole" / "results.csv").read_text().splitlines()[0]
+
+
+def test_a_task_reports_its_own_points_and_ignores_its_siblings(tmp_path, capsys):
+    path = _spec_file(tmp_path)
+    out = tmp_path / "o"
+    pts = sw.expand(str(path))
+    ok = [p for p in pts if not p.params["fail"]]
+    assert sw.main([str(path), "--out", str(out), "--point", f"{ok[0].index},{ok[1].name}"]) == 0
+    text = capsys.readouterr().out
+    assert "12 points: 2 ok, 10 failed; this run: 2 computed, 0 skipped" in text
+    assert "of the 2 chosen here: 0 failed" in text and "  failed: " not in text
+    # the same task again resumes: nothing to compute
+    assert sw.main([str(path), "--out", str(out), "--point", str(ok[0].index), "--quiet"]) == 0
+    assert ok[1].index == 2 and not (out / pts[1].name).exists()  # the failing sibling never ran
+
+
+def test_bad_point_lists_are_usage_errors_before_anything_is_written(tmp_path, capsys):
+    path = _spec_file(tmp_path)
+    out = tmp_path / "o"
+    assert sw.main([str(path), "--out", str(out), "--point", ""]) == 2  # $SLURM_ARRAY_TASK_ID unset
+    assert "--point = '' is invalid: allowed a comma list of point indices" in capsys.readouterr().err
+    assert sw.main([str(path), "--out", str(out), "--point", "12"]) == 2
+    assert "point '12' is invalid: allowed point indices 0 to 11" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(SystemExit):
+        sw.main([str(path), "--out", str(out), "--point", "1", "--collect"])
+    capsys.readouterr()
+    assert sw.main([str(path), "--point", "3-4", "--dry-run"]) == 0
+    assert [ln.split("\t")[0] for ln in capsys.readouterr().out.splitlines()] == [p.name for p in sw.expand(str(path))[3:5]]
+
+
+def test_only_through_the_python_api(tmp_path):
+    spec = spec_dict()
+    res = sw.run_sweep(spec, tmp_path / "o", scheduler="sync", progress=False, only=[5])
+    assert (res.computed, res.ok, res.not_run) == (1, 1, 5)
+    res = sw.run_sweep(spec, tmp_path / "o", scheduler="sync", progress=False, only=[])
+    assert (res.computed, res.skipped, res.ok) == (0, 0, 1)

@@ -1146,6 +1146,7 @@ def run_sweep(
     *,
     runner: Union[str, Callable, None] = None,
     dashboard: bool = False,
+    only: Optional[Sequence[Union[int, str]]] = None,
 ) -> SweepResult:
     """Run every point of a sweep, one directory per point, and gather the results.
 
@@ -1155,7 +1156,10 @@ def run_sweep(
     connects a ``Client`` to it; an existing ``distributed.Client`` is used as is;
     ``"sync"`` runs the points one after the other in this process (debugging).
     ``runner`` overrides the spec's runner (a ``"module:function"`` string or a
-    callable, shipped to the workers by value).
+    callable, shipped to the workers by value). ``only`` runs just these points (indices
+    or names, e.g. one task of a batch system's array job: ``only=[task_id]``); the others
+    are left as they are on disk, and the table still lists every point. ``only=[]`` runs
+    nothing and writes the table of what is on disk (after an array job, `--collect`).
 
     The returned :class:`SweepResult` counts the points ok/failed on disk and, in
     ``computed``/``skipped``, what this call ran. Dask is needed only when points are
@@ -1177,9 +1181,12 @@ def run_sweep(
     elif runner is not None:
         runner_name = _resolve_runner(runner, Path.cwd())
     points = expand(spec)
+    chosen = None if only is None else {p.index for p in select_points(points, only)}
     out = Path(outdir).resolve()
     todo, skipped = [], 0
     for p in points:
+        if chosen is not None and p.index not in chosen:
+            continue
         if resume and _read_valid_result(out / p.name, p.config_hash) is not None:
             skipped += 1
         else:
@@ -1260,6 +1267,32 @@ def run_sweep(
             exc.sweep_result = finish(exc)  # type: ignore[attr-defined]
         raise
     return finish()
+
+
+def select_points(points: Sequence[Point], only: Sequence[Union[int, str]]) -> List[Point]:
+    """The points named by `only`, in sweep order: indices (0 to len - 1, as an array job's
+    task id; ints or digit strings), ranges "A-B" (inclusive) or point names. Anything else
+    raises SweepSpecError naming the allowed range, before anything runs."""
+    if isinstance(only, (str, int)):
+        only = [only]
+    by_name = {p.name: p.index for p in points}
+    n = len(points)
+    allowed = (f"point indices 0 to {n - 1}, ranges such as 0-{n - 1}, or point names "
+               f"(`sinterdem sweep SPEC --dry-run` lists them)")
+    picked = set()
+    for item in only:
+        if isinstance(item, bool):
+            raise SweepSpecError(f"point {item!r} is invalid: allowed {allowed}")
+        text = str(item).strip()
+        if text in by_name:
+            picked.add(by_name[text])
+            continue
+        m = re.fullmatch(r"(\d+)(?:-(\d+))?", text)
+        lo, hi = (int(m.group(1)), int(m.group(2) or m.group(1))) if m else (-1, -1)
+        if not m or lo > hi or hi >= n:
+            raise SweepSpecError(f"point {item!r} is invalid: allowed {allowed}")
+        picked.update(range(lo, hi + 1))
+    return [p for p in points if p.index in picked]
 
 
 def _run_on_dask(todo, payload, runner_fn, scheduler, workers, threads_per_run, dashboard,
@@ -1474,6 +1507,14 @@ def build_parser(prog: str = "sinterdem sweep") -> argparse.ArgumentParser:
     ap.add_argument("--no-resume", action="store_true", help="recompute points that already have a result")
     ap.add_argument("--quiet", "-q", action="store_true", help="no progress output")
     ap.add_argument("--dry-run", action="store_true", help="list the points and exit")
+    pick = ap.add_mutually_exclusive_group()
+    pick.add_argument("--point", metavar="LIST",
+                      help="run only these points: comma list of indices, ranges A-B or names, e.g. "
+                           "$SLURM_ARRAY_TASK_ID in an array job (runs in this process unless "
+                           "--scheduler is given); the others are left as they are")
+    pick.add_argument("--collect", action="store_true",
+                      help="run nothing: write the table of the points on disk (after an array job); "
+                           "status 1 if any point has no result")
     return ap
 
 
@@ -1514,14 +1555,23 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if rc is not None:
         return rc
     scheduler = None if args.scheduler == "local" else args.scheduler
+    only: Optional[List[str]] = None
+    if args.collect:
+        only = []
+    elif args.point is not None:
+        only = [x for x in args.point.split(",") if x.strip()]
+        if not only:  # e.g. an unset $SLURM_ARRAY_TASK_ID
+            return _option_error("--point", args.point, "a comma list of point indices, ranges A-B or names")
+        if args.scheduler is None:
+            scheduler = "sync"  # one task of an array job: this process is the worker
     try:
         if args.dry_run:
-            for p in expand(args.spec):
+            for p in expand(args.spec) if not only else select_points(expand(args.spec), only):
                 print(f"{p.name}\t{json.dumps(p.params, default=_json_default)}")
             return 0
         res = run_sweep(args.spec, args.out, scheduler=scheduler, workers=args.workers,
                         threads_per_run=args.threads_per_run, resume=not args.no_resume,
-                        progress=not args.quiet)
+                        progress=not args.quiet, only=only)
     except (SweepSpecError, FileNotFoundError, MissingDependencyError) as exc:
         print(f"sinterdem sweep: error: {exc}", file=sys.stderr)
         return 2
@@ -1531,15 +1581,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"sinterdem sweep: interrupted ({str(exc) or 'SIGINT'}){where}; the same command continues it",
               file=sys.stderr)
         return 130
+    # an array job's task: its own points decide its status and its listing, not its siblings'
+    mine = None if not only else {p.name for p in select_points(res.points, only)}
+    failed = [(n, m) for n, m in res.failed if mine is None or n in mine]
+    running = [(n, m) for n, m in res.running if mine is None or n in mine]
     if not args.quiet:
         print(f"{len(res.points)} points: {res.ok} ok, {len(res.failed)} failed"
               + (f", {len(res.running)} running elsewhere" if res.running else "")
-              + f"; this run: {res.computed} computed, {res.skipped} skipped; table: {res.csv_path}")
-        for name, msg in res.failed:
+              + f"; this run: {res.computed} computed, {res.skipped} skipped; table: {res.csv_path}"
+              + (f"; of the {len(mine)} chosen here: {len(failed)} failed" if mine is not None else ""))
+        for name, msg in failed:
             print(f"  failed: {name}: {msg}")
-        for name, msg in res.running:
+        for name, msg in running:
             print(f"  {msg}: {name}")
-    return 1 if res.failed else 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":  # pragma: no cover
