@@ -326,3 +326,43 @@ def test_a_dask_scheduler_without_distributed_is_refused_before_running(schedule
     line = _error_line(capsys)
     assert rc == 2 and "needs Dask distributed" in line and "sinterdem[sweep]" in line, line
     assert not out.exists()
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_a_second_command_into_a_busy_folder_is_refused(command, monkeypatch, tmp_path, capsys):
+    """Two commands into one folder (a resubmitted batch job) would write the same files at
+    once: the second is refused, naming the holder, and touches nothing; a command that stops
+    on its input leaves no folder it made."""
+    import fcntl
+
+    from sinterdem.config import LOCK
+    from sinterdem.protocols import demo, healing, paper, preparation, swelling, uniaxial
+
+    ran = []
+
+    def fake(*a, **k):
+        ran.append(command)
+        raise ParameterError("parameter 'x' = 1 is invalid: allowed 2")
+
+    monkeypatch.setattr(uniaxial, "check_sample", lambda path, name="prepared": None)
+    for mod, name in ((preparation, "prepare"), (uniaxial, "uniaxial"), (healing, "self_healing"),
+                      (swelling, "swelling"), (paper, "paper"), (demo, "demo")):
+        monkeypatch.setattr(mod, name, fake)
+    argv = [command, "--quiet"] + REQUIRED.get(command, [])
+    fresh = tmp_path / "fresh"
+    assert main(argv + ["--out", str(fresh)]) == 2 and ran == [command]
+    assert "parameter 'x'" in _error_line(capsys)
+    assert not fresh.exists()  # made for the command, left empty: removed
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "done.json").write_text("{}")
+    with open(busy / LOCK, "a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.write("pid 999\n")
+        held.flush()
+        assert main(argv + ["--out", str(busy)]) == 2
+        line = _error_line(capsys)
+    assert ran == [command]  # the protocol never started
+    assert f"sinterdem {command}: {busy.resolve()} is in use by another run (pid 999)" in line, line
+    assert sorted(f.name for f in busy.iterdir()) == sorted([LOCK, "done.json"])
+    assert (busy / "done.json").read_text() == "{}"

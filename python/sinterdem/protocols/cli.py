@@ -12,9 +12,11 @@ sinterdem.cli.main prints as one `sinterdem: error: ...` line with exit status 2
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from ..errors import ParameterError
@@ -155,6 +157,29 @@ def _guard(fn: Callable[[argparse.Namespace], Any]) -> Callable[[argparse.Namesp
     return run
 
 
+@contextlib.contextmanager
+def _held(args: argparse.Namespace, command: str):
+    """The output folder, locked for the command's lifetime (as `sinterdem run` locks its own:
+    a second command into it, or a resubmitted batch job, would write the same files at once).
+    Taken after the options are checked; a folder made here that the command left empty
+    (it stopped on a bad input) is removed again."""
+    from ..config import LOCK, _lock_output
+
+    out = Path(args.out).resolve()
+    made = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    lock = _lock_output(out, f"sinterdem {command}")
+    try:
+        yield
+    finally:
+        lock.close()
+        if made:
+            with contextlib.suppress(OSError):
+                if [f.name for f in out.iterdir()] == [LOCK]:
+                    (out / LOCK).unlink()
+                    out.rmdir()
+
+
 def _scale(args) -> str:
     return "quick" if getattr(args, "quick", False) else "paper"
 
@@ -181,7 +206,8 @@ def cmd_demo(args):
     from .demo import demo
 
     args.print_json = False
-    return demo(args.out, progress=not args.quiet, threads=args.threads, resume=args.resume)
+    with _held(args, "demo"):
+        return demo(args.out, progress=not args.quiet, threads=args.threads, resume=args.resume)
 
 
 def cmd_paper(args):
@@ -191,8 +217,9 @@ def cmd_paper(args):
     from .paper import paper
 
     args.print_json = False
-    res = paper(args.out, scale=_scale(args), resume=args.resume, progress=not args.quiet,
-                scheduler=_sched(args.scheduler), workers=args.workers, threads=args.threads, parts=parts)
+    with _held(args, "paper"):
+        res = paper(args.out, scale=_scale(args), resume=args.resume, progress=not args.quiet,
+                    scheduler=_sched(args.scheduler), workers=args.workers, threads=args.threads, parts=parts)
     if not args.quiet:
         print(f"report: {res['report']}")
     return res
@@ -209,10 +236,12 @@ def cmd_swelling(args):
     for k in ("mu", "mu_r", "g_r"):
         if getattr(args, k) is not None:
             over[k] = getattr(args, k)
-    if args.convergence:
-        return sw.convergence(args.out, _scale(args), progress=not args.quiet, resume=args.resume,
-                              threads=args.threads, **over)
-    r = sw.swelling(args.out, _scale(args), progress=not args.quiet, resume=args.resume, threads=args.threads, **over)
+    with _held(args, "swelling"):
+        if args.convergence:
+            return sw.convergence(args.out, _scale(args), progress=not args.quiet, resume=args.resume,
+                                  threads=args.threads, **over)
+        r = sw.swelling(args.out, _scale(args), progress=not args.quiet, resume=args.resume, threads=args.threads,
+                        **over)
     return {k: v for k, v in r.items() if k != "config"}
 
 
@@ -240,8 +269,9 @@ def cmd_prepare(args):
         over["relax_mu"] = None if args.relax_mu < 0 else args.relax_mu
     if args.seed is not None:
         over["seed"] = args.seed
-    r = prep.prepare(args.out, scale=_scale(args), progress=not args.quiet, resume=args.resume,
-                     threads=args.threads, track_losses=args.track_losses, **over)
+    with _held(args, "prepare"):
+        r = prep.prepare(args.out, scale=_scale(args), progress=not args.quiet, resume=args.resume,
+                         threads=args.threads, track_losses=args.track_losses, **over)
     return {"restart": r["restart"], "N": r["N"], "stage1": r["stage1"], "stage2": r["stage2"], "wall_s": r["wall_s"]}
 
 
@@ -254,15 +284,16 @@ def cmd_uniaxial(args):
     _check_sample(args.sample)
     from . import uniaxial as ux
 
-    if args.convergence:
-        return ux.convergence(args.sample, args.out, mode=args.mode, rate=args.rate, scale=_scale(args),
-                              kc_k2=args.kc, eps_max=args.eps_max, save_at=save_at, vtk=args.vtk,
-                              progress=not args.quiet, resume=args.resume, threads=args.threads,
-                              relax=args.relax, track_losses=args.track_losses, lateral_gain=args.lateral_gain)
-    r = ux.uniaxial(args.sample, args.out, mode=args.mode, kc_k2=args.kc, eps_max=args.eps_max, rate=args.rate,
-                    scale=_scale(args), save_at=save_at, progress=not args.quiet,
-                    resume=args.resume, threads=args.threads, vtk=args.vtk, relax=args.relax,
-                    track_losses=args.track_losses, lateral_gain=args.lateral_gain)
+    with _held(args, "uniaxial"):
+        if args.convergence:
+            return ux.convergence(args.sample, args.out, mode=args.mode, rate=args.rate, scale=_scale(args),
+                                  kc_k2=args.kc, eps_max=args.eps_max, save_at=save_at, vtk=args.vtk,
+                                  progress=not args.quiet, resume=args.resume, threads=args.threads,
+                                  relax=args.relax, track_losses=args.track_losses, lateral_gain=args.lateral_gain)
+        r = ux.uniaxial(args.sample, args.out, mode=args.mode, kc_k2=args.kc, eps_max=args.eps_max, rate=args.rate,
+                        scale=_scale(args), save_at=save_at, progress=not args.quiet,
+                        resume=args.resume, threads=args.threads, vtk=args.vtk, relax=args.relax,
+                        track_losses=args.track_losses, lateral_gain=args.lateral_gain)
     return {k: v for k, v in r.items() if k != "restarts"}
 
 
@@ -283,12 +314,13 @@ def cmd_heal(args):
     _check_strains("--strains", args.strains, hl.STRAINS[args.mode] if strains is None else strains,
                    _eps_max(args), args.mode)
     _check_sample(args.sample)
-    r = hl.self_healing(args.sample, args.out, mode=args.mode, healed_kc_k2=args.kc_heal, strains=strains,
-                        e_values=e_values, where=args.where, fraction=args.fraction,
-                        repeat_every=args.repeat_every, scale=_scale(args), eps_max=args.eps_max,
-                        rate=args.rate, scheduler=_sched(args.scheduler), workers=args.workers,
-                        progress=not args.quiet, resume=args.resume, threads=args.threads,
-                        track_losses=args.track_losses, lateral_gain=args.lateral_gain)
+    with _held(args, "heal"):
+        r = hl.self_healing(args.sample, args.out, mode=args.mode, healed_kc_k2=args.kc_heal, strains=strains,
+                            e_values=e_values, where=args.where, fraction=args.fraction,
+                            repeat_every=args.repeat_every, scale=_scale(args), eps_max=args.eps_max,
+                            rate=args.rate, scheduler=_sched(args.scheduler), workers=args.workers,
+                            progress=not args.quiet, resume=args.resume, threads=args.threads,
+                            track_losses=args.track_losses, lateral_gain=args.lateral_gain)
     return {"efficiency": r["efficiency"], "unhealed_peak": r["unhealed"]["peak_sigma0"],
             "strong_peak": r["strong"]["peak_sigma0"], "figure": r.get("figure")}
 
