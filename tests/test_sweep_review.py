@@ -358,19 +358,60 @@ values = ["cases/packs/a.txt", "cases/packs/b.txt"]
 
 def test_a_bad_point_of_the_default_runner_names_its_config_file(tmp_path):
     """run_case's error for a swept point cites the point's config.toml (which the sweep wrote
-    and which holds exactly what was validated), not an anonymous '<dict>'."""
+    and which holds exactly what was validated), not an anonymous '<dict>'. (A dt above the
+    stability limit passes the config's check, which reads no packing, and is refused once
+    the set-up is built and t_c is known.)"""
     pytest.importorskip("sinterdem.config")
-    shutil.copy(EXAMPLES / "compression.toml", tmp_path / "compression.toml")
+    (tmp_path / "pack.txt").write_text("\n".join(PACK_8) + "\n")
+    (tmp_path / "base.toml").write_text(TINY_RUN.replace("dt_factor = 0.02", "dt = 1e-12"))
     spec = tmp_path / "sweep.toml"
-    spec.write_text('[sweep]\nbase_file = "compression.toml"\n'
-                    '[[sweep.axis]]\nkey = "dt_factor"\nvalues = [-0.1]\n')
+    spec.write_text('[sweep]\nbase_file = "base.toml"\n[[sweep.axis]]\nkey = "dt"\nvalues = [1e-3]\n')
     out = tmp_path / "out"
     res = sw.run_sweep(spec, out, scheduler="sync", progress=False)
     ((name, message),) = res.failed
     config_toml = out / name / "config.toml"
     assert config_toml.is_file()
-    assert message.startswith("ConfigError: ") and str(config_toml) in message and "dt_factor" in message
+    assert str(config_toml) in message and "dt" in message, message
     assert "<dict>" not in message
+
+
+def test_a_packing_file_row_out_of_range_is_named(tmp_path):
+    """A packing file's bad row is named with its number, text and the allowed range."""
+    config = pytest.importorskip("sinterdem.config")
+    bad = tmp_path / "bad.txt"
+    bad.write_text("\n".join(PACK_8[:-1] + ["3e-5 3e-5 3e-5 -5e-6"]) + "\n")
+    with pytest.raises(config.ConfigError, match=r"bad.txt'?: row 8 \('3e-5 3e-5 3e-5 -5e-6'\): radius -5e-6 "
+                                                 r"is invalid: allowed a finite number > 0"):
+        config._read_packing_file(str(bad), 1.0)
+    bad.write_text("\n".join(PACK_8[:2] + ["nan 1e-5 1e-5 5e-6"] + PACK_8[3:]) + "\n")
+    with pytest.raises(config.ConfigError, match=r"row 1 \('nan 1e-5 1e-5 5e-6'\): the position is invalid"):
+        config._read_packing_file(str(bad), 1.0)
+    bad.write_text("\n".join(["# c", "8 -4e-5"] + PACK_8[2:]) + "\n")
+    with pytest.raises(config.ConfigError, match=r"line 2: L = -4e-5 is invalid: allowed a finite number > 0"):
+        config._read_packing_file(str(bad), 1.0)
+
+
+def test_swept_values_outside_the_config_schema_stop_the_sweep_before_any_point_runs(tmp_path, capsys):
+    """With the default runner every point's config is checked on the submitting side (as
+    `sinterdem validate` checks a file), so a bad value is one error naming the points, exit
+    status 2, and nothing written, not a failure of each point once the queue starts it."""
+    pytest.importorskip("sinterdem.config")
+    shutil.copy(EXAMPLES / "compression.toml", tmp_path / "compression.toml")
+    spec = tmp_path / "sweep.toml"
+    spec.write_text('[sweep]\nbase_file = "compression.toml"\n'
+                    '[[sweep.axis]]\nkey = "dt_factor"\nvalues = [0.05, -0.1, 2.0]\n'
+                    '[[sweep.axis]]\nkey = "stage.0.typo_key"\nvalues = [1]\n')
+    out = tmp_path / "out"
+    with pytest.raises(sw.SweepSpecError) as err:
+        sw.run_sweep(spec, out, scheduler="sync", progress=False)
+    text = str(err.value)
+    assert text.startswith("3 of 3 points are invalid run configs, nothing was run:")
+    assert "point p0001-dt_factor=-0.1_typo_key=1: " in text and "allowed a finite number > 0 and <= 1" in text
+    assert "typo_key" in text and "point p0002-dt_factor=2_typo_key=1" in text
+    assert not out.exists()
+    assert sw.main([str(spec), "--out", str(out), "--quiet"]) == 2
+    assert "sinterdem sweep: error: 3 of 3 points are invalid run configs" in capsys.readouterr().err
+    assert not out.exists()
 
 
 # ----------------------------------------------------------------- 6: second review
@@ -400,6 +441,7 @@ def recorded_run_case(monkeypatch):
         return {"name": cfg.get("name", "case"), "x": 1.0}
 
     monkeypatch.setattr(config, "run_case", fake)
+    monkeypatch.setattr(config, "validate", lambda cfg, source=None, base_dir=None: cfg)  # any config is fine
     return calls
 
 

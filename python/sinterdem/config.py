@@ -1046,8 +1046,18 @@ def _read_packing_file(path: str, scale: float) -> Tuple[np.ndarray, np.ndarray,
     except ValueError:
         raise ConfigError(f"{where}: rows must be 'x y z radius' (4 numbers) or 'x y z radius species' "
                           "(species: an index into [[species]], from 0)") from None
-    if not (np.all(np.isfinite(data)) and np.all(data[:, 3] > 0) and box > 0):
-        raise ConfigError(f"{where}: positions must be finite, radii and L > 0")
+    if not (math.isfinite(box) and box > 0):
+        raise ConfigError(f"{where}: line 2: L = {l_s} is invalid: allowed a finite number > 0 (box edge)")
+    bad_pos = np.flatnonzero(~np.all(np.isfinite(data[:, :3]), axis=1))
+    if bad_pos.size:
+        k = int(bad_pos[0])
+        raise ConfigError(f"{where}: row {k + 1} ({rows[k].strip()!r}): the position is invalid: allowed "
+                          "finite numbers")
+    bad_r = np.flatnonzero(~(data[:, 3] > 0) | ~np.isfinite(data[:, 3]))
+    if bad_r.size:
+        k = int(bad_r[0])
+        raise ConfigError(f"{where}: row {k + 1} ({rows[k].strip()!r}): radius {tok[k][3]} is invalid: allowed "
+                          f"a finite number > 0" + (f" ({bad_r.size} rows like it)" if bad_r.size > 1 else ""))
     if species is not None and np.any(species < 0):
         k = int(np.flatnonzero(species < 0)[0])
         raise ConfigError(f"{where}: row {k + 1}: species {species[k]} is invalid: allowed an index >= 0 into "

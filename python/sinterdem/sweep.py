@@ -1191,6 +1191,8 @@ def run_sweep(
             skipped += 1
         else:
             todo.append(p)
+    if runner_fn is None and runner_name == DEFAULT_RUNNER:
+        check_run_configs(todo)  # a bad value fails here, not on every worker after the queue
     if todo and scheduler != "sync":
         _require_distributed()  # before anything is written, pickled or submitted
     out.mkdir(parents=True, exist_ok=True)
@@ -1267,6 +1269,29 @@ def run_sweep(
             exc.sweep_result = finish(exc)  # type: ignore[attr-defined]
         raise
     return finish()
+
+
+def check_run_configs(points: Sequence[Point], shown: int = 5) -> None:
+    """Each point's config checked as `sinterdem validate` checks a file (keys, types, ranges,
+    files named; nothing is built), so that a swept value out of range stops the sweep before
+    any point runs, naming the points and what is wrong, not on each worker once the batch
+    queue starts it. Skipped where the sinterdem package is not importable (this module runs
+    on the submitting side without it)."""
+    try:
+        from sinterdem.config import validate
+        from sinterdem.errors import ConfigError
+    except ImportError:
+        return
+    bad = []
+    for p in points:
+        try:
+            validate(copy.deepcopy(p.config), source=f"point {p.name}")
+        except ConfigError as exc:
+            bad.append(str(exc))
+    if bad:
+        more = f"\n(and {len(bad) - shown} more points)" if len(bad) > shown else ""
+        raise SweepSpecError(f"{len(bad)} of {len(points)} points are invalid run configs, nothing was run:\n"
+                             + "\n".join(bad[:shown]) + more)
 
 
 def select_points(points: Sequence[Point], only: Sequence[Union[int, str]]) -> List[Point]:
