@@ -507,11 +507,12 @@ def test_mixtures_drawn_in_exact_proportions_and_species_columns_in_files(tmp_pa
     assert list(sim.by_id(sim.species)) == [1, 0, 1] and np.allclose(sim.by_id(sim.radii), [5e-6, 7e-6, 5e-6])
     with pytest.raises(ConfigError, match="has a species column; give one or the other"):
         build_simulation(validate(dict(ff, packing=dict(ff["packing"], species="small"))))
-    for text, msg in [("1 1 1 0.5 2\n3 3 3 0.5 0\n", r"row 1: species 2 is invalid: allowed 0\.\.1 "
-                                                      r"\(an index into \[\[species\]\]: small, large\)"),
-                      ("1 1 1 0.5 1\n3 3 3 0.5\n", "row 2 has 4 columns, row 1 has 5"),
-                      ("1 1 1 0.5 1.5\n3 3 3 0.5 0\n", "'x y z radius species'"),
-                      ("1 1 1 0.5 -1\n3 3 3 0.5 0\n", "row 1: species -1 is invalid")]:
+    for text, msg in [("1 1 1 0.5 2\n3 3 3 0.5 0\n", r"line 3 \('1 1 1 0.5 2'\): species 2 is invalid: allowed "
+                                                      r"0\.\.1 \(an index into \[\[species\]\]: small, large\)"),
+                      ("1 1 1 0.5 1\n\n3 3 3 0.5\n", r"line 5 \('3 3 3 0.5'\) has 4 columns, line 3 has 5"),
+                      ("1 1 1 0.5 1.5\n3 3 3 0.5 0\n", r"line 3 \('1 1 1 0.5 1.5'\): species 1.5 is invalid"),
+                      ("1 1 1 0.5 0\n3 3 3x 0.5 0\n", r"line 4 \('3 3 3x 0.5 0'\): x y z radius must be numbers"),
+                      ("1 1 1 0.5 -1\n3 3 3 0.5 0\n", "line 3 .*: species -1 is invalid")]:
         f.write_text("# test\n2 4.0\n" + text)
         with pytest.raises(ConfigError, match=msg):
             build_simulation(validate(copy.deepcopy(ff)))
@@ -607,7 +608,7 @@ def test_a_directory_in_use_by_another_run_is_refused(tmp_path):
     out.mkdir()
     held = _lock_output(out, "other")
     try:
-        with pytest.raises(ConfigError, match=r"is in use by another run \(pid \d+\)"):
+        with pytest.raises(ConfigError, match=r"is in use by another run \(pid \d+ on host "):
             run_case(case, out, progress=False)
     finally:
         held.close()

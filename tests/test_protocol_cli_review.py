@@ -366,3 +366,28 @@ def test_a_second_command_into_a_busy_folder_is_refused(command, monkeypatch, tm
     assert f"sinterdem {command}: {busy.resolve()} is in use by another run (pid 999)" in line, line
     assert sorted(f.name for f in busy.iterdir()) == sorted([LOCK, "done.json"])
     assert (busy / "done.json").read_text() == "{}"
+
+
+def test_folders_made_for_a_refused_command_go_and_a_lockless_file_system_is_named(monkeypatch, tmp_path,
+                                                                                  capsys):
+    import errno
+    import fcntl
+
+    from sinterdem.protocols import preparation
+
+    def refuse(*a, **k):
+        raise ParameterError("parameter 'n' = 0 is invalid: allowed >= 1")
+
+    monkeypatch.setattr(preparation, "prepare", refuse)
+    assert main(["prepare", "--quiet", "--out", str(tmp_path / "nest" / "a" / "b")]) == 2
+    capsys.readouterr()
+    assert list(tmp_path.iterdir()) == []  # every folder made for it, not only the leaf
+
+    def no_flock(f, op):
+        raise OSError(errno.EOPNOTSUPP, "Operation not supported")
+
+    monkeypatch.setattr(fcntl, "flock", no_flock)
+    assert main(["prepare", "--quiet", "--out", str(tmp_path / "pfs")]) == 2
+    line = _error_line(capsys)
+    assert "this file system does not support flock" in line and "in use" not in line, line
+    assert list(tmp_path.iterdir()) == []

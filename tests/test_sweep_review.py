@@ -380,11 +380,11 @@ def test_a_packing_file_row_out_of_range_is_named(tmp_path):
     config = pytest.importorskip("sinterdem.config")
     bad = tmp_path / "bad.txt"
     bad.write_text("\n".join(PACK_8[:-1] + ["3e-5 3e-5 3e-5 -5e-6"]) + "\n")
-    with pytest.raises(config.ConfigError, match=r"bad.txt'?: row 8 \('3e-5 3e-5 3e-5 -5e-6'\): radius -5e-6 "
+    with pytest.raises(config.ConfigError, match=r"bad.txt'?: line 10 \('3e-5 3e-5 3e-5 -5e-6'\): radius -5e-6 "
                                                  r"is invalid: allowed a finite number > 0"):
         config._read_packing_file(str(bad), 1.0)
     bad.write_text("\n".join(PACK_8[:2] + ["nan 1e-5 1e-5 5e-6"] + PACK_8[3:]) + "\n")
-    with pytest.raises(config.ConfigError, match=r"row 1 \('nan 1e-5 1e-5 5e-6'\): the position is invalid"):
+    with pytest.raises(config.ConfigError, match=r"line 3 \('nan 1e-5 1e-5 5e-6'\): the position is invalid"):
         config._read_packing_file(str(bad), 1.0)
     bad.write_text("\n".join(["# c", "8 -4e-5"] + PACK_8[2:]) + "\n")
     with pytest.raises(config.ConfigError, match=r"line 2: L = -4e-5 is invalid: allowed a finite number > 0"):
@@ -414,6 +414,27 @@ def test_swept_values_outside_the_config_schema_stop_the_sweep_before_any_point_
     assert not out.exists()
 
 
+def test_the_points_are_checked_as_the_workers_run_them(tmp_path):
+    """The worker sets `threads` (--threads-per-run) and the point's `name`: a base whose own
+    threads value is replaced is not refused for it; and the files a config names are looked
+    for only where the points run on this machine (a remote cluster's workers may see files
+    this machine does not)."""
+    pytest.importorskip("sinterdem.config")
+    (tmp_path / "pack.txt").write_text("\n".join(PACK_8) + "\n")
+    (tmp_path / "base.toml").write_text("threads = 0\n" + TINY_RUN)
+    spec = tmp_path / "sweep.toml"
+    spec.write_text('[sweep]\nbase_file = "base.toml"\nseed_key = ""\n'
+                    '[[sweep.axis]]\nkey = "stage.0.steps"\nvalues = [5]\n')
+    res = sw.run_sweep(spec, tmp_path / "out", scheduler="sync", progress=False)
+    assert res.ok == 1, res.failed
+    pts = sw.expand(spec)
+    for p in pts:
+        p.config["packing"]["file"] = "/nowhere/pack.txt"
+    with pytest.raises(sw.SweepSpecError, match="no such file"):
+        sw.check_run_configs(pts)
+    sw.check_run_configs(pts, files=False)
+
+
 # ----------------------------------------------------------------- 6: second review
 
 
@@ -441,7 +462,7 @@ def recorded_run_case(monkeypatch):
         return {"name": cfg.get("name", "case"), "x": 1.0}
 
     monkeypatch.setattr(config, "run_case", fake)
-    monkeypatch.setattr(config, "validate", lambda cfg, source=None, base_dir=None: cfg)  # any config is fine
+    monkeypatch.setattr(config, "validate", lambda cfg, source=None, base_dir=None, files=True: cfg)  # any config is fine
     return calls
 
 
@@ -821,11 +842,18 @@ def test_a_task_reports_its_own_points_and_ignores_its_siblings(tmp_path, capsys
     ok = [p for p in pts if not p.params["fail"]]
     assert sw.main([str(path), "--out", str(out), "--point", f"{ok[0].index},{ok[1].name}"]) == 0
     text = capsys.readouterr().out
-    assert "12 points: 2 ok, 10 failed; this run: 2 computed, 0 skipped" in text
-    assert "of the 2 chosen here: 0 failed" in text and "  failed: " not in text
+    assert "2 chosen points: 2 ok, 0 failed; this run: 2 computed, 0 skipped; the table: --collect" in text
+    assert "  failed: " not in text
+    assert not (out / "results.csv").exists()  # a task writes no table (--collect does)
+    manifest = (out / "sweep.json").stat().st_mtime_ns
+    # a failing task lists its own point, not its siblings
+    assert sw.main([str(path), "--out", str(out), "--point", "1"]) == 1
+    text = capsys.readouterr().out
+    assert text.startswith("1 chosen points: 0 ok, 1 failed; this run: 1 computed") and text.count("  failed: ") == 1
+    assert (out / "sweep.json").stat().st_mtime_ns == manifest  # the same manifest is not rewritten
     # the same task again resumes: nothing to compute
     assert sw.main([str(path), "--out", str(out), "--point", str(ok[0].index), "--quiet"]) == 0
-    assert ok[1].index == 2 and not (out / pts[1].name).exists()  # the failing sibling never ran
+    assert ok[1].index == 2 and not (out / pts[3].name).exists()  # a sibling no task chose never ran
 
 
 def test_bad_point_lists_are_usage_errors_before_anything_is_written(tmp_path, capsys):
@@ -845,7 +873,61 @@ def test_bad_point_lists_are_usage_errors_before_anything_is_written(tmp_path, c
 
 def test_only_through_the_python_api(tmp_path):
     spec = spec_dict()
+    with pytest.raises(sw.SweepSpecError, match="holds no sweep .*nothing to collect; check --out"):
+        sw.run_sweep(spec, tmp_path / "o", scheduler="sync", progress=False, only=[])
+    assert not (tmp_path / "o").exists()
     res = sw.run_sweep(spec, tmp_path / "o", scheduler="sync", progress=False, only=[5])
-    assert (res.computed, res.ok, res.not_run) == (1, 1, 5)
+    assert (res.computed, res.ok, len(res.points), res.not_run) == (1, 1, 1, 0)
     res = sw.run_sweep(spec, tmp_path / "o", scheduler="sync", progress=False, only=[])
-    assert (res.computed, res.skipped, res.ok) == (0, 0, 1)
+    assert (res.computed, res.skipped, res.ok, res.not_run) == (0, 0, 1, 5)
+
+
+def test_a_chunk_past_the_last_point_is_cut_there():
+    """Array jobs are limited in size (Slurm's MaxArraySize), so tasks take chunks; the last
+    chunk's range runs past the sweep's end."""
+    pts = sw.expand(spec_dict())
+    assert [p.index for p in sw.select_points(pts, ["4-9"])] == [4, 5]
+    for bad in ("6-9", "6"):
+        with pytest.raises(sw.SweepSpecError, match="allowed point indices 0 to 5"):
+            sw.select_points(pts, [bad])
+
+
+def test_collect_while_a_point_runs_elsewhere_is_not_all_done(tmp_path, capsys):
+    import fcntl
+
+    path = _spec_file(tmp_path, axes=AXES)
+    out = tmp_path / "o"
+    assert sw.main([str(path), "--out", str(out), "--scheduler", "sync", "--quiet"]) == 0
+    busy = sw.expand(str(path))[4]
+    (out / busy.name / "result.json").unlink()
+    with open(out / busy.name / ".sweep.lock", "a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.seek(0)
+        held.truncate()
+        held.write("pid 999 on host nodeX\n")
+        held.flush()
+        assert sw.main([str(path), "--out", str(out), "--collect"]) == 1
+        assert f"running elsewhere (pid 999 on host nodeX): {busy.name}" in capsys.readouterr().out
+        # the task of that point, resubmitted meanwhile: its owner runs it, this one is no failure
+        assert sw.main([str(path), "--out", str(out), "--point", str(busy.index)]) == 0
+    assert sw.main([str(path), "--out", str(out), "--point", str(busy.index), "--quiet"]) == 0
+    assert sw.main([str(path), "--out", str(out), "--collect", "--quiet"]) == 0
+
+
+def test_a_file_system_without_flock_is_an_error_not_a_busy_point(tmp_path, monkeypatch, capsys):
+    """A file system mounted without locks (Lustre's noflock: ENOSYS, EOPNOTSUPP, ENOLCK) must
+    not read as 'held by another process', which would let every task exit 0 having run
+    nothing."""
+    import errno
+    import fcntl
+
+    def no_flock(f, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    path = _spec_file(tmp_path, axes=AXES)
+    out = tmp_path / "o"
+    monkeypatch.setattr(fcntl, "flock", no_flock)
+    res = sw.run_sweep(str(path), out, scheduler="sync", progress=False, only=[0])
+    ((name, msg),) = res.failed
+    assert "this file system does not support flock" in msg and ".sweep.lock" in msg, msg
+    assert not res.running

@@ -738,7 +738,7 @@ class _Materials:
 DT_FACTOR_LIMIT = 0.1
 
 
-def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
+def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path, files: bool = True) -> None:
     err = c.err
     if ("dt" in cfg) == ("dt_factor" in cfg):
         err("dt", "give exactly one of dt (s) or dt_factor (fraction of t_c)")
@@ -835,7 +835,7 @@ def _semantics(c: _Checker, cfg: Dict[str, Any], base_dir: Path) -> None:
         err("packing.radii", "missing required value (a table; or one in every [[packing.component]])")
     if pk["kind"] == "file":
         f = _resolve(pk["file"], base_dir)
-        if f is None or not os.path.isfile(f):
+        if f is None or (files and not os.path.isfile(f)):
             err("packing.file", f"{pk['file']!r}: no such file" + (f" ({f})" if f and f != pk["file"] else ""))
         else:
             pk["file"] = f
@@ -964,12 +964,14 @@ class Config(dict):
     source = "<dict>"
 
 
-def validate(config: Dict[str, Any], source: Optional[str] = None, base_dir: Union[str, os.PathLike, None] = None
-             ) -> Dict[str, Any]:
+def validate(config: Dict[str, Any], source: Optional[str] = None, base_dir: Union[str, os.PathLike, None] = None,
+             files: bool = True) -> Dict[str, Any]:
     """Checks a config (a dict as read from TOML) against SCHEMA and returns a copy with the
     defaults filled in and relative paths resolved against `base_dir` (default: the current
     directory). Raises ConfigError listing every problem (file, dotted key, allowed values).
-    Validating a validated config returns an equal dict."""
+    Validating a validated config returns an equal dict. files=False leaves out the check
+    that the files it names exist (a sweep's points checked on a machine other than the
+    workers')."""
     if source is None:
         source = getattr(config, "source", "<dict>")
     c = _Checker(source)
@@ -977,7 +979,7 @@ def validate(config: Dict[str, Any], source: Optional[str] = None, base_dir: Uni
         raise ConfigError(f"{source}: a config must be a table (dict), got {type(config).__name__}")
     cfg = c.table("", config, "")
     c.raise_if_any()
-    _semantics(c, cfg, Path(base_dir) if base_dir is not None else Path.cwd())
+    _semantics(c, cfg, Path(base_dir) if base_dir is not None else Path.cwd(), files)
     c.raise_if_any()
     out = Config(cfg)
     out.source = source
@@ -1015,7 +1017,10 @@ def _as_config(config: Union[Dict[str, Any], str, os.PathLike], source: Optional
 # ----------------------------------------------------------------------------- building
 
 
-def _read_packing_file(path: str, scale: float) -> Tuple[np.ndarray, np.ndarray, float, Optional[np.ndarray]]:
+def _read_packing_file(path: str, scale: float, species_names: Optional[Sequence[str]] = None
+                       ) -> Tuple[np.ndarray, np.ndarray, float, Optional[np.ndarray]]:
+    """Positions, radii (times `scale`), the box edge and the species column (or None) of an
+    `x y z r [species]` file; a bad value is named by its line in the file and its range."""
     where = f"packing.file {path!r}"
     try:
         with open(path, encoding="utf-8") as f:
@@ -1029,39 +1034,50 @@ def _read_packing_file(path: str, scale: float) -> Tuple[np.ndarray, np.ndarray,
     except ValueError:
         raise ConfigError(f"{where}: line 2 must be 'N L' (particle count, box edge), found "
                           f"{' '.join(head)!r}; line 1 is a comment (is it missing?)") from None
-    rows = [ln for ln in lines[2:] if ln.strip()]
+    # rows with their line numbers in the file (blank lines are skipped, not counted as rows)
+    rows = [(k + 3, ln) for k, ln in enumerate(lines[2:]) if ln.strip()]
     if len(rows) != n:
         raise ConfigError(f"{where}: line 2 says N = {n} but {len(rows)} rows follow")
-    tok = [ln.split() for ln in rows]
+    tok = [ln.split() for _, ln in rows]
     cols = len(tok[0]) if tok else 4
-    bad = next((k for k, t in enumerate(tok) if len(t) != cols), None)
-    if bad is not None:
-        raise ConfigError(f"{where}: row {bad + 1} has {len(tok[bad])} columns, row 1 has {cols}: every "
-                          "row must be 'x y z radius' or every row 'x y z radius species'")
-    try:
-        if cols not in (4, 5):
-            raise ValueError
-        data = np.array([[float(x) for x in t[:4]] for t in tok], dtype=float).reshape(n, 4)
-        species = np.array([int(t[4]) for t in tok], dtype=np.int64) if cols == 5 else None
-    except ValueError:
-        raise ConfigError(f"{where}: rows must be 'x y z radius' (4 numbers) or 'x y z radius species' "
-                          "(species: an index into [[species]], from 0)") from None
+    if cols not in (4, 5):
+        raise ConfigError(f"{where}: line {rows[0][0]} has {cols} columns: allowed 'x y z radius' (4) or "
+                          "'x y z radius species' (5; species: an index into [[species]], from 0)")
+    data = np.empty((n, 4))
+    species = np.empty(n, dtype=np.int64) if cols == 5 else None
+    def at(k: int) -> str:
+        return f"{where}: line {rows[k][0]} ({rows[k][1].strip()!r})"
+
+    for k, t in enumerate(tok):
+        if len(t) != cols:
+            raise ConfigError(f"{at(k)} has {len(t)} columns, line {rows[0][0]} has {cols}: every row must be "
+                              "'x y z radius' or every row 'x y z radius species'")
+        try:
+            data[k] = [float(x) for x in t[:4]]
+        except ValueError:
+            raise ConfigError(f"{at(k)}: x y z radius must be numbers") from None
+        if species is not None:
+            try:
+                species[k] = int(t[4])
+            except ValueError:
+                species[k] = -1
+    # the ranges checked over all rows at once (a million-particle file), the first bad one named
+    bad = np.flatnonzero(~np.all(np.isfinite(data[:, :3]), axis=1))
+    if bad.size:
+        raise ConfigError(f"{at(int(bad[0]))}: the position is invalid: allowed finite numbers")
+    bad = np.flatnonzero(~(np.isfinite(data[:, 3]) & (data[:, 3] > 0)))
+    if bad.size:
+        k = int(bad[0])
+        raise ConfigError(f"{at(k)}: radius {tok[k][3]} is invalid: allowed a finite number > 0"
+                          + (f" ({bad.size} rows like it)" if bad.size > 1 else ""))
+    n_sp = len(species_names) if species_names is not None else None
+    if species is not None and np.any((species < 0) | (species >= (n_sp if n_sp is not None else 2**62))):
+        k = int(np.flatnonzero((species < 0) | (species >= (n_sp if n_sp is not None else 2**62)))[0])
+        allowed = (f"0..{n_sp - 1} (an index into [[species]]: {', '.join(species_names)})"
+                   if species_names is not None else "an integer index >= 0 into [[species]]")
+        raise ConfigError(f"{at(k)}: species {tok[k][4]} is invalid: allowed {allowed}")
     if not (math.isfinite(box) and box > 0):
         raise ConfigError(f"{where}: line 2: L = {l_s} is invalid: allowed a finite number > 0 (box edge)")
-    bad_pos = np.flatnonzero(~np.all(np.isfinite(data[:, :3]), axis=1))
-    if bad_pos.size:
-        k = int(bad_pos[0])
-        raise ConfigError(f"{where}: row {k + 1} ({rows[k].strip()!r}): the position is invalid: allowed "
-                          "finite numbers")
-    bad_r = np.flatnonzero(~(data[:, 3] > 0) | ~np.isfinite(data[:, 3]))
-    if bad_r.size:
-        k = int(bad_r[0])
-        raise ConfigError(f"{where}: row {k + 1} ({rows[k].strip()!r}): radius {tok[k][3]} is invalid: allowed "
-                          f"a finite number > 0" + (f" ({bad_r.size} rows like it)" if bad_r.size > 1 else ""))
-    if species is not None and np.any(species < 0):
-        k = int(np.flatnonzero(species < 0)[0])
-        raise ConfigError(f"{where}: row {k + 1}: species {species[k]} is invalid: allowed an index >= 0 into "
-                          "[[species]]")
     return data[:, :3] * scale, data[:, 3] * scale, box * scale, species
 
 
@@ -1131,7 +1147,10 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
     box = cfg.get("box")
     file_data = None
     if pk["kind"] == "file":
-        file_data = _read_packing_file(pk["file"], pk["scale"])
+        try:
+            file_data = _read_packing_file(pk["file"], pk["scale"], [sp["name"] for sp in cfg["species"]])
+        except ConfigError as e:
+            raise ConfigError(f"{source}: {e}") from None  # which config named the file
         if box is None:
             box = {"lo": [0.0] * 3, "hi": [file_data[2]] * 3, "periodic": True}
     lo, hi = np.array(box["lo"], dtype=float), np.array(box["hi"], dtype=float)
@@ -1158,14 +1177,7 @@ def build_simulation(config: Union[Dict[str, Any], str, os.PathLike]):
                 if "species" in pk:
                     raise ConfigError(f"{source}: packing.species: the file {pk['file']!r} has a species "
                                       "column; give one or the other")
-                n_sp = len(cfg["species"])
-                bad = np.flatnonzero(sp_col >= n_sp)
-                if len(bad):
-                    raise ConfigError(
-                        f"{source}: packing.file {pk['file']!r}: row {bad[0] + 1}: species {sp_col[bad[0]]} is "
-                        f"invalid: allowed 0..{n_sp - 1} (an index into [[species]]: "
-                        f"{', '.join(s['name'] for s in cfg['species'])})")
-                species = sp_col
+                species = sp_col  # each an index of [[species]] (_read_packing_file)
         elif pk["kind"] == "cubic_lattice":
             n = pk["lattice"] if "lattice" in pk else [round(pk["count"] ** (1 / 3))] * 3
             spacing = pk.get("spacing", float(np.min((hi - lo) / np.array(n))))
@@ -1669,18 +1681,24 @@ def _lock_output(out: Path, source: str):
     a resubmitted batch job, would interleave the same files): refused while another holds it."""
     import fcntl
 
+    import socket
+
+    from .sweep import lock_is_held, no_flock_error
+
     f = open(out / LOCK, "a+", encoding="utf-8")
     try:
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+    except OSError as e:
         f.seek(0)
         holder = f.read().strip() or "another process"
         f.close()
+        if not lock_is_held(e):
+            raise no_flock_error(out / LOCK, e) from None
         raise ConfigError(f"{source}: {out} is in use by another run ({holder}); wait for it or use another "
                           "output directory") from None
     f.seek(0)
     f.truncate()
-    f.write(f"pid {os.getpid()}\n")
+    f.write(f"pid {os.getpid()} on host {socket.gethostname()}\n")
     f.flush()
     return f
 

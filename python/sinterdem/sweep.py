@@ -752,6 +752,21 @@ def _lock_holder(f) -> str:
     return f.read().strip() or "another process"
 
 
+def lock_is_held(e: OSError) -> bool:
+    """Whether a failed non-blocking ``flock`` means another process holds the lock; any other
+    errno (ENOLCK, EOPNOTSUPP, ENOSYS: a file system mounted without locks, e.g. Lustre's
+    ``noflock``) means the lock cannot be taken at all."""
+    import errno
+
+    return e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES)
+
+
+def no_flock_error(path: Path, e: OSError) -> OSError:
+    return OSError(e.errno, f"cannot lock it ({e.strerror or e}): this file system does not support "
+                            "flock (mount it with locks, e.g. Lustre's 'flock' option, or use a local or "
+                            "NFS folder)", str(path))
+
+
 def _try_lock_point(pdir: Path):
     """The point's exclusive lock (``fcntl.flock``, non-blocking, on ``pdir/.sweep.lock``),
     held while the point runs, so that two sweeps on one directory (a resubmitted batch
@@ -762,12 +777,15 @@ def _try_lock_point(pdir: Path):
 
     fd = os.open(pdir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
     f = os.fdopen(fd, "r+", encoding="utf-8")
-    for attempt in range(3):  # a table being gathered holds a shared lock for an instant
+    for attempt in range(20):  # a table being gathered holds a shared lock for an instant
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
             break
-        except OSError:
-            if attempt == 2:
+        except OSError as e:
+            if not lock_is_held(e):
+                f.close()
+                raise no_flock_error(pdir / LOCK_FILE, e) from None
+            if attempt == 19:
                 holder = _lock_holder(f)
                 f.close()
                 return None, holder
@@ -790,8 +808,9 @@ def _point_lock_holder(pdir: Path) -> Optional[str]:
     with f:
         try:
             fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except OSError:
-            return _lock_holder(f)
+        except OSError as e:
+            # without flock on this file system nobody can hold it (running the point says so)
+            return _lock_holder(f) if lock_is_held(e) else None
         fcntl.flock(f, fcntl.LOCK_UN)
         return None
 
@@ -1091,13 +1110,25 @@ def _write_csv(path: Path, table: Sequence[Mapping[str, Any]]) -> None:
     _atomic_write(path, buf.getvalue())
 
 
-def _write_manifest(outdir: Path, spec: SweepSpec, points: Sequence[Point]) -> None:
-    _write_json(outdir / MANIFEST_FILE, {
+def _manifest(spec: SweepSpec, points: Sequence[Point]) -> Dict[str, Any]:
+    return {
         "source": spec.source, "runner": spec.runner, "seed": spec.seed, "mode": spec.mode,
         "axes": [{"key": a.key, "label": a.label, "group": a.group, "values": a.values} for a in spec.axes],
         "points": [{"index": p.index, "name": p.name, "params": p.params, "seed": p.seed,
                     "config_hash": p.config_hash} for p in points],
-    })
+    }
+
+
+def _write_manifest(outdir: Path, spec: SweepSpec, points: Sequence[Point]) -> None:
+    _write_json(outdir / MANIFEST_FILE, _manifest(spec, points))
+
+
+def _same_manifest(outdir: Path, spec: SweepSpec, points: Sequence[Point]) -> bool:
+    try:
+        with open(outdir / MANIFEST_FILE, encoding="utf-8") as fh:
+            return json.load(fh) == json.loads(json.dumps(_manifest(spec, points), default=_json_default))
+    except (OSError, ValueError):
+        return False
 
 
 def _log(progress: bool, msg: str) -> None:
@@ -1191,12 +1222,19 @@ def run_sweep(
             skipped += 1
         else:
             todo.append(p)
+    if only is not None and not only and not (out / MANIFEST_FILE).is_file():
+        raise SweepSpecError(f"{out} holds no sweep ({MANIFEST_FILE} is missing): nothing to collect; "
+                             "check --out")
     if runner_fn is None and runner_name == DEFAULT_RUNNER:
-        check_run_configs(todo)  # a bad value fails here, not on every worker after the queue
+        # as the worker will run it; the files it names are looked for only where the points
+        # run here (a remote cluster's workers may see files that this machine does not)
+        here = scheduler in (None, "sync", "local")
+        check_run_configs(todo, threads_per_run, files=here)  # fails here, not on every worker
     if todo and scheduler != "sync":
         _require_distributed()  # before anything is written, pickled or submitted
     out.mkdir(parents=True, exist_ok=True)
-    _write_manifest(out, spec, points)
+    if chosen is None or not only or not _same_manifest(out, spec, points):
+        _write_manifest(out, spec, points)  # an array job's task rewrites it only if it differs
     _log(progress, f"sweep: {len(points)} points, {skipped} already done, {len(todo)} to run -> {out}")
 
     def payload(p: Point) -> str:
@@ -1242,6 +1280,13 @@ def run_sweep(
             _write_json(pdir / ERROR_FILE, res["record"])
 
     def finish(interrupted: Optional[BaseException] = None) -> SweepResult:
+        if chosen is not None and only:
+            # an array job's task: its own points only, and no table (ten thousand tasks each
+            # reading every point's files would flood a cluster's file system; --collect writes it)
+            mine = [p for p in points if p.index in chosen]
+            table, failed, running = _gather(mine, out)
+            return SweepResult(outdir=out, points=mine, table=table, failed=failed,
+                               computed=computed, skipped=skipped, running=running)
         table, failed, running = _gather(points, out)
         _write_csv(out / TABLE_FILE, table)
         result = SweepResult(outdir=out, points=points, table=table, failed=failed,
@@ -1271,12 +1316,14 @@ def run_sweep(
     return finish()
 
 
-def check_run_configs(points: Sequence[Point], shown: int = 5) -> None:
+def check_run_configs(points: Sequence[Point], threads: int = 1, files: bool = True, shown: int = 5) -> None:
     """Each point's config checked as `sinterdem validate` checks a file (keys, types, ranges,
     files named; nothing is built), so that a swept value out of range stops the sweep before
     any point runs, naming the points and what is wrong, not on each worker once the batch
-    queue starts it. Skipped where the sinterdem package is not importable (this module runs
-    on the submitting side without it)."""
+    queue starts it. Each config is checked as the worker runs it (`threads`, the point's
+    `name`); `files=False` leaves out the check that the files it names exist (a remote
+    cluster's workers may see files this machine does not). Skipped where the sinterdem
+    package is not importable (this module runs on the submitting side without it)."""
     try:
         from sinterdem.config import validate
         from sinterdem.errors import ConfigError
@@ -1284,8 +1331,11 @@ def check_run_configs(points: Sequence[Point], shown: int = 5) -> None:
         return
     bad = []
     for p in points:
+        cfg = copy.deepcopy(p.config)
+        cfg["threads"] = threads
+        cfg.setdefault("name", p.name)
         try:
-            validate(copy.deepcopy(p.config), source=f"point {p.name}")
+            validate(cfg, source=f"point {p.name}", files=files)
         except ConfigError as exc:
             bad.append(str(exc))
     if bad:
@@ -1296,8 +1346,9 @@ def check_run_configs(points: Sequence[Point], shown: int = 5) -> None:
 
 def select_points(points: Sequence[Point], only: Sequence[Union[int, str]]) -> List[Point]:
     """The points named by `only`, in sweep order: indices (0 to len - 1, as an array job's
-    task id; ints or digit strings), ranges "A-B" (inclusive) or point names. Anything else
-    raises SweepSpecError naming the allowed range, before anything runs."""
+    task id; ints or digit strings), ranges "A-B" (inclusive; one that starts at a point and
+    runs past the last is cut there, for an array job's last chunk) or point names. Anything
+    else raises SweepSpecError naming the allowed range, before anything runs."""
     if isinstance(only, (str, int)):
         only = [only]
     by_name = {p.name: p.index for p in points}
@@ -1314,9 +1365,9 @@ def select_points(points: Sequence[Point], only: Sequence[Union[int, str]]) -> L
             continue
         m = re.fullmatch(r"(\d+)(?:-(\d+))?", text)
         lo, hi = (int(m.group(1)), int(m.group(2) or m.group(1))) if m else (-1, -1)
-        if not m or lo > hi or hi >= n:
+        if not m or lo > hi or lo >= n or (m.group(2) is None and hi >= n):
             raise SweepSpecError(f"point {item!r} is invalid: allowed {allowed}")
-        picked.update(range(lo, hi + 1))
+        picked.update(range(lo, min(hi, n - 1) + 1))  # a range past the end: the last chunk
     return [p for p in points if p.index in picked]
 
 
@@ -1539,7 +1590,7 @@ def build_parser(prog: str = "sinterdem sweep") -> argparse.ArgumentParser:
                            "--scheduler is given); the others are left as they are")
     pick.add_argument("--collect", action="store_true",
                       help="run nothing: write the table of the points on disk (after an array job); "
-                           "status 1 if any point has no result")
+                           "status 1 if any point has no result yet (failed, not run or running)")
     return ap
 
 
@@ -1606,19 +1657,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"sinterdem sweep: interrupted ({str(exc) or 'SIGINT'}){where}; the same command continues it",
               file=sys.stderr)
         return 130
-    # an array job's task: its own points decide its status and its listing, not its siblings'
-    mine = None if not only else {p.name for p in select_points(res.points, only)}
-    failed = [(n, m) for n, m in res.failed if mine is None or n in mine]
-    running = [(n, m) for n, m in res.running if mine is None or n in mine]
+    # an array job's task (--point): the result holds its own points only; --collect: all of them
+    failed, running = res.failed, res.running
     if not args.quiet:
-        print(f"{len(res.points)} points: {res.ok} ok, {len(res.failed)} failed"
+        what = f"{len(res.points)} points" if not only else f"{len(res.points)} chosen points"
+        print(f"{what}: {res.ok} ok, {len(res.failed)} failed"
+              + (f" ({res.not_run} not run)" if res.not_run else "")
               + (f", {len(res.running)} running elsewhere" if res.running else "")
-              + f"; this run: {res.computed} computed, {res.skipped} skipped; table: {res.csv_path}"
-              + (f"; of the {len(mine)} chosen here: {len(failed)} failed" if mine is not None else ""))
+              + f"; this run: {res.computed} computed, {res.skipped} skipped"
+              + (f"; table: {res.csv_path}" if not only else "; the table: --collect"))
         for name, msg in failed:
             print(f"  failed: {name}: {msg}")
         for name, msg in running:
             print(f"  {msg}: {name}")
+    if args.collect and running:
+        return 1  # not all results are in yet
     return 1 if failed else 0
 
 

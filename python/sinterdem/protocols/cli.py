@@ -161,23 +161,36 @@ def _guard(fn: Callable[[argparse.Namespace], Any]) -> Callable[[argparse.Namesp
 def _held(args: argparse.Namespace, command: str):
     """The output folder, locked for the command's lifetime (as `sinterdem run` locks its own:
     a second command into it, or a resubmitted batch job, would write the same files at once).
-    Taken after the options are checked; a folder made here that the command left empty
-    (it stopped on a bad input) is removed again."""
+    Taken after the options are checked; the folders made here that the command left empty
+    (it stopped on a bad input) are removed again, before the lock is let go."""
     from ..config import LOCK, _lock_output
 
     out = Path(args.out).resolve()
-    made = not out.exists()
+    made = [d for d in (out, *out.parents) if not d.exists()]  # leaf first
     out.mkdir(parents=True, exist_ok=True)
-    lock = _lock_output(out, f"sinterdem {command}")
+    try:
+        lock = _lock_output(out, f"sinterdem {command}")
+    except OSError:  # no flock on this file system: the lock file is this command's own
+        _remove_empty(made, LOCK)
+        raise
     try:
         yield
     finally:
+        _remove_empty(made, LOCK)
         lock.close()
-        if made:
-            with contextlib.suppress(OSError):
-                if [f.name for f in out.iterdir()] == [LOCK]:
-                    (out / LOCK).unlink()
-                    out.rmdir()
+
+
+def _remove_empty(made: List[Path], lock_name: Optional[str]) -> None:
+    """Removes the folders in `made` (leaf first) that hold nothing but the lock; while the
+    lock is held, so no other command can have taken the folder meanwhile."""
+    with contextlib.suppress(OSError):
+        for d in made:
+            names = [f.name for f in d.iterdir()]
+            if lock_name is not None and names == [lock_name] and d == made[0]:
+                (d / lock_name).unlink()
+            elif names:
+                return
+            d.rmdir()
 
 
 def _scale(args) -> str:
