@@ -408,6 +408,76 @@ def test_dt_near_critical_damping_is_refused_and_what_is_accepted_is_stable():
         assert sim.energies()["kinetic"] <= e0 * (1.01 if zeta == 0 else 1.0), zeta
 
 
+def _lattice(mode_kw, a=5.05e-6, rho=2000.0):
+    """27 slightly overlapping spheres on a periodic simple-cubic lattice (6 contacts each),
+    moving and spinning at random; a soft normal spring and the given stiff or damped mode."""
+    mat = sd.Material(k1=1e4, k2=1e4, mu_s=1e6, mu_d=1e6, mu_r=1e6, mu_o=1e6, density=rho, **mode_kw)
+    L = 3e-5
+    sim = sd.Simulation(box=((0, 0, 0), (L, L, L)), periodic=True, dt=1e-12, seed=3)
+    sim.add_species("g", mat)
+    g = (np.arange(3) + 0.5) * L / 3
+    rng = np.random.default_rng(0)
+    sim.add_particles([[x, y, z] for x in g for y in g for z in g], np.full(27, a),
+                      velocities=rng.normal(0, 0.01, (27, 3)))
+    sim.angular_velocities = rng.normal(0, 1e3, (27, 3))
+    m = rho * 4 / 3 * np.pi * a**3
+    inertia = 0.4 * m * a * a
+    # the modes' inverse masses of two equal solid spheres (d* = a): tangential 1/m_t =
+    # 2/m + 2 a^2/I = 7/m (m_t = 2/7 m_red), rolling and torsion d*^2 2/I = 5/m
+    inv_m = {"k_s": 2 / m + 2 * a * a / inertia, "k_r": 2 * a * a / inertia, "k_o": 2 * a * a / inertia,
+             "gamma_t": 2 / m + 2 * a * a / inertia, "gamma_r": 2 * a * a / inertia}
+    return sim, inv_m
+
+
+def _energy_growth(sim, steps=4000):
+    e = lambda: sim.kinetic_energy() + sim.energies()["elastic"]  # noqa: E731
+    e0 = e()
+    try:
+        sim.run(steps)
+    except sd.UnstableError:
+        return np.inf
+    return e() / e0
+
+
+@pytest.mark.parametrize("mode", ["k_s", "k_r", "k_o"])
+def test_a_stiff_tangential_rolling_or_torsion_spring_bounds_dt(mode):
+    """The time-step check looked at k2 and gamma_n only, so a stiff tangential (rolling,
+    torsion) spring at dt = t_c/10 gained energy by 1e9-1e13 without an error. Each mode is
+    an oscillator of its own mass (1/m_t = 7/m for equal solid spheres, I/d*^2 for rolling and
+    torsion): dt above 1/omega of that mode is refused, naming the parameter, and dt at that
+    bound is stable in this 6-contact lattice, while 1.5 times it is not (so the bound is the
+    mode's, not an arbitrary margin)."""
+    k = 1e6
+    sim, inv_m = _lattice({mode: k})
+    limit = 1 / np.sqrt(k * inv_m[mode])
+    assert limit < sim.contact_duration() / 10  # the normal spring's t_c/10 does not bound it
+    sim.dt = 1.05 * limit
+    with pytest.raises(sd.TimeStepError, match=rf"species 0 with species 0 \(sqrt\({mode}/"):
+        sim.run(1)
+    assert sim.step == 0
+    sim.dt = 0.999 * limit
+    assert _energy_growth(sim) < 1.001
+    sim, _ = _lattice({mode: k})
+    sim.allow_large_dt = True
+    sim.dt = 1.5 * limit
+    assert _energy_growth(sim) > 1e3
+
+
+def test_a_tangential_dashpot_as_strong_as_the_normal_one_bounds_dt():
+    """gamma_t = gamma_n at a normal damping ratio of 0.8 (inside the normal check's range)
+    went unstable at dt = t_c/10 (NaN at step 122): the tangential mode's mass is 2/7 of
+    m_red, so its rate gamma_t/m_t is 3.5 times the normal one. Refused, naming gamma_t."""
+    sim, inv_m = _lattice({})
+    m_red = 1 / (inv_m["k_s"] / 3.5)
+    gamma = 0.8 * 2 * np.sqrt(1e4 * m_red)
+    sim, inv_m = _lattice({"gamma_n": gamma, "gamma_t": gamma})
+    sim.dt = sim.contact_duration() / 10
+    with pytest.raises(sd.TimeStepError, match=r"\(gamma_t/m_t = .* allowed dt <= "):
+        sim.run(1)
+    sim.dt = 0.999 / (gamma * inv_m["gamma_t"])
+    assert _energy_growth(sim) < 1.0001
+
+
 # ----------------------------------------------------------------------------- never a panic
 
 

@@ -974,3 +974,27 @@ def test_summary_files_keep_the_order_of_their_keys(tmp_path):
 
     _atomic_json(tmp_path / "s.json", {"wall_stress": {"zhi": 1.0, "xlo": 2.0, "ylo": float("nan")}})
     assert list(json.loads((tmp_path / "s.json").read_text())["wall_stress"]) == ["zhi", "xlo", "ylo"]
+
+
+def test_validate_checks_each_stages_time_step_as_the_run_does(tmp_path):
+    """A later stage's stiffer material against the dt it keeps passed `validate`, and the run
+    stopped there after the stages before it had run. check_setup replays each stage's dt and
+    materials; a stage's dt_factor is of t_c with the stage's own materials."""
+    from sinterdem.config import check_setup, load_config
+
+    case, _ = _tiny_file_case(tmp_path)
+    stiff = ('[[stage]]\nname = "press"\nsteps = 10\n'
+             'species_material.s = { k1 = 1e6, k2 = 2e6, density = 1.0 }\n')
+    text = case.read_text().replace('[output]', stiff + '[output]')
+    case.write_text(text)
+    with pytest.raises(TimeStepError, match=r"case.toml: stage\[1\] \(its changes, at dt = .*\): time step"):
+        check_setup(load_config(case))
+    out = tmp_path / "out"
+    with pytest.raises(TimeStepError, match=r"stage\[1\] \(its changes"):
+        run_case(case, out, progress=False)
+    case.write_text(text.replace('name = "press"\n', 'name = "press"\ndt_factor = 0.02\n'))
+    sim = check_setup(load_config(case))
+    res = run_case(case, tmp_path / "out2", progress=False)
+    assert res["steps"] == 30
+    t_c_stiff = sim.contact_duration() / 10.0  # k2 100 times larger: t_c 10 times shorter
+    assert res["stages"][1]["dt"] == pytest.approx(0.02 * t_c_stiff, rel=1e-12)

@@ -306,7 +306,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                                 description="measure strains from the extents at this stage's start"),
         "dt": Key("float", range=POS, unit="s", description="change the time step"),
         "dt_factor": Key("float", range=((">", 0), ("<=", 1)),
-                         description="change the time step to dt_factor t_c (above 0.1 only with allow_large_dt)"),
+                         description="change the time step to dt_factor t_c, t_c with the stage's materials (above "
+                                     "0.1 only with allow_large_dt)"),
         "growth_rate": Key("float", unit="1/s", description="change the radius growth rate"),
         "gravity": Key("float[3]", unit="m/s^2", description="change gravity"),
         "strain_rate": Key("float[3]", unit="1/s",
@@ -1284,6 +1285,19 @@ def check_setup(config: Union[Dict[str, Any], str, os.PathLike], source: Optiona
     sim = build_simulation(cfg)
     _check_dt(sim, source, "dt" if "dt" in cfg else "dt_factor")
     sim.prepare()
+    # each stage's dt and materials as the run applies them, on a copy at the initial radii
+    # and positions (a stage's material that its dt cannot carry stopped a run after the
+    # stages before it had run)
+    probe = build_simulation(cfg)
+    mats = _Materials(cfg)
+    for i, st in enumerate(cfg["stage"]):
+        try:
+            _stage_rates_and_materials(probe, st, i, mats)
+        except ConfigError:
+            raise
+        except ParameterError as e:
+            raise ConfigError(f"{source}: stage[{i}] ({st['name']!r}): {e}") from None
+        _check_dt(probe, source, _stage_dt_key(probe, st, i))
     return sim
 
 
@@ -1442,11 +1456,23 @@ def _check_dt(sim, source: str, key: str) -> None:
         raise TimeStepError(f"{source}: {key}: {msg}") from None
 
 
-def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Materials) -> None:
-    """The changes a stage makes at its start."""
-    case = sim.meta["case"]
+def _stage_dt_key(sim, st: Dict[str, Any], i: int) -> str:
+    """What a stage's time-step error names: its dt, or its changes against the dt it keeps."""
+    if "dt" in st or "dt_factor" in st:
+        return f"stage[{i}]." + ("dt" if "dt" in st else "dt_factor")
+    return f"stage[{i}] (its changes, at dt = {sim.dt:g} s)"
+
+
+def _walls_of(sim, walls: Dict[str, Any]):
+    """A stage's wall changes in the order they apply ('*' first), each with its walls."""
+    for wn in (["*"] if "*" in walls else []) + [w for w in walls if w != "*"]:
+        yield wn, walls[wn], (sim.walls if wn == "*" else [sim.wall(wn)])
+
+
+def _stage_rates_and_materials(sim, st: Dict[str, Any], i: int, mats: _Materials) -> None:
+    """The changes of a stage's start that the time-step check sees: dt, the rates, gravity
+    and the materials (the run applies them, and `check_setup` replays them stage by stage)."""
     p = f"stage[{i}]"
-    _set_dt(sim, st)
     if "growth_rate" in st:
         sim.growth_rate = st["growth_rate"]
     if "gravity" in st:
@@ -1455,9 +1481,6 @@ def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Ma
         sim.strain_rate = st["strain_rate"]
     if "shear_rate" in st:
         sim.shear_rate = st["shear_rate"]
-    if "box_servo" in st:
-        sim._box_servo_step(_servo(sim, st["box_servo"]))
-        case["servo_at"] = sim.step
     for sn, spec in (st.get("species_material") or {}).items():
         m = mats.get(spec, _join(f"{p}.species_material", sn))
         k = sim._species_index(sn)
@@ -1465,14 +1488,24 @@ def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Ma
         sim.set_pair_material(k, k, m)
     for j, pm in enumerate(st.get("pair_material") or []):
         sim.set_pair_material(pm["a"], pm["b"], mats.get(pm["material"], f"{p}.pair_material[{j}].material"))
-    walls = st.get("walls") or {}
-    for wn in (["*"] if "*" in walls else []) + [w for w in walls if w != "*"]:
-        ch = walls[wn]
-        for w in (sim.walls if wn == "*" else [sim.wall(wn)]):
+    for wn, ch, ws in _walls_of(sim, st.get("walls") or {}):
+        if "material" in ch:
+            for w in ws:
+                w.set_material(mats.get(ch["material"], _join(_join(f"{p}.walls", wn), "material")))
+    _set_dt(sim, st)  # last: a stage's dt_factor is of t_c with the stage's materials
+
+
+def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Materials) -> None:
+    """The changes a stage makes at its start."""
+    case = sim.meta["case"]
+    if "box_servo" in st:  # (from the stress before the stage's materials, as before)
+        sim._box_servo_step(_servo(sim, st["box_servo"]))
+        case["servo_at"] = sim.step
+    _stage_rates_and_materials(sim, st, i, mats)
+    for wn, ch, ws in _walls_of(sim, st.get("walls") or {}):
+        for w in ws:
             if "motion" in ch:
                 w.set_motion(_motion(ch["motion"]))
-            if "material" in ch:
-                w.set_material(mats.get(ch["material"], _join(_join(f"{p}.walls", wn), "material")))
             if "area" in ch:
                 w.area = ch["area"]
             if "spin" in ch:
@@ -1770,8 +1803,7 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
                             raise ConfigError(f"{source}: stage[{i}] ({st['name']!r}): {e}") from None
                         case.update(started=True, start=sim.step)
                     # a stage's dt, or its materials against the dt it keeps: named in the config's terms
-                    _check_dt(sim, source, f"stage[{i}]." + ("dt" if "dt" in st else "dt_factor") if
-                              "dt" in st or "dt_factor" in st else f"stage[{i}] (its changes, at dt = {sim.dt:g} s)")
+                    _check_dt(sim, source, _stage_dt_key(sim, st, i))
                 he = st.get("heal", {})
                 if "every" in he:
                     from .simulation import Periodic
@@ -1861,7 +1893,8 @@ for example `case.toml: species[0].material.k1: -1.0 is invalid: allowed a finit
 (N/m)`. A time step above t_c/10 is refused when the run starts (TimeStepError, naming dt and
 t_c), and so is one above half the integrator's stability limit of a stiffly or strongly
 damped pair (sqrt(k2/m_red) dt < 2, gamma_n dt/m_red < 2: damping ratios above about 0.85
-make t_c/10 too long), or of a particle's background damping (gamma_b dt/m < 2,
+make t_c/10 too long; the tangential, rolling and torsion springs and dashpots likewise, with
+their modes' masses), or of a particle's background damping (gamma_b dt/m < 2,
 gamma_br a^2 dt/I < 2), unless `allow_large_dt = true`; a `dt_factor` above 0.1 is refused by
 the check itself.
 

@@ -569,7 +569,9 @@ class Simulation:
     def check_time_step(self) -> None:
         """Raises TimeStepError if dt > t_c/10, or if dt is above half the explicit
         integrator's stability limit of a stiff or strongly damped pair (sqrt(k2/m_red) dt < 2,
-        gamma_n dt/m_red < 2), unless allow_large_dt. Runs check it when they start."""
+        gamma_n dt/m_red < 2, and the same of the tangential, rolling and torsion springs and
+        dashpots with their modes' masses, docs/engine.md), unless allow_large_dt. Runs check
+        it when they start."""
         self._core.check_time_step()
 
     @property

@@ -53,8 +53,11 @@ impl fmt::Display for Error {
                 f,
                 "time step dt = {dt:e} s is above the stability limit of the contact of {what}: \
                  allowed dt <= {limit:e} s, half the explicit integrator's limits \
-                 sqrt(k2/m_red) dt < 2 and gamma_n dt/m_red < 2 (a damping ratio near or above 1 \
-                 makes t_c/10 too long a step; pass allow_large_dt=True to override)"
+                 omega dt < 2 and rate dt < 2 of each spring and dashpot with its mode's mass \
+                 (normal: sqrt(k2/m_red), gamma_n/m_red; tangential, rolling, torsion likewise; a \
+                 damping ratio near or above 1, or a tangential, rolling or torsion spring or \
+                 dashpot stiffer than the normal one, makes t_c/10 too long a step; lower it, or \
+                 pass allow_large_dt=True to override)"
             ),
             Error::TimeStepBackground { dt, limit, what } => write!(
                 f,

@@ -1391,46 +1391,52 @@ impl Simulation {
 
     // ------------------------------------------------------------------ time step
 
-    /// Calls `f(material, m_red, what)` for the lightest pair of every kind that can form: two
-    /// free particles of each pair of species (of one species only where it has two), a free
-    /// particle of each species with a frozen one of each species and with each wall
-    /// (m_red = its mass).
-    fn for_each_lightest_pair(&self, mut f: impl FnMut(&Material, f64, &dyn Fn() -> String)) {
+    /// Calls `f(material, inertia, what)` for the lightest pair of every kind that can form:
+    /// two free particles of each pair of species (of one species only where it has two), a
+    /// free particle of each species with a frozen one of each species and with each wall (an
+    /// infinite partner).
+    fn for_each_lightest_pair(&self, mut f: impl FnMut(&Material, &PairInertia, &dyn Fn() -> String)) {
         // frozen particles are not integrated: they bound no pair of their own, and against a
         // free one they are an infinite mass (m_red = the free one's mass)
         let s = self.species.len();
         let p = &self.particles;
-        let mut m_min = vec![f64::INFINITY; s];
+        let mut lightest: Vec<Option<usize>> = vec![None; s];
         let (mut count, mut frozen) = (vec![0usize; s], vec![false; s]);
-        for (i, &m) in p.mass.iter().enumerate() {
+        for i in 0..p.len() {
             let sp = p.species[i] as usize;
             if p.frozen[i] {
                 frozen[sp] = true;
                 continue;
             }
-            m_min[sp] = m_min[sp].min(m);
+            if lightest[sp].is_none_or(|k| p.mass[i] < p.mass[k]) {
+                lightest[sp] = Some(i);
+            }
             count[sp] += 1;
         }
+        let one = |i: usize| (p.mass[i], p.radius[i], p.inertia[i]);
         for a in 0..s {
-            if count[a] == 0 {
-                continue;
-            }
+            let Some(i) = lightest[a] else { continue };
+            // an infinite partner: a frozen particle (its radius at most infinite: d* < 2 a_i)
+            // or a wall (d* = 2 a_i)
+            let against_rigid = PairInertia::with_rigid(one(i));
             for b in 0..s {
                 if frozen[b] {
-                    f(&self.pair_material[a * s + b], m_min[a], &|| {
+                    f(&self.pair_material[a * s + b], &against_rigid, &|| {
                         format!("species {a} with a frozen particle of species {b}")
                     });
                 }
                 if b < a || count[b] == 0 || (a == b && count[a] < 2) {
                     continue;
                 }
-                let (ma, mb) = (m_min[a], m_min[b]);
-                f(&self.pair_material[a * s + b], ma * mb / (ma + mb), &|| {
-                    format!("species {a} with species {b}")
-                });
+                let j = lightest[b].unwrap_or(i);
+                f(
+                    &self.pair_material[a * s + b],
+                    &PairInertia::of_pair(one(i), one(j)),
+                    &|| format!("species {a} with species {b}"),
+                );
             }
             for (w, row) in self.wall_material.iter().enumerate() {
-                f(&row[a], m_min[a], &|| format!("species {a} with wall {w}"));
+                f(&row[a], &against_rigid, &|| format!("species {a} with wall {w}"));
             }
         }
     }
@@ -1438,8 +1444,8 @@ impl Simulation {
     /// The shortest contact duration of any pair that can form, s (spec "Time step").
     pub fn contact_duration(&self) -> f64 {
         let mut best = f64::INFINITY;
-        self.for_each_lightest_pair(|mat, m_red, _| {
-            best = best.min(contact_duration_of(mat.k2, mat.gamma_n, m_red));
+        self.for_each_lightest_pair(|mat, inertia, _| {
+            best = best.min(contact_duration_of(mat.k2, mat.gamma_n, inertia.m_red));
         });
         best
     }
@@ -1448,7 +1454,9 @@ impl Simulation {
     /// pair nears critical damping (and an overdamped pair's t_c is its undamped one), also a
     /// dt above half the explicit integrator's stability limits of any pair: sqrt(k2/m_red) dt
     /// < 2 and gamma_n dt/m_red < 2 (at damping ratios above about 0.85, dt = t_c/10 exceeds
-    /// them; near 1 it is unstable).
+    /// them; near 1 it is unstable), and the same of the tangential, rolling and torsion
+    /// springs and dashpots with their modes' masses (a stiff k_s or a gamma_t = gamma_n at a
+    /// high damping ratio blew up, or gained energy, at dt = t_c/10).
     pub fn check_time_step(&self) -> Result<()> {
         if self.allow_large_dt {
             return Ok(());
@@ -1480,15 +1488,28 @@ impl Simulation {
             });
         }
         let mut worst: Option<(f64, String)> = None;
-        self.for_each_lightest_pair(|mat, m_red, what| {
-            let (omega, rate) = ((mat.k2 / m_red).sqrt(), mat.gamma_n / m_red);
-            let (limit, why) = if rate > omega {
-                (1.0 / rate, format!("gamma_n/m_red = {rate:e} 1/s"))
-            } else {
-                (1.0 / omega, format!("sqrt(k2/m_red) = {omega:e} 1/s"))
-            };
-            if limit.is_finite() && worst.as_ref().is_none_or(|(l, _)| limit < *l) {
-                worst = Some((limit, format!("{} ({why})", what())));
+        self.for_each_lightest_pair(|mat, inertia, what| {
+            // each spring and dashpot is an explicit oscillator of its own mode's mass: the
+            // normal one m_red, the tangential one m_t (2/7 m_red for equal solid spheres: the
+            // contact point moves by rolling too), rolling and torsion I/d*^2 (spec
+            // "Tangential, rolling and torsion resistance")
+            let inv_m = inertia.m_red.recip();
+            let modes = [
+                ("k2", mat.k2, "gamma_n", mat.gamma_n, "m_red", inv_m),
+                ("k_s", mat.k_s, "gamma_t", mat.gamma_t, "m_t", inertia.inv_m_t),
+                ("k_r", mat.k_r, "gamma_r", mat.gamma_r, "I/d*^2", inertia.inv_m_rot),
+                ("k_o", mat.k_o, "gamma_o", mat.gamma_o, "I/d*^2", inertia.inv_m_rot),
+            ];
+            for (k_name, k, g_name, g, m_name, inv_m) in modes {
+                let (omega, rate) = ((k * inv_m).sqrt(), g * inv_m);
+                let (limit, why) = if rate > omega {
+                    (1.0 / rate, format!("{g_name}/{m_name} = {rate:e} 1/s"))
+                } else {
+                    (1.0 / omega, format!("sqrt({k_name}/{m_name}) = {omega:e} 1/s"))
+                };
+                if limit.is_finite() && worst.as_ref().is_none_or(|(l, _)| limit < *l) {
+                    worst = Some((limit, format!("{} ({why})", what())));
+                }
             }
         });
         if let Some((limit, what)) = worst {
@@ -3126,6 +3147,38 @@ pub const MAX_IMAGES: f64 = 1.0e9;
 
 /// The largest strain of a deforming box in one step (`Simulation::set_strain_rate`).
 pub const MAX_STRAIN_PER_STEP: f64 = 1e-3;
+
+/// The masses of a pair's modes of motion, for the time-step limits of its springs: the
+/// normal one m_red; the tangential one through 1/m_t = 1/m_i + 1/m_j + l_i^2/I_i + l_j^2/I_j
+/// (the contact point moves with the spins too; l <= a bounds it); rolling and torsion through
+/// d*^2 (1/I_i + 1/I_j), with d* = 2 a_i a_j/(a_i + a_j) (2 a_i against a rigid partner).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairInertia {
+    pub m_red: f64,
+    pub inv_m_t: f64,
+    pub inv_m_rot: f64,
+}
+
+impl PairInertia {
+    /// Two free particles, each (mass, radius, moment of inertia).
+    pub fn of_pair((m_i, a_i, i_i): (f64, f64, f64), (m_j, a_j, i_j): (f64, f64, f64)) -> Self {
+        let d_star = 2.0 * a_i * a_j / (a_i + a_j);
+        PairInertia {
+            m_red: m_i * m_j / (m_i + m_j),
+            inv_m_t: 1.0 / m_i + 1.0 / m_j + a_i * a_i / i_i + a_j * a_j / i_j,
+            inv_m_rot: d_star * d_star * (1.0 / i_i + 1.0 / i_j),
+        }
+    }
+
+    /// A free particle against a wall or a frozen particle (an infinite mass and inertia).
+    pub fn with_rigid((m_i, a_i, i_i): (f64, f64, f64)) -> Self {
+        PairInertia {
+            m_red: m_i,
+            inv_m_t: 1.0 / m_i + a_i * a_i / i_i,
+            inv_m_rot: 4.0 * a_i * a_i / i_i,
+        }
+    }
+}
 
 /// Contact duration t_c = pi / sqrt(k2/m_red - (gamma_n/(2 m_red))^2) of one pair, s; an
 /// overdamped pair is bounded by its undamped oscillation.

@@ -2551,3 +2551,22 @@ fn a_run_after_a_compute_on_an_edited_state_is_the_run_without_it() {
         assert!(runs[0].1 != runs[2].1, "the heal changed nothing");
     }
 }
+
+#[test]
+fn the_modes_masses_of_two_equal_solid_spheres() {
+    // closed form for equal solid spheres (I = 2/5 m a^2, d* = a): the contact point of the
+    // tangential mode moves with both spins, 1/m_t = 2/m + 2 a^2/I = 7/m, so m_t = 2/7 m_red;
+    // rolling and torsion, 1/m_rot = a^2 2/I = 5/m; against a wall (d* = 2a): 3.5/m and 10/m
+    use sinterdem_core::sim::PairInertia;
+    let (m, a) = (3.0e-12, 5.0e-6);
+    let one = (m, a, 0.4 * m * a * a);
+    let pair = PairInertia::of_pair(one, one);
+    let rel = |x: f64, y: f64| ((x - y) / y).abs();
+    assert!(rel(pair.m_red, m / 2.0) < 1e-15);
+    assert!(rel(1.0 / pair.inv_m_t, 2.0 / 7.0 * pair.m_red) < 1e-15);
+    assert!(rel(pair.inv_m_rot, 5.0 / m) < 1e-15);
+    let wall = PairInertia::with_rigid(one);
+    assert!(rel(wall.m_red, m) < 1e-15);
+    assert!(rel(wall.inv_m_t, 3.5 / m) < 1e-15);
+    assert!(rel(wall.inv_m_rot, 10.0 / m) < 1e-15);
+}
