@@ -198,7 +198,7 @@ def test_setter_and_operation_errors():
     names(ei, "period")
     with pytest.raises(sd.ParameterError) as ei:
         sim.heal(-1.0)
-    names(ei, "kc_heal")
+    names(ei, "kc")
     with pytest.raises(sd.ParameterError) as ei:
         sim.heal(1.0, where="everywhere")
     names(ei, "where")  # the argument's name (it said 'mode', a review found)
@@ -822,3 +822,28 @@ def test_writers_updaters_and_triggers_that_cannot_work_are_refused_when_added(t
     other.write_text("a,b\n1,2\n")
     with pytest.raises(sd.ConfigError, match="append"):
         Thermo(other, sim, append=True)
+
+
+def test_messages_name_the_parameter_as_the_user_wrote_it(tmp_path):
+    """Review of 2026-12-22: heal(kc=-1) named 'kc_heal'; from_ratios(k1_k2=2) named k2;
+    dt = NaN in the constructor gave no range; a periodic box too short named no config key."""
+    sim = sd.Simulation(box=((0, 0, 0), (1e-4, 1e-4, 1e-4)), dt=1e-9, periodic=True)
+    sim.add_species("a", sd.Material(k1=1e4, k2=1e4))
+    sim.add_particles([[5e-5, 5e-5, 5e-5]], 5e-6)
+    with pytest.raises(sd.ParameterError, match=r"parameter 'kc' = -1 is invalid: allowed a finite number >= 0"):
+        sim.heal(-1.0)
+    with pytest.raises(sd.ParameterError, match=r"parameter 'k1_k2' = 2 is invalid: allowed 0 < k1_k2 <= 1"):
+        sd.Material.from_ratios(k2=1e4, k1_k2=2)
+    with pytest.raises(sd.ParameterError, match=r"parameter 'ks_k2' = -0.1 is invalid: allowed a finite number >= 0"):
+        sd.Material.from_ratios(k2=1e4, k1_k2=0.5, ks_k2=-0.1)
+    with pytest.raises(sd.ParameterError, match=r"parameter 'dt' = nan is invalid: allowed a finite number > 0 \(s\)"):
+        sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=float("nan"))
+    from sinterdem.config import check_setup
+
+    case = tmp_path / "c.toml"
+    case.write_text('dt = 1e-9\n[box]\nlo = [0.0, 0.0, 0.0]\nhi = [3e-5, 3e-5, 3e-5]\nperiodic = true\n'
+                    '[[species]]\nname = "s"\nmaterial = { k1 = 1e4, k2 = 1e4 }\n'
+                    '[packing]\nkind = "cubic_lattice"\nlattice = [1, 1, 1]\nradii = { distribution = "monodisperse", radius = 1e-5 }\n'
+                    '[[stage]]\nname = "go"\nsteps = 1\n')
+    with pytest.raises(sd.ConfigError, match=r"c.toml: box.hi - box.lo: parameter 'box length along periodic axis"):
+        check_setup(case)

@@ -707,6 +707,35 @@ def test_killed_run_resumes_with_nothing_lost(tmp_path):
     assert s_run["resumed"]
 
 
+def test_a_resumed_run_counts_the_wall_time_before_its_restart(tmp_path, monkeypatch):
+    """summary.json's wall_s_total (and a stage's wall_s) dropped what the run spent before an
+    interrupt in the stage it stopped in: the restart carries the stage's time so far."""
+    from sinterdem.runner import Interrupted
+
+    case = small_cfg(tmp_path)
+    real = Simulation.run
+    calls = []
+
+    def slow(self, steps, signal_check=1000):
+        c = self.meta.get("case") or {}
+        if c.get("stage") == 1 and c.get("started"):
+            calls.append(self.step)
+            if len(calls) == 3:
+                raise KeyboardInterrupt("SIGTERM")
+            time.sleep(0.2)  # the time spent in stage 1 before the interrupt: 0.4 s at least
+        return real(self, steps, signal_check)
+
+    monkeypatch.setattr(Simulation, "run", slow)
+    out = tmp_path / "run"
+    with pytest.raises(Interrupted):
+        run_case(case, out, progress=False)
+    monkeypatch.setattr(Simulation, "run", real)
+    s = run_case(case, out, progress=False)
+    assert s["resumed"] and s["stages"][1]["wall_s"] >= 0.4, s["stages"][1]
+    assert s["wall_s_total"] >= sum(r["wall_s"] for r in s["stages"]) * (1 - 1e-12)
+    assert s["wall_s_total"] >= 0.4 and s["wall_s"] < s["wall_s_total"]
+
+
 def test_resumed_at_a_stage_end_rewrites_its_rows_unchanged(tmp_path):
     """A run stopped right after a stage ended resumes from that stage's restart: the row of
     the stage's last step is written again with the stage that ended there (it once took the
@@ -998,3 +1027,47 @@ def test_validate_checks_each_stages_time_step_as_the_run_does(tmp_path):
     assert res["steps"] == 30
     t_c_stiff = sim.contact_duration() / 10.0  # k2 100 times larger: t_c 10 times shorter
     assert res["stages"][1]["dt"] == pytest.approx(0.02 * t_c_stiff, rel=1e-12)
+
+
+def test_a_run_goes_on_with_stages_it_has_not_begun_changed_or_added(tmp_path):
+    """A finished run given one more stage continues with it (the stages run are kept, not
+    recomputed), and so does a run stopped at a stage end whose next stage changed; a change
+    to a stage already run, or to anything else, is still refused. The rows equal those of
+    the new config run from scratch."""
+    import shutil
+
+    case = small_cfg(tmp_path)
+    text = case.read_text()
+    more = text.rstrip() + '\n\n[[stage]]\nname = "again"\nsteps = 40\n'
+    if "[output]" in text:  # the stage goes before [output]
+        head, tail = text.split("[output]", 1)
+        more = head + '[[stage]]\nname = "again"\nsteps = 40\n\n[output]' + tail
+    out = tmp_path / "run"
+    first = run_case(case, out, progress=False)
+    longer = tmp_path / "longer.toml"
+    longer.write_text(more)
+    s = run_case(longer, out, progress=False)
+    assert s["resumed"] and [r["name"] for r in s["stages"]][-1] == "again"
+    assert [r["end_step"] for r in s["stages"][:-1]] == [r["end_step"] for r in first["stages"]]
+    ref = tmp_path / "ref"
+    s_ref = run_case(longer, ref, progress=False)
+    assert (out / "thermo.csv").read_text() == (ref / "thermo.csv").read_text()
+    for k in ("steps", "time", "volume_fraction", "pressure", "energies", "stress"):
+        assert s[k] == s_ref[k], k
+    # a stage run before changed: refused as before
+    changed = tmp_path / "changed.toml"
+    changed.write_text(more.replace("steps = 40", "steps = 41").replace('name = "settle"', 'name = "settle2"'))
+    with pytest.raises(ConfigError, match="holds a run of a different configuration"):
+        run_case(changed, out, progress=False)
+    # stopped at the end of stage 1: stage 2 changed goes on from there
+    mid = tmp_path / "mid"
+    shutil.copytree(ref, mid)
+    (mid / "summary.json").unlink()
+    shutil.copy(mid / "2_press.restart", mid / "restart.restart")
+    edited = tmp_path / "edited.toml"
+    edited.write_text(more.replace("steps = 40", "steps = 30"))
+    s_mid = run_case(edited, mid, progress=False)
+    assert s_mid["resumed"] and s_mid["stages"][-1]["steps"] == 30
+    ref2 = tmp_path / "ref2"
+    run_case(edited, ref2, progress=False)
+    assert (mid / "thermo.csv").read_text() == (ref2 / "thermo.csv").read_text()

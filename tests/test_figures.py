@@ -71,3 +71,30 @@ def test_plot_one_stage_of_a_run(tmp_path):
         w.write([0, 1.0])
     with pytest.raises(ParameterError, match="no 'stage' column"):
         plot_timeseries(bare, "step", "pressure", tmp_path / "x.png", stage=0)
+
+
+def test_plot_several_stages_and_formats_by_suffix(tmp_path):
+    """`--stage load,healed` plots the loading before and after a heal together; the file's
+    suffix picks the format (fig.pdf was written as PNG bytes), and an unknown one is refused
+    before anything is written; 'p' suggests the column it begins."""
+    import json
+
+    from sinterdem import figures
+
+    csv = tmp_path / "thermo.csv"
+    with CSVWriter(csv, [("step", ""), ("pressure", "Pa"), ("stage", "-")]) as w:
+        for i in range(30):
+            w.write([i, 1.0 + i, i // 10])
+    (tmp_path / "config.json").write_text(json.dumps({"stage": [{"name": n} for n in ("prep", "load", "healed")]}))
+    rows = figures._stage_rows({"stage": np.array([0.0, 0, 1, 2, 2])}, csv, "load,healed")
+    assert rows.tolist() == [False, False, True, True, True]
+    assert figures._stage_rows({"stage": np.array([0.0, 1, 2])}, csv, [0, "healed"]).tolist() == [True, False, True]
+    pdf = plot_timeseries(csv, "step", "pressure", tmp_path / "f.pdf", stage="load,healed")
+    assert pdf.read_bytes()[:5] == b"%PDF-"
+    svg = plot_timeseries(csv, "step", "pressure", tmp_path / "f.svg")
+    assert b"<svg" in svg.read_bytes()[:500]
+    with pytest.raises(ParameterError, match=r"suffix '\.xyz' is invalid: allowed \.png, \.pdf, \.svg"):
+        plot_timeseries(csv, "step", "pressure", tmp_path / "f.xyz")
+    assert not (tmp_path / "f.xyz").exists()
+    with pytest.raises(ParameterError, match="did you mean 'pressure'"):
+        plot_timeseries(csv, "step", "p", tmp_path / "f.png")

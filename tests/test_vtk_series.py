@@ -82,3 +82,13 @@ def test_ascii_refuses_nan_and_bad_encoding(tmp_path):
     sd.io.write_particles(tmp_path / "p.vtu", np.zeros((2, 3)), [1.0, float("nan")])  # binary carries NaN
     with pytest.raises(sd.ParameterError, match="'encoding'.*'binary', 'zlib' or 'ascii'"):
         sd.writers.VTKSeries(tmp_path / "v", encoding="gzip")
+
+
+def test_a_prefix_that_is_not_a_file_name_part_is_refused(tmp_path):
+    """VTKSeries(dir, sim), written as Thermo(path, sim) is, named every file after repr(sim)."""
+    sim = sd.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=1e-3)
+    with pytest.raises(sd.ParameterError, match="'prefix' = a Simulation: it is passed to write"):
+        sd.writers.VTKSeries(tmp_path / "v", sim)
+    with pytest.raises(sd.ParameterError, match="'prefix' = 'a/b' is invalid: allowed a string of letters"):
+        sd.writers.VTKSeries(tmp_path / "v", "a/b")
+    assert sd.writers.VTKSeries(tmp_path / "v", "run-1.a_").prefix == "run-1.a_"

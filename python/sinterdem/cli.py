@@ -187,10 +187,11 @@ def build_parser(protocols: bool = True) -> argparse.ArgumentParser:
     p.add_argument("csv", help="CSV file (a sinterdem time series, or any CSV with a header row)")
     p.add_argument("--x", required=True, help="column for the x axis, e.g. time")
     p.add_argument("--y", required=True, nargs="+", help="one or more columns for the y axis")
-    p.add_argument("--out", "-o", required=True, help="PNG file to write")
+    p.add_argument("--out", "-o", required=True, help="image file to write: .png, .pdf or .svg (by its suffix)")
     p.add_argument("--logx", action="store_true", help="logarithmic x axis")
     p.add_argument("--logy", action="store_true", help="logarithmic y axis")
-    p.add_argument("--stage", help="only this stage of a run's thermo.csv: its number (0 first) or its name")
+    p.add_argument("--stage", help="only this stage of a run's thermo.csv: its number (0 first) or its name; "
+                                   "a comma list for several, e.g. load,healed")
     p.set_defaults(func=_cmd_plot)
 
     # delegated: parsed by sinterdem.sweep.main (see main below)

@@ -1284,7 +1284,7 @@ def check_setup(config: Union[Dict[str, Any], str, os.PathLike], source: Optiona
     cfg, source = _as_config(config, source)
     sim = build_simulation(cfg)
     _check_dt(sim, source, "dt" if "dt" in cfg else "dt_factor")
-    sim.prepare()
+    _prepare(sim, source)
     # each stage's dt and materials as the run applies them, on a copy at the initial radii
     # and positions (a stage's material that its dt cannot carry stopped a run after the
     # stages before it had run)
@@ -1329,6 +1329,14 @@ def config_hash(cfg: Dict[str, Any]) -> str:
         except OSError:
             pass  # reading it for the run reports the problem
     return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def stage_prefix_hashes(cfg: Dict[str, Any]) -> List[str]:
+    """config_hash of the config with its first k stages only, for k = 0 .. len(stages): a run
+    may go on with a config whose stages from some k on changed (or were added) if the hash
+    of its first k stages is the one the run started with."""
+    stages = cfg.get("stage") or []
+    return [config_hash({**cfg, "stage": stages[:k]}) for k in range(len(stages) + 1)]
 
 
 def _atomic_json(path: Path, data: Any) -> None:
@@ -1447,6 +1455,18 @@ def _set_dt(sim, st: Dict[str, Any]) -> None:
         sim.dt = st["dt_factor"] * sim.contact_duration()
 
 
+def _prepare(sim, source: str) -> None:
+    """The first neighbour list; what it refuses (a periodic box too short for the particles)
+    named in the config's terms."""
+    try:
+        sim.prepare()
+    except ParameterError as e:
+        if type(e) is not ParameterError:  # a TimeStepError, a ConfigError: as they are
+            raise
+        where = "box.hi - box.lo: " if "along periodic axis" in str(e) else ""
+        raise ConfigError(f"{source}: {where}{e}") from None
+
+
 def _check_dt(sim, source: str, key: str) -> None:
     try:
         sim.check_time_step()
@@ -1498,6 +1518,7 @@ def _stage_rates_and_materials(sim, st: Dict[str, Any], i: int, mats: _Materials
 def _apply_stage(sim, cfg: Dict[str, Any], st: Dict[str, Any], i: int, mats: _Materials) -> None:
     """The changes a stage makes at its start."""
     case = sim.meta["case"]
+    p = f"stage[{i}]"
     if "box_servo" in st:  # (from the stress before the stage's materials, as before)
         sim._box_servo_step(_servo(sim, st["box_servo"]))
         case["servo_at"] = sim.step
@@ -1576,7 +1597,8 @@ def _criterion(sim, stop: Dict[str, Any]):
 
 def _run_stage(sim, st: Dict[str, Any], progress, restart: Path, every_s: float) -> Tuple[bool, Optional[float]]:
     """Runs the rest of a stage from the current step, with its checks at the same steps as
-    an uninterrupted run (stage start + k check_every)."""
+    an uninterrupted run (stage start + k check_every). A restart written in it carries the
+    stage's wall time so far (`stage_wall_s`), so that a resumed run counts it."""
     from .runner import run_stage
 
     case = sim.meta["case"]
@@ -1584,7 +1606,12 @@ def _run_stage(sim, st: Dict[str, Any], progress, restart: Path, every_s: float)
     budget = st.get("steps", st.get("max_steps"))
     elapsed = sim.step - case["start"]
     stop = st.get("stop")
-    kw = dict(progress=progress, checkpoint=restart, checkpoint_every_s=every_s)
+    before, t0 = case.get("stage_wall_s", 0.0), time.monotonic()
+
+    def book(s) -> None:
+        case["stage_wall_s"] = before + time.monotonic() - t0
+
+    kw = dict(progress=progress, checkpoint=restart, checkpoint_every_s=every_s, on_checkpoint=book)
     if stop is None:
         if elapsed < budget:
             run_stage(sim, name, budget - elapsed, check_every=1000, **kw)
@@ -1736,6 +1763,18 @@ def _lock_output(out: Path, source: str):
     return f
 
 
+def _later_stages_changed(case: Dict[str, Any], cfg: Dict[str, Any]) -> bool:
+    """Whether a restart's run (its `case`) may go on under `cfg`: everything but the stages it
+    has not begun is as it was (the stages run and the one in progress, the packing, the
+    materials, the output)."""
+    old = case.get("prefix_hashes")
+    begun = int(case.get("stage", 0)) + (1 if case.get("started") else 0)
+    stages = cfg.get("stage") or []
+    if not isinstance(old, list) or begun >= len(old) or begun > len(stages) or len(stages) <= case.get("stage", 0):
+        return False  # (a run from before these hashes, or nothing left to run)
+    return old[begun] == config_hash({**cfg, "stage": stages[:begun]})
+
+
 def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) -> Dict[str, Any]:
     from .runner import Interrupted, sigterm_as_interrupt
     from .simulation import Simulation
@@ -1751,6 +1790,10 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
             if resumed:
                 sim = Simulation.load(restart, threads=cfg["threads"])
                 case = sim.meta.get("case")
+                if isinstance(case, dict) and case.get("hash") != h and _later_stages_changed(case, cfg):
+                    # only stages the run has not begun changed (or were added): it goes on
+                    # with them (a finished run too); the stages run so far are as they were
+                    case.update(hash=h, prefix_hashes=stage_prefix_hashes(cfg), done=False)
                 if not isinstance(case, dict) or case.get("hash") != h:
                     diff = []
                     with contextlib.suppress(OSError, ValueError):
@@ -1767,11 +1810,11 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
                 _clean(out, cfg)
                 sim = build_simulation(cfg)
                 _check_dt(sim, source, "dt" if "dt" in cfg else "dt_factor")
-                sim.prepare()
+                _prepare(sim, source)
                 sim.energies()  # the energy ledger starts here
                 sim.meta["case"] = case = {"hash": h, "stage": 0, "started": False, "start": 0, "results": [],
                                            "stage_ends": [], "L0": [sim.extent(a) for a in range(3)],
-                                           "wall_s": 0.0}
+                                           "wall_s": 0.0, "prefix_hashes": stage_prefix_hashes(cfg)}
             _atomic_json(out / "config.json", cfg)
             at_boundary = resumed and (sim.step == 0 or sim.step in case["stage_ends"])
             try:
@@ -1817,18 +1860,21 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
                 if catch_up:  # redo what was due at the restart step (mid-stage)
                     ops.update(sim)
                     catch_up = False
-                ts = time.monotonic()
+                ts, before = time.monotonic(), case.get("stage_wall_s", 0.0)
                 met, value = _run_stage(sim, st, progress, restart, o["restart_every_s"])
                 ops.heal = ops.servo = None
                 with defer_signals():
                     ops.write_all(sim)
                     t_c, ratio = _dt_ratio(sim)
+                    # the stage's wall time, its segments before a restart included
+                    stage_s = before + time.monotonic() - ts
+                    case.pop("stage_wall_s", None)
                     case["results"].append({"name": st["name"], "steps": sim.step - case["start"], "met": met,
                                             "value": value, "end_step": sim.step, "end_time": sim.time,
                                             "dt": sim.dt, "t_c": t_c, "dt_over_t_c": ratio,
-                                            "wall_s": time.monotonic() - ts})
+                                            "wall_s": stage_s})
                     case["stage_ends"].append(sim.step)
-                    case["wall_s"] += time.monotonic() - ts
+                    case["wall_s"] += stage_s
                     case.update(stage=i + 1, started=False)
                     sim.save(restart)
                     if o["restart_at_stage_end"]:
@@ -1955,10 +2001,10 @@ growth_rate = 1e5                 # 1/s: da/dt = g_r a
 stop = { quantity = "volume_fraction", above = 0.55, check_every = 500 }
 
 [[stage]]
-name = "press"
-steps = 20000
+name = "press"                    # the top wall's servo brings the 2e7 Pa the growth left to 1e6
+steps = 60000
 growth_rate = 0.0
-walls.top.motion = { kind = "servo", target = 1e6, gain = 1e-7, max_speed = 0.5 }
+walls.top.motion = { kind = "servo", target = 1e6, gain = 1e-6, max_speed = 1.0 }
 
 [output]
 thermo = 1000

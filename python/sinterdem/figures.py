@@ -28,12 +28,20 @@ def _figure(size=(6.4, 4.8)):
     return fig
 
 
+#: The image formats a figure may be written in, by the file's suffix.
+IMAGE_FORMATS = ("png", "pdf", "svg")
+
+
 def _save(fig, path: Optional[PathLike]):
     if path is None:
         return fig
     p = Path(path)
+    fmt = p.suffix[1:].lower()
+    if fmt not in IMAGE_FORMATS:  # (it wrote PNG bytes into any name, fig.pdf too)
+        raise ParameterError(f"figure file {str(p)!r}: the suffix {p.suffix or '(none)'!r} is invalid: allowed "
+                             + ", ".join(f".{f}" for f in IMAGE_FORMATS))
     p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, format="png", dpi=120)
+    fig.savefig(p, format=fmt, dpi=120)
     return p
 
 
@@ -104,15 +112,24 @@ def healing_potential_figure(path: Optional[PathLike], kappa_1: float = 0.2,
 
 def _column(data, units, name: str, csv_path) -> np.ndarray:
     if name not in data:
-        m = difflib.get_close_matches(name, list(data), n=1)
+        # a column the name begins (p: pressure), else the closest spelling
+        m = [c for c in data if c.startswith(name)][:1] or difflib.get_close_matches(name, list(data), n=1)
         raise ParameterError(f"column '{name}' is not in {csv_path}" + (f"; did you mean '{m[0]}'?" if m else "")
                              + f" (columns: {', '.join(data)})")
     return data[name]
 
 
-def _stage_rows(data, csv_path, stage: Union[int, str]) -> np.ndarray:
-    """The rows of one stage of a run's thermo.csv: by its number in the `stage` column (0 is
-    the first) or by its name, from the config.json that `sinterdem run` writes beside it."""
+def _stage_rows(data, csv_path, stage: Union[int, str, Sequence[Union[int, str]]]) -> np.ndarray:
+    """The rows of one stage of a run's thermo.csv, or of several (a list, or a comma list
+    "load,healed"): each by its number in the `stage` column (0 is the first) or by its name,
+    from the config.json that `sinterdem run` writes beside it."""
+    if isinstance(stage, str) and "," in stage:
+        stage = [x.strip() for x in stage.split(",") if x.strip()]
+    if isinstance(stage, (list, tuple)):
+        rows = np.zeros(len(data.get("stage", [])), dtype=bool)
+        for one in stage:
+            rows |= _stage_rows(data, csv_path, one)
+        return rows
     import json
 
     if "stage" not in data:
@@ -142,8 +159,9 @@ def _stage_rows(data, csv_path, stage: Union[int, str]) -> np.ndarray:
 def plot_timeseries(csv_path: PathLike, x: str, y: Union[str, Sequence[str]], path: PathLike,
                     logx: bool = False, logy: bool = False, stage: Union[int, str, None] = None):
     """Plots columns `y` (one name or several) of a CSV time series against column `x`
-    (units from the file's header in the labels) and writes a PNG to `path`. `stage`: only the
-    rows of that stage of a run (its number, 0 first, or its name)."""
+    (units from the file's header in the labels) and writes it to `path` (.png, .pdf or .svg).
+    `stage`: only the rows of that stage of a run (its number, 0 first, or its name), or of
+    several (a list, or a comma list such as "load,healed")."""
     from .io.timeseries import read_csv
 
     ys = [y] if isinstance(y, str) else list(y)

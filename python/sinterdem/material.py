@@ -158,6 +158,13 @@ class Material:
             if not (isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
                     and math.isfinite(v) and v > 0):
                 raise ParameterError(f"parameter '{name}' = {v!r} is invalid: allowed a finite number > 0")
+        if k1_k2 > 1:  # (k1 = k1_k2 k2 > k2 was refused as "k2 >= k1", naming the wrong one)
+            raise ParameterError(f"parameter 'k1_k2' = {k1_k2!r} is invalid: allowed 0 < k1_k2 <= 1 (k1 <= k2)")
+        for name, v in (("kc_k2", kc_k2), ("ks_k2", ks_k2), ("kr_k2", kr_k2), ("ko_k2", ko_k2), ("gt_gn", gt_gn),
+                        ("gr_gn", gr_gn), ("go_gn", go_gn), ("gb_gn", gb_gn), ("gbr_gn", gbr_gn)):
+            if not (isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+                    and math.isfinite(v) and v >= 0):
+                raise ParameterError(f"parameter '{name}' = {v!r} is invalid: allowed a finite number >= 0")
         return cls(
             k1=k1_k2 * k2, k2=k2, kc=kc_k2 * k2, phi_f=phi_f, k_s=ks_k2 * k2, k_r=kr_k2 * k2,
             k_o=ko_k2 * k2, mu_s=mu, mu_d=mu, mu_r=mu_r, mu_o=mu_o, gamma_n=gamma_n,

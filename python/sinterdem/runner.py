@@ -113,11 +113,13 @@ def run_stage(
     checkpoint_every_s: float = 600.0,
     criterion_name: Optional[str] = None,
     on_check: Optional[Callable] = None,
+    on_checkpoint: Optional[Callable] = None,
 ) -> StageResult:
     """Runs stage `name`: every `check_every` steps evaluates `criterion(sim)` and stops when
     `done(value)` (default: value <= target) after at least `min_steps`; at most `max_steps`.
     `progress`: None or True = on a terminal only, False = quiet. `on_check(sim)` runs at each check
-    (updaters such as repeated local healing)."""
+    (updaters such as repeated local healing); `on_checkpoint(sim)` just before each restart is
+    written (what the restart should carry, e.g. the wall time so far)."""
     if done is None and criterion is not None:
         if target is None:
             raise ValueError("run_stage: a criterion needs a target or a done() test")
@@ -147,6 +149,8 @@ def run_stage(
                         met = True
                 bar.update(sim.step - start if criterion is None else sim.step, sim.time, value)
                 if checkpoint is not None and time.monotonic() - last_ckpt > checkpoint_every_s:
+                    if on_checkpoint is not None:
+                        on_checkpoint(sim)
                     sim.save(checkpoint)
                     last_ckpt = time.monotonic()
                 if met:
@@ -155,6 +159,8 @@ def run_stage(
         bar.close()
         path = None
         if checkpoint is not None:
+            if on_checkpoint is not None:
+                on_checkpoint(sim)
             sim.save(checkpoint)
             path = str(checkpoint)
         raise Interrupted(

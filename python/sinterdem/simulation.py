@@ -311,14 +311,15 @@ class Wall:
 # ----------------------------------------------------------------------------- simulation
 
 
-def _finite(name: str, x) -> float:
-    """A finite float, or a ParameterError naming `name`."""
+def _finite(name: str, x, allowed: str = "a finite number") -> float:
+    """A finite float, or a ParameterError naming `name` (and the range `allowed`, where the
+    caller checks more than finiteness)."""
     try:
         v = float(x)
     except (TypeError, ValueError):
         v = float("nan")
     if not np.isfinite(v) or isinstance(x, (bool, str, bytes)):
-        raise ParameterError(f"parameter '{name}' = {x!r} is invalid: allowed a finite number")
+        raise ParameterError(f"parameter '{name}' = {x!r} is invalid: allowed {allowed}")
     return v
 
 
@@ -508,7 +509,7 @@ class Simulation:
                 lo = hi = ()
             if len(lo) != 3 or len(hi) != 3:
                 raise ParameterError("parameter 'box' must be ((xlo, ylo, zlo), (xhi, yhi, zhi)) in m")
-            _core_sim = _core.CoreSimulation(lo, hi, tuple(bool(p) for p in periodic), _finite("dt", dt),
+            _core_sim = _core.CoreSimulation(lo, hi, tuple(bool(p) for p in periodic), _finite("dt", dt, "a finite number > 0 (s)"),
                                              int(seed))
             _core_sim.threads = int(threads)
             _core_sim.allow_large_dt = bool(allow_large_dt)
@@ -1208,7 +1209,8 @@ class Simulation:
         self._core.prepare()
 
     def contact_duration(self) -> float:
-        """Shortest contact duration t_c of any pair that can form, s."""
+        """Shortest contact duration t_c of any pair that can form, s; inf where none can (a
+        single particle and no wall): then give dt yourself."""
         return self._core.contact_duration()
 
     def kinetic_energy(self) -> float:

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -132,21 +133,27 @@ KINDS = ("particles", "contacts", "walls", "cell")
 
 
 class VTKSeries:
-    """ParaView output in `directory`: particles_NNNNNN.vtu (position, radius, velocity,
+    """ParaView output in `directory`: particles_NNNNNNNNN.vtu (the step, nine digits) (position, radius, velocity,
     angular velocity, force, species, coordination, id), contacts_NNNNNN.vtu (a line per
     particle-particle contact with normal and tangential force, overlap, delta_max, plastic
     overlap delta_0, adhesive stiffness kc, healed flag and the two particles' ids i and j) and
-    walls_NNNNNN.vtu (each wall's plane within the sample, `Wall.polygon`, with its force and
+    walls_NNNNNNNNN.vtu (each wall's plane within the sample, `Wall.polygon`, with its force and
     stress; a cylinder's lateral surface as 48 quads, `Wall.surface`, and then a cell field
     `wall`, the wall's index, on every cell) and cell_NNNNNN.vtu (the simulation cell as one
     hexahedron, tilted where the box is sheared, with the sample's stress tensor, pressure,
-    volume and volume fraction), each listed in a .pvd time series. `encoding`: 'binary' (base64), 'zlib' (the
+    volume and volume fraction), each listed in a .pvd time series; `prefix` goes before each
+    file name (letters, digits, . _ -). `encoding`: 'binary' (base64), 'zlib' (the
     same, compressed) or 'ascii'. A second write at the same step adds nothing."""
 
     def __init__(self, directory, prefix: str = "", encoding: str = "binary", contacts: bool = True,
                  append: bool = False, time: float = 0.0):
         if encoding not in ENCODINGS:
             raise ParameterError(f"parameter 'encoding' = {encoding!r} is invalid: allowed 'binary', 'zlib' or 'ascii'")
+        if not isinstance(prefix, str) or not re.fullmatch(r"[A-Za-z0-9._-]*", prefix):
+            # (VTKSeries(dir, sim), as Thermo(path, sim) is called, named the files after repr(sim))
+            what = "a Simulation: it is passed to write(), not here" if hasattr(prefix, "step") else repr(prefix)
+            raise ParameterError(f"parameter 'prefix' = {what} is invalid: allowed a string of letters, digits, "
+                                 ". _ - (put before each file name)")
         # absolute, so a later change of the working directory does not move the output
         self.dir = Path(directory).resolve()
         self.dir.mkdir(parents=True, exist_ok=True)

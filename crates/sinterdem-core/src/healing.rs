@@ -33,7 +33,7 @@ fn near_tensile_limit(f: f64, f_min: f64, q: f64) -> bool {
 /// too when `walls` is true.
 pub fn heal(sim: &mut Simulation, kc_heal: f64, sel: HealSelector, walls: bool) -> Result<usize> {
     if !(kc_heal.is_finite() && kc_heal >= 0.0) {
-        return Err(param("kc_heal", kc_heal, "a finite number >= 0 (N/m)"));
+        return Err(param("kc", kc_heal, "a finite number >= 0 (N/m)"));
     }
     if let HealSelector::NearTensileLimit(q) = sel {
         if !(0.0..=1.0).contains(&q) {

@@ -1395,7 +1395,10 @@ impl Simulation {
     /// two free particles of each pair of species (of one species only where it has two), a
     /// free particle of each species with a frozen one of each species and with each wall (an
     /// infinite partner).
-    fn for_each_lightest_pair(&self, mut f: impl FnMut(&Material, &PairInertia, &dyn Fn() -> String)) {
+    fn for_each_lightest_pair(
+        &self,
+        mut f: impl FnMut(&Material, &PairInertia, &dyn Fn() -> String),
+    ) {
         // frozen particles are not integrated: they bound no pair of their own, and against a
         // free one they are an infinite mass (m_red = the free one's mass)
         let s = self.species.len();
@@ -1436,7 +1439,9 @@ impl Simulation {
                 );
             }
             for (w, row) in self.wall_material.iter().enumerate() {
-                f(&row[a], &against_rigid, &|| format!("species {a} with wall {w}"));
+                f(&row[a], &against_rigid, &|| {
+                    format!("species {a} with wall {w}")
+                });
             }
         }
     }
@@ -1496,16 +1501,40 @@ impl Simulation {
             let inv_m = inertia.m_red.recip();
             let modes = [
                 ("k2", mat.k2, "gamma_n", mat.gamma_n, "m_red", inv_m),
-                ("k_s", mat.k_s, "gamma_t", mat.gamma_t, "m_t", inertia.inv_m_t),
-                ("k_r", mat.k_r, "gamma_r", mat.gamma_r, "I/d*^2", inertia.inv_m_rot),
-                ("k_o", mat.k_o, "gamma_o", mat.gamma_o, "I/d*^2", inertia.inv_m_rot),
+                (
+                    "k_s",
+                    mat.k_s,
+                    "gamma_t",
+                    mat.gamma_t,
+                    "m_t",
+                    inertia.inv_m_t,
+                ),
+                (
+                    "k_r",
+                    mat.k_r,
+                    "gamma_r",
+                    mat.gamma_r,
+                    "I/d*^2",
+                    inertia.inv_m_rot,
+                ),
+                (
+                    "k_o",
+                    mat.k_o,
+                    "gamma_o",
+                    mat.gamma_o,
+                    "I/d*^2",
+                    inertia.inv_m_rot,
+                ),
             ];
             for (k_name, k, g_name, g, m_name, inv_m) in modes {
                 let (omega, rate) = ((k * inv_m).sqrt(), g * inv_m);
                 let (limit, why) = if rate > omega {
                     (1.0 / rate, format!("{g_name}/{m_name} = {rate:e} 1/s"))
                 } else {
-                    (1.0 / omega, format!("sqrt({k_name}/{m_name}) = {omega:e} 1/s"))
+                    (
+                        1.0 / omega,
+                        format!("sqrt({k_name}/{m_name}) = {omega:e} 1/s"),
+                    )
                 };
                 if limit.is_finite() && worst.as_ref().is_none_or(|(l, _)| limit < *l) {
                     worst = Some((limit, format!("{} ({why})", what())));
