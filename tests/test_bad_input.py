@@ -847,3 +847,25 @@ def test_messages_name_the_parameter_as_the_user_wrote_it(tmp_path):
                     '[[stage]]\nname = "go"\nsteps = 1\n')
     with pytest.raises(sd.ConfigError, match=r"c.toml: box.hi - box.lo: parameter 'box length along periodic axis"):
         check_setup(case)
+
+
+def test_a_frozen_partner_bounds_rolling_with_its_own_size_not_a_walls():
+    """Against a frozen sphere of radius a, d* = a (1/m_rot = a^2/I = 2.5/m), not a wall's 2a
+    (10/m): a rolling spring that a free pair and a frozen one of equal size carry at this dt
+    was refused as if the frozen particles were walls (a review of 2026-12-22)."""
+    a, rho, k_r = 0.5, 1.0, 3e5
+    mat = sd.Material(k1=1e4, k2=2e4, k_s=2e3, mu_s=0.5, mu_d=0.5, k_r=k_r, mu_r=0.1, gamma_n=5.0, density=rho)
+    L = 3.8571
+    sim = sd.Simulation(box=((0, 0, 0), (L, L, L)), periodic=True, dt=5e-4)
+    sim.add_species("g", mat)
+    g = (np.arange(3) + 0.5) * 1.2857
+    sim.add_particles([[x, y, z] for x in g for y in g for z in g], np.full(27, a))
+    sim.freeze(sim.ids[sim.positions[:, 2] < 1.0])
+    m = rho * 4 / 3 * np.pi * a**3
+    bound = {"free pair": 1 / np.sqrt(k_r * 5 / m), "frozen": 1 / np.sqrt(k_r * 2.5 / m),
+             "as a wall": 1 / np.sqrt(k_r * 10 / m)}
+    assert bound["as a wall"] < sim.dt < bound["free pair"] < bound["frozen"] < sim.contact_duration() / 10
+    sim.check_time_step()  # accepted: the frozen partner's d* = a
+    sim.dt = 1.01 * bound["free pair"]
+    with pytest.raises(sd.TimeStepError, match=r"species 0 with species 0 \(sqrt\(k_r/I/d\*\^2\)"):
+        sim.check_time_step()

@@ -1071,3 +1071,19 @@ def test_a_run_goes_on_with_stages_it_has_not_begun_changed_or_added(tmp_path):
     ref2 = tmp_path / "ref2"
     run_case(edited, ref2, progress=False)
     assert (mid / "thermo.csv").read_text() == (ref2 / "thermo.csv").read_text()
+
+
+def test_an_appended_stage_that_changes_thermos_columns_is_refused_and_config_json_kept(tmp_path):
+    """A later stage with shear_rate adds gamma_* columns to thermo.csv, which the rows
+    already written lack: not a continuation (it was accepted and then failed writing, with
+    config.json already the new config's)."""
+    case = small_cfg(tmp_path)
+    out = tmp_path / "run"
+    run_case(case, out, progress=False)
+    before = (out / "config.json").read_text()
+    head, tail = case.read_text().split("[output]", 1)
+    sheared = tmp_path / "sheared.toml"
+    sheared.write_text(head + '[[stage]]\nname = "shear"\nsteps = 20\nshear_rate = [0.1, 0.0, 0.0]\n\n[output]' + tail)
+    with pytest.raises(ConfigError, match="holds a run of a different configuration"):
+        run_case(sheared, out, progress=False)
+    assert (out / "config.json").read_text() == before

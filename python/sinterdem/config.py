@@ -1373,7 +1373,7 @@ class _CaseOps:
             case = self.case
             extra = [(f"strain_{a}", "-", (lambda s, k=k: (case["L0"][k] - s.extent(k)) / case["L0"][k]))
                      for k, a in enumerate("xyz")]
-            if any("shear_rate" in st for st in cfg.get("stage") or []):
+            if _shear_columns(cfg):
                 extra += [(f"gamma_{n}", "-", (lambda s, k=k: float(s.shear_strain[k])))
                           for k, n in enumerate(("xy", "xz", "yz"))]
             extra += [("stage", "-", lambda s: case["stage"])]
@@ -1763,10 +1763,18 @@ def _lock_output(out: Path, source: str):
     return f
 
 
-def _later_stages_changed(case: Dict[str, Any], cfg: Dict[str, Any]) -> bool:
+def _shear_columns(cfg: Dict[str, Any]) -> bool:
+    """Whether thermo.csv has the shear strains (gamma_xy, _xz, _yz): any stage shears the box."""
+    return any("shear_rate" in st for st in cfg.get("stage") or [])
+
+
+def _later_stages_changed(case: Dict[str, Any], cfg: Dict[str, Any], before: Optional[Dict[str, Any]]) -> bool:
     """Whether a restart's run (its `case`) may go on under `cfg`: everything but the stages it
     has not begun is as it was (the stages run and the one in progress, the packing, the
-    materials, the output)."""
+    materials, the output), and the later stages leave thermo.csv's columns as they were
+    (`before`: the config the run was started with, its config.json)."""
+    if not isinstance(before, dict) or _shear_columns(before) != _shear_columns(cfg):
+        return False
     old = case.get("prefix_hashes")
     begun = int(case.get("stage", 0)) + (1 if case.get("started") else 0)
     stages = cfg.get("stage") or []
@@ -1790,7 +1798,10 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
             if resumed:
                 sim = Simulation.load(restart, threads=cfg["threads"])
                 case = sim.meta.get("case")
-                if isinstance(case, dict) and case.get("hash") != h and _later_stages_changed(case, cfg):
+                before = None
+                with contextlib.suppress(OSError, ValueError):
+                    before = json.loads((out / "config.json").read_text(encoding="utf-8"))
+                if isinstance(case, dict) and case.get("hash") != h and _later_stages_changed(case, cfg, before):
                     # only stages the run has not begun changed (or were added): it goes on
                     # with them (a finished run too); the stages run so far are as they were
                     case.update(hash=h, prefix_hashes=stage_prefix_hashes(cfg), done=False)
@@ -1815,7 +1826,6 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
                 sim.meta["case"] = case = {"hash": h, "stage": 0, "started": False, "start": 0, "results": [],
                                            "stage_ends": [], "L0": [sim.extent(a) for a in range(3)],
                                            "wall_s": 0.0, "prefix_hashes": stage_prefix_hashes(cfg)}
-            _atomic_json(out / "config.json", cfg)
             at_boundary = resumed and (sim.step == 0 or sim.step in case["stage_ends"])
             try:
                 ops = _CaseOps(sim, cfg, out, sim.time if resumed else None, keep_resume_step=at_boundary)
@@ -1826,6 +1836,7 @@ def _run_case_locked(cfg, source, out: Path, progress, resume: bool, t0: float) 
                     raise
                 raise ConfigError(f"{source}: cannot continue the output in {out}: {e}; start over with "
                                   "--no-resume (resume=False) or use another output directory") from None
+            _atomic_json(out / "config.json", cfg)  # (once the output is known to continue)
             sim.add_updater(ops.update, ops)
             catch_up = resumed and not at_boundary
             if not resumed:

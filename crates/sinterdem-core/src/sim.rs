@@ -1403,43 +1403,57 @@ impl Simulation {
         // free one they are an infinite mass (m_red = the free one's mass)
         let s = self.species.len();
         let p = &self.particles;
-        let mut lightest: Vec<Option<usize>> = vec![None; s];
-        let (mut count, mut frozen) = (vec![0usize; s], vec![false; s]);
+        // per species: the lightest and the largest free particle (rolling and torsion are
+        // stiffest against a large partner: d* grows with it), and the largest frozen radius
+        let (mut lightest, mut largest): (Vec<Option<usize>>, Vec<Option<usize>>) =
+            (vec![None; s], vec![None; s]);
+        let mut frozen_a_max: Vec<Option<f64>> = vec![None; s];
+        let mut count = vec![0usize; s];
         for i in 0..p.len() {
             let sp = p.species[i] as usize;
             if p.frozen[i] {
-                frozen[sp] = true;
+                frozen_a_max[sp] =
+                    Some(frozen_a_max[sp].map_or(p.radius[i], |a| a.max(p.radius[i])));
                 continue;
             }
             if lightest[sp].is_none_or(|k| p.mass[i] < p.mass[k]) {
                 lightest[sp] = Some(i);
             }
+            if largest[sp].is_none_or(|k| p.radius[i] > p.radius[k]) {
+                largest[sp] = Some(i);
+            }
             count[sp] += 1;
         }
         let one = |i: usize| (p.mass[i], p.radius[i], p.inertia[i]);
         for a in 0..s {
-            let Some(i) = lightest[a] else { continue };
-            // an infinite partner: a frozen particle (its radius at most infinite: d* < 2 a_i)
-            // or a wall (d* = 2 a_i)
-            let against_rigid = PairInertia::with_rigid(one(i));
+            let (Some(i), Some(i_big)) = (lightest[a], largest[a]) else {
+                continue;
+            };
             for b in 0..s {
-                if frozen[b] {
-                    f(&self.pair_material[a * s + b], &against_rigid, &|| {
-                        format!("species {a} with a frozen particle of species {b}")
-                    });
+                if let Some(a_f) = frozen_a_max[b] {
+                    // an infinite mass and inertia, its size in d*
+                    f(
+                        &self.pair_material[a * s + b],
+                        &PairInertia::with_rigid(one(i), Some(a_f)),
+                        &|| format!("species {a} with a frozen particle of species {b}"),
+                    );
                 }
                 if b < a || count[b] == 0 || (a == b && count[a] < 2) {
                     continue;
                 }
-                let j = lightest[b].unwrap_or(i);
-                f(
-                    &self.pair_material[a * s + b],
-                    &PairInertia::of_pair(one(i), one(j)),
-                    &|| format!("species {a} with species {b}"),
-                );
+                let (j, j_big) = (lightest[b].unwrap_or(i), largest[b].unwrap_or(i_big));
+                let mut pair = PairInertia::of_pair(one(i), one(j));
+                for (x, y) in [(i, j_big), (i_big, j)] {
+                    let rot = PairInertia::of_pair(one(x), one(y)).inv_m_rot;
+                    pair.inv_m_rot = pair.inv_m_rot.max(rot);
+                }
+                f(&self.pair_material[a * s + b], &pair, &|| {
+                    format!("species {a} with species {b}")
+                });
             }
+            let against_wall = PairInertia::with_rigid(one(i), None);
             for (w, row) in self.wall_material.iter().enumerate() {
-                f(&row[a], &against_rigid, &|| {
+                f(&row[a], &against_wall, &|| {
                     format!("species {a} with wall {w}")
                 });
             }
@@ -3199,12 +3213,14 @@ impl PairInertia {
         }
     }
 
-    /// A free particle against a wall or a frozen particle (an infinite mass and inertia).
-    pub fn with_rigid((m_i, a_i, i_i): (f64, f64, f64)) -> Self {
+    /// A free particle against an infinite mass and inertia: a wall (`partner_radius` None,
+    /// d* = 2 a_i) or a frozen particle of that radius.
+    pub fn with_rigid((m_i, a_i, i_i): (f64, f64, f64), partner_radius: Option<f64>) -> Self {
+        let d_star = partner_radius.map_or(2.0 * a_i, |a_f| 2.0 * a_i * a_f / (a_i + a_f));
         PairInertia {
             m_red: m_i,
             inv_m_t: 1.0 / m_i + a_i * a_i / i_i,
-            inv_m_rot: 4.0 * a_i * a_i / i_i,
+            inv_m_rot: d_star * d_star / i_i,
         }
     }
 }

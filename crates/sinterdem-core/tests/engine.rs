@@ -2565,8 +2565,15 @@ fn the_modes_masses_of_two_equal_solid_spheres() {
     assert!(rel(pair.m_red, m / 2.0) < 1e-15);
     assert!(rel(1.0 / pair.inv_m_t, 2.0 / 7.0 * pair.m_red) < 1e-15);
     assert!(rel(pair.inv_m_rot, 5.0 / m) < 1e-15);
-    let wall = PairInertia::with_rigid(one);
+    let wall = PairInertia::with_rigid(one, None);
     assert!(rel(wall.m_red, m) < 1e-15);
     assert!(rel(wall.inv_m_t, 3.5 / m) < 1e-15);
     assert!(rel(wall.inv_m_rot, 10.0 / m) < 1e-15);
+    // a frozen sphere of the same size: d* = a, 1/m_rot = a^2/I = 2.5/m (not the wall's 10/m)
+    let frozen = PairInertia::with_rigid(one, Some(a));
+    assert!(rel(frozen.inv_m_rot, 2.5 / m) < 1e-15);
+    assert!(rel(frozen.inv_m_t, 3.5 / m) < 1e-15);
+    // rolling is stiffest against a large partner: d*^2 (1/I_i + 1/I_j) grows with a_j
+    let big = (27.0 * m, 3.0 * a, 0.4 * 27.0 * m * 9.0 * a * a);
+    assert!(PairInertia::of_pair(one, big).inv_m_rot > pair.inv_m_rot);
 }
