@@ -1421,7 +1421,10 @@ def _run_on_dask(todo, payload, runner_fn, scheduler, workers, threads_per_run, 
 @contextlib.contextmanager
 def _signals_as_interrupt():
     """SIGTERM raises KeyboardInterrupt("SIGTERM") while inside (the main thread only; SIGINT
-    does already), so a batch system's stop ends a sweep as Ctrl-C does."""
+    does already), so a batch system's stop ends a sweep as Ctrl-C does.
+
+    sinterdem.runner.sigterm_as_interrupt's job, repeated: this module loads without the
+    package (a submitting machine may have Dask and not sinterdem), as `_atomic_write`."""
     import signal
     import threading
 
