@@ -1071,12 +1071,15 @@ def _read_packing_file(path: str, scale: float, species_names: Optional[Sequence
         k = int(bad[0])
         raise ConfigError(f"{at(k)}: radius {tok[k][3]} is invalid: allowed a finite number > 0"
                           + (f" ({bad.size} rows like it)" if bad.size > 1 else ""))
-    n_sp = len(species_names) if species_names is not None else None
-    if species is not None and np.any((species < 0) | (species >= (n_sp if n_sp is not None else 2**62))):
-        k = int(np.flatnonzero((species < 0) | (species >= (n_sp if n_sp is not None else 2**62)))[0])
-        allowed = (f"0..{n_sp - 1} (an index into [[species]]: {', '.join(species_names)})"
-                   if species_names is not None else "an integer index >= 0 into [[species]]")
-        raise ConfigError(f"{at(k)}: species {tok[k][4]} is invalid: allowed {allowed}")
+    if species is not None:
+        bad = species < 0
+        if species_names is not None:
+            bad |= species >= len(species_names)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            allowed = (f"0..{len(species_names) - 1} (an index into [[species]]: {', '.join(species_names)})"
+                       if species_names is not None else "an integer index >= 0 into [[species]]")
+            raise ConfigError(f"{at(k)}: species {tok[k][4]} is invalid: allowed {allowed}")
     if not (math.isfinite(box) and box > 0):
         raise ConfigError(f"{where}: line 2: L = {l_s} is invalid: allowed a finite number > 0 (box edge)")
     return data[:, :3] * scale, data[:, 3] * scale, box * scale, species
